@@ -1,0 +1,5 @@
+"""``python -m clutchcal`` runs the command-line interface."""
+
+from clutchcal.cli import main
+
+main()

@@ -1,0 +1,65 @@
+"""The ``clutchcal`` command line: a thin click layer over the library.
+
+Each command lives in its own module and calls one library function. Library errors
+(:class:`~clutchcal.errors.ClutchcalError`) become one line on stderr,
+``Error: <file>: <what> (<hint>)``, and exit status 2; ``--debug`` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+
+import click
+
+from clutchcal import __version__
+from clutchcal.errors import ClutchcalError
+
+
+class _Group(click.Group):
+    """Maps library errors to one stderr line and exit status 2."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except ClutchcalError as e:
+            if ctx.obj and ctx.obj.get("debug"):
+                raise
+            click.echo(f"Error: {e.line()}", err=True)
+            ctx.exit(2)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    click.echo(f"Warning: {message}", err=True)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="clutchcal")
+@click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
+@click.pass_context
+def main(ctx: click.Context, debug: bool) -> None:
+    """Estimate and calibrate the engine clutch torque of P2 hybrid vehicles from logs."""
+    ctx.ensure_object(dict)
+    ctx.obj["debug"] = debug
+    if not debug:
+        warnings.showwarning = _show_warning
+
+
+def _register() -> None:
+    from clutchcal.cli import simulate
+
+    main.add_command(simulate.simulate)
+    for name in ("channels", "estimate", "calibrate", "report"):
+        try:
+            module = __import__(f"clutchcal.cli.{name}", fromlist=[name])
+        except ModuleNotFoundError as e:  # command not built yet
+            if e.name != f"clutchcal.cli.{name}":
+                raise
+            continue
+        main.add_command(getattr(module, name))
+
+
+_register()
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,304 @@
+"""The estimator's model of the vehicle: frozen dataclasses loaded from TOML.
+
+A parameter file has three tables (DESIGN.md, "Parameters file"):
+
+``[driveline]`` and ``[vehicle]`` must be complete: a vehicle half-given and silently
+completed from another vehicle's numbers is worse than an error. ``[observer]`` may be
+partial or absent; its defaults apply. Unknown tables and keys, wrong types and
+non-physical values are :class:`~clutchcal.errors.ParameterError` naming the key and
+the file.
+
+The built-in :func:`default_params` is the *nominal* model of the vehicle that the
+built-in simulator drives (``clutchcal.sim.vehicle.TRUE_VEHICLE``), including the
+deliberate model error of the paper's §4.1: the equivalent vehicle inertia is 10 %
+high. Its numbers are those of a generic mid-size P2 hybrid with a 6-speed DCT, rounded
+from public specifications of that class (Hyundai Ioniq / Kia Niro hybrid: 1.6 L GDi
+engine of ~147 N m, ~44 kW drive motor of ~170 N m, 6-speed DCT, kerb mass
+1.4-1.5 t plus driver and load; 205/60 R16 tyres, r_w ≈ 0.32-0.33 m; C_d ≈ 0.24-0.30
+on ~2.3 m², so C_d·A ≈ 0.6-0.7 m²; K_rr ≈ 0.009 for low-rolling-resistance tyres).
+They describe no particular vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from clutchcal.errors import ParameterError
+
+#: Standard gravity [m/s²].
+G = 9.80665
+
+
+@dataclass(frozen=True)
+class Driveline:
+    """Driveline inertias and ratios of eq. (1)–(6), (14)–(25).
+
+    Attributes
+    ----------
+    engine_inertia : J_d [kg m²], engine, flywheel and damper lumped (eq. 14)
+    motor_inertia : J_m [kg m²], motor rotor and clutch housing (eq. 21, 25)
+    input_inertia : (J_e1, J_e2) [kg m²], effective transmission inertia seen from
+        clutch 1 and clutch 2 (eq. 4–5, 22–23)
+    gear_ratios : i_t per gear [-], gear 1 first
+    final_drive : i_f per gear [-] (a DCT has one final drive per input shaft)
+    """
+
+    engine_inertia: float
+    motor_inertia: float
+    input_inertia: tuple[float, float]
+    gear_ratios: tuple[float, ...]
+    final_drive: tuple[float, ...]
+
+    def total_ratio(self, gear: int) -> float:
+        """i_t i_f of a gear (1-based) [-]."""
+        return self.gear_ratios[gear - 1] * self.final_drive[gear - 1]
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Vehicle and road-load parameters of eq. (6), (13), (24).
+
+    Attributes
+    ----------
+    mass : m_v [kg]
+    wheel_radius : r_w [m], dynamic rolling radius
+    equivalent_inertia : J_v [kg m²], the vehicle's inertia seen at the wheel
+    rolling_resistance : K_rr [-]
+    drag_area : C_d·A [m²]
+    air_density : ρ [kg/m³]
+    """
+
+    mass: float
+    wheel_radius: float
+    equivalent_inertia: float
+    rolling_resistance: float
+    drag_area: float
+    air_density: float
+
+
+@dataclass(frozen=True)
+class Observer:
+    """Gains of the estimators (§3.1–3.4).
+
+    Attributes
+    ----------
+    forward_bandwidth : ω_o [rad/s] of the unknown input observer (eq. 15–16,
+        19–20): l_f1 = 2ζω_o, l_f2 = J_d ω_o²
+    forward_damping : ζ [-]
+    feedforward_gain : L_ff [-] of eq. (28), normally 1
+    feedback_gain : L_fb [1/s] of eq. (28), the crossover of the complementary filter
+    feedback_gain_degraded : L_fb [1/s] while brake, ABS or TCS is active (L_ff = 0)
+    scaling_gain : γ_s [1/(N m s)] of eq. (27), torque-constant update gain
+    derivative_time_constant : τ [s] of the causal filtered derivative s/(τs+1)
+    """
+
+    forward_bandwidth: float = 10.0
+    forward_damping: float = 0.8
+    feedforward_gain: float = 1.0
+    feedback_gain: float = 4.0
+    feedback_gain_degraded: float = 12.0
+    scaling_gain: float = 0.002
+    derivative_time_constant: float = 0.03
+
+
+@dataclass(frozen=True)
+class Params:
+    """The estimator's whole vehicle model; ``source`` says where it was read from."""
+
+    driveline: Driveline
+    vehicle: Vehicle
+    observer: Observer = field(default_factory=Observer)
+    source: str = "built-in default"
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """The three tables as plain TOML-ready values (tuples become lists)."""
+        out = {}
+        for name in ("driveline", "vehicle", "observer"):
+            d = asdict(getattr(self, name))
+            out[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        return out
+
+    def with_observer(self, **changes: float) -> Params:
+        """A copy with observer gains changed (validated)."""
+        obs = replace(self.observer, **changes)
+        _check_observer(obs, self.source)
+        return replace(self, observer=obs)
+
+
+# -- the built-in vehicle ------------------------------------------------------------
+
+#: Nominal driveline of the built-in vehicle (also the simulator's nominal values).
+DEFAULT_DRIVELINE = Driveline(
+    engine_inertia=0.20,
+    motor_inertia=0.05,
+    input_inertia=(0.015, 0.015),
+    gear_ratios=(3.6, 2.2, 1.5, 1.1, 0.9, 0.75),
+    final_drive=(4.1, 3.9, 4.1, 3.9, 4.1, 3.9),
+)
+
+#: Nominal vehicle of the built-in simulator, with J_v 10 % high as in §4.1.
+DEFAULT_VEHICLE = Vehicle(
+    mass=1650.0,
+    wheel_radius=0.33,
+    equivalent_inertia=203.0,
+    rolling_resistance=0.009,
+    drag_area=0.68,
+    air_density=1.2,
+)
+
+
+def default_params() -> Params:
+    """The built-in nominal model of the simulated vehicle (see module docstring)."""
+    return Params(DEFAULT_DRIVELINE, DEFAULT_VEHICLE, Observer(), "built-in default")
+
+
+# -- loading and validation ------------------------------------------------------------
+
+_POSITIVE = {
+    "engine_inertia", "motor_inertia", "mass", "wheel_radius", "equivalent_inertia",
+    "air_density", "forward_bandwidth", "forward_damping", "derivative_time_constant",
+}
+_NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
+                "feedback_gain_degraded", "scaling_gain"}
+
+
+def _number(value: Any, key: str, path: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"{key} must be a number, got {value!r}", path=path)
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(f"{key} must be finite, got {value!r}", path=path)
+    return v
+
+
+def _check_value(key: str, v: float, path: str) -> None:
+    if key in _POSITIVE and v <= 0:
+        raise ParameterError(f"{key} must be > 0, got {v:g}", path=path)
+    if key in _NONNEGATIVE and v < 0:
+        raise ParameterError(f"{key} must be >= 0, got {v:g}", path=path)
+    if key == "feedforward_gain" and not 0 <= v <= 1:
+        raise ParameterError(f"feedforward_gain must be within [0, 1], got {v:g}", path=path)
+
+
+def _vector(value: Any, key: str, path: str) -> tuple[float, ...]:
+    if not isinstance(value, list):
+        raise ParameterError(f"{key} must be a list of numbers, got {value!r}", path=path)
+    out = tuple(_number(x, key, path) for x in value)
+    if any(x <= 0 for x in out):
+        raise ParameterError(f"{key} values must all be > 0", path=path)
+    return out
+
+
+def _build(cls: type, table: Mapping[str, Any], section: str, path: str,
+           complete: bool) -> Any:
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ParameterError(f"unknown key [{section}] {unknown[0]}", path=path,
+                             hint=f"known keys: {', '.join(known)}")
+    missing = [k for k in known if k not in table]
+    if complete and missing:
+        raise ParameterError(f"[{section}] is incomplete: missing {', '.join(missing)}",
+                             path=path, hint="driveline and vehicle must be given whole")
+    values = {}
+    for k, v in table.items():
+        qual = f"[{section}] {k}"
+        if k in ("gear_ratios", "final_drive", "input_inertia"):
+            values[k] = _vector(v, qual, path)
+        else:
+            values[k] = _number(v, qual, path)
+            _check_value(k, values[k], path)
+    return cls(**values)
+
+
+def _check_driveline(d: Driveline, path: str) -> None:
+    if not d.gear_ratios:
+        raise ParameterError("[driveline] gear_ratios is empty", path=path)
+    if len(d.final_drive) != len(d.gear_ratios):
+        raise ParameterError(
+            f"[driveline] final_drive has {len(d.final_drive)} values, gear_ratios "
+            f"{len(d.gear_ratios)}", path=path, hint="give one final drive per gear")
+    if len(d.input_inertia) != 2:
+        raise ParameterError("[driveline] input_inertia must be [J_e1, J_e2]", path=path)
+
+
+def _check_observer(o: Observer, path: str) -> None:
+    for f in fields(o):
+        _check_value(f.name, _number(getattr(o, f.name), f"[observer] {f.name}", path), path)
+
+
+def params_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Params:
+    """Validate TOML-shaped tables and build :class:`Params`.
+
+    Raises
+    ------
+    ParameterError
+        For unknown tables or keys, missing ``[driveline]``/``[vehicle]`` keys, wrong
+        types and non-physical values; the message names the key and ``source``.
+    """
+    unknown = sorted(set(data) - {"driveline", "vehicle", "observer"})
+    if unknown:
+        raise ParameterError(f"unknown table [{unknown[0]}]", path=source,
+                             hint="tables are [driveline], [vehicle], [observer]")
+    for section in ("driveline", "vehicle"):
+        if section not in data:
+            raise ParameterError(f"missing table [{section}]", path=source)
+    for section, table in data.items():
+        if not isinstance(table, Mapping):
+            raise ParameterError(f"[{section}] must be a table", path=source)
+    driveline = _build(Driveline, data["driveline"], "driveline", source, True)
+    _check_driveline(driveline, source)
+    vehicle = _build(Vehicle, data["vehicle"], "vehicle", source, True)
+    observer = _build(Observer, data.get("observer", {}), "observer", source, False)
+    return Params(driveline, vehicle, observer, source)
+
+
+def load_params(path: str | Path | None) -> Params:
+    """Read a parameter file; ``None`` gives :func:`default_params`."""
+    if path is None:
+        return default_params()
+    p = Path(path)
+    try:
+        text = p.read_bytes()
+    except OSError as e:
+        raise ParameterError(f"cannot read parameter file: {e.strerror}", path=p) from None
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ParameterError(f"not valid TOML: {e}", path=p) from None
+    return params_from_dict(data, source=str(p))
+
+
+def dumps_toml(tables: Mapping[str, Mapping[str, Any]]) -> str:
+    """Write simple tables (numbers, strings, booleans, lists of those) as TOML.
+
+    Deterministic: keys in the given order, floats with ``repr`` (shortest round trip).
+    """
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int):
+            return str(v)
+        if isinstance(v, float):
+            return repr(v) if math.isfinite(v) else ("nan" if v != v else
+                                                     ("inf" if v > 0 else "-inf"))
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+    lines: list[str] = []
+    for name, table in tables.items():
+        if lines:
+            lines.append("")
+        lines.append(f"[{name}]")
+        for k, v in table.items():
+            key = k if k.replace("_", "").replace("-", "").isalnum() else value(k)
+            lines.append(f"{key} = {value(v)}")
+    return "\n".join(lines) + "\n"

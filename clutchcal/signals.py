@@ -1,0 +1,229 @@
+"""Canonical signals and the :class:`Log` container.
+
+This module is the single source of truth for the names, units and meanings of the
+signals that clutchcal computes with (DESIGN.md, "Canonical signals"). Every reader
+maps a log's own names onto these; every estimator reads only these. All values are
+SI: rad/s, N m, s, rad, m/s; flags are 0/1 floats; enums are small integers stored as
+floats.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from clutchcal.errors import LogFormatError, MissingSignalsError
+
+CONTINUOUS, FLAG, ENUM = "continuous", "flag", "enum"
+
+
+@dataclass(frozen=True)
+class Signal:
+    """Description of one canonical signal.
+
+    Attributes
+    ----------
+    name : canonical name, also the column name of a canonical CSV
+    unit : SI unit of the stored values
+    kind : ``"continuous"`` (interpolated linearly), ``"flag"`` or ``"enum"``
+        (held at the previous value when resampled)
+    symbol : the paper's symbol, where it has one
+    description : what the signal means
+    """
+
+    name: str
+    unit: str
+    kind: str
+    symbol: str
+    description: str
+
+
+_TABLE = [
+    ("time", "s", CONTINUOUS, "t", "strictly increasing timestamps"),
+    ("engine_speed", "rad/s", CONTINUOUS, "ω_e", "engine (crankshaft) speed"),
+    ("motor_speed", "rad/s", CONTINUOUS, "ω_m", "drive motor speed"),
+    ("input_shaft1_speed", "rad/s", CONTINUOUS, "ω_c1", "DCT input shaft 1 (odd gears) speed"),
+    ("input_shaft2_speed", "rad/s", CONTINUOUS, "ω_c2", "DCT input shaft 2 (even gears) speed"),
+    ("wheel_speed", "rad/s", CONTINUOUS, "ω_w", "driven-axle mean wheel speed"),
+    ("engine_torque_nominal", "N*m", CONTINUOUS, "T'_e,n",
+     "raw net engine torque reported by the engine ECU"),
+    ("motor_torque", "N*m", CONTINUOUS, "T_m", "drive motor torque"),
+    ("clutch_torque_nominal", "N*m", CONTINUOUS, "T_ec,n",
+     "engine clutch capacity predicted by the actuator map (>= 0)"),
+    ("gear", "-", ENUM, "", "engaged gear, 0 = neutral"),
+    ("clutch1_engaged", "-", FLAG, "", "DCT clutch 1 engaged"),
+    ("clutch2_engaged", "-", FLAG, "", "DCT clutch 2 engaged"),
+    ("engine_clutch_state", "-", ENUM, "", "engine clutch: 0 open, 1 slipping, 2 locked"),
+    ("brake_active", "-", FLAG, "", "service brake applied"),
+    ("abs_active", "-", FLAG, "", "ABS intervening"),
+    ("tcs_active", "-", FLAG, "", "traction control intervening"),
+    ("flywheel_torque_raw", "N*m", CONTINUOUS, "",
+     "flywheel torque sensor, before inertia compensation"),
+    ("clutch_torque_true", "N*m", CONTINUOUS, "T_ec",
+     "true engine clutch torque (simulated logs only)"),
+    ("road_grade", "rad", CONTINUOUS, "θ_road", "road grade angle"),
+    ("vehicle_speed", "m/s", CONTINUOUS, "v_x", "vehicle speed"),
+    ("soc", "-", CONTINUOUS, "", "battery state of charge, 0-1"),
+    ("throttle", "-", CONTINUOUS, "α_th", "accelerator pedal, 0-1"),
+    ("brake_pedal", "-", CONTINUOUS, "", "brake pedal, 0-1"),
+]
+
+#: Canonical signals by name, in the order of DESIGN.md.
+SIGNALS: Mapping[str, Signal] = MappingProxyType({r[0]: Signal(*r) for r in _TABLE})
+
+#: Engine clutch states of ``engine_clutch_state``.
+CLUTCH_OPEN, CLUTCH_SLIPPING, CLUTCH_LOCKED = 0, 1, 2
+
+
+def is_held(name: str) -> bool:
+    """True for flags and enums: resampled by holding the previous value."""
+    sig = SIGNALS.get(name)
+    return sig is not None and sig.kind in (FLAG, ENUM)
+
+
+@dataclass(frozen=True)
+class Log:
+    """Signals of one log on one time base.
+
+    Attributes
+    ----------
+    time : (n,) float64 [s], strictly increasing
+    signals : mapping name -> (n,) float64 array; canonical names in SI units, other
+        names (kept from the source) in ``units``
+    units : mapping name -> unit string, for every signal
+    source : where the log came from (a path, or a description such as
+        ``"simulated: paper, seed 1"``)
+    segments : ``(start, stop)`` index ranges of contiguous data; estimators restart
+        at each segment start (gaps in the log separate them)
+    meta : provenance and facts about the log (format, SHA-256, simulator truth, ...)
+    """
+
+    time: np.ndarray
+    signals: Mapping[str, np.ndarray]
+    units: Mapping[str, str] = field(default_factory=dict)
+    source: str = "<memory>"
+    segments: tuple[tuple[int, int], ...] = ()
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        t = np.ascontiguousarray(self.time, dtype=np.float64)
+        n = t.shape[0]
+        if t.ndim != 1:
+            raise LogFormatError("time must be one-dimensional", path=self.source)
+        if n > 1 and not np.all(np.diff(t) > 0):
+            raise LogFormatError("time is not strictly increasing", path=self.source)
+        sigs = {}
+        for k, v in self.signals.items():
+            a = np.ascontiguousarray(v, dtype=np.float64)
+            if a.shape != (n,):
+                raise LogFormatError(
+                    f"signal {k} has {a.shape[0] if a.ndim else 0} samples, time has {n}",
+                    path=self.source)
+            a.setflags(write=False)
+            sigs[k] = a
+        t.setflags(write=False)
+        units = {k: SIGNALS[k].unit if k in SIGNALS else "" for k in sigs}
+        units.update({k: u for k, u in self.units.items() if k in sigs})
+        segs = tuple((int(a), int(b)) for a, b in self.segments) or ((0, n),)
+        object.__setattr__(self, "time", t)
+        object.__setattr__(self, "signals", MappingProxyType(sigs))
+        object.__setattr__(self, "units", MappingProxyType(units))
+        object.__setattr__(self, "segments", segs)
+        object.__setattr__(self, "meta", MappingProxyType(dict(self.meta)))
+
+    # -- access -------------------------------------------------------------------
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name == "time":
+            return self.time
+        try:
+            return self.signals[name]
+        except KeyError:
+            raise MissingSignalsError([name], needed_by="this computation",
+                                      path=self.source) from None
+
+    def __contains__(self, name: object) -> bool:
+        return name == "time" or name in self.signals
+
+    def __len__(self) -> int:
+        return self.time.shape[0]
+
+    def get(self, name: str, default: float | np.ndarray | None = None) -> np.ndarray | None:
+        """The signal, or ``default`` broadcast to the time base (None stays None)."""
+        if name in self:
+            return self[name]
+        if default is None:
+            return None
+        return np.broadcast_to(np.asarray(default, dtype=np.float64), self.time.shape)
+
+    def require(self, names: Iterable[str], *, needed_by: str) -> None:
+        """Raise :class:`MissingSignalsError` listing every name the log lacks."""
+        missing = [n for n in names if n not in self]
+        if missing:
+            raise MissingSignalsError(missing, needed_by=needed_by, path=self.source)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names of the signals held (without ``time``)."""
+        return tuple(self.signals)
+
+    @property
+    def duration(self) -> float:
+        """Time span [s]."""
+        return float(self.time[-1] - self.time[0]) if len(self) > 1 else 0.0
+
+    @property
+    def dt(self) -> float:
+        """Median sample interval [s]."""
+        return float(np.median(np.diff(self.time))) if len(self) > 1 else float("nan")
+
+    # -- derived logs ---------------------------------------------------------------
+    def with_signals(self, **new: np.ndarray) -> Log:
+        """A copy with signals added or replaced."""
+        sigs = dict(self.signals)
+        sigs.update(new)
+        return Log(self.time, sigs, dict(self.units), self.source, self.segments, self.meta)
+
+    def slice(self, start: int, stop: int) -> Log:
+        """Samples ``start:stop``, with the segments cut to fit."""
+        segs = tuple((max(a, start) - start, min(b, stop) - start)
+                     for a, b in self.segments if b > start and a < stop)
+        return Log(self.time[start:stop], {k: v[start:stop] for k, v in self.signals.items()},
+                   dict(self.units), self.source, segs, self.meta)
+
+    # -- pandas -----------------------------------------------------------------------
+    def to_dataframe(self) -> pd.DataFrame:
+        """Columns ``time`` then the signals, canonical ones first in DESIGN.md order."""
+        order = [n for n in SIGNALS if n in self.signals and n != "time"]
+        order += [n for n in self.signals if n not in SIGNALS]
+        cols = {"time": self.time}
+        cols.update({n: self.signals[n] for n in order})
+        return pd.DataFrame(cols)
+
+    @classmethod
+    def from_dataframe(cls, df: pd.DataFrame, *, source: str = "<memory>",
+                       meta: Mapping[str, Any] | None = None,
+                       units: Mapping[str, str] | None = None) -> Log:
+        """Build a log from a frame with a ``time`` column and one column per signal."""
+        if "time" not in df.columns:
+            raise LogFormatError("no 'time' column", path=source,
+                                 hint="a canonical log has a column named time [s]")
+        sigs = {}
+        for c in df.columns:
+            if c == "time":
+                continue
+            try:
+                sigs[str(c)] = pd.to_numeric(df[c], errors="raise").to_numpy(np.float64)
+            except (ValueError, TypeError):
+                raise LogFormatError(f"column {c!r} is not numeric", path=source) from None
+        return cls(df["time"].to_numpy(np.float64), sigs, dict(units or {}), source,
+                   (), dict(meta or {}))
+
+    def describe(self) -> str:
+        """One line: source, samples, span, rate."""
+        return (f"{self.source}: {len(self)} samples, {self.duration:.1f} s"
+                f" at {1 / self.dt:.0f} Hz, {len(self.signals)} signals")
