@@ -1,22 +1,94 @@
 """Reading logs into canonical :class:`~clutchcal.signals.Log` objects.
 
-:func:`read_log` chooses the reader by the file's extension. One module per format
-family; each ``read_*`` takes a path and returns a :class:`Log` whose signals are
-canonical names in SI units.
+:func:`read_log` chooses the reader by the file's extension (or, for an unknown
+extension, by its first bytes). One module per format family returns the file's raw
+:class:`~clutchcal.ingest.sources.Sources`; :func:`~clutchcal.ingest.build.build_log`
+maps them through the channel map onto canonical signals in SI units on one time base.
+
+Formats: CSV and Parquet (``csv_parquet``), CAN dumps decoded with DBC files
+(``can``, ``dbc``: candump ``.log``, Vector ``.asc`` and ``.blf``, PEAK ``.trc``), MCAP
+with JSON messages (``mcap_json``), MDF4 (``mdf``, needs ``clutchcal[mdf]``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from clutchcal.errors import LogFormatError
+from clutchcal.errors import ClutchcalError, LogFormatError
+from clutchcal.ingest.build import build_log, resolve
 from clutchcal.ingest.canonical import read_canonical, write_canonical
+from clutchcal.ingest.channel_map import ChannelMap, as_channel_map, read_channel_map
+from clutchcal.ingest.sources import Series, Sources
 from clutchcal.signals import Log
 
-__all__ = ["read_log", "read_canonical", "write_canonical"]
+__all__ = ["read_log", "load_logs", "read_sources", "build_log", "resolve",
+           "read_channel_map", "ChannelMap", "Sources", "Series", "FORMATS",
+           "read_canonical", "write_canonical"]
+
+#: extension -> format name
+FORMATS = {".csv": "csv", ".txt": "csv", ".tsv": "csv", ".parquet": "parquet",
+           ".pq": "parquet", ".log": "candump", ".asc": "asc", ".blf": "blf",
+           ".trc": "trc", ".mcap": "mcap", ".mf4": "mdf", ".mdf": "mdf"}
+
+_MAGIC = [(b"\x89MCAP", "mcap"), (b"LOGG", "blf"), (b"MDF     ", "mdf"),
+          (b"PAR1", "parquet")]
 
 
-def read_log(path: str | Path, *, channel_map=None, dbc=(), params=None) -> Log:
+def sniff(path: Path) -> str | None:
+    """The format of a file from its extension, else from its first bytes."""
+    fmt = FORMATS.get(path.suffix.lower())
+    if fmt:
+        return fmt
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    for magic, name in _MAGIC:
+        if head.startswith(magic):
+            return name
+    text = head.decode("latin-1")
+    if text.lstrip().startswith("(") and "#" in text:
+        return "candump"
+    if "base hex" in text or "base dec" in text or text.startswith("date "):
+        return "asc"
+    if text.startswith(";$FILEVERSION"):
+        return "trc"
+    return None
+
+
+def read_sources(path: str | Path, *, dbc: Sequence[str | Path] = ()) -> Sources:
+    """The raw named sources of one log file, before mapping.
+
+    Raises
+    ------
+    LogFormatError
+        Missing, empty, unsupported or unreadable files.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise LogFormatError("no such file", path=p)
+    if p.is_dir():
+        raise LogFormatError("is a folder, not a log file", path=p)
+    if p.stat().st_size == 0:
+        raise LogFormatError("log is empty (0 bytes)", path=p)
+    fmt = sniff(p)
+    if fmt in ("csv", "parquet"):
+        from clutchcal.ingest.csv_parquet import read_table_sources
+        return read_table_sources(p)
+    if fmt in ("candump", "asc", "blf", "trc"):
+        from clutchcal.ingest.can import read_can_sources
+        return read_can_sources(p, dbc=dbc, fmt=fmt)
+    if fmt == "mcap":
+        from clutchcal.ingest.mcap_json import read_mcap_sources
+        return read_mcap_sources(p)
+    if fmt == "mdf":
+        from clutchcal.ingest.mdf import read_mdf_sources
+        return read_mdf_sources(p, dbc=dbc)
+    raise LogFormatError(f"unsupported log format {p.suffix or '(no extension)'}", path=p,
+                         hint="supported: " + ", ".join(sorted(FORMATS)))
+
+
+def read_log(path: str | Path, *, channel_map=None, dbc: Sequence[str | Path] = (),
+             params=None, rate: float | None = None) -> Log:
     """Read one log file of any supported format into canonical signals.
 
     Parameters
@@ -24,20 +96,43 @@ def read_log(path: str | Path, *, channel_map=None, dbc=(), params=None) -> Log:
     path
         The log file.
     channel_map
-        A channel map (path or parsed) naming how the log's sources become canonical
-        signals; ``None`` takes same-named sources.
+        A channel map (path, parsed :class:`ChannelMap` or TOML-like dict) naming how
+        the log's sources become canonical signals; ``None`` takes same-named sources.
     dbc
         DBC files for CAN logs.
     params
-        The vehicle parameters (the wheel radius converts linear wheel speeds).
+        The vehicle parameters (the wheel radius converts linear wheel speeds);
+        None: :func:`clutchcal.params.default_params`.
+    rate
+        Raster rate [Hz]; None: the fastest used signal's rate.
+
+    Returns
+    -------
+    Log
+        Canonical signals [SI] on one uniform time base, ``segments`` between gaps,
+        ``meta`` with at least ``format`` and ``sha256``.
     """
-    p = Path(path)
-    if not p.exists():
-        raise LogFormatError("no such file", path=p)
-    if p.is_dir():
-        raise LogFormatError("is a folder, not a log file", path=p)
-    suffix = p.suffix.lower()
-    if suffix in (".csv", ".parquet", ".pq"):
-        return read_canonical(p)
-    raise LogFormatError(f"unsupported log format {suffix or '(no extension)'}", path=p,
-                         hint="supported: .csv, .parquet")
+    cmap = as_channel_map(channel_map)
+    sources = read_sources(path, dbc=dbc)
+    return build_log(sources, cmap, params=params, rate=rate)
+
+
+def load_logs(paths: Iterable[str | Path], *, channel_map=None,
+              dbc: Sequence[str | Path] = (), params=None,
+              rate: float | None = None) -> list[Log]:
+    """:func:`read_log` for each path (the map and DBC files are read once)."""
+    cmap = as_channel_map(channel_map)
+    dbc = tuple(dbc)
+    if dbc:
+        from clutchcal.ingest.dbc import load_dbc
+        dbc = (load_dbc(dbc),)
+    out = []
+    for p in paths:
+        try:
+            out.append(read_log(p, channel_map=cmap, dbc=dbc, params=params, rate=rate))
+        except ClutchcalError as e:
+            if e.path is None:
+                e.path = str(p)
+                e.args = (e.line(),)
+            raise
+    return out

@@ -1,0 +1,26 @@
+"""``clutchcal channels``: what a log holds and, with a map, what resolves."""
+
+from __future__ import annotations
+
+import click
+
+from clutchcal.cli.common import dbc_option, map_option
+
+
+@click.command()
+@click.argument("log", type=click.Path())
+@map_option
+@dbc_option
+def channels(log: str, map_path: str | None, dbc_paths: tuple[str, ...]) -> None:
+    """List the signals of LOG: units, sample rates, time span and coverage.
+
+    With --map, also which canonical signals the map resolves and which of the
+    sources it names are missing.
+    """
+    from clutchcal.ingest import read_sources
+    from clutchcal.ingest.channel_map import read_channel_map
+    from clutchcal.ingest.summary import format_summary, summarize
+
+    cmap = read_channel_map(map_path) if map_path else None
+    sources = read_sources(log, dbc=dbc_paths)
+    click.echo(format_summary(summarize(sources, cmap), with_map=cmap is not None))

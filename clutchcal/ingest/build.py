@@ -1,0 +1,307 @@
+"""From a reader's :class:`Sources` to a canonical :class:`Log` on one time base.
+
+Steps: find the time of row-aligned (table) sources; choose for every canonical signal
+the map's rule or a same-named source; repair timestamps (sort, drop repeats, warn with
+counts); lay one uniform raster over the span that every used source covers, leaving
+out gaps; interpolate continuous signals and hold flags and enums; evaluate
+expressions; scale, offset and convert to SI; make flags 0/1.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from clutchcal.errors import ChannelMapError, LogFormatError
+from clutchcal.ingest import resample as rs
+from clutchcal.ingest import units as un
+from clutchcal.ingest.channel_map import ChannelMap, SignalSpec
+from clutchcal.ingest.sources import Series, Sources, leaf_name, median_step
+from clutchcal.signals import ENUM, FLAG, SIGNALS, Log, is_held
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """Which canonical signals a log can give, and from what.
+
+    Attributes
+    ----------
+    specs : canonical name -> the rule that makes it (map or same-named source)
+    missing : canonical name -> source names the map asks for but the log lacks
+    """
+
+    specs: Mapping[str, SignalSpec]
+    missing: Mapping[str, tuple[str, ...]]
+
+
+def _same_named(names: list[str]) -> dict[str, str]:
+    """Canonical name -> source, by exact name, else by a unique last component."""
+    out = {n: n for n in names if n in SIGNALS}
+    by_leaf: dict[str, list[str]] = {}
+    for n in names:
+        by_leaf.setdefault(leaf_name(n), []).append(n)
+    for canon in SIGNALS:
+        if canon not in out and len(by_leaf.get(canon, ())) == 1:
+            out[canon] = by_leaf[canon][0]
+    return out
+
+
+def resolve(sources: Sources, cmap: ChannelMap | None) -> Resolution:
+    """Rules for every canonical signal the map or the source names give."""
+    names = list(sources.series)
+    specs: dict[str, SignalSpec] = {}
+    missing: dict[str, tuple[str, ...]] = {}
+    mapped = cmap.signals if cmap is not None else {}
+    for canon, src in _same_named(names).items():
+        if canon not in mapped:
+            specs[canon] = SignalSpec(canon, source=src)
+    for canon, spec in mapped.items():
+        absent = tuple(s for s in spec.sources if s not in sources.series)
+        if absent:
+            missing[canon] = absent
+        else:
+            specs[canon] = spec
+    order = {n: i for i, n in enumerate(SIGNALS)}
+    return Resolution(dict(sorted(specs.items(), key=lambda kv: order[kv[0]])), missing)
+
+
+def _missing_error(sources: Sources, cmap: ChannelMap | None, canon: str,
+                   absent: tuple[str, ...]) -> ChannelMapError:
+    src = absent[0]
+    close = difflib.get_close_matches(src, list(sources.series), n=3, cutoff=0.5)
+    hint = ("similar: " + ", ".join(close)) if close else \
+        f"`clutchcal channels {sources.path}` lists what the log holds"
+    where = f"channel map {cmap.path}: " if cmap is not None and cmap.path else ""
+    return ChannelMapError(f"{where}signal {canon}: source {src!r} is not in the log",
+                           path=sources.path, hint=hint)
+
+
+_TIME_NAMES = {"t", "time", "timestamp", "zeit", "time_s", "timestamps"}
+
+
+def guess_time_column(series: Mapping[str, Series]) -> tuple[str, str | None] | None:
+    """A column that is plainly time (``time``, ``Time [ms]``, ``t (s)``), and its unit."""
+    if "time" in series:
+        return None
+    for name in series:
+        m = re.fullmatch(r"\s*([A-Za-z_]+)\s*(?:[\[(]\s*([^\])]*)\s*[\])])?\s*", name)
+        if m and m.group(1).lower() in _TIME_NAMES:
+            unit = m.group(2)
+            if unit is None or un.dimension(unit) == un.TIME:
+                return name, unit
+    return None
+
+
+def _table_time(sources: Sources, cmap: ChannelMap | None) -> np.ndarray:
+    """The time column [s] of row-aligned sources."""
+    spec = cmap.signals.get("time") if cmap is not None else None
+    if spec is None:
+        guess = guess_time_column(sources.series)
+        if guess is not None:
+            name, unit = guess
+            spec = SignalSpec("time", source=name, unit=unit)
+        elif "time" not in sources.series:
+            raise LogFormatError("no time column", path=sources.path,
+                                 hint='name it time [s], or map it: [signals.time] '
+                                 'source = "COLUMN" unit = "s"')
+        else:
+            spec = SignalSpec("time", source="time")
+    for s in spec.sources:
+        if s not in sources.series:
+            raise _missing_error(sources, cmap, "time", (s,))
+    env = {s: sources.series[s].values for s in spec.sources}
+    v = spec.expr.evaluate(env) if spec.expr is not None else env[spec.source]
+    v = v * spec.scale + spec.offset
+    unit = spec.unit or (sources.series[spec.source].unit if spec.source else None)
+    return un.to_si(v, unit, "s", signal="time", path=sources.path)
+
+
+def _attach_time(sources: Sources, cmap: ChannelMap | None) -> dict[str, Series]:
+    series = dict(sources.series)
+    if not sources.tabular:
+        if cmap is not None and "time" in cmap.signals:
+            raise ChannelMapError("signals.time: this log's sources carry their own "
+                                  "timestamps; time cannot be mapped", path=sources.path)
+        return series
+    t = _table_time(sources, cmap)
+    return {k: Series(s.values, t, s.unit, s.flag) if s.time is None else s
+            for k, s in series.items()}
+
+
+def _clean(series: Mapping[str, Series], used: set[str]) -> tuple[dict[str, Series], dict]:
+    """Repaired copies of the used series; counts of what was repaired."""
+    fixes: dict[int, tuple[rs.TimeFix, np.ndarray, bool]] = {}
+    counts = {"backward": 0, "duplicate": 0, "invalid_time": 0}
+    out = {}
+    for name in sorted(used):
+        s = series[name]
+        key = id(s.time)
+        if key not in fixes:
+            fix = rs.fix_time(s.time)
+            same = fix.order.shape[0] == s.time.shape[0] and not fix.backward
+            fixes[key] = fix, (s.time if same else s.time[fix.order]), same
+            counts["backward"] += fix.backward
+            counts["duplicate"] += fix.duplicate
+            counts["invalid_time"] += fix.invalid
+        fix, t, same = fixes[key]
+        v = np.asarray(s.values, dtype=np.float64)
+        v = v if same else v[fix.order]
+        ok = np.isfinite(v)
+        if not ok.all():
+            t, v = t[ok], v[ok]
+        out[name] = Series(v, t, s.unit, s.flag)
+    return out, counts
+
+
+def _flagify(v: np.ndarray, spec: SignalSpec) -> np.ndarray:
+    if spec.threshold is not None:
+        f = v > spec.threshold
+    elif spec.equals is not None:
+        f = np.isin(v, spec.equals)
+    else:
+        f = v != 0
+    return (f != spec.invert).astype(np.float64)
+
+
+def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
+           dt: float, params: Any, path: str) -> tuple[np.ndarray, list[str]]:
+    """The canonical signal on ``grid`` [SI], with warnings about units."""
+    sig = SIGNALS[spec.name]
+    held = is_held(spec.name)
+    env = {}
+    for s in spec.sources:
+        se = series[s]
+        if held or se.flag:
+            env[s] = rs.hold_previous(se.time, se.values, grid, tol=1e-6 * dt)
+        else:
+            env[s] = rs.interp_linear(se.time, se.values, grid)
+    v = spec.expr.evaluate(env) if spec.expr is not None else env[spec.source]
+    if spec.scale != 1.0 or spec.offset != 0.0:
+        v = v * spec.scale + spec.offset
+    notes = []
+    stated = series[spec.source].unit if spec.source is not None else None
+    if spec.unit and stated and not un.same_unit(spec.unit, stated) \
+            and un.normalize(stated) in un.UNITS:
+        notes.append(f"signal {spec.name}: the map says unit {spec.unit!r} but the log "
+                     f"states {stated!r} for {spec.source}; using {spec.unit!r}")
+    if sig.kind == FLAG:
+        return _flagify(v, spec), notes
+    if sig.kind == ENUM:
+        if spec.neutral is not None:
+            v = np.where(np.isin(v, spec.neutral), 0.0, v)
+        return np.asarray(v, dtype=np.float64), notes
+    unit = spec.unit or (stated if stated and un.normalize(stated) in un.UNITS else None)
+    radius = params.vehicle.wheel_radius if params is not None else None
+    return un.to_si(v, unit, sig.unit, signal=spec.name, wheel_radius=radius,
+                    path=path), notes
+
+
+def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
+              params: Any = None, rate: float | None = None,
+              gap_factor: float = rs.GAP_FACTOR) -> Log:
+    """Map ``sources`` onto canonical signals on one uniform time base.
+
+    Parameters
+    ----------
+    sources
+        What a reader found in the file.
+    channel_map
+        The map's rules; canonical signals it leaves out come from same-named sources.
+    params
+        Vehicle parameters (``params.vehicle.wheel_radius`` [m] converts linear wheel
+        speeds); None: the built-in default.
+    rate
+        Raster rate [Hz]; None: the fastest used source's median rate (a table whose
+        time is already uniform keeps its own timestamps).
+    gap_factor
+        A step longer than this many raster steps (and the source's own median step)
+        is a gap: no raster points inside, and a new segment after it.
+
+    Raises
+    ------
+    ChannelMapError
+        The map names a source the log lacks (naming the signal, the source and the file).
+    LogFormatError
+        No usable signal, no time, or sources that do not overlap in time.
+    """
+    if params is None:
+        from clutchcal.params import default_params
+        params = default_params()
+    path = sources.path
+    res = resolve(sources, channel_map)
+    for canon, absent in res.missing.items():
+        raise _missing_error(sources, channel_map, canon, absent)
+    specs = {k: v for k, v in res.specs.items() if k != "time"}
+    if not specs:
+        raise LogFormatError("no canonical signals found", path=path,
+                             hint="map them with --map MAP.toml; `clutchcal channels "
+                             f"{path}` lists what the log holds")
+    series = _attach_time(sources, channel_map)
+    used = {s for spec in specs.values() for s in spec.sources}
+    clean, counts = _clean(series, used)
+    empty = sorted(s for s in used if clean[s].time.shape[0] == 0)
+    if empty:
+        raise LogFormatError(f"source {empty[0]} has no valid samples", path=path)
+    _warn_counts(counts, path)
+
+    steps = {s: median_step(clean[s].time) for s in used}
+    finite_steps = [d for d in steps.values() if np.isfinite(d) and d > 0]
+    if not finite_steps:
+        raise LogFormatError("too few samples to make a time base", path=path)
+    dt = 1.0 / rate if rate else float(f"{min(finite_steps):.10g}")
+    start = max(clean[s].time[0] for s in used)
+    stop = min(clean[s].time[-1] for s in used)
+    if stop < start:
+        raise LogFormatError("the signals do not overlap in time", path=path)
+    gaps = [rs.gap_intervals(clean[s].time, gap_factor * max(dt, steps[s]
+                                                            if np.isfinite(steps[s]) else dt))
+            for s in used]
+    gaps = np.concatenate(gaps) if gaps else np.empty((0, 2))
+
+    times = {id(clean[s].time): clean[s].time for s in used}
+    shared = next(iter(times.values())) if len(times) == 1 else None
+    if (shared is not None and not rate
+            and rs.is_uniform(shared, dt, gap=gap_factor * dt)):
+        grid = shared  # a uniform table keeps its own timestamps, values exact
+    else:
+        grid = rs.raster(start, stop, dt, gaps)
+    if grid.shape[0] < 2:
+        raise LogFormatError("fewer than two samples on the common time base", path=path)
+    segs = rs.segments(grid, dt)
+
+    out, notes = {}, []
+    for canon, spec in specs.items():
+        v, n = _value(spec, clean, grid, dt, params, path)
+        out[canon] = v
+        notes += n
+    for n in notes:
+        warnings.warn(f"{path}: {n}", stacklevel=3)
+    if len(segs) > 1:
+        warnings.warn(f"{path}: {len(segs) - 1} gap(s) in the data; estimators restart "
+                      f"after each", stacklevel=3)
+    meta = dict(sources.meta)
+    meta.update({"raster_s": dt, "gaps": len(segs) - 1,
+                 "timestamps_repaired": counts,
+                 "mapping": {k: (v.expr.text if v.expr else v.source)
+                             for k, v in specs.items()}})
+    if channel_map is not None and channel_map.path:
+        meta["channel_map"] = channel_map.path
+    return Log(grid, out, {k: SIGNALS[k].unit for k in out}, path, segs, meta)
+
+
+def _warn_counts(counts: Mapping[str, int], path: str) -> None:
+    parts = []
+    if counts["backward"]:
+        parts.append(f"{counts['backward']} backward timestamp(s) sorted")
+    if counts["duplicate"]:
+        parts.append(f"{counts['duplicate']} duplicate timestamp(s) dropped")
+    if counts["invalid_time"]:
+        parts.append(f"{counts['invalid_time']} invalid timestamp(s) dropped")
+    if parts:
+        warnings.warn(f"{path}: " + ", ".join(parts), stacklevel=4)

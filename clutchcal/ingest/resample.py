@@ -1,0 +1,117 @@
+"""One time base: cleaning timestamps, a common raster, gaps, interpolation.
+
+Pure functions over arrays. Continuous signals are interpolated linearly; flags, gears
+and enums hold their previous value (as asammdf's ``interpolation_mode`` 0 does). A gap
+is a time step longer than ``gap_factor`` times the raster step (and the source's own
+median step): raster points inside a gap are left out, and the contiguous index ranges
+between gaps become the log's ``segments``, where estimators restart.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: a step longer than this many raster (and source) steps is a gap
+GAP_FACTOR = 5.0
+
+
+@dataclass(frozen=True)
+class TimeFix:
+    """How raw timestamps were repaired.
+
+    Attributes
+    ----------
+    order : indices that sort the kept samples into strictly increasing time
+    backward : how many timestamps were earlier than the one before (sorted)
+    duplicate : how many repeated an earlier timestamp (dropped, the first kept)
+    invalid : how many were not finite (dropped)
+    """
+
+    order: np.ndarray
+    backward: int
+    duplicate: int
+    invalid: int
+
+
+def fix_time(t: np.ndarray) -> TimeFix:
+    """Indices that make ``t`` strictly increasing: sort (stable), drop repeats and nan."""
+    t = np.asarray(t, dtype=np.float64)
+    finite = np.isfinite(t)
+    idx = np.flatnonzero(finite)
+    tf = t[idx]
+    backward = int(np.count_nonzero(np.diff(tf) < 0))
+    if backward:
+        idx = idx[np.argsort(tf, kind="stable")]
+        tf = t[idx]
+    keep = np.ones(tf.shape[0], dtype=bool)
+    keep[1:] = np.diff(tf) > 0
+    dup = int(tf.shape[0] - keep.sum())
+    if dup:
+        idx = idx[keep]
+    return TimeFix(idx, backward, dup, int(t.shape[0] - finite.sum()))
+
+
+def gap_intervals(t: np.ndarray, threshold: float) -> np.ndarray:
+    """(k, 2) array of ``(t_before, t_after)`` around steps longer than ``threshold``."""
+    if t.shape[0] < 2:
+        return np.empty((0, 2))
+    d = np.diff(t)
+    i = np.flatnonzero(d > threshold)
+    return np.column_stack([t[i], t[i + 1]])
+
+
+def raster(start: float, stop: float, dt: float, gaps: np.ndarray) -> np.ndarray:
+    """Uniform times ``start + k dt`` up to ``stop``, without those inside a gap."""
+    n = int(np.floor((stop - start) / dt + 1e-9)) + 1
+    grid = start + dt * np.arange(max(n, 0))
+    if gaps.size:
+        grid = grid[~inside(grid, gaps)]
+    return grid
+
+
+def inside(t: np.ndarray, gaps: np.ndarray) -> np.ndarray:
+    """True where ``t`` lies strictly inside one of the ``(a, b)`` gap intervals."""
+    if not gaps.size:
+        return np.zeros(t.shape, dtype=bool)
+    order = np.argsort(gaps[:, 0])
+    a, b = gaps[order, 0], gaps[order, 1]
+    b = np.maximum.accumulate(b)  # union of overlapping intervals
+    j = np.searchsorted(a, t, side="left") - 1  # last gap starting before t
+    ok = j >= 0
+    out = np.zeros(t.shape, dtype=bool)
+    out[ok] = t[ok] < b[j[ok]]
+    return out
+
+
+def segments(grid: np.ndarray, dt: float, *, factor: float = 1.5) -> tuple[tuple[int, int], ...]:
+    """Index ranges of ``grid`` between steps longer than ``factor * dt``."""
+    n = grid.shape[0]
+    if n == 0:
+        return ()
+    cut = np.flatnonzero(np.diff(grid) > factor * dt) + 1
+    edges = np.concatenate([[0], cut, [n]])
+    return tuple((int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]))
+
+
+def interp_linear(t: np.ndarray, v: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Linear interpolation of ``v(t)`` at ``grid`` (held constant beyond the ends)."""
+    return np.interp(grid, t, v)
+
+
+def hold_previous(t: np.ndarray, v: np.ndarray, grid: np.ndarray, *,
+                  tol: float = 0.0) -> np.ndarray:
+    """The last value at or before each grid time (the first value before ``t[0]``).
+
+    A sample up to ``tol`` [s] after a grid time counts as at it (timestamps written
+    as decimals are a rounding error off the raster).
+    """
+    i = np.searchsorted(t, grid + tol, side="right") - 1
+    return v[np.clip(i, 0, v.shape[0] - 1)]
+
+
+def is_uniform(t: np.ndarray, dt: float, *, gap: float, tol: float = 0.01) -> bool:
+    """True when every step of ``t`` is ``dt`` within ``tol * dt`` or a gap (> ``gap``)."""
+    d = np.diff(t)
+    return bool(np.all((np.abs(d - dt) <= tol * dt) | (d > gap)))
