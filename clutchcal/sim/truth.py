@@ -1,0 +1,195 @@
+"""The simulated vehicle's true parameters, its deliberate model errors and its sensors.
+
+These are the *plant's* numbers, kept apart from the estimator's nominal model
+(:func:`clutchcal.params.default_params`). The plant is richer than the observers'
+model: a dual-mass flywheel with a torsional damper (eq. 8), separate engine-side and
+clutch-side inertias, two input shafts with their own inertias (so the effective J_e1,
+J_e2 of eq. 4–5 vary with the preselected gears), a compliant drive shaft (eq. 12),
+driven wheels that can slip against the vehicle body, brakes, wind and grade.
+
+The equivalent vehicle inertia seen at the wheel is
+``J_v = m r_w² + J_wheels_driven + J_wheels_rear`` = 184.5 kg m²; the default
+parameter file says 203 kg m², the 10 % error of the paper's §4.1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class TrueVehicle:
+    """Physical parameters of the simulated P2 hybrid (SI units).
+
+    Attributes
+    ----------
+    engine_inertia : crank, pistons, primary flywheel [kg m²]
+    damper_inertia : secondary flywheel, torque sensor and clutch plate [kg m²]
+        (engine_inertia + damper_inertia is the estimator's J_d)
+    sensor_inertia : J_s, the part of ``damper_inertia`` between the flywheel torque
+        sensor's measuring section and the clutch (§5.2) [kg m²]
+    damper_stiffness, damper_damping : k_d [N m/rad], b_d [N m s/rad] of eq. (8)
+    motor_inertia : rotor and clutch housing [kg m²]
+    shaft_inertia : (input shaft 1, input shaft 2) with their gears [kg m²]
+    output_inertia : differential and final-drive output [kg m²]
+    gear_ratios, final_drive : i_t, i_f per gear; odd gears on shaft 1
+    shaft_stiffness, shaft_damping : k_o [N m/rad], b_o [N m s/rad] of eq. (12), both
+        drive shafts together, at the wheel
+    wheel_inertia_driven : both front (driven) wheels with brake discs [kg m²]
+    wheel_inertia_rear : both rear wheels, rolling with the body [kg m²]
+    mass, wheel_radius, rolling_resistance, drag_area, air_density : eq. (13)
+    front_load_fraction : share of the weight on the driven axle [-]
+    mu_slide_ratio : sliding over peak tyre friction coefficient [-]
+    engine_max_torque_rpm : WOT net torque curve, (rpm, N m) pairs
+    engine_friction : (c0 [N m], c2 [N m s²/rad²]) of T_f = c0 + c2 ω²
+    engine_lag : (manifold, combustion) time constants [s] of the torque response
+    idle_speed : [rad/s]
+    starter_torque : HSG cranking torque on the engine [N m]
+    motor_max_torque, motor_max_power : [N m], [W]
+    motor_lag : motor torque response time constant [s]
+    clutch_max_capacity : engine clutch capacity at full actuator stroke [N m]
+    clutch_kiss_point : actuator position where the clutch starts to carry [-]
+    clutch_actuator_lag : actuator position time constant [s]
+    dct_clutch_capacity : DCT clutch capacity when fully applied [N m]
+    battery_energy : usable battery energy [J] (small, so the short scenarios visit
+        every SOC mode as in the paper's Fig. 3)
+    """
+
+    engine_inertia: float = 0.13
+    damper_inertia: float = 0.07
+    sensor_inertia: float = 0.035
+    damper_stiffness: float = 900.0
+    damper_damping: float = 1.5
+    motor_inertia: float = 0.05
+    shaft_inertia: tuple[float, float] = (0.015, 0.015)
+    output_inertia: float = 0.25
+    gear_ratios: tuple[float, ...] = (3.6, 2.2, 1.5, 1.1, 0.9, 0.75)
+    final_drive: tuple[float, ...] = (4.1, 3.9, 4.1, 3.9, 4.1, 3.9)
+    shaft_stiffness: float = 12000.0
+    shaft_damping: float = 250.0
+    wheel_inertia_driven: float = 2.4
+    wheel_inertia_rear: float = 2.4
+    mass: float = 1650.0
+    wheel_radius: float = 0.33
+    rolling_resistance: float = 0.009
+    drag_area: float = 0.68
+    air_density: float = 1.2
+    front_load_fraction: float = 0.6
+    mu_slide_ratio: float = 0.8
+    engine_max_torque_rpm: tuple[tuple[float, float], ...] = (
+        (0.0, 60.0), (800.0, 95.0), (1500.0, 125.0), (2500.0, 142.0), (4000.0, 147.0),
+        (5500.0, 135.0), (6500.0, 110.0))
+    engine_friction: tuple[float, float] = (14.0, 5.0e-5)
+    engine_lag: tuple[float, float] = (0.09, 0.025)
+    idle_speed: float = 800.0 * 0.10471975511965977
+    starter_torque: float = 45.0
+    motor_max_torque: float = 200.0
+    motor_max_power: float = 44000.0
+    motor_lag: float = 0.005
+    clutch_max_capacity: float = 420.0
+    clutch_kiss_point: float = 0.25
+    clutch_actuator_lag: float = 0.04
+    dct_clutch_capacity: float = 650.0
+    battery_energy: float = 2.7e6
+
+    @property
+    def equivalent_inertia(self) -> float:
+        """J_v of eq. (6) [kg m²]: body and all wheels, seen at the wheel."""
+        return (self.mass * self.wheel_radius**2 + self.wheel_inertia_driven
+                + self.wheel_inertia_rear)
+
+    @property
+    def flywheel_inertia(self) -> float:
+        """J_d of eq. (14) [kg m²]: both flywheel masses."""
+        return self.engine_inertia + self.damper_inertia
+
+    def total_ratio(self, gear: int) -> float:
+        """i_t i_f of a gear (1-based)."""
+        return self.gear_ratios[gear - 1] * self.final_drive[gear - 1]
+
+
+@dataclass(frozen=True)
+class ModelErrors:
+    """What the vehicle's ECUs get wrong, as in the paper's §4.1.
+
+    Attributes
+    ----------
+    engine_torque_scale : the ECU's reported net torque over the true one, in steady
+        state; the true torque constant of eq. (26) is its inverse (0.8 -> C_i = 1.25)
+    engine_torque_lag : time constant [s] of the ECU's torque model; the true torque
+        lags more (``TrueVehicle.engine_lag``), so the report leads in transients
+    clutch_map_scale : the nominal clutch map's capacity over the true one
+    motor_torque_scale : reported over true motor torque
+    """
+
+    engine_torque_scale: float = 0.8
+    engine_torque_lag: float = 0.03
+    clutch_map_scale: float = 1.2
+    motor_torque_scale: float = 1.0
+
+    @property
+    def torque_constant(self) -> float:
+        """The true C_i of eq. (26) [-]."""
+        return 1.0 / self.engine_torque_scale
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """One sensor on the vehicle's bus.
+
+    Attributes
+    ----------
+    period : update period [s] (sample and hold in between)
+    latency : delay from the physical value to the bus [s]
+    resolution : quantization step in the signal's SI unit (0: none)
+    noise : standard deviation of white noise added before quantization
+    """
+
+    period: float = 0.01
+    latency: float = 0.0
+    resolution: float = 0.0
+    noise: float = 0.0
+
+
+_RPM = 0.10471975511965977  # rad/s per rpm
+_KPH = 1 / 3.6
+
+
+def _default_sensors() -> dict[str, Sensor]:
+    r = 0.33
+    return {
+        "engine_speed": Sensor(0.01, 0.005, 0.25 * _RPM, 0.5 * _RPM),
+        "motor_speed": Sensor(0.01, 0.002, 0.5 * _RPM, 0.3 * _RPM),
+        # Hyundai/Kia WHL_SPD: 0.03125 km/h steps every 20 ms
+        "wheel_speed": Sensor(0.02, 0.02, 0.03125 * _KPH / r, 0.0),
+        # EMS: torque in 0.390625 % of a 250 N m reference
+        "engine_torque_nominal": Sensor(0.01, 0.01, 250 * 0.00390625, 0.3),
+        "motor_torque": Sensor(0.01, 0.005, 0.1, 0.4),
+        "clutch_torque_nominal": Sensor(0.01, 0.01, 0.5, 0.0),
+        "vehicle_speed": Sensor(0.02, 0.02, 0.03125 * _KPH, 0.0),
+        "flywheel_torque_raw": Sensor(0.001, 0.0, 0.05, 0.8),
+        "input_shaft1_speed": Sensor(0.01, 0.005, 0.5 * _RPM, 0.5 * _RPM),
+        "input_shaft2_speed": Sensor(0.01, 0.005, 0.5 * _RPM, 0.5 * _RPM),
+    }
+
+
+@dataclass(frozen=True)
+class SensorSet:
+    """The sensors of the simulated vehicle, by canonical signal name.
+
+    Signals without an entry are logged as they are (flags, states, ground truth).
+    ``ideal`` turns every sensor into a perfect one, for tests of the physics.
+    """
+
+    sensors: dict[str, Sensor] = field(default_factory=_default_sensors)
+
+    @classmethod
+    def ideal(cls) -> SensorSet:
+        """Perfect sensors: no delay, no quantization, no noise."""
+        return cls({})
+
+
+#: The simulated vehicle.
+TRUE_VEHICLE = TrueVehicle()
+#: Its ECUs' errors.
+MODEL_ERRORS = ModelErrors()
