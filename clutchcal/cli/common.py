@@ -33,3 +33,25 @@ def note(message: str) -> None:
 def progress_enabled() -> bool:
     """Show progress only when stderr is a terminal."""
     return sys.stderr.isatty()
+
+
+def load_inputs(logs: tuple[str, ...], *, map_path: str | None, dbc_paths: tuple[str, ...],
+                params: Params, command: str) -> list:
+    """The logs named on the command line, read through the map; with none, the
+    built-in paper scenario, simulated on the fly (said on stderr).
+
+    Returns a list of :class:`~clutchcal.signals.Log`.
+    """
+    if not logs:
+        from clutchcal.sim import simulate
+
+        note(f"{command}: no LOG given, running on the built-in paper scenario "
+             "(simulated, seed 1)")
+        return [simulate("paper", seed=1)]
+    import clutchcal.ingest as ingest
+
+    loader = getattr(ingest, "load_logs", None)
+    if loader is not None:
+        return loader(list(logs), channel_map=map_path, dbc=dbc_paths, params=params)
+    return [ingest.read_log(p, channel_map=map_path, dbc=dbc_paths, params=params)
+            for p in logs]

@@ -75,7 +75,8 @@ def sense(trace: Trace, truth: TrueVehicle, errors: ModelErrors, sensors: Sensor
     out = {"time": t_log}
     for name, x in phys.items():
         s = sensors.sensors.get(name)
-        out[name] = x[idx] if s is None else _sense(x, t_log, s, rng)
+        y = x[idx] if s is None else _sense(x, t_log, s, rng)
+        out[name] = y + 0.0  # no negative zeros in the files
     return out
 
 
