@@ -178,7 +178,7 @@ def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
     for s in spec.sources:
         se = series[s]
         if held or se.flag:
-            env[s] = rs.hold_previous(se.time, se.values, grid, tol=1e-6 * dt)
+            env[s] = rs.hold_previous(se.time, se.values, grid, tol=1e-3 * dt)
         else:
             env[s] = rs.interp_linear(se.time, se.values, grid)
     v = spec.expr.evaluate(env) if spec.expr is not None else env[spec.source]
@@ -200,6 +200,11 @@ def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
     radius = params.vehicle.wheel_radius if params is not None else None
     return un.to_si(v, unit, sig.unit, signal=spec.name, wheel_radius=radius,
                     path=path), notes
+
+
+def _nice_step(dt: float) -> float:
+    """The raster step [s]: a median step rounded to whole microseconds (from 0.1 ms)."""
+    return round(dt, 6) if dt >= 1e-4 else float(f"{dt:.6g}")
 
 
 def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
@@ -254,7 +259,7 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     finite_steps = [d for d in steps.values() if np.isfinite(d) and d > 0]
     if not finite_steps:
         raise LogFormatError("too few samples to make a time base", path=path)
-    dt = 1.0 / rate if rate else float(f"{min(finite_steps):.10g}")
+    dt = 1.0 / rate if rate else _nice_step(min(finite_steps))
     start = max(clean[s].time[0] for s in used)
     stop = min(clean[s].time[-1] for s in used)
     if stop < start:

@@ -1,4 +1,9 @@
-"""Writing a :class:`Log` in the format its extension names."""
+"""Writing a :class:`Log` in the format its extension names.
+
+``.csv`` ``.parquet``: canonical tables; ``.log`` (candump) ``.asc`` ``.blf`` ``.trc``:
+CAN dumps encoded with the project DBC; ``.mcap``: JSON messages; ``.mf4``: MDF4
+(needs ``clutchcal[mdf]``).
+"""
 
 from __future__ import annotations
 
@@ -8,11 +13,23 @@ from clutchcal.errors import LogFormatError
 from clutchcal.ingest.canonical import write_canonical
 from clutchcal.signals import Log
 
+_CAN = {".log": "candump", ".asc": "asc", ".blf": "blf", ".trc": "trc"}
+
 
 def write_log(log: Log, path: str | Path, *, force: bool = False) -> Path:
-    """Write ``log`` as canonical CSV or Parquet (by extension)."""
+    """Write ``log`` in the format of the extension of ``path`` (atomically)."""
     p = Path(path)
-    if p.suffix.lower() in (".csv", ".parquet", ".pq"):
+    suffix = p.suffix.lower()
+    if suffix in (".csv", ".parquet", ".pq"):
         return write_canonical(log, p, force=force)
+    if suffix in _CAN:
+        from clutchcal.ingest.can import write_can_log
+        return write_can_log(log, p, force=force, fmt=_CAN[suffix])
+    if suffix == ".mcap":
+        from clutchcal.ingest.mcap_json import write_mcap
+        return write_mcap(log, p, force=force)
+    if suffix in (".mf4", ".mdf"):
+        from clutchcal.ingest.mdf import write_mdf
+        return write_mdf(log, p, force=force)
     raise LogFormatError(f"cannot write {p.suffix or '(no extension)'} logs", path=p,
-                         hint="use .csv or .parquet")
+                         hint="use .csv, .parquet, .log, .asc, .blf, .trc, .mcap or .mf4")
