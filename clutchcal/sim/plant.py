@@ -147,6 +147,7 @@ def integrate(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors) -> Tr
     group_c = [k_tyre, k_bf, k_br, k_roll]
     tyre_stuck = True
     cmd = Commands()
+    cruise_i = 0.0
 
     names = ("t we wd wm wt ww wv x Te Tecu Tm Tec cap_ec xa Tc1 Tc2 R1 R2 gear c1cap c2cap "
              "Td To Tbf Tbr Ftyre soc throttle brake grade wind mu starter fuel ec_phase "
@@ -165,6 +166,10 @@ def integrate(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors) -> Tr
         grade = _interp(scenario.grade, x)
         mu = _interp(scenario.mu, x)
         v = wv * r
+        for t0, t1, v_set in scenario.cruise:
+            if t0 <= t < t1:  # PI driver holding the speed, starting from the pedal
+                cruise_i += 0.01 * (v_set - v) * H
+                th = min(max(th + 0.03 * (v_set - v) + cruise_i, 0.0), 1.0)
         if i % _STEPS_PER_TICK == 0:
             cmd = sup.step(Measurements(t, we, wm, wt, ww, v, soc, th, br,
                                         ec_locked, c1_locked, c2_locked))

@@ -31,6 +31,8 @@ class Scenario:
     mu : tyre-road friction coefficient as (distance [m], value) breakpoints
     grade : road grade angle [rad] as (distance [m], value) breakpoints
     wind : headwind [m/s] as (time [s], value) breakpoints
+    cruise : (t_start, t_end, speed [m/s]): the driver holds that speed with the
+        throttle (a PI driver around the scripted pedal) instead of following it
     events : (kind, t_start, t_end) of what the drive contains, for reference
     description : one line
     """
@@ -44,6 +46,7 @@ class Scenario:
     mu: Breakpoints = ((0.0, 1.0),)
     grade: Breakpoints = ((0.0, 0.0),)
     wind: Breakpoints = ((0.0, 0.0),)
+    cruise: tuple[tuple[float, float, float], ...] = ()
     events: tuple[tuple[str, float, float], ...] = field(default_factory=tuple)
     description: str = ""
 
@@ -79,7 +82,8 @@ PROVING_GROUND = Scenario(
               (18.0, 0.55), (18.5, 0.0), (28.0, 0.0), (28.5, 0.8), (36.0, 0.8),
               (37.0, 0.3), (46.0, 0.3), (47.0, 0.5), (68.0, 0.5), (69.0, 0.0),
               (100.0, 0.0), (100.5, 0.45), (124.0, 0.45), (125.0, 0.0), (150.0, 0.0),
-              (150.5, 0.35), (170.0, 0.35), (171.0, 0.0), (180.0, 0.0)),
+              (150.5, 0.25), (157.0, 0.25), (158.0, 0.06), (170.0, 0.06),
+              (171.0, 0.0), (180.0, 0.0)),
     brake=((0.0, 0.0), (20.0, 0.0), (20.5, 0.45), (26.0, 0.45), (26.5, 0.15),
            (27.9, 0.15), (28.2, 0.0),
            (79.0, 0.0), (79.5, 0.6), (86.0, 0.6), (87.0, 0.25), (99.5, 0.25),
@@ -92,12 +96,13 @@ PROVING_GROUND = Scenario(
         (1262.0, 1.0), (1263.0, 0.3), (1320.0, 0.3), (1321.0, 1.0)),
     grade=((0.0, 0.0), (720.0, 0.0), (760.0, 0.06), (1260.0, 0.06), (1300.0, 0.0)),
     wind=((0.0, 0.0), (46.0, 0.0), (48.0, 9.0), (68.0, 9.0), (70.0, 0.0)),
+    cruise=((158.0, 171.0, 45.0 / 3.6),),
     events=(("ev_launch", 2.5, 10.3), ("engagement", 10.3, 12.0),
             ("engine_motor_accel", 12.0, 18.2), ("braking", 20.5, 27.0),
             ("tcs", 29.5, 36.9), ("hill_headwind", 57.0, 69.0), ("abs", 79.3, 84.3),
             ("idle_charging", 85.5, 100.0), ("charge_launch", 100.0, 106.0),
             ("charge_accel", 106.0, 118.0), ("charge_accel_braking", 118.0, 122.3),
-            ("ev_drive", 150.5, 169.0)),
+            ("ev_drive", 150.5, 158.0), ("cruise", 158.0, 171.0)),
 )
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (PAPER, PROVING_GROUND)}

@@ -1,0 +1,30 @@
+"""Shared fixtures: simulated logs (cached per session; the plant runs once)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+
+
+@pytest.fixture(scope="session")
+def paper_log():
+    from clutchcal.sim import simulate
+
+    return simulate("paper", seed=1)
+
+
+@pytest.fixture(scope="session")
+def paper_trace():
+    from clutchcal.sim import simulate_trace
+
+    return simulate_trace("paper")
+
+
+@pytest.fixture(scope="session")
+def proving_trace():
+    from clutchcal.sim import simulate_trace
+
+    return simulate_trace("proving-ground")
