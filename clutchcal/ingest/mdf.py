@@ -1,0 +1,170 @@
+"""MDF4 (``.mf4``) logs via asammdf (optional extra: ``pip install clutchcal[mdf]``).
+
+Every channel becomes a source named as the channel, with its own group's timestamps
+and the unit the file states (a map unit that disagrees is a warning naming both).
+Channel names repeated in several groups get the group index: ``name[2]``. MDF files
+with raw CAN bus logging (``CAN_DataFrame`` channels, as written by CANedge loggers,
+Vector tools or python-can's ``MF4Writer``) are decoded with the DBC files, by the same
+vectorized decoder as CAN dumps.
+"""
+
+from __future__ import annotations
+
+import gc
+import sys
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from clutchcal.errors import LogFormatError
+from clutchcal.ingest.csv_parquet import file_sha256
+from clutchcal.ingest.sources import Series, Sources
+
+_HINT = "MDF4 support needs asammdf: pip install clutchcal[mdf]"
+
+
+def _asammdf():
+    try:
+        import asammdf
+    except ImportError:
+        raise LogFormatError("cannot read MDF4 without asammdf", hint=_HINT) from None
+    return asammdf
+
+
+def _open(p: Path):
+    asammdf = _asammdf()
+    err = None
+    # a half-built asammdf object fails in its __del__: let it, quietly, right here
+    hook, sys.unraisablehook = sys.unraisablehook, lambda *a: None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return asammdf.MDF(str(p))
+    except Exception as e:  # asammdf raises many types for damaged files
+        msg = (str(e).splitlines() or [type(e).__name__])[0][:100] or type(e).__name__
+        err = LogFormatError(f"cannot read MDF: {msg}", path=p)
+    finally:
+        if err is not None:
+            gc.collect()
+        sys.unraisablehook = hook
+    raise err
+
+
+def _bus_frames(mdf, gi: int):
+    """Frames of a raw CAN bus logging group (``CAN_DataFrame.*`` channels)."""
+    from clutchcal.ingest.can import Frames
+
+    def get(name):
+        return mdf.get(name, group=gi, raw=True)
+
+    ids_sig = get("CAN_DataFrame.ID")
+    t = np.asarray(ids_sig.timestamps, dtype=np.float64)
+    ids = np.asarray(ids_sig.samples).astype(np.uint64)
+    names = {c.name for c in mdf.groups[gi].channels}
+    ext = (np.asarray(get("CAN_DataFrame.IDE").samples).astype(bool)
+           if "CAN_DataFrame.IDE" in names else (ids & 0x80000000) != 0)
+    ids = (ids & 0x1FFFFFFF).astype(np.uint32)
+    raw = get("CAN_DataFrame.DataBytes").samples
+    if raw.dtype.kind == "O":  # variable length: list of byte strings
+        payloads = [bytes(x) for x in raw]
+        width = max((len(x) for x in payloads), default=8)
+        data = np.zeros((len(payloads), width), np.uint8)
+        for i, x in enumerate(payloads):
+            data[i, :len(x)] = np.frombuffer(x, np.uint8)
+    else:
+        data = np.asarray(raw, dtype=np.uint8).reshape(len(t), -1)
+    if "CAN_DataFrame.DataLength" in names:
+        length = np.asarray(get("CAN_DataFrame.DataLength").samples).astype(np.int16)
+    else:
+        length = np.full(len(t), data.shape[1], np.int16)
+    fd = (np.asarray(get("CAN_DataFrame.EDL").samples).astype(bool)
+          if "CAN_DataFrame.EDL" in names else length > 8)
+    buf = np.zeros((len(t), data.shape[1] + 8), np.uint8)
+    buf[:, :data.shape[1]] = data
+    return Frames(t, ids, ext, np.minimum(length, data.shape[1]).astype(np.int16), buf, fd)
+
+
+def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
+    """Sources of an MDF4 file: its channels, and decoded raw CAN bus logging."""
+    p = Path(path)
+    mdf = _open(p)
+    series: dict[str, Series] = {}
+    meta: dict = {"format": "mdf", "sha256": file_sha256(p)}
+    try:
+        bus_groups = []
+        for gi, group in enumerate(mdf.groups):
+            chans = [c.name for c in group.channels]
+            if "CAN_DataFrame.ID" in chans:
+                bus_groups.append(gi)
+                continue
+            master = mdf.masters_db.get(gi)
+            for ci, name in enumerate(chans):
+                if ci == master:
+                    continue
+                try:
+                    sig = mdf.get(name, group=gi, index=ci)
+                except Exception:  # a channel asammdf cannot read: leave it out
+                    continue
+                v = np.asarray(sig.samples)
+                if v.dtype.kind not in "biuf" or v.ndim != 1:
+                    continue
+                key = name if name not in series else f"{name}[{gi}]"
+                series[key] = Series(v.astype(np.float64),
+                                     np.asarray(sig.timestamps, dtype=np.float64),
+                                     sig.unit or None, flag=v.dtype.kind == "b")
+        if bus_groups:
+            from clutchcal.ingest import dbc as dbcmod
+            from clutchcal.ingest.can import Frames, decode_frames
+
+            db = dbcmod.load_dbc(list(dbc) or [dbcmod.project_dbc_path()])
+            parts = [_bus_frames(mdf, gi) for gi in bus_groups]
+            width = max(f.data.shape[1] for f in parts)
+            frames = Frames(np.concatenate([f.time for f in parts]),
+                            np.concatenate([f.ids for f in parts]),
+                            np.concatenate([f.extended for f in parts]),
+                            np.concatenate([f.length for f in parts]),
+                            np.concatenate([np.pad(f.data, ((0, 0), (0, width - f.data.shape[1])))
+                                            for f in parts]),
+                            np.concatenate([f.fd for f in parts]))
+            t0 = float(frames.time.min()) if len(frames) else 0.0
+            frames = Frames(frames.time - t0, frames.ids, frames.extended, frames.length,
+                            frames.data, frames.fd)  # relative to the first frame
+            decoded, counts = decode_frames(frames, db)
+            series.update(decoded)
+            meta.update(frames=len(frames), dbc=list(db.paths),
+                        skipped_unknown_id_frames=counts["unknown_id_frames"],
+                        skipped_short_frames=sum(counts["short_frames"].values()))
+    except LogFormatError:
+        raise
+    except Exception as e:
+        msg = (str(e).splitlines() or [type(e).__name__])[0][:100] or type(e).__name__
+        raise LogFormatError(f"cannot read MDF: {msg}", path=p) from None
+    finally:
+        mdf.close()
+    if not series:
+        raise LogFormatError("no numeric channels in the MDF file", path=p)
+    return Sources(series, str(p), meta)
+
+
+def write_mdf(log, path: str | Path, *, force: bool = False) -> Path:
+    """Write ``log`` as MDF 4.10: one channel group, SI units stated per channel."""
+    asammdf = _asammdf()
+    from clutchcal.outputs import write_atomic
+
+    def write(tmp: Path) -> None:
+        mdf = asammdf.MDF(version="4.10")
+        sigs = [asammdf.Signal(np.asarray(v, dtype=np.float64), log.time, name=k,
+                               unit=log.units.get(k, ""))
+                for k, v in log.signals.items()]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            mdf.append(sigs, comment=f"clutchcal: {log.source}", common_timebase=True)
+            # asammdf replaces a suffix other than .mf4: save beside, then move
+            out = Path(mdf.save(str(tmp.with_suffix(".mf4")), overwrite=True,
+                                compression=2))
+        mdf.close()
+        out.replace(tmp)
+
+    return write_atomic(path, write, force=force)

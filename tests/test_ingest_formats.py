@@ -1,0 +1,150 @@
+"""MCAP (JSON) and MDF4: round trips, damage, maps over nested fields, raw CAN in MDF."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from clutchcal.errors import LogFormatError
+from clutchcal.ingest import read_log, read_sources
+from clutchcal.ingest.mcap_json import JsonDecoderFactory
+from clutchcal.ingest.writers import write_log
+
+from test_ingest_can import QUANT, can_log
+
+
+def test_mcap_round_trip_exact(tmp_path):
+    log = can_log(400)
+    p = write_log(log, tmp_path / "x.mcap")
+    got = read_log(p)
+    assert got.meta["format"] == "mcap"
+    assert set(got.names) == set(log.names)
+    np.testing.assert_allclose(got.time, log.time, atol=1e-9)
+    for n in log.names:
+        np.testing.assert_allclose(got[n], log[n], rtol=1e-12, atol=1e-9, err_msg=n)
+    src = read_sources(p)
+    assert src.series["/clutchcal/chassis.brakes.brake_active"].flag
+    assert "/clutchcal/powertrain.engine.engine_speed" in src.series
+
+
+def test_mcap_truncated_reads_complete_messages(tmp_path):
+    log = can_log(3000)
+    p = write_log(log, tmp_path / "x.mcap")
+    data = p.read_bytes()
+    q = tmp_path / "t.mcap"
+    q.write_bytes(data[:int(len(data) * 0.6)])
+    with pytest.warns(UserWarning, match="damaged or truncated"):
+        got = read_log(q)
+    assert 0 < len(got) < len(log)
+    np.testing.assert_allclose(got["engine_speed"], log["engine_speed"][:len(got)],
+                               atol=1e-9)
+
+
+def _write_foreign_mcap(path, n=200):
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("wheels", "jsonschema", b"{}")
+        c1 = w.register_channel("/chassis/wheels", "json", sid)
+        c2 = w.register_channel("/pt/engine", "json", sid)
+        c3 = w.register_channel("/pt/state", "json", sid)
+        for k in range(n):
+            ns = k * 10_000_000
+            w.add_message(c1, log_time=ns, publish_time=ns, data=json.dumps(
+                {"fl_kph": 36.0, "fr_kph": 39.6, "status": "ok"}).encode())
+            w.add_message(c2, log_time=ns + 1000, publish_time=ns, data=json.dumps(
+                {"rpm": {"value": 3000.0}, "torque": {"pct": 40, "ref": 250}}).encode())
+            w.add_message(c3, log_time=ns + 2000, publish_time=ns, data=json.dumps(
+                {"abs": k >= 100, "lever": 7 if k < 50 else 3}).encode())
+        w.finish()
+
+
+def test_mcap_map_with_braces_nested_fields_and_bool_flags(tmp_path):
+    p = tmp_path / "f.mcap"
+    _write_foreign_mcap(p)
+    cmap = {"signals": {
+        "wheel_speed": {"expr": "({/chassis/wheels.fl_kph} + {/chassis/wheels.fr_kph}) / 2",
+                        "unit": "km/h"},
+        "engine_speed": {"source": "/pt/engine.rpm.value", "unit": "rpm"},
+        "engine_torque_nominal": {"expr": "{/pt/engine.torque.pct} * "
+                                          "{/pt/engine.torque.ref} / 100"},
+        "abs_active": {"source": "{/pt/state.abs}"},
+        "gear": {"source": "/pt/state.lever", "neutral": [7]}}}
+    log = read_log(p, channel_map=cmap)
+    np.testing.assert_allclose(log["wheel_speed"], 37.8 / 3.6 / 0.33)
+    np.testing.assert_allclose(log["engine_speed"], 3000 * np.pi / 30)
+    np.testing.assert_allclose(log["engine_torque_nominal"], 100.0)
+    t = log.time
+    np.testing.assert_array_equal(log["abs_active"], (t >= 1.0 + 2e-6).astype(float))
+    assert set(log["gear"]) == {0.0, 3.0}
+
+
+def test_mcap_decoder_factory():
+    f = JsonDecoderFactory()
+    assert f.decoder_for("protobuf", None) is None
+    assert f.decoder_for("json", None)(b'{"a": 1}') == {"a": 1}
+
+
+def test_mcap_bad_files(tmp_path):
+    (tmp_path / "a.mcap").write_bytes(b"not an mcap at all")
+    with pytest.raises(LogFormatError, match="not an MCAP"):
+        read_log(tmp_path / "a.mcap")
+    (tmp_path / "b.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 5)
+    with pytest.raises(LogFormatError):
+        read_log(tmp_path / "b.mcap")
+
+
+pytest.importorskip("asammdf")
+
+
+def test_mdf_round_trip_exact_with_units(tmp_path):
+    log = can_log(400)
+    p = write_log(log, tmp_path / "x.mf4")
+    got = read_log(p)
+    assert got.meta["format"] == "mdf"
+    for n in log.names:
+        np.testing.assert_allclose(got[n], log[n], rtol=1e-12, atol=1e-12, err_msg=n)
+    assert read_sources(p).series["engine_speed"].unit == "rad/s"
+
+
+def test_mdf_unit_mismatch_warns_naming_both(tmp_path):
+    log = can_log(100)
+    p = write_log(log, tmp_path / "x.mf4")
+    cmap = {"signals": {"engine_speed": {"source": "engine_speed", "unit": "rpm"}}}
+    with pytest.warns(UserWarning, match=r"engine_speed: the map says unit 'rpm' but "
+                                         r"the log states 'rad/s'"):
+        got = read_log(p, channel_map=cmap)
+    np.testing.assert_allclose(got["engine_speed"], log["engine_speed"] * np.pi / 30)
+
+
+def test_mdf_raw_can_bus_logging_decoded_with_dbc(tmp_path):
+    import can
+
+    from clutchcal.ingest.can import _messages, frames_from_log
+    from clutchcal.ingest.dbc import load_dbc, project_dbc_path
+
+    log = can_log(300)
+    frames = frames_from_log(log, load_dbc([project_dbc_path()]), wheel_radius=0.33)
+    p = tmp_path / "bus.mf4"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        w = can.MF4Writer(str(p))
+        for m in _messages(frames):
+            w.on_message_received(m)
+        w.stop()
+    got = read_log(p, dbc=[project_dbc_path()])
+    assert got.meta["frames"] == len(frames)
+    for n in ("engine_speed", "motor_torque", "wheel_speed", "flywheel_torque_raw"):
+        truth = np.interp(got.time, log.time, log[n])
+        np.testing.assert_allclose(got[n], truth, atol=QUANT[n] * 1.001 + 1e-9, err_msg=n)
+
+
+def test_mdf_damaged(tmp_path):
+    (tmp_path / "x.mf4").write_bytes(b"MDF     4.10    " + b"\x00" * 100)
+    with pytest.raises(LogFormatError, match="x.mf4"):
+        read_log(tmp_path / "x.mf4")
