@@ -80,4 +80,7 @@ def read_table_sources(path: str | Path) -> Sources:
     p = Path(path)
     fmt = "csv" if p.suffix.lower() in (".csv", ".txt", ".tsv") else "parquet"
     table = _read_arrow(p, fmt)
-    return table_sources(table, path=str(p), fmt=fmt, sha256=file_sha256(p))
+    try:
+        return table_sources(table, path=str(p), fmt=fmt, sha256=file_sha256(p))
+    except UnicodeDecodeError:
+        raise LogFormatError("column names are not UTF-8 text", path=p) from None
