@@ -176,13 +176,14 @@ def _number(value: Any, key: str, path: str) -> float:
     return v
 
 
-def _check_value(key: str, v: float, path: str) -> None:
+def _check_value(key: str, v: float, path: str, section: str) -> None:
+    qual = f"[{section}] {key}"
     if key in _POSITIVE and v <= 0:
-        raise ParameterError(f"{key} must be > 0, got {v:g}", path=path)
+        raise ParameterError(f"{qual} must be > 0, got {v:g}", path=path)
     if key in _NONNEGATIVE and v < 0:
-        raise ParameterError(f"{key} must be >= 0, got {v:g}", path=path)
+        raise ParameterError(f"{qual} must be >= 0, got {v:g}", path=path)
     if key == "feedforward_gain" and not 0 <= v <= 1:
-        raise ParameterError(f"feedforward_gain must be within [0, 1], got {v:g}", path=path)
+        raise ParameterError(f"{qual} must be within [0, 1], got {v:g}", path=path)
 
 
 def _vector(value: Any, key: str, path: str) -> tuple[float, ...]:
@@ -212,7 +213,7 @@ def _build(cls: type, table: Mapping[str, Any], section: str, path: str,
             values[k] = _vector(v, qual, path)
         else:
             values[k] = _number(v, qual, path)
-            _check_value(k, values[k], path)
+            _check_value(k, values[k], path, section)
     return cls(**values)
 
 
@@ -229,7 +230,8 @@ def _check_driveline(d: Driveline, path: str) -> None:
 
 def _check_observer(o: Observer, path: str) -> None:
     for f in fields(o):
-        _check_value(f.name, _number(getattr(o, f.name), f"[observer] {f.name}", path), path)
+        _check_value(f.name, _number(getattr(o, f.name), f"[observer] {f.name}", path), path,
+                     "observer")
 
 
 def params_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Params:

@@ -1,0 +1,50 @@
+"""The CLI plumbing: version, errors as one line with exit 2, simulate."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from click.testing import CliRunner
+
+from clutchcal import __version__
+from clutchcal.cli import main
+
+
+def test_version():
+    r = CliRunner().invoke(main, ["--version"])
+    assert r.exit_code == 0 and __version__ in r.output
+
+
+def test_simulate_writes_a_log_and_refuses_to_overwrite(tmp_path):
+    out = tmp_path / "p.csv"
+    r = CliRunner().invoke(main, ["simulate", "--scenario", "paper", "--seed", "2",
+                                  "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    first = out.read_bytes()
+    assert first.startswith(b"time,engine_speed,")
+    r = CliRunner().invoke(main, ["simulate", "--seed", "2", "-o", str(out)])
+    assert r.exit_code == 2
+    assert "output exists" in r.output and "--force" in r.output
+    r = CliRunner().invoke(main, ["simulate", "--seed", "2", "-o", str(out), "--force"])
+    assert r.exit_code == 0 and out.read_bytes() == first
+
+
+def test_unknown_scenario_is_one_error_line(tmp_path):
+    r = CliRunner().invoke(main, ["simulate", "--scenario", "moon", "-o", str(tmp_path / "x.csv")])
+    assert r.exit_code == 2
+    lines = [x for x in r.output.splitlines() if x]
+    assert lines == ["Error: unknown scenario 'moon' (known: paper, proving-ground)"]
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_python_dash_m_and_debug_traceback(tmp_path):
+    cmd = [sys.executable, "-m", "clutchcal", "simulate", "--scenario", "moon", "-o",
+           str(tmp_path / "x.csv")]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    r = subprocess.run(cmd[:3] + ["--debug"] + cmd[3:], capture_output=True, text=True)
+    # the option belongs to the group: put it before the command
+    r = subprocess.run([sys.executable, "-m", "clutchcal", "--debug", *cmd[3:]],
+                       capture_output=True, text=True)
+    assert r.returncode != 0 and "Traceback" in r.stderr

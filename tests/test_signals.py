@@ -1,0 +1,60 @@
+"""The Log container and canonical CSV/Parquet round trips."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from clutchcal.errors import LogFormatError, MissingSignalsError, OutputExistsError
+from clutchcal.ingest import read_canonical, write_canonical
+from clutchcal.signals import SIGNALS, Log
+
+
+def test_log_validates_time_and_lengths():
+    with pytest.raises(LogFormatError, match="strictly increasing"):
+        Log(np.array([0.0, 0.0, 1.0]), {})
+    with pytest.raises(LogFormatError, match="has 2 samples"):
+        Log(np.arange(3.0), {"engine_speed": np.zeros(2)})
+
+
+def test_log_is_read_only_and_slices_segments():
+    log = Log(np.arange(10.0), {"engine_speed": np.arange(10.0)}, segments=((0, 4), (6, 10)))
+    with pytest.raises(ValueError):
+        log["engine_speed"][0] = 1
+    part = log.slice(2, 8)
+    assert part.segments == ((0, 2), (4, 6))
+    np.testing.assert_array_equal(part.time, np.arange(2.0, 8.0))
+
+
+def test_require_lists_every_missing_signal():
+    log = Log(np.arange(3.0), {"engine_speed": np.zeros(3)})
+    with pytest.raises(MissingSignalsError) as e:
+        log.require(["engine_speed", "motor_speed", "wheel_speed"], needed_by="reverse")
+    assert e.value.missing == ("motor_speed", "wheel_speed")
+    assert "needed by reverse" in str(e.value)
+
+
+@pytest.mark.parametrize("ext", ["csv", "parquet"])
+def test_canonical_round_trip(tmp_path, paper_log, ext):
+    p = write_canonical(paper_log, tmp_path / f"log.{ext}")
+    back = read_canonical(p)
+    assert set(back.names) == set(paper_log.names)
+    for k in paper_log.names:
+        rtol = 1e-8 if ext == "csv" else 0  # %.9g in CSV, exact in Parquet
+        np.testing.assert_allclose(back[k], paper_log[k], rtol=rtol, atol=1e-12)
+    assert back.meta["sha256"] and back.meta["format"] == ext
+
+
+def test_same_log_same_bytes_and_no_overwrite(tmp_path, paper_log):
+    a = write_canonical(paper_log, tmp_path / "a.csv")
+    b = write_canonical(paper_log, tmp_path / "b.csv")
+    assert a.read_bytes() == b.read_bytes()
+    with pytest.raises(OutputExistsError):
+        write_canonical(paper_log, a)
+    write_canonical(paper_log, a, force=True)
+
+
+def test_canonical_names_are_the_design_table():
+    assert list(SIGNALS)[:3] == ["time", "engine_speed", "motor_speed"]
+    assert SIGNALS["gear"].kind == "enum" and SIGNALS["brake_active"].kind == "flag"
+    assert SIGNALS["clutch_torque_true"].unit == "N*m"
