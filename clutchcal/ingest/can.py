@@ -294,6 +294,8 @@ def decode_frames(frames: Frames, dbc: dbcmod.Dbc) -> tuple[dict[str, Series], d
         t = frames.time[idx]
         decoded += idx.shape[0]
         for name, (vals, mask) in dbcmod.decode_message(data, msg).items():
+            if vals.shape[0] == 0:  # a multiplexed signal no frame carried
+                continue
             sig = next(s for s in msg.signals if s.name == name)
             series[f"{msg.name}.{name}"] = Series(vals, t if mask is None else t[mask],
                                                   sig.unit)
@@ -388,8 +390,10 @@ def frames_from_log(log, db: dbcmod.Dbc, *, wheel_radius: float) -> Frames:
             for a, b in log.segments if b > a])
         values = {}
         muxes = [s for s in msg.signals if any(c.mux_signal == s.name for c in msg.signals)]
-        for s in muxes:
-            ids = sorted({i for c in msg.signals if c.mux_signal == s.name for i in c.mux_ids})
+        for s in muxes:  # cycle through the multiplexer values whose signals we have
+            ids = sorted({i for c in present if c.mux_signal == s.name for i in c.mux_ids})
+            ids = ids or sorted({i for c in msg.signals if c.mux_signal == s.name
+                                 for i in c.mux_ids})
             values[s.name] = np.asarray(ids, dtype=np.float64)[
                 np.arange(times.shape[0]) % len(ids)] * s.scale + s.offset
         for s in msg.signals:
