@@ -1,0 +1,380 @@
+"""Driveline Kalman filter and Rauch–Tung–Striebel smoother of the engine clutch torque.
+
+Beyond the paper: where eq. (28) blends two one-sided estimates with a fixed
+complementary filter, this estimator fuses the engine side (engine speed, the scaled
+nominal engine torque with an engine-torque error state), the motor side (motor speed
+and torque) and the wheel side (wheel speed, eq. 13 road load with a disturbance state)
+in one mode-switched linear model of eq. (1)–(13) (:mod:`.kalman_model`), and
+reconstructs the clutch torque optimally for that model: causally (:func:`kalman_filter`)
+and, offline, forward and backward in time (:func:`rts_smoother`).
+
+Two implementations of the same filter:
+
+- ``method="exact"``: the time-varying Kalman filter and RTS smoother, per sample
+  (covariances propagated through every mode switch). Equal to filterpy's
+  ``KalmanFilter`` and ``rts_smoother`` to rounding (tests/test_kalman.py); ~30 k
+  samples/s.
+- ``method="steady"`` (default): per mode the steady-state gains (``solve_discrete_are``),
+  so the filter between switches is the LTI system ``x̂_k = (I−KH)F x̂_{k−1} +
+  (I−KH)G u_{k−1} + K y_k``, run exactly by :mod:`.kalman_lti` (modal form +
+  ``scipy.signal.lfilter``), the state carried across switches; the smoother's backward
+  pass likewise with the steady-state smoother gain. It differs from the exact filter
+  only while the covariance settles after a switch (a few tens of ms;
+  ``transient_steps`` runs that stretch with the exact recursion instead).
+
+The torque constant C_i (eq. 26) scales the nominal engine torque; ``None`` estimates it
+from the log's neutral idle charging (eq. 25, :func:`.kalman_model.estimate_torque_constant`)
+and falls back to 1.0 without such phases. Every log segment (between gaps) restarts the
+filter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import scipy.linalg as sla
+
+from clutchcal.estimators import kalman_lti
+from clutchcal.estimators.kalman_model import (
+    IEC, N_STATE, STATES, KalmanTuning, Mode, ModelData, prepare)
+from clutchcal.params import Params
+from clutchcal.signals import Log
+
+__all__ = ["kalman_filter", "rts_smoother", "kalman_estimate", "KalmanResult",
+           "KalmanTuning", "filter_exact", "smoother_exact", "filter_steady",
+           "smoother_steady", "steady_gains"]
+
+
+@dataclass(frozen=True)
+class KalmanResult:
+    """What :func:`kalman_estimate` computed.
+
+    Attributes
+    ----------
+    time : (n,) [s]
+    clutch_torque : (n,) filtered (causal) clutch torque estimate [N m]
+    clutch_torque_smoothed : (n,) RTS-smoothed estimate [N m], or None
+    states : (n, 9) filtered states (:data:`STATES`), or None when not kept
+    torque_constant : C_i used
+    method : ``"steady"`` or ``"exact"``
+    modes : number of distinct model modes; switches : number of mode switches
+    noise : measurement σ used [rad/s]
+    """
+
+    time: np.ndarray
+    clutch_torque: np.ndarray
+    clutch_torque_smoothed: np.ndarray | None
+    states: np.ndarray | None
+    torque_constant: float
+    method: str
+    modes: int
+    switches: int
+    noise: dict = field(default_factory=dict)
+
+
+# -- exact time-varying recursion (the reference) ----------------------------------
+
+def filter_exact(md: ModelData):
+    """Time-varying Kalman filter, per sample, in filterpy's order.
+
+    Sample 0 is updated from the prior (x0, P0); for k ≥ 1 the prediction uses the mode
+    of sample k−1 (``F x + G u_{k−1}``) and the update the mode of sample k. The update
+    uses the Joseph form, as filterpy does.
+
+    Returns
+    -------
+    xf, Pf : filtered states (n, 9) and covariances (n, 9, 9)
+    """
+    n = md.u.shape[0]
+    xf = np.zeros((n, N_STATE))
+    Pf = np.zeros((n, N_STATE, N_STATE))
+    x, P = md.x0.copy(), md.P0.copy()
+    eye = np.eye(N_STATE)
+    for k in range(n):
+        if k:
+            mo = md.modes[md.mode[k - 1]]
+            x = mo.F @ x + mo.G @ md.u[k - 1]
+            P = mo.F @ P @ mo.F.T + mo.Q
+        mo = md.modes[md.mode[k]]
+        H = mo.H
+        S = H @ P @ H.T + mo.R
+        K = P @ H.T @ np.linalg.inv(S)
+        x = x + K @ (md.y[k] - H @ x)
+        IKH = eye - K @ H
+        P = IKH @ P @ IKH.T + K @ mo.R @ K.T
+        xf[k], Pf[k] = x, P
+    return xf, Pf
+
+
+def smoother_exact(md: ModelData, xf: np.ndarray, Pf: np.ndarray):
+    """RTS smoother of :func:`filter_exact`'s output (filterpy's ``rts_smoother``
+    with the known inputs added to the prediction).
+
+    Returns
+    -------
+    xs, Ps : smoothed states and covariances
+    """
+    n = xf.shape[0]
+    xs, Ps = xf.copy(), Pf.copy()
+    for k in range(n - 2, -1, -1):
+        mo = md.modes[md.mode[k]]
+        Pp = mo.F @ Pf[k] @ mo.F.T + mo.Q
+        J = Pf[k] @ mo.F.T @ np.linalg.inv(Pp)
+        xs[k] = xf[k] + J @ (xs[k + 1] - (mo.F @ xf[k] + mo.G @ md.u[k]))
+        Ps[k] = Pf[k] + J @ (Ps[k + 1] - Pp) @ J.T
+    return xs, Ps
+
+
+def clutch_output(md: ModelData, x: np.ndarray) -> np.ndarray:
+    """The clutch torque [N m] of states ``x`` (n, 9): ``h x + d u`` of each mode."""
+    out = np.empty(x.shape[0])
+    for i, mo in enumerate(md.modes):
+        sel = md.mode == i
+        out[sel] = x[sel] @ mo.h + md.u[sel] @ mo.d
+    return out
+
+
+# -- steady-state gains -----------------------------------------------------------
+
+@dataclass(frozen=True)
+class SteadyGains:
+    """Steady-state quantities of one mode (predicted covariance P, filtered Pf,
+    Kalman gain K, smoother gain J) and the modal forms of the LTI recursions."""
+
+    P: np.ndarray
+    Pf: np.ndarray
+    K: np.ndarray
+    J: np.ndarray
+    Phi: np.ndarray
+    Gam_u: np.ndarray
+    filt: kalman_lti.ModalForm
+    smooth: kalman_lti.ModalForm
+
+
+def _key(mo: Mode) -> tuple:
+    return (mo.F.tobytes(), mo.G.tobytes(), mo.H.tobytes(), mo.Q.tobytes(), mo.R.tobytes())
+
+
+_GAINS: dict[tuple, SteadyGains] = {}
+
+
+def steady_gains(mo: Mode) -> SteadyGains:
+    """Steady-state Kalman and RTS gains of a mode (cached by the mode's matrices)."""
+    key = _key(mo)
+    g = _GAINS.get(key)
+    if g is not None:
+        return g
+    F, H, Q, R = mo.F, mo.H, mo.Q, mo.R
+    n = F.shape[0]
+    # scale the states so that P is well conditioned for the solves
+    d = np.sqrt(np.maximum(np.diag(Q), 1e-30))
+    d = np.maximum(d, d.max() * 1e-9)
+    Fs, Hs, Qs = F * (1 / d)[:, None] * d[None, :], H * d[None, :], Q / np.outer(d, d)
+    Ps = sla.solve_discrete_are(Fs.T, Hs.T, Qs, R)
+    Ps = 0.5 * (Ps + Ps.T)
+    S = Hs @ Ps @ Hs.T + R
+    Ks = sla.solve(S, Hs @ Ps, assume_a="pos").T
+    IKH = np.eye(n) - Ks @ Hs
+    Pfs = IKH @ Ps @ IKH.T + Ks @ R @ Ks.T
+    Js = sla.solve(Ps, Fs @ Pfs, assume_a="pos").T
+    D, Di = np.diag(d), np.diag(1 / d)
+    P, Pf = D @ Ps @ D, D @ Pfs @ D
+    K = D @ Ks
+    J = D @ Js @ Di
+    Phi = (np.eye(n) - K @ H) @ F
+    Gam_u = (np.eye(n) - K @ H) @ mo.G
+    g = SteadyGains(P, Pf, K, J, Phi, Gam_u, kalman_lti.modal_form(Phi),
+                    kalman_lti.modal_form(J))
+    if len(_GAINS) > 512:
+        _GAINS.clear()
+    _GAINS[key] = g
+    return g
+
+
+def _runs(mode: np.ndarray) -> list[tuple[int, int]]:
+    cut = np.flatnonzero(np.diff(mode) != 0) + 1
+    edges = np.r_[0, cut, mode.size]
+    return list(zip(edges[:-1].tolist(), edges[1:].tolist()))
+
+
+def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 0):
+    """Mode-switched steady-state Kalman filter, exact LTI runs between switches.
+
+    Parameters
+    ----------
+    full : return every filtered state (needed by the smoother)
+    transient_steps : after each switch, run this many samples with the exact
+        time-varying recursion (covariance from the previous mode's steady state)
+        before going steady
+
+    Returns
+    -------
+    y : (n,) clutch torque [N m]; X : (n, 9) states or None
+    """
+    n = md.u.shape[0]
+    y = np.empty(n)
+    X = np.empty((n, N_STATE)) if full else None
+    x_prev = None
+    P_prev = None
+    eye = np.eye(N_STATE)
+    for a, b in _runs(md.mode):
+        mo = md.modes[md.mode[a]]
+        g = steady_gains(mo)
+        # first sample: predict with the previous sample's mode, update with this one
+        k = a
+        if a == 0:
+            x, P = md.x0.copy(), md.P0.copy()
+        else:
+            mp = md.modes[md.mode[a - 1]]
+            x = mp.F @ x_prev + mp.G @ md.u[a - 1]
+            P = mp.F @ P_prev @ mp.F.T + mp.Q
+        steps = (transient_steps if a > 0 else max(transient_steps, 0))
+        stop_tv = min(b, a + max(1, steps)) if steps > 0 else a + 1
+        while k < stop_tv:
+            if k > a:
+                x = mo.F @ x + mo.G @ md.u[k - 1]
+                P = mo.F @ P @ mo.F.T + mo.Q
+            if steps > 0:
+                S = mo.H @ P @ mo.H.T + mo.R
+                K = P @ mo.H.T @ np.linalg.inv(S)
+                IKH = eye - K @ mo.H
+                P = IKH @ P @ IKH.T + K @ mo.R @ K.T
+            else:
+                K = g.K
+                P = g.Pf
+            x = x + K @ (md.y[k] - mo.H @ x)
+            y[k] = mo.h @ x + mo.d @ md.u[k]
+            if X is not None:
+                X[k] = x
+            k += 1
+        if k < b:
+            s = md.u[k - 1:b - 1] @ g.Gam_u.T + md.y[k:b] @ g.K.T
+            yy, x, XX = kalman_lti.run(g.filt, s, x, out=mo.h, full=full)
+            y[k:b] = yy + md.u[k:b] @ mo.d
+            if X is not None:
+                X[k:b] = XX
+            P = g.Pf
+        x_prev, P_prev = x, P
+    return y, X
+
+
+def smoother_steady(md: ModelData, X: np.ndarray):
+    """Steady-state RTS smoother over :func:`filter_steady`'s states.
+
+    Within a run of one mode, ``x̃_k = J x̃_{k+1} + (I − J F) x̂_k − J G u_k`` is an LTI
+    recursion backwards in time, run exactly like the filter.
+
+    Returns
+    -------
+    (n,) smoothed clutch torque [N m]
+    """
+    n = X.shape[0]
+    y = np.empty(n)
+    xs_next = X[-1].copy()
+    y[-1] = md.modes[md.mode[-1]].h @ xs_next + md.modes[md.mode[-1]].d @ md.u[-1]
+    eye = np.eye(N_STATE)
+    runs = _runs(md.mode)
+    for a, b in reversed(runs):
+        mo = md.modes[md.mode[a]]
+        g = steady_gains(mo)
+        hi = b - 1 if b == n else b       # samples a..hi-1 get smoothed here
+        if hi <= a:
+            continue
+        # backward index j = 0..L-1 <-> k = hi-1-j
+        M_x = eye - g.J @ mo.F
+        JG = g.J @ mo.G
+        ks = np.arange(hi - 1, a - 1, -1)
+        s = X[ks] @ M_x.T - md.u[ks] @ JG.T
+        yy, xs_next, _ = kalman_lti.run(g.smooth, s, xs_next, out=mo.h)
+        y[ks] = yy + md.u[ks] @ mo.d
+    return y
+
+
+# -- public API --------------------------------------------------------------------
+
+def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None = None,
+                    tuning: KalmanTuning | None = None, method: str = "steady",
+                    smooth: bool = True, transient_steps: int = 0,
+                    keep_states: bool = False) -> KalmanResult:
+    """Run the driveline Kalman filter (and smoother) over every segment of a log.
+
+    Parameters
+    ----------
+    log : needs engine, motor and wheel speed, nominal engine torque, motor torque;
+        uses gear, DCT clutch, engine clutch state and brake/ABS/TCS flags if present
+    params : the vehicle model
+    torque_constant : C_i of eq. (26); None: estimated from the log (see module doc)
+    tuning : noise model (:class:`KalmanTuning`)
+    method : ``"steady"`` (fast) or ``"exact"`` (time-varying, per sample)
+    smooth : also run the RTS smoother
+    transient_steps : steady method only, see :func:`filter_steady`
+    keep_states : return the filtered states
+    """
+    if method not in ("steady", "exact"):
+        raise ValueError(f"method must be 'steady' or 'exact', got {method!r}")
+    n = len(log)
+    yf = np.zeros(n)
+    ys = np.zeros(n) if smooth else None
+    states = np.zeros((n, N_STATE)) if keep_states else None
+    ci = None
+    nmodes, switches, noise = 0, 0, {}
+    from clutchcal.estimators.kalman_model import estimate_torque_constant, noise_levels
+    tu = tuning or KalmanTuning()
+    ci = estimate_torque_constant(log, params) if torque_constant is None \
+        else float(torque_constant)
+    noise = noise_levels(log, tu)
+    for a, b in log.segments:
+        if b - a < 2:
+            yf[a:b] = 0.0
+            if ys is not None:
+                ys[a:b] = 0.0
+            continue
+        md = prepare(log, params, torque_constant=ci, tuning=tu, segment=(a, b),
+                     noise=noise)
+        nmodes = max(nmodes, len(md.modes))
+        switches += int(np.count_nonzero(np.diff(md.mode)))
+        if method == "exact":
+            xf, Pf = filter_exact(md)
+            yf[a:b] = clutch_output(md, xf)
+            if smooth:
+                xs, _ = smoother_exact(md, xf, Pf)
+                ys[a:b] = clutch_output(md, xs)
+            X = xf
+        else:
+            need = smooth or keep_states
+            y1, X = filter_steady(md, full=need, transient_steps=transient_steps)
+            yf[a:b] = y1
+            if smooth:
+                ys[a:b] = smoother_steady(md, X)
+        if states is not None:
+            states[a:b] = X
+    return KalmanResult(log.time, yf, ys, states, ci, method, nmodes, switches, noise)
+
+
+def kalman_filter(log: Log, params: Params, *, torque_constant: float | None = None,
+                  tuning: KalmanTuning | None = None, method: str = "steady",
+                  transient_steps: int = 0) -> np.ndarray:
+    """Causal driveline Kalman filter estimate of the engine clutch torque [N m].
+
+    ``torque_constant`` is C_i scaling the nominal engine torque (eq. 26); None
+    estimates it from the log's neutral idle charging, else 1.0. See
+    :func:`kalman_estimate` for the other arguments.
+    """
+    return kalman_estimate(log, params, torque_constant=torque_constant, tuning=tuning,
+                           method=method, smooth=False,
+                           transient_steps=transient_steps).clutch_torque
+
+
+def rts_smoother(log: Log, params: Params, *, torque_constant: float | None = None,
+                 tuning: KalmanTuning | None = None, method: str = "steady") -> np.ndarray:
+    """Rauch–Tung–Striebel smoothed engine clutch torque [N m] (offline, non-causal).
+
+    The smoother of :func:`kalman_filter`'s model; ``torque_constant`` as there.
+    """
+    return kalman_estimate(log, params, torque_constant=torque_constant, tuning=tuning,
+                           method=method, smooth=True).clutch_torque_smoothed
+
+
+_ = (lru_cache, IEC, STATES)  # re-exported names used by callers and tests

@@ -1,0 +1,489 @@
+"""The mode-switched linear driveline model behind the Kalman filter and smoother.
+
+The paper's driveline (eq. 1–13) is linear between switches of the engine clutch, the
+DCT and the brake/ABS/TCS flags. This module turns a log into that model: one discrete
+LTI system per *mode*, the mode of every sample, the input and measurement sequences.
+
+States (``STATES``; SI units)
+
+====  ===========  =========================================================================
+ 0    ω_e          engine speed [rad/s] (engine and damper lumped, J_d of eq. 14)
+ 1    ω_m          motor speed [rad/s]
+ 2    ω_w          wheel speed [rad/s]
+ 3    θ            drive-shaft twist at the wheel [rad], θ̇ = ω_m / (i_t i_f) − ω_w (eq. 12)
+ 4    T_ec         engine clutch torque [N m]: random walk while slipping; the algebraic
+                   value of the locked driveline while locked; 0 while open
+ 5    ΔT_e         engine torque error [N m] on C_i T'_e,n (eq. 14, 26): first-order
+                   Gauss–Markov (the ECU's map leads and misses the real torque)
+ 6    T_L          road-load disturbance at the wheel [N m] beyond eq. (13): first-order
+                   Gauss–Markov, slow (grade, wind, J_v error); fast while braking
+ 7    T_c          transmission torque on the motor during a DCT shift [N m] (random
+                   walk while a shift runs, 0 otherwise)
+ 8    ω_w,s        the wheel-speed sensor's view of ω_w [rad/s]: a first-order lag of
+                   ``wheel_lag`` standing for the bus latency and the 50 Hz hold
+====  ===========  =========================================================================
+
+Inputs ``u = [C_i T'_e,n, T_m, T_v]`` [N m] (T_v: eq. 13 evaluated at the measured wheel
+speed and ``road_grade``); measurements ``y = [ω_e, ω_m, ω_w]`` [rad/s].
+
+Dynamics (continuous time, then zero-order-hold discretised with the log's step):
+
+- engine clutch open or slipping: ``J_d ω̇_e = u0 + ΔT_e − T_ec`` (eq. 14 with the error
+  state), ``J_M ω̇_m = T_ec + u1 − T_s / R − T_c`` (eq. 21–23), with
+  ``J_M = J_m + J_e1|J_e2`` in gear and ``J_m`` in neutral;
+- locked: one body, ``(J_d + J_M) ω̇ = u0 + ΔT_e + u1 − T_s / R − T_c``, and the clutch
+  torque is algebraic, ``T_ec = u0 + ΔT_e − J_d ω̇`` (the engine side of eq. 14; its
+  engine-torque error is what the open phases, neutral idle charging and the wheel side
+  pin down);
+- in gear: ``T_s = k_o θ + b_o (ω_m / R − ω_w)`` (eq. 12, R = i_t i_f) and
+  ``J_v ω̇_w = T_s − u2 − T_L`` (eq. 6, 24); in neutral and during shifts the wheel is cut
+  from the motor (T_s = 0, θ reset) and a shift's unknown torque is T_c.
+
+Brake, ABS or TCS active (*degraded*): the wheel-speed measurement is de-weighted by
+``degraded_deweight`` (its variance multiplied) and the road-load disturbance may move
+``degraded_load_factor`` times faster (brake torque).
+
+Noise: measurement standard deviations default to the signal's quantisation step over
+√12 combined with white noise estimated from the log (:func:`measurement_noise`);
+process noise intensities are :class:`KalmanTuning` fields, documented there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from clutchcal.params import G, Params
+from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
+
+STATES = ("engine_speed", "motor_speed", "wheel_speed", "shaft_twist", "clutch_torque",
+          "engine_torque_error", "road_load", "shift_torque", "wheel_speed_sensor")
+INPUTS = ("engine_torque_scaled", "motor_torque", "road_load_model")
+MEASUREMENTS = ("engine_speed", "motor_speed", "wheel_speed")
+N_STATE, N_INPUT, N_MEAS = len(STATES), len(INPUTS), len(MEASUREMENTS)
+IWE, IWM, IWW, ITH, IEC, IDE, ITL, ITC, IWS = range(N_STATE)
+
+NEUTRAL, COUPLED, SHIFT = 0, 1, 2
+
+_RPM = 0.10471975511965977
+_KPH = 1 / 3.6
+
+
+@dataclass(frozen=True)
+class KalmanTuning:
+    """Noise model and the parts of the driveline the parameter file lacks.
+
+    Process noise is white, given as a continuous intensity (the discrete variance
+    per step is the intensity times the step, so the tuning does not depend on the
+    log's rate).
+
+    Attributes
+    ----------
+    engine_torque_noise, motor_torque_noise, wheel_torque_noise : [N m √s]
+        unmodelled torque on the engine (damper oscillation, friction), the motor and
+        the wheel (tyre, differential)
+    clutch_torque_rate : [N m / √s] random-walk intensity of T_ec while slipping
+    locked_clutch_noise : [N m √s] on the algebraic T_ec while locked
+    engine_error_std, engine_error_time : stationary σ [N m] and correlation time [s]
+        of ΔT_e
+    road_load_std, road_load_time : stationary σ [N m] and correlation time [s] of T_L
+    shift_torque_rate : [N m / √s] random-walk intensity of T_c during a shift
+    shaft_stiffness, shaft_damping : k_o [N m/rad], b_o [N m s/rad] of eq. (12), both
+        drive shafts at the wheel (not in the parameter file; the defaults are the
+        built-in vehicle's nominal values)
+    wheel_lag : [s] first-order lag standing for the wheel-speed bus latency plus half
+        its update period (20 ms + 10 ms on the built-in vehicle's CAN)
+    damper_speed_noise : [rad/s] per-step σ of the engine speed about the motor speed
+        while locked (the torsional damper's twist rate; keeps the two speeds separate
+        measurements of one body)
+    dct_slip_threshold : [rad/s] motor against input-shaft speed beyond which an
+        engaged DCT clutch counts as slipping (mode *shift*)
+    degraded_deweight : wheel-speed variance factor while brake/ABS/TCS is active
+    degraded_load_factor : road-load disturbance intensity factor while degraded
+    engine_speed_std, motor_speed_std, wheel_speed_std : [rad/s] measurement noise;
+        None: from the log (:func:`measurement_noise`)
+    wheel_noise_factor : factor on the estimated wheel-speed σ (the 50 Hz hold and
+        quantisation are not white)
+    """
+
+    engine_torque_noise: float = 4.0
+    motor_torque_noise: float = 4.0
+    wheel_torque_noise: float = 60.0
+    clutch_torque_rate: float = 600.0
+    locked_clutch_noise: float = 1.0
+    engine_error_std: float = 15.0
+    engine_error_time: float = 0.3
+    road_load_std: float = 200.0
+    road_load_time: float = 5.0
+    shift_torque_rate: float = 2000.0
+    shaft_stiffness: float = 12000.0
+    shaft_damping: float = 250.0
+    wheel_lag: float = 0.03
+    damper_speed_noise: float = 0.02
+    dct_slip_threshold: float = 2.0
+    degraded_deweight: float = 1e4
+    degraded_load_factor: float = 30.0
+    engine_speed_std: float | None = None
+    motor_speed_std: float | None = None
+    wheel_speed_std: float | None = None
+    wheel_noise_factor: float = 2.0
+
+    def replace(self, **changes: Any) -> KalmanTuning:
+        """A copy with fields changed."""
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One mode's discrete system ``x+ = F x + G u + w``, ``y = H x + v``.
+
+    ``key`` is ``(engine_clutch_state, gear, kind, degraded)`` with kind 0 neutral,
+    1 coupled, 2 shift; the clutch torque output is ``h @ x + d @ u``.
+    """
+
+    key: tuple[int, int, int, int]
+    F: np.ndarray
+    G: np.ndarray
+    H: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    h: np.ndarray
+    d: np.ndarray
+
+
+@dataclass(frozen=True)
+class ModelData:
+    """A log segment as the filter sees it.
+
+    Attributes
+    ----------
+    modes : the distinct modes, by index
+    mode : (n,) int, each sample's mode index
+    u : (n, 3) inputs [N m]; y : (n, 3) measurements [rad/s]
+    x0, P0 : initial state and covariance
+    torque_constant : C_i used to scale T'_e,n
+    noise : measurement σ [rad/s] used, by name
+    dt : step [s]
+    """
+
+    modes: list[Mode]
+    mode: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    x0: np.ndarray
+    P0: np.ndarray
+    torque_constant: float
+    noise: dict[str, float]
+    dt: float
+    meta: dict = field(default_factory=dict)
+
+
+# -- noise --------------------------------------------------------------------------
+
+def quantum(x: np.ndarray) -> float:
+    """The quantisation step of a signal [its unit]: the most common smallest step."""
+    d = np.abs(np.diff(np.asarray(x, dtype=np.float64)))
+    d = d[d > 1e-12]
+    if d.size < 10:
+        return 0.0
+    small = np.quantile(d, 0.02)
+    cand = d[d <= small * 1.5 + 1e-15]
+    q = float(np.median(cand))
+    # a quantised signal has (nearly) every step a multiple of q
+    if q <= 0 or np.median(np.abs(d / q - np.rint(d / q))) > 0.05:
+        return 0.0
+    return q
+
+
+def measurement_noise(x: np.ndarray) -> float:
+    """Measurement-noise σ of a speed signal estimated from the log [its unit].
+
+    ``sqrt(q²/12 + σ_w²)`` with q the quantisation step (:func:`quantum`) and σ_w the
+    white noise seen in the second differences (robust: 1.4826 MAD / √6), measured
+    over the samples where the signal changes (held bus values repeat).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    q = quantum(x)
+    d = np.diff(x)
+    moving = np.flatnonzero(d != 0)
+    white = 0.0
+    if moving.size > 20:
+        xs = x[np.r_[moving, moving[-1] + 1]]
+        dd = np.diff(xs, 2)
+        white = 1.4826 * float(np.median(np.abs(dd - np.median(dd)))) / np.sqrt(6)
+    return float(np.sqrt(q * q / 12 + white * white)) or 1e-3
+
+
+# -- torque constant ----------------------------------------------------------------
+
+def estimate_torque_constant(log: Log, params: Params, *, min_samples: int = 50) -> float:
+    """C_i of eq. (26) by least squares over neutral idle charging (eq. 25).
+
+    With the engine clutch locked and the transmission in neutral, ``(J_d + J_m) ω̇ =
+    C_i T'_e,n + T_m``; the speeds are differentiated centrally (offline) after a
+    light smoothing. Returns 1.0 when the log has fewer than ``min_samples`` such
+    samples or the fit is not physical (outside 0.5–2).
+    """
+    need = ("engine_speed", "motor_speed", "engine_torque_nominal", "motor_torque")
+    if any(n not in log for n in need) or len(log) < 10:
+        return 1.0
+    dt = log.dt
+    w = 0.5 * (log["engine_speed"] + log["motor_speed"])
+    k = max(1, int(round(0.02 / dt)))
+    ker = np.ones(2 * k + 1) / (2 * k + 1)
+    ws = np.convolve(w, ker, mode="same")
+    acc = np.gradient(ws, log.time)
+    gear = log.get("gear", 0.0)
+    c1, c2 = log.get("clutch1_engaged", 0.0), log.get("clutch2_engaged", 0.0)
+    neutral = (gear == 0) | ((c1 == 0) & (c2 == 0))
+    state = log.get("engine_clutch_state", np.nan)
+    locked = state == CLUTCH_LOCKED
+    sel = neutral & locked
+    # keep away from the edges of the windows (the derivative straddles them)
+    sel = np.convolve(sel.astype(float), np.ones(4 * k + 1), mode="same") >= 4 * k + 1
+    te = log["engine_torque_nominal"]
+    sel &= np.abs(te) > 5.0
+    if sel.sum() < min_samples:
+        return 1.0
+    jt = params.driveline.engine_inertia + params.driveline.motor_inertia
+    rhs = jt * acc[sel] - log["motor_torque"][sel]
+    c = float(np.dot(te[sel], rhs) / np.dot(te[sel], te[sel]))
+    return c if 0.5 <= c <= 2.0 else 1.0
+
+
+# -- modes --------------------------------------------------------------------------
+
+def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
+                 slip_threshold: float = 2.0) -> np.ndarray:
+    """(n, 4) int mode keys of each sample: engine clutch state, gear, kind, degraded.
+
+    kind is neutral (gear 0 or no DCT clutch engaged), coupled (the gear's clutch alone
+    engaged and not slipping by more than ``slip_threshold`` [rad/s]) or shift (a DCT
+    clutch transmits an unknown torque: clutch-to-clutch shifts, launch slip).
+    """
+    n = len(log.time[sl])
+    gear = np.rint(log.get("gear", 0.0)[sl]).astype(np.int64)
+    c1 = log.get("clutch1_engaged", 0.0)[sl] > 0.5
+    c2 = log.get("clutch2_engaged", 0.0)[sl] > 0.5
+    if "engine_clutch_state" in log:
+        ec = np.rint(log["engine_clutch_state"][sl]).astype(np.int64)
+    else:  # derived from the speeds
+        slip = np.abs(log["engine_speed"][sl] - log["motor_speed"][sl])
+        ec = np.where(slip < 2.0, CLUTCH_LOCKED, CLUTCH_SLIPPING)
+    ec = np.clip(ec, CLUTCH_OPEN, CLUTCH_LOCKED)
+    odd = gear % 2 == 1
+    own = np.where(odd, c1 & ~c2, c2 & ~c1)
+    # a DCT clutch that is engaged but slips (launch, shifts) transmits an unknown
+    # torque: detected from the motor speed against its input shaft (else the wheel)
+    wm = log["motor_speed"][sl]
+    if "input_shaft1_speed" in log and "input_shaft2_speed" in log:
+        wc = np.where(odd, log["input_shaft1_speed"][sl], log["input_shaft2_speed"][sl])
+    else:
+        ratios = np.array((1.0,) + tuple(params.driveline.total_ratio(g)
+                                         for g in range(1, len(params.driveline.gear_ratios) + 1)))
+        wc = ratios[np.clip(gear, 0, ratios.size - 1)] * log["wheel_speed"][sl]
+    own &= np.abs(wm - wc) < slip_threshold
+    kind = np.where((gear <= 0) | (~c1 & ~c2), NEUTRAL, np.where(own, COUPLED, SHIFT))
+    # a shift's inertia phase: only the other clutch is engaged; its torque reaches
+    # the wheel through the gear preselected on its shaft, the one whose ratio fits
+    # that shaft's speed over the wheel speed (else the next gear up)
+    other_only = (kind == SHIFT) & np.where(odd, c2 & ~c1, c1 & ~c2)
+    if other_only.any():
+        ng = len(params.driveline.gear_ratios)
+        ww = log["wheel_speed"][sl]
+        if "input_shaft1_speed" in log and "input_shaft2_speed" in log:
+            ws_other = np.where(odd, log["input_shaft2_speed"][sl],
+                                log["input_shaft1_speed"][sl])
+        else:
+            ws_other = wm
+        alt = np.clip(gear + 1, 1, ng)
+        for cand in (gear - 1, gear + 1):
+            ok = (cand >= 1) & (cand <= ng)
+            rc = np.array([params.driveline.total_ratio(int(g)) if 1 <= g <= ng else np.nan
+                           for g in range(0, ng + 2)])[np.clip(cand, 0, ng + 1)]
+            ra = np.array([params.driveline.total_ratio(int(g)) for g in range(1, ng + 1)]
+                          )[alt - 1]
+            better = ok & (ww > 1.0) & (np.abs(ws_other - rc * ww) < np.abs(ws_other - ra * ww))
+            alt = np.where(better, cand, alt)
+        gear = np.where(other_only, np.clip(alt, 1, ng), gear)
+    deg = np.zeros(n, dtype=bool)
+    for f in ("brake_active", "abs_active", "tcs_active"):
+        if f in log:
+            deg |= log[f][sl] > 0.5
+    gear = np.where(kind == NEUTRAL, 0, gear)
+    return np.stack([ec, gear, kind, deg.astype(np.int64)], axis=1)
+
+
+def road_load_model(log: Log, params: Params, sl: slice = slice(None)) -> np.ndarray:
+    """T_v of eq. (13) at the measured wheel speed [N m] (rolling resistance smoothed
+    through zero speed)."""
+    v = params.vehicle
+    ww = log["wheel_speed"][sl]
+    speed = v.wheel_radius * ww
+    grade = log.get("road_grade", 0.0)[sl]
+    roll = v.rolling_resistance * v.mass * G * np.cos(grade) * np.tanh(speed / 0.3)
+    aero = 0.5 * v.air_density * v.drag_area * speed * np.abs(speed)
+    return v.wheel_radius * (v.mass * G * np.sin(grade) + roll + aero)
+
+
+def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTuning,
+               dt: float, sigma: np.ndarray) -> Mode:
+    """The discrete system of one mode (see the module docstring)."""
+    ec, gear, kind, deg = key
+    dl, tu = params.driveline, tuning
+    jd, jv = dl.engine_inertia, params.vehicle.equivalent_inertia
+    n, m = N_STATE, N_INPUT
+    if kind != NEUTRAL:
+        ratio = dl.total_ratio(gear)
+        jm = dl.motor_inertia + dl.input_inertia[0 if gear % 2 == 1 else 1]
+    else:
+        ratio, jm = 1.0, dl.motor_inertia
+    k, b = tu.shaft_stiffness, tu.shaft_damping
+    # shaft torque T_s = ts @ x
+    ts = np.zeros(n)
+    if kind == COUPLED:
+        ts[ITH], ts[IWM], ts[IWW] = k, b / ratio, -b
+    # torque on the motor body beyond T_ec: T_m - T_s/R - T_c  (row over x, row over u)
+    mot_x = -ts / ratio
+    mot_x[ITC] -= 1.0
+    mot_u = np.array([0.0, 1.0, 0.0])
+    eng_x = np.zeros(n)
+    eng_x[IDE] = 1.0
+    eng_u = np.array([1.0, 0.0, 0.0])
+    A = np.zeros((n, n))
+    B = np.zeros((n, m))
+    h = np.zeros(n)
+    d = np.zeros(m)
+    if ec == CLUTCH_LOCKED:
+        jt = jd + jm
+        A[IWM] = (eng_x + mot_x) / jt
+        B[IWM] = (eng_u + mot_u) / jt
+        A[IWE], B[IWE] = A[IWM], B[IWM]
+        # T_ec = u0 + ΔT_e − J_d ω̇
+        h = eng_x - jd * A[IWM]
+        d = eng_u - jd * B[IWM]
+    else:
+        A[IWE] = eng_x / jd
+        A[IWE, IEC] -= 1.0 / jd
+        B[IWE] = eng_u / jd
+        A[IWM] = mot_x / jm
+        A[IWM, IEC] += 1.0 / jm
+        B[IWM] = mot_u / jm
+        if ec == CLUTCH_SLIPPING:
+            h[IEC] = 1.0
+    A[IWW] = ts / jv
+    A[IWW, ITL] -= 1.0 / jv
+    if kind == SHIFT:  # the slipping DCT clutch's torque reaches the wheel through R
+        A[IWW, ITC] += ratio / jv
+    B[IWW, 2] = -1.0 / jv
+    if kind == COUPLED:
+        A[ITH, IWM], A[ITH, IWW] = 1.0 / ratio, -1.0
+    A[IDE, IDE] = -1.0 / tu.engine_error_time
+    A[ITL, ITL] = -1.0 / tu.road_load_time
+    A[IWS, IWW], A[IWS, IWS] = 1.0 / tu.wheel_lag, -1.0 / tu.wheel_lag
+    # zero-order hold
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A * dt, B * dt
+    E = sla.expm(M)
+    F, Gm = E[:n, :n].copy(), E[:n, n:].copy()
+    # algebraic and reset rows
+    if ec == CLUTCH_LOCKED:
+        F[IWE], Gm[IWE] = F[IWM], Gm[IWM]
+        F[IEC], Gm[IEC] = h, d
+    elif ec == CLUTCH_OPEN:
+        F[IEC], Gm[IEC] = 0.0, 0.0
+    if kind == NEUTRAL:
+        F[ITH], Gm[ITH] = 0.0, 0.0
+    elif kind == SHIFT:  # the twist that carries the slipping clutch's torque
+        F[ITH], Gm[ITH] = 0.0, 0.0
+        F[ITH, ITC] = ratio / k
+    if kind != SHIFT:
+        F[ITC], Gm[ITC] = 0.0, 0.0
+    # process noise (intensity × step)
+    q = np.zeros(n)
+    q[IWE] = (tu.engine_torque_noise / jd) ** 2
+    q[IWM] = (tu.motor_torque_noise / jm) ** 2
+    if ec == CLUTCH_LOCKED:
+        q[IWE] = q[IWM] = (np.hypot(tu.engine_torque_noise, tu.motor_torque_noise)
+                           / (jd + jm)) ** 2
+    q[IWW] = (tu.wheel_torque_noise / jv) ** 2
+    q[ITH] = 1e-8 if kind == COUPLED else 1e-6 / dt   # reset: 1 mrad per step
+    q[IEC] = {CLUTCH_SLIPPING: tu.clutch_torque_rate ** 2,
+              CLUTCH_LOCKED: tu.locked_clutch_noise ** 2}.get(ec, 1e-6)
+    q[IDE] = 2 * tu.engine_error_std ** 2 / tu.engine_error_time
+    q[ITL] = 2 * tu.road_load_std ** 2 / tu.road_load_time
+    if deg:
+        q[ITL] *= tu.degraded_load_factor
+    q[ITC] = tu.shift_torque_rate ** 2 if kind == SHIFT else 0.25 / dt  # reset: 0.5 N m
+    q[IWS] = 1e-6
+    Q = np.diag(q * dt)
+    if ec == CLUTCH_LOCKED:  # ω_e and ω_m are one body: one noise, plus the damper's
+        Q[IWE, IWM] = Q[IWM, IWE] = Q[IWM, IWM]
+        Q[IWE, IWE] = Q[IWM, IWM] + tu.damper_speed_noise ** 2
+    H = np.zeros((N_MEAS, n))
+    H[0, IWE], H[1, IWM], H[2, IWS] = 1.0, 1.0, 1.0
+    r = np.asarray(sigma, dtype=np.float64) ** 2
+    if deg:
+        r = r * np.array([1.0, 1.0, tu.degraded_deweight])
+    return Mode(tuple(int(v) for v in key), F, Gm, H, Q, np.diag(r), h, d)
+
+
+def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
+            tuning: KalmanTuning | None = None, segment: tuple[int, int] | None = None,
+            noise: dict[str, float] | None = None) -> ModelData:
+    """The model data of one segment of ``log`` (the whole log by default).
+
+    ``torque_constant`` None: :func:`estimate_torque_constant` over the whole log
+    (1.0 when the log has no neutral idle charging).
+    """
+    log.require(("engine_speed", "motor_speed", "wheel_speed", "engine_torque_nominal",
+                 "motor_torque"), needed_by="the driveline Kalman filter")
+    tu = tuning or KalmanTuning()
+    a, b = segment if segment is not None else (0, len(log))
+    sl = slice(a, b)
+    ci = estimate_torque_constant(log, params) if torque_constant is None \
+        else float(torque_constant)
+    t = log.time[sl]
+    dt = float(np.median(np.diff(t))) if t.size > 1 else log.dt
+    if noise is None:
+        noise = noise_levels(log, tu)
+    sigma = np.array([noise[k] for k in MEASUREMENTS])
+    keys = sample_modes(log, params, sl, slip_threshold=tu.dct_slip_threshold)
+    uniq, idx = np.unique(keys, axis=0, return_inverse=True)
+    modes = [build_mode(tuple(k), params, tu, dt, sigma) for k in uniq]
+    u = np.stack([ci * log["engine_torque_nominal"][sl], log["motor_torque"][sl],
+                  road_load_model(log, params, sl)], axis=1)
+    y = np.stack([log[k][sl] for k in MEASUREMENTS], axis=1)
+    x0 = np.zeros(N_STATE)
+    x0[IWE], x0[IWM], x0[IWW], x0[IWS] = y[0, 0], y[0, 1], y[0, 2], y[0, 2]
+    p0 = np.zeros(N_STATE)
+    p0[[IWE, IWM, IWW, IWS]] = np.maximum(sigma[[0, 1, 2, 2]], 0.1) ** 2
+    p0[ITH] = 1e-4
+    p0[IEC] = 50.0 ** 2
+    p0[IDE] = tu.engine_error_std ** 2
+    p0[ITL] = tu.road_load_std ** 2
+    p0[ITC] = 1.0
+    return ModelData(modes, idx.astype(np.int64).ravel(), u, y, x0, np.diag(p0), ci,
+                     dict(noise), dt)
+
+
+def noise_levels(log: Log, tuning: KalmanTuning) -> dict[str, float]:
+    """Measurement σ [rad/s] per measured speed: the tuning's, else from the log."""
+    given = {"engine_speed": tuning.engine_speed_std, "motor_speed": tuning.motor_speed_std,
+             "wheel_speed": tuning.wheel_speed_std}
+    out = {}
+    for k, v in given.items():
+        if v is not None:
+            out[k] = float(v)
+        else:
+            s = measurement_noise(log[k])
+            out[k] = s * tuning.wheel_noise_factor if k == "wheel_speed" else s
+    return out
+
+
+def tuning_fields() -> tuple[str, ...]:
+    """Names of the :class:`KalmanTuning` fields."""
+    return tuple(f.name for f in fields(KalmanTuning))
