@@ -4,6 +4,11 @@ Public keys (DESIGN.md): ``[sensor] inertia``, ``[engine] torque_constant``, the
 ``[observer]`` keys (names as in the parameter file), each with a ``*_stderr`` beside
 it where known, and ``[provenance]``. Written deterministically, so identical inputs
 give byte-identical files.
+
+Beside those, ``[fit.*]`` tables report each fit (success, message, evaluations,
+residual RMS, R², windows used) and ``[provenance]`` has sub-tables
+(``[[provenance.inputs]]``, ``[provenance.params.*]``); :func:`dumps_nested_toml`
+writes such nested tables, which :func:`clutchcal.params.dumps_toml` does not.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from typing import Any
 
 from clutchcal.errors import ParameterError
 from clutchcal.outputs import write_text_atomic
-from clutchcal.params import Observer, Params, dumps_toml
+from clutchcal.params import Observer, Params
 
 _OBSERVER_KEYS = tuple(Observer.__dataclass_fields__)
 
@@ -76,9 +81,78 @@ class Calibration:
         return {k: v for k, v in tables.items() if v or k == "provenance"}
 
 
+def _toml_key(k: str) -> str:
+    return k if k and k.replace("_", "").replace("-", "").isalnum() and k.isascii() \
+        else _toml_value(k)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isfinite(v):
+            return repr(v)
+        return "nan" if v != v else ("inf" if v > 0 else "-inf")
+    if isinstance(v, str):
+        out = []
+        for ch in v:
+            if ch == "\\":
+                out.append("\\\\")
+            elif ch == '"':
+                out.append('\\"')
+            elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+                out.append(f"\\u{ord(ch):04x}")
+            else:
+                out.append(ch)
+        return '"' + "".join(out) + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if hasattr(v, "item"):  # numpy scalar
+        return _toml_value(v.item())
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _is_table_list(v: Any) -> bool:
+    return isinstance(v, (list, tuple)) and bool(v) and all(isinstance(x, dict) for x in v)
+
+
+def dumps_nested_toml(tables: dict[str, Any]) -> str:
+    """Write nested tables as TOML, deterministically.
+
+    Values may be numbers, strings, booleans, lists of those (nested lists too),
+    dicts (written as sub-tables ``[a.b]``) and lists of dicts (arrays of tables
+    ``[[a.b]]``). ``None`` values are left out. Keys keep the given order; floats are
+    written with ``repr`` (shortest round trip).
+    """
+    lines: list[str] = []
+
+    def emit(path: list[str], table: dict[str, Any], array: bool) -> None:
+        scalars = [(k, v) for k, v in table.items()
+                   if v is not None and not isinstance(v, dict) and not _is_table_list(v)]
+        children = [(k, v) for k, v in table.items() if isinstance(v, dict) or _is_table_list(v)]
+        if array or scalars or not children:
+            if lines:
+                lines.append("")
+            name = ".".join(_toml_key(p) for p in path)
+            lines.append(f"[[{name}]]" if array else f"[{name}]")
+            lines.extend(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in scalars)
+        for k, v in children:
+            if isinstance(v, dict):
+                emit([*path, k], v, False)
+            else:
+                for item in v:
+                    emit([*path, k], item, True)
+
+    for name, table in tables.items():
+        emit([name], table, False)
+    return "\n".join(lines) + "\n"
+
+
 def write_calibration(cal: Calibration, path: str | Path, *, force: bool = False) -> Path:
-    """Write ``cal`` as TOML, atomically."""
-    return write_text_atomic(path, dumps_toml(cal.to_tables()), force=force)
+    """Write ``cal`` as TOML, atomically (see :func:`dumps_nested_toml`)."""
+    return write_text_atomic(path, dumps_nested_toml(cal.to_tables()), force=force)
 
 
 def _float(table: dict, key: str, path: Path) -> float | None:

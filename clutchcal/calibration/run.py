@@ -1,0 +1,169 @@
+"""One calibration run over a set of logs: the fits in order, and what they give.
+
+:func:`calibrate` runs the torque-sensor inertia fit (§5.2), the torque-constant fit
+(§3.3) with the replay of eq. (27), and, if asked, the observer-gain tuning on top of
+both. A fit that cannot be made (no usable window) does not stop the others: it is
+recorded with its reason, and its quantity keeps its default. Only when nothing at all
+could be calibrated is it an error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from clutchcal.calibration.file import Calibration
+from clutchcal.calibration.result import FitResult
+from clutchcal.calibration.sensor import fit_sensor_inertia
+from clutchcal.calibration.torque_constant import (ScalingReplay, fit_torque_constant,
+                                                   replay_scaling_law)
+from clutchcal.errors import CalibrationError
+from clutchcal.params import Params
+from clutchcal.signals import Log
+
+
+@dataclass(frozen=True)
+class CalibrationRun:
+    """What :func:`calibrate` found.
+
+    Attributes
+    ----------
+    sensor : the J_s fit, or None
+    torque_constant : the C_i fit, or None
+    scaling : eq. (27) replayed with the configured γ_s, or None
+    gains : the observer-gain tuning (:class:`~clutchcal.calibration.gains.GainFit`),
+        or None
+    skipped : (what, why) for every fit that could not be made
+    """
+
+    sensor: FitResult | None
+    torque_constant: FitResult | None
+    scaling: ScalingReplay | None
+    gains: Any | None
+    skipped: tuple[tuple[str, str], ...]
+
+    def calibration(self, provenance: dict[str, Any] | None = None) -> Calibration:
+        """The :class:`Calibration` to write: successful fits only, with fit reports."""
+        fits: dict[str, Any] = {}
+        js = ci = None
+        if self.sensor is not None:
+            fits["sensor_inertia"] = self.sensor.report()
+            if self.sensor.success:
+                js = self.sensor
+        if self.torque_constant is not None:
+            fits["torque_constant"] = self.torque_constant.report()
+            if self.torque_constant.success:
+                ci = self.torque_constant
+        if self.scaling is not None:
+            fits["scaling_law"] = self.scaling.report()
+        observer, observer_stderr = {}, {}
+        if self.gains is not None:
+            fits["observer"] = self.gains.report()
+            if self.gains.success:
+                observer = dict(self.gains.values)
+                observer_stderr = {k: v for k, v in self.gains.stderr.items()}
+        for what, why in self.skipped:
+            fits.setdefault(what, {"success": False, "message": why})
+        return Calibration(
+            sensor_inertia=js.value if js else None,
+            sensor_inertia_stderr=js.stderr if js else None,
+            torque_constant=ci.value if ci else None,
+            torque_constant_stderr=ci.stderr if ci else None,
+            observer=observer, observer_stderr=observer_stderr,
+            provenance=dict(provenance or {}), extra={"fit": fits} if fits else {})
+
+    def summary(self) -> str:
+        """A short table: what was calibrated, to what, and how well."""
+        rows = [("quantity", "value", "stderr", "fit", "detail")]
+        if self.sensor is not None:
+            s = self.sensor
+            rows.append(("sensor inertia J_s [kg m²]", f"{s.value:.5g}", f"{s.stderr:.2g}",
+                         "ok" if s.success else "FAILED",
+                         f"R² {s.r_squared:.3f}, rms {s.residual_rms:.2f} N m, "
+                         f"{len(s.windows)} windows, lag {s.extra.get('lag_s', 0) * 1e3:.1f} ms"))
+        if self.torque_constant is not None:
+            c = self.torque_constant
+            rows.append(("torque constant C_i [-]", f"{c.value:.4f}", f"{c.stderr:.2g}",
+                         "ok" if c.success else "FAILED",
+                         f"rms {c.residual_rms:.2f} N m, {len(c.windows)} windows, "
+                         f"{c.extra.get('seconds', 0):.1f} s"))
+        if self.scaling is not None:
+            r = self.scaling
+            settle = ("not settled" if r.settle_time_s != r.settle_time_s
+                      else f"settles in {r.settle_time_s:.1f} s")
+            rows.append(("eq. (27) replay, γ_s", f"{r.gamma:.3g}", "", "info",
+                         f"C_i {r.initial:.2f} -> {r.final:.3f} in {r.seconds:.1f} s "
+                         f"(τ {r.time_constant_s:.1f} s, {settle}; γ_s ≥ "
+                         f"{r.gamma_to_settle:.2g} settles within 2 %)"))
+        if self.gains is not None:
+            rows.extend(self.gains.summary_rows())
+        for what, why in self.skipped:
+            rows.append((what, "-", "", "skipped", why))
+        widths = [max(len(r[i]) for r in rows) for i in range(4)]
+        lines = []
+        for j, r in enumerate(rows):
+            lines.append("  ".join(r[i].ljust(widths[i]) for i in range(4)) + "  " + r[4])
+            if j == 0:
+                lines.append("  ".join("-" * w for w in widths) + "  " + "-" * 6)
+        return "\n".join(line.rstrip() for line in lines)
+
+
+def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
+              holdout: int = 0, reference: str = "auto", **gain_options: Any
+              ) -> CalibrationRun:
+    """Calibrate J_s, C_i and (optionally) the observer gains from ``logs``.
+
+    Parameters
+    ----------
+    logs
+        One or more logs (fits pool the windows of all of them).
+    params
+        The vehicle model (J_d, J_m, the observer gains to start from, γ_s).
+    tune_gains
+        Also tune the observer gains (:func:`~clutchcal.calibration.gains.tune_gains`).
+    holdout
+        With ``tune_gains``: hold the last ``holdout`` logs out of the fit and report
+        the RMS on them.
+    reference
+        The reference torque the gains are fitted to (see
+        :func:`~clutchcal.calibration.gains.tune_gains`).
+    gain_options
+        Passed to :func:`~clutchcal.calibration.gains.tune_gains`.
+
+    Raises
+    ------
+    CalibrationError
+        If nothing could be calibrated, naming every reason.
+    """
+    if not logs:
+        raise CalibrationError("no logs to calibrate from")
+    if holdout and not tune_gains:
+        raise CalibrationError("--holdout applies to gain tuning", hint="add --tune-gains")
+    skipped: list[tuple[str, str]] = []
+    sensor = ci = scaling = gains = None
+    try:
+        sensor = fit_sensor_inertia(logs)
+    except CalibrationError as e:
+        skipped.append(("sensor_inertia", e.what))
+    try:
+        ci = fit_torque_constant(logs, params)
+        scaling = replay_scaling_law(logs, params, target=ci.value)
+    except CalibrationError as e:
+        skipped.append(("torque_constant", e.what))
+    if tune_gains:
+        from clutchcal.calibration.gains import tune_gains as tune
+
+        partial = Calibration(
+            sensor_inertia=sensor.value if sensor is not None and sensor.success else None,
+            torque_constant=ci.value if ci is not None and ci.success else None)
+        try:
+            gains = tune(logs, params, calibration=partial, holdout=holdout,
+                         reference=reference, **gain_options)
+        except CalibrationError as e:
+            skipped.append(("observer", e.what))
+    usable = [f for f in (sensor, ci, gains) if f is not None and f.success]
+    if not usable:
+        reasons = "; ".join(why for _, why in skipped) or "no fit succeeded"
+        raise CalibrationError(f"nothing could be calibrated: {reasons}")
+    return CalibrationRun(sensor, ci, scaling, gains, tuple(skipped))

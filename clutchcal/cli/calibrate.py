@@ -1,0 +1,80 @@
+"""``clutchcal calibrate``: sensor inertia, torque constant and observer gains."""
+
+from __future__ import annotations
+
+import click
+
+from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_params_option,
+                                  logs_argument, map_option, note, params_option)
+
+REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
+
+
+def _command(logs, params_path, map_path, dbc_paths, tune_gains, holdout, reference,
+             output) -> str:
+    """The command line, rebuilt in a canonical order (same options, same text).
+
+    The output (``-o``) and ``--force`` are left out: they do not change what is
+    calibrated, and the same inputs must give the same bytes wherever they are written.
+    """
+    from clutchcal.calibration.provenance import command_line
+
+    argv = ["clutchcal", "calibrate", *logs]
+    if params_path:
+        argv += ["--params", params_path]
+    if map_path:
+        argv += ["--map", map_path]
+    for d in dbc_paths:
+        argv += ["--dbc", d]
+    if tune_gains:
+        argv.append("--tune-gains")
+    if holdout:
+        argv += ["--holdout", str(holdout)]
+    if reference != "auto":
+        argv += ["--reference", reference]
+    return command_line(argv)
+
+
+@click.command()
+@logs_argument
+@params_option
+@map_option
+@dbc_option
+@click.option("--tune-gains", is_flag=True,
+              help="Also tune the observer gains by least squares against the reference.")
+@click.option("--holdout", default=0, show_default=True, type=click.IntRange(min=0),
+              help="With --tune-gains: hold the last K logs out of the fit and report "
+              "their RMS.")
+@click.option("--reference", type=click.Choice(REFERENCES), default="auto",
+              show_default=True,
+              help="Torque the gains are fitted to: auto (ground truth if logged, else the "
+              "calibrated flywheel sensor), clutch_torque_true, flywheel, smoother.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Calibration file to write (TOML).")
+@force_option
+def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, reference,
+              output, force) -> None:
+    """Calibrate the torque-sensor inertia (§5.2), the engine torque constant C_i
+    (§3.3) and, with --tune-gains, the observer gains, and write CAL.toml."""
+    from clutchcal.calibration.file import write_calibration
+    from clutchcal.calibration.provenance import build_provenance
+    from clutchcal.calibration.run import calibrate as run
+    from clutchcal.outputs import check_writable
+
+    check_writable(output, force=force)
+    params = load_params_option(params_path)
+    inputs = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
+                         command="calibrate")
+    result = run(inputs, params, tune_gains=tune_gains, holdout=holdout, reference=reference)
+    for what, why in result.skipped:
+        note(f"Warning: {what}: {why}")
+    settings = {"tune_gains": bool(tune_gains), "holdout": int(holdout),
+                "reference": reference}
+    if result.gains is not None:
+        settings["reference_used"] = result.gains.reference
+    prov = build_provenance(inputs, params, settings=settings,
+                            command=_command(logs, params_path, map_path, dbc_paths,
+                                             tune_gains, holdout, reference, output))
+    path = write_calibration(result.calibration(prov), output, force=force)
+    click.echo(result.summary())
+    note(f"wrote {path}")
