@@ -1,0 +1,70 @@
+"""``clutchcal calibrate`` end to end on simulated logs."""
+
+import tomllib
+
+import pytest
+from click.testing import CliRunner
+
+from clutchcal.cli import main
+from clutchcal.ingest.writers import write_log
+from clutchcal.sim import simulate
+
+
+@pytest.fixture(scope="module")
+def paper_csv(tmp_path_factory):
+    d = tmp_path_factory.mktemp("logs")
+    return str(write_log(simulate("paper", seed=1), d / "p.csv", force=False))
+
+
+def run(*args):
+    return CliRunner().invoke(main, list(args))
+
+
+def test_calibrate_writes_the_public_keys_and_is_byte_identical(paper_csv, tmp_path):
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    r = run("calibrate", paper_csv, "-o", str(a))
+    assert r.exit_code == 0, r.output
+    assert "sensor inertia" in r.output and "torque constant" in r.output
+    cal = tomllib.loads(a.read_text())
+    assert isinstance(cal["sensor"]["inertia"], float)
+    assert abs(cal["sensor"]["inertia"] / 0.035 - 1) < 0.03
+    assert abs(cal["engine"]["torque_constant"] / 1.25 - 1) < 0.02
+    assert cal["sensor"]["inertia_stderr"] > 0 and cal["engine"]["torque_constant_stderr"] > 0
+    prov = cal["provenance"]
+    assert prov["command"].startswith("clutchcal calibrate")
+    assert len(prov["inputs"][0]["sha256"]) == 64
+    assert prov["params"]["observer"]["scaling_gain"] > 0
+    assert cal["fit"]["sensor_inertia"]["success"] is True
+    assert run("calibrate", paper_csv, "-o", str(b)).exit_code == 0
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_existing_output_needs_force(paper_csv, tmp_path):
+    out = tmp_path / "c.toml"
+    out.write_text("keep")
+    r = run("calibrate", paper_csv, "-o", str(out))
+    assert r.exit_code == 2 and "--force" in r.output and out.read_text() == "keep"
+    assert run("calibrate", paper_csv, "-o", str(out), "--force").exit_code == 0
+
+
+def test_errors_are_one_line_exit_2(tmp_path):
+    r = run("calibrate", str(tmp_path / "missing.csv"), "-o", str(tmp_path / "x.toml"))
+    assert r.exit_code == 2 and r.output.startswith("Error:") and "Traceback" not in r.output
+    r = run("calibrate", "--holdout", "1", "-o", str(tmp_path / "y.toml"))
+    assert r.exit_code == 2 and "--tune-gains" in r.output
+    assert not (tmp_path / "y.toml").exists()
+
+
+def test_log_without_sensor_keeps_inertia_out_and_says_why(tmp_path):
+    log = simulate("paper", seed=2)
+    bare = log.with_signals()  # copy
+    sigs = {k: v for k, v in bare.signals.items() if k != "flywheel_torque_raw"}
+    from clutchcal.signals import Log
+    p = write_log(Log(log.time, sigs, source="x"), tmp_path / "nosensor.csv", force=False)
+    out = tmp_path / "cal.toml"
+    r = run("calibrate", str(p), "-o", str(out))
+    assert r.exit_code == 0, r.output
+    assert "sensor_inertia" in r.output and "no flywheel_torque_raw" in r.output
+    cal = tomllib.loads(out.read_text())
+    assert "sensor" not in cal and "torque_constant" in cal["engine"]
+    assert cal["fit"]["sensor_inertia"]["success"] is False
