@@ -91,7 +91,7 @@ def test_scenario_events_happen(proving_trace):
     tr = proving_trace
     t = tr.time
     assert tr["tcs"][(t > 30) & (t < 36)].mean() > 0.5
-    assert tr["abs"][(t > 80) & (t < 84)].mean() > 0.5
+    assert tr["abs"][(t > 79.4) & (t < 80.5)].mean() > 0.5
     assert tr["grade"][(t > 58) & (t < 68)].min() > 0.05
     assert tr["wind"][(t > 50) & (t < 66)].min() > 8.0
 

@@ -93,7 +93,7 @@ class Supervisor:
         self.gear = 1                 # engaged gear (1..6)
         self.gears = [1, 2]           # preselected on shaft 1, shaft 2
         self.neutral = False
-        self.launch_cap = 0.0
+        self.launching = False
         self.shift: dict | None = None
         self.speed_i = 0.0            # engine speed controller integrator
         self.motor_i = 0.0            # motor speed controller integrator
@@ -315,7 +315,7 @@ class Supervisor:
             self.gears = [1, 2]
         if self.neutral and state != "stop":
             self.neutral = False
-            self.launch_cap = 0.0
+            self.launching = True
         caps = [0.0, 0.0]
         if self.neutral:
             pass
@@ -329,15 +329,14 @@ class Supervisor:
                               "from": self.gear}
                 self.gears[1 - on] = target
                 caps[on] = hold
-            elif self.launch_cap < hold and not (m.c1_locked if on == 0 else m.c2_locked):
+            elif self.launching:
                 # launch from standstill with the clutch slipping (charge mode): the
                 # clutch carries the driver's demand and holds the engine near 1400 rpm
                 cap = driver + 5.0 * (m.wm - 1400.0 * RPM)
                 caps[on] = min(max(cap, 0.0), hold)
                 if m.wt * self._ratio(self.gear) >= m.wm - 1.0:
-                    self.launch_cap = hold
+                    self.launching = False
             else:
-                self.launch_cap = hold
                 caps[on] = hold
         c.c1_capacity, c.c2_capacity = caps
         c.gear1, c.gear2 = self.gears
@@ -362,6 +361,5 @@ class Supervisor:
             if locked_on or sh["s"] > 1.5:
                 self.gear = to
                 self.shift = None
-                self.launch_cap = hold
                 caps[on] = hold
         return caps
