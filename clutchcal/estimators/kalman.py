@@ -153,6 +153,36 @@ class SteadyGains:
     smooth: kalman_lti.ModalForm
 
 
+def dare(F: np.ndarray, H: np.ndarray, Q: np.ndarray, R: np.ndarray, *,
+         tol: float = 1e-13, max_iter: int = 60) -> np.ndarray:
+    """Steady-state predicted covariance of the filter DARE
+    ``P = F P Fᵀ − F P Hᵀ (H P Hᵀ + R)⁻¹ H P Fᵀ + Q``.
+
+    Structure-preserving doubling (quadratic convergence; a few ten 9×9 products),
+    checked against :func:`scipy.linalg.solve_discrete_are` in the tests; falls back to
+    it when the doubling does not converge.
+    """
+    n = F.shape[0]
+    A = F.T.copy()
+    Gk = H.T @ np.linalg.solve(R, H)
+    Hk = Q.copy()
+    eye = np.eye(n)
+    for _ in range(max_iter):
+        W = eye + Gk @ Hk
+        WA = np.linalg.solve(W, A)
+        WG = np.linalg.solve(W, Gk)
+        Hn = Hk + A.T @ Hk @ WA
+        Gk = Gk + A @ WG @ A.T
+        A = A @ WA
+        Hn = 0.5 * (Hn + Hn.T)
+        Gk = 0.5 * (Gk + Gk.T)
+        done = np.abs(Hn - Hk).max() <= tol * max(np.abs(Hn).max(), 1e-300)
+        Hk = Hn
+        if done:
+            return Hk
+    return sla.solve_discrete_are(F.T, H.T, Q, R)
+
+
 def _key(mo: Mode) -> tuple:
     return (mo.F.tobytes(), mo.G.tobytes(), mo.H.tobytes(), mo.Q.tobytes(), mo.R.tobytes())
 
@@ -172,7 +202,7 @@ def steady_gains(mo: Mode) -> SteadyGains:
     d = np.sqrt(np.maximum(np.diag(Q), 1e-30))
     d = np.maximum(d, d.max() * 1e-9)
     Fs, Hs, Qs = F * (1 / d)[:, None] * d[None, :], H * d[None, :], Q / np.outer(d, d)
-    Ps = sla.solve_discrete_are(Fs.T, Hs.T, Qs, R)
+    Ps = dare(Fs, Hs, Qs, R)
     Ps = 0.5 * (Ps + Ps.T)
     S = Hs @ Ps @ Hs.T + R
     Ks = sla.solve(S, Hs @ Ps, assume_a="pos").T

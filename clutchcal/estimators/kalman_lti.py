@@ -118,23 +118,20 @@ def run(mf: ModalForm, s: np.ndarray, x0: np.ndarray, *, out: np.ndarray | None 
     if p:
         sig = s @ mf.Tl1.T                       # (L, p) complex
         z0 = mf.Tl1 @ x0
-        cw = (out @ mf.Tr1) * mf.weight if out is not None else None
+        Z = np.empty((L, p), dtype=complex)
         for i in range(p):
             lv = mf.lam[i]
             if mf.is_real[i]:
                 a = lv.real
-                zi = lfilter([1.0], [1.0, -a], sig[:, i].real, zi=[a * z0[i].real])[0]
+                Z[:, i] = lfilter([1.0], [1.0, -a], sig[:, i].real, zi=[a * z0[i].real])[0]
             else:
-                zi = lfilter([1.0], [1.0, -lv], sig[:, i], zi=[lv * z0[i]])[0]
-            if y is not None:
-                y += (cw[i] * zi).real if not mf.is_real[i] else cw[i].real * zi
-            if X is not None:
-                col = mf.Tr1[:, i] * mf.weight[i]
-                if mf.is_real[i]:
-                    X += np.outer(zi, col.real)
-                else:
-                    X += (zi[:, None] * col[None, :]).real
-            x_last += (mf.Tr1[:, i] * mf.weight[i] * zi[-1]).real
+                Z[:, i] = lfilter([1.0], [1.0, -lv], sig[:, i], zi=[lv * z0[i]])[0]
+        Trw = mf.Tr1 * mf.weight[None, :]
+        if y is not None:
+            y += (Z @ (out @ Trw)).real
+        if X is not None:
+            X += (Z @ Trw.T).real
+        x_last += (Trw @ Z[-1]).real
     q = mf.N.shape[0]
     if q:
         s2 = s @ mf.Tl2.T                        # (L, q)
