@@ -48,3 +48,18 @@ def test_python_dash_m_and_debug_traceback(tmp_path):
     r = subprocess.run([sys.executable, "-m", "clutchcal", "--debug", *cmd[3:]],
                        capture_output=True, text=True)
     assert r.returncode != 0 and "Traceback" in r.stderr
+
+
+def test_simulate_with_plant_variations(tmp_path):
+    plant = tmp_path / "plant.toml"
+    plant.write_text("[plant]\nsensor_inertia = 0.05\n[errors]\nengine_torque_scale = 0.9\n")
+    out = tmp_path / "v.csv"
+    r = CliRunner().invoke(main, ["simulate", "--plant", str(plant), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    from clutchcal.sim.truth import load_plant
+
+    truth, errors = load_plant(plant)
+    assert truth.sensor_inertia == 0.05 and errors.torque_constant == 1 / 0.9
+    plant.write_text("[plant]\nsensor_inertia = -1\n")
+    r = CliRunner().invoke(main, ["simulate", "--plant", str(plant), "-o", str(out), "--force"])
+    assert r.exit_code == 2 and "[plant] sensor_inertia must be a positive number" in r.output

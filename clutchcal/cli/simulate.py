@@ -15,12 +15,21 @@ from clutchcal.cli.common import force_option, note
               help="Logging rate [Hz] (the plant integrates at 1 kHz).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Output log; the format follows the extension (.csv, .parquet, ...).")
+@click.option("--plant", "plant_path", type=click.Path(dir_okay=False),
+              help="TOML with [plant] and [errors] keys that change the simulated vehicle "
+              "(see clutchcal/sim/truth.py); default: the built-in one.")
 @force_option
-def simulate(scenario: str, seed: int, rate: float, output: str, force: bool) -> None:
+def simulate(scenario: str, seed: int, rate: float, output: str, plant_path: str | None,
+             force: bool) -> None:
     """Simulate a scenario and write the sensor log with its ground truth."""
-    from clutchcal.sim import simulate as run
     from clutchcal.ingest.writers import write_log
+    from clutchcal.outputs import check_writable
+    from clutchcal.sim import MODEL_ERRORS, TRUE_VEHICLE
+    from clutchcal.sim import simulate as run
+    from clutchcal.sim.truth import load_plant
 
-    log = run(scenario, seed=seed, rate=rate)
+    truth, errors = load_plant(plant_path) if plant_path else (TRUE_VEHICLE, MODEL_ERRORS)
+    check_writable(output, force=force)  # fail before the work, not after
+    log = run(scenario, seed=seed, rate=rate, truth=truth, errors=errors)
     path = write_log(log, output, force=force)
     note(f"wrote {path}: {log.describe()}")

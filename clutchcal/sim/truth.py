@@ -193,3 +193,50 @@ class SensorSet:
 TRUE_VEHICLE = TrueVehicle()
 #: Its ECUs' errors.
 MODEL_ERRORS = ModelErrors()
+
+
+def load_plant(path) -> tuple[TrueVehicle, ModelErrors]:
+    """Read plant variations from TOML: ``[plant]`` keys of :class:`TrueVehicle` and
+    ``[errors]`` keys of :class:`ModelErrors`; what is not given keeps the built-in value.
+
+    Raises :class:`~clutchcal.errors.ParameterError` naming an unknown key, a value of the
+    wrong type or a non-positive number.
+    """
+    import dataclasses
+    import tomllib
+    from pathlib import Path
+
+    from clutchcal.errors import ParameterError
+
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise ParameterError(f"cannot read plant file: {e.strerror}", path=p) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ParameterError(f"not valid TOML: {e}", path=p) from None
+    unknown = sorted(set(data) - {"plant", "errors"})
+    if unknown:
+        raise ParameterError(f"unknown table [{unknown[0]}]", path=p,
+                             hint="tables are [plant] and [errors]")
+    out = []
+    for section, base in (("plant", TRUE_VEHICLE), ("errors", MODEL_ERRORS)):
+        table = data.get(section, {})
+        known = {f.name: f for f in dataclasses.fields(base)}
+        changes = {}
+        for k, v in table.items():
+            if k not in known:
+                raise ParameterError(f"unknown key [{section}] {k}", path=p)
+            current = getattr(base, k)
+            if isinstance(current, tuple):
+                if not isinstance(v, list):
+                    raise ParameterError(f"[{section}] {k} must be a list", path=p)
+                v = tuple(tuple(x) if isinstance(x, list) else x for x in v)
+            elif isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
+                raise ParameterError(f"[{section}] {k} must be a positive number, got {v!r}",
+                                     path=p)
+            else:
+                v = float(v)
+            changes[k] = v
+        out.append(dataclasses.replace(base, **changes))
+    return out[0], out[1]
