@@ -3,8 +3,8 @@
 Every numeric or boolean field of every JSON channel becomes a source named
 ``topic.field.subfield`` (write it in braces in a channel map expression when the topic
 has slashes: ``{/chassis/wheels.fl_kph}``), timed by the message's log time. Booleans
-are flags. Reading streams the file record by record, so a truncated file gives every
-complete message before the damage, with a warning. The messages of one channel are
+are flags. Reading walks the file record by record (chunks decompressed one at a time), so a
+truncated file gives every complete message before the damage, with a warning. The messages of one channel are
 decoded together by pyarrow's JSON reader (per-message :mod:`json` only as a fallback
 for damaged or multi-line messages).
 
@@ -15,6 +15,7 @@ for damaged or multi-line messages).
 from __future__ import annotations
 
 import json
+import struct
 import warnings
 from pathlib import Path
 from typing import Any, Callable
@@ -52,9 +53,10 @@ def _flatten(table: pa.Table) -> pa.Table:
 def _decode_channel(datas: list[bytes]) -> tuple[pa.Table, np.ndarray, int]:
     """A flat table of a channel's JSON messages, the rows kept, how many were bad."""
     try:
-        if any(b"\n" in d for d in datas):
+        joined = b"\n".join(datas)
+        if joined.count(b"\n") != len(datas) - 1:
             raise pa.ArrowInvalid("multi-line messages")
-        table = pajson.read_json(pa.py_buffer(b"\n".join(datas)),
+        table = pajson.read_json(pa.py_buffer(joined),
                                  read_options=pajson.ReadOptions(block_size=1 << 24))
         if table.num_rows == len(datas):
             return _flatten(table), np.arange(len(datas)), 0
@@ -76,37 +78,107 @@ def _decode_channel(datas: list[bytes]) -> tuple[pa.Table, np.ndarray, int]:
     return _flatten(table), np.asarray(keep, dtype=np.int64), len(datas) - len(rows)
 
 
-def parse_mcap(stream) -> tuple[dict[str, Series], dict[str, Any]]:
-    """Sources of the JSON channels of an MCAP stream, and what was skipped."""
-    from mcap.records import Channel, Message
-    from mcap.stream_reader import StreamReader
+_U16_U32_U64 = struct.Struct("<HIQ")
+_U8_U64 = struct.Struct("<BQ")
+_U16_U16_U32 = struct.Struct("<HHI")
+_U32 = struct.Struct("<I")
+_OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x04, 0x05, 0x06
+_MAGIC = b"\x89MCAP0\r\n"
 
-    channels: dict[int, Channel] = {}
+
+class _Truncated(Exception):
+    """A record runs past the end of the data."""
+
+
+def _chunk_records(buf: bytes, pos: int, channels: dict, datas: dict, times: dict,
+                   counter: list) -> None:
+    """Channels and messages of a run of records from ``buf[pos:]``, chunks included.
+
+    A tight loop over the records; ``counter[0]`` counts the JSON messages taken.
+    Raises :class:`_Truncated` at a record cut short (what came before is kept).
+    """
+    n = len(buf)
+    unpack_head, unpack_msg = _U8_U64.unpack_from, _U16_U32_U64.unpack_from
+    while pos + 9 <= n:
+        op, ln = unpack_head(buf, pos)
+        start, end = pos + 9, pos + 9 + ln
+        if end > n:
+            raise _Truncated(f"record at byte {pos} is cut short")
+        if op == _OP_MESSAGE:
+            cid, _seq, log_time = unpack_msg(buf, start)
+            d = datas.get(cid)
+            if d is not None:
+                d.append(buf[start + 22:end])
+                times[cid].append(log_time)
+                counter[0] += 1
+        elif op == _OP_CHUNK:
+            _chunk_records(_chunk_payload(buf, start, end), 0, channels, datas, times,
+                           counter)
+        elif op == _OP_CHANNEL:
+            cid, _sid, tl = _U16_U16_U32.unpack_from(buf, start)
+            topic = buf[start + 8:start + 8 + tl].decode("utf-8", "replace")
+            el = _U32.unpack_from(buf, start + 8 + tl)[0]
+            enc = buf[start + 12 + tl:start + 12 + tl + el].decode("utf-8", "replace")
+            _add_channel(cid, topic, enc, channels, datas, times)
+        pos = end
+
+
+def _add_channel(cid, topic, enc, channels, datas, times) -> None:
+    channels[cid] = (topic, enc)
+    if enc == "json":
+        datas.setdefault(cid, [])
+        times.setdefault(cid, [])
+
+
+def _chunk_payload(buf: bytes, start: int, end: int) -> bytes:
+    """The decompressed records of a Chunk record's content ``buf[start:end]``."""
+    size = struct.unpack_from("<Q", buf, start + 16)[0]
+    cl = _U32.unpack_from(buf, start + 28)[0]
+    compression = buf[start + 32:start + 32 + cl].decode("ascii", "replace")
+    rl = struct.unpack_from("<Q", buf, start + 32 + cl)[0]
+    data = buf[start + 40 + cl:start + 40 + cl + rl]
+    if start + 40 + cl + rl > end:
+        raise _Truncated("chunk records run past the chunk")
+    if compression == "zstd":
+        import zstandard
+        return zstandard.decompress(data, size)
+    if compression == "lz4":
+        import lz4.frame
+        return lz4.frame.decompress(data)
+    if compression:
+        raise ValueError(f"unsupported chunk compression {compression!r}")
+    return data
+
+
+def parse_mcap(stream) -> tuple[dict[str, Series], dict[str, Any]]:
+    """Sources of the JSON channels of an MCAP stream, and what was skipped.
+
+    The records are walked by :func:`_chunk_records` at the top level and inside each
+    chunk (``mcap``'s reader builds a Python object per message and per index entry,
+    ~15 µs a message); a record cut short ends the walk with everything before it kept.
+    """
+    buf = stream.read()
+    if not buf.startswith(_MAGIC):
+        raise ValueError("bad magic")
+    channels: dict[int, tuple[str, str]] = {}
     datas: dict[int, list[bytes]] = {}
     times: dict[int, list[int]] = {}
     damaged = ""
-    n = 0
+    counter = [0]
     try:
-        for record in StreamReader(stream, validate_crcs=False).records:  # in file order
-            if isinstance(record, Message):
-                if record.channel_id in datas:
-                    datas[record.channel_id].append(record.data)
-                    times[record.channel_id].append(record.log_time)
-                    n += 1
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-                if record.message_encoding == "json":
-                    datas.setdefault(record.id, [])
-                    times.setdefault(record.id, [])
-    except Exception as e:  # McapError, EOFError, struct.error, zstd errors, ...
+        _chunk_records(buf, len(_MAGIC), channels, datas, times, counter)
+    except Exception as e:  # _Truncated, struct.error, zstd errors, ...
         damaged = (str(e).splitlines() or [""])[0][:100] or type(e).__name__
+    if not damaged and (len(buf) < 2 * len(_MAGIC) or not buf.endswith(_MAGIC)):
+        damaged = "the file ends without its closing magic"
+    n = counter[0]
     series: dict[str, Series] = {}
     bad = 0
-    other = sorted({c.message_encoding for c in channels.values()} - {"json"})
+    other = sorted({enc for _, enc in channels.values()} - {"json"})
     for cid, ds in datas.items():
         if not ds:
             continue
-        topic = channels[cid].topic
+        topic = channels[cid][0]
         table, keep, nbad = _decode_channel(ds)
         bad += nbad
         t = np.asarray(times[cid], dtype=np.int64)[keep] * 1e-9
@@ -127,7 +199,7 @@ def read_mcap_sources(path: str | Path) -> Sources:
     p = Path(path)
     with open(p, "rb") as f:
         head = f.read(8)
-        if not head.startswith(b"\x89MCAP"):
+        if not head.startswith(_MAGIC):
             raise LogFormatError("not an MCAP file (bad magic)", path=p)
         f.seek(0)
         series, info = parse_mcap(f)

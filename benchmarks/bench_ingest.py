@@ -1,0 +1,147 @@
+"""Ingest throughput: CAN decode, MCAP JSON, CSV. A script, not a test.
+
+    /work/venv/bin/python benchmarks/bench_ingest.py [--frames 1000000] [--repeat 5]
+
+Reports medians over ``--repeat`` runs, with references measured in the same run:
+cantools' per-frame ``decode`` (the naive baseline), pyarrow's bare CSV reader and a
+numpy ``a*b+c`` pass over the same number of samples (the floor).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+
+def median_time(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def bench_can(n: int, repeat: int) -> None:
+    import cantools
+
+    from clutchcal.ingest.can import decode_frames, format_candump, frames_from_lists, parse_candump
+    from clutchcal.ingest.dbc import load_dbc, project_dbc_path
+
+    rng = np.random.default_rng(0)
+    db = load_dbc([project_dbc_path()])
+    msgs = list(db.messages.values())
+    k = rng.integers(0, len(msgs), n)
+    data = rng.integers(0, 256, (n, 8), dtype=np.uint8)
+    data[:, 0] &= 0xFC  # CC_AUX multiplexer 0 ... 1 only
+    data[:, 0] |= rng.integers(0, 2, n).astype(np.uint8)
+    ids = np.array([m.frame_id for m in msgs], np.uint32)[k]
+    ext = np.array([m.extended for m in msgs])[k]
+    from clutchcal.ingest.can import Frames
+    buf = np.zeros((n, 16), np.uint8)
+    buf[:, :8] = data
+    frames = Frames(np.arange(n) * 1e-4, ids, ext, np.full(n, 8, np.int16), buf,
+                    np.zeros(n, bool))
+    t_np = median_time(lambda: decode_frames(frames, db), repeat)
+    cdb = cantools.database.load_file(project_dbc_path())
+    by_id = {(m.frame_id, m.is_extended_frame): m for m in cdb.messages}
+    m_sub = min(n, 50_000)
+    payloads = [data[i].tobytes() for i in range(m_sub)]
+    keys = list(zip(ids[:m_sub].tolist(), ext[:m_sub].tolist()))
+
+    def per_frame():
+        for key, p in zip(keys, payloads):
+            by_id[key].decode(p, decode_choices=False)
+
+    t_ct = median_time(per_frame, max(1, repeat // 2)) * n / m_sub
+    print(f"CAN decode, {n} frames, {len(msgs)} IDs: numpy {n / t_np / 1e6:.2f} M frames/s "
+          f"({t_np * 1e3:.0f} ms); cantools per frame {n / t_ct / 1e3:.0f} k frames/s; "
+          f"ratio {t_ct / t_np:.0f}x")
+    m_txt = min(n, 300_000)
+    sub = frames_from_lists(frames.time[:m_txt], ids[:m_txt], ext[:m_txt],
+                            payloads[:m_sub] * (m_txt // m_sub + 1), np.zeros(m_txt, bool))
+    text = format_candump(Frames(sub.time, sub.ids, sub.extended, sub.length[:m_txt],
+                                 sub.data[:m_txt], sub.fd))
+    import io
+    t_parse = median_time(lambda: parse_candump(io.StringIO(text)), repeat)
+    print(f"candump text parse, {m_txt} lines: {m_txt / t_parse / 1e3:.0f} k lines/s")
+
+
+def bench_mcap(n: int, repeat: int, tmp: Path) -> None:
+    from mcap.writer import Writer
+
+    from clutchcal.ingest.mcap_json import read_mcap_sources
+
+    p = tmp / "bench.mcap"
+    rng = np.random.default_rng(1)
+    with open(p, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        cid = w.register_channel("/bench/powertrain", "json", sid)
+        vals = rng.normal(size=(n, 4)).tolist()
+        for i in range(n):
+            ns = i * 1_000_000
+            a, b, c, d = vals[i]
+            w.add_message(cid, log_time=ns, publish_time=ns, data=json.dumps(
+                {"engine": {"speed": a, "torque": b}, "motor": {"speed": c, "torque": d},
+                 "brake": i % 7 == 0}).encode())
+        w.finish()
+    t = median_time(lambda: read_mcap_sources(p), repeat)
+    print(f"MCAP JSON, {n} messages ({p.stat().st_size / 1e6:.0f} MB): "
+          f"{n / t / 1e3:.0f} k msg/s ({t * 1e3:.0f} ms)")
+
+
+def bench_csv(rows: int, repeat: int, tmp: Path) -> None:
+    import pandas as pd
+    import pyarrow.csv as pacsv
+
+    from clutchcal.ingest import read_log
+
+    rng = np.random.default_rng(2)
+    t = np.arange(rows) * 1e-3
+    cols = {"t [s]": t}
+    for name in ("EngSpd", "EmSpd", "WhlFL", "WhlFR", "EngTq", "EmTq", "gear", "brk"):
+        cols[name] = rng.normal(100, 10, rows)
+    p = tmp / "bench.csv"
+    pd.DataFrame(cols).to_csv(p, index=False, float_format="%.9g")
+    size = p.stat().st_size
+    cmap = {"signals": {"time": {"source": "t [s]", "unit": "s"},
+                        "engine_speed": {"source": "EngSpd", "unit": "rpm"},
+                        "motor_speed": {"source": "EmSpd", "unit": "1/min"},
+                        "wheel_speed": {"expr": "(WhlFL + WhlFR) / 2", "unit": "km/h"},
+                        "engine_torque_nominal": {"source": "EngTq"},
+                        "motor_torque": {"source": "EmTq"}}}
+    t_log = median_time(lambda: read_log(p, channel_map=cmap), repeat)
+    t_pa = median_time(lambda: pacsv.read_csv(p), repeat)
+    a, b, c = (rng.normal(size=rows * len(cols)) for _ in range(3))
+    t_floor = median_time(lambda: a * b + c, repeat)
+    print(f"CSV, {rows} rows x {len(cols)} columns ({size / 1e6:.0f} MB): read_log with a map "
+          f"{size / t_log / 1e6:.0f} MB/s ({t_log * 1e3:.0f} ms); bare pyarrow read_csv "
+          f"{size / t_pa / 1e6:.0f} MB/s; numpy a*b+c over the same samples "
+          f"{t_floor * 1e3:.1f} ms")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=1_000_000)
+    ap.add_argument("--messages", type=int, default=300_000)
+    ap.add_argument("--rows", type=int, default=1_000_000)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    with tempfile.TemporaryDirectory() as d:
+        bench_can(args.frames, args.repeat)
+        bench_mcap(args.messages, args.repeat, Path(d))
+        bench_csv(args.rows, args.repeat, Path(d))
+
+
+if __name__ == "__main__":
+    main()
