@@ -99,9 +99,14 @@ def test_mcap_bad_files(tmp_path):
         read_log(tmp_path / "b.mcap")
 
 
-pytest.importorskip("asammdf")
+try:
+    import asammdf  # noqa: F401
+    needs_mdf = pytest.mark.skipif(False, reason="")
+except ImportError:  # the optional extra clutchcal[mdf]
+    needs_mdf = pytest.mark.skip(reason="asammdf is not installed")
 
 
+@needs_mdf
 def test_mdf_round_trip_exact_with_units(tmp_path):
     log = can_log(400)
     p = write_log(log, tmp_path / "x.mf4")
@@ -112,6 +117,7 @@ def test_mdf_round_trip_exact_with_units(tmp_path):
     assert read_sources(p).series["engine_speed"].unit == "rad/s"
 
 
+@needs_mdf
 def test_mdf_unit_mismatch_warns_naming_both(tmp_path):
     log = can_log(100)
     p = write_log(log, tmp_path / "x.mf4")
@@ -122,6 +128,7 @@ def test_mdf_unit_mismatch_warns_naming_both(tmp_path):
     np.testing.assert_allclose(got["engine_speed"], log["engine_speed"] * np.pi / 30)
 
 
+@needs_mdf
 def test_mdf_raw_can_bus_logging_decoded_with_dbc(tmp_path):
     import can
 
@@ -144,7 +151,36 @@ def test_mdf_raw_can_bus_logging_decoded_with_dbc(tmp_path):
         np.testing.assert_allclose(got[n], truth, atol=QUANT[n] * 1.001 + 1e-9, err_msg=n)
 
 
+@needs_mdf
 def test_mdf_damaged(tmp_path):
     (tmp_path / "x.mf4").write_bytes(b"MDF     4.10    " + b"\x00" * 100)
     with pytest.raises(LogFormatError, match="x.mf4"):
         read_log(tmp_path / "x.mf4")
+
+
+@pytest.mark.parametrize("chunked, compression", [(False, "none"), (True, "none"),
+                                                  (True, "lz4"), (True, "zstd")])
+def test_mcap_walker_equals_mcap_reader(tmp_path, chunked, compression):
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    p = tmp_path / "w.mcap"
+    rng = np.random.default_rng(3)
+    vals = rng.normal(size=500)
+    with open(p, "wb") as f:
+        w = Writer(f, use_chunking=chunked, chunk_size=2000,
+                   compression=getattr(CompressionType, compression.upper()))
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        cid = w.register_channel("/a/b", "json", sid)
+        for i, v in enumerate(vals):
+            w.add_message(cid, log_time=i * 10_000_000, publish_time=0,
+                          data=json.dumps({"x": {"y": float(v)}, "k": i}).encode())
+        w.finish()
+    src = read_sources(p)
+    with open(p, "rb") as f:
+        ref = [(m.log_time, d["x"]["y"]) for _, _, m, d in make_reader(
+            f, decoder_factories=[JsonDecoderFactory()]).iter_decoded_messages()]
+    np.testing.assert_array_equal(src.series["/a/b.x.y"].values, [v for _, v in ref])
+    np.testing.assert_allclose(src.series["/a/b.x.y"].time, [t * 1e-9 for t, _ in ref])
+    np.testing.assert_array_equal(src.series["/a/b.k"].values, np.arange(500))
