@@ -1,0 +1,528 @@
+"""Observer gains by nonlinear least squares against a reference torque.
+
+The gains of the forward observer (ω_o, ζ of eq. 15–16), of the combination (L_fb and
+its degraded value, eq. 28) and of the scaling law (γ_s, eq. 27) are tuned with
+:func:`scipy.optimize.least_squares` (trust-region reflective, within physical bounds)
+to minimise the error of the combined estimate against a reference torque over each
+log's evaluation window (:func:`clutchcal.metrics.default_window`, the window the RMS
+tables use). Several logs are fitted at once (residuals pooled, so the objective is the
+pooled RMS); with ``holdout`` the last logs are left out of the fit and their RMS is
+reported before and after, so over-fitting shows.
+
+Gains are positive and act on a log scale, so the search runs in u = ln(gain): steps
+are relative, ``x_scale`` is 1 for every gain, and bounds are bounds on the logarithm.
+The Jacobian is a forward difference in u (step :data:`DIFF_STEP`), computed here so
+that the columns of the combination gains reuse the forward observer's output (the
+forward observer does not depend on L_fb): each Jacobian costs three forward-observer
+runs, not five.
+
+References (``reference=``):
+
+``"auto"``
+    ``clutch_torque_true`` when the log has it (simulated logs), else the calibrated
+    flywheel sensor (below).
+``"clutch_torque_true"``
+    The simulator's ground truth.
+``"flywheel"``
+    ``flywheel_torque_raw − J_s ω̇_e`` with the calibrated J_s (§5.2), as
+    :func:`clutchcal.metrics.reference_torque` computes it.
+``"smoother"``
+    The RTS smoother of :mod:`clutchcal.estimators.kalman` (``rts_smoother``), when
+    that module provides it: a non-causal estimate from all signals, for logs with no
+    torque sensor.
+
+Standard errors come from the Jacobian at the solution, ``s² (JᵀJ)⁻¹`` in u, inflated
+by the residuals' integrated autocorrelation time (the residuals of a time series are
+not independent) and mapped to the gains by the delta method.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from clutchcal.calibration.file import Calibration
+from clutchcal.calibration.result import _f
+from clutchcal.errors import CalibrationError, ClutchcalError
+from clutchcal.params import Params
+from clutchcal.signals import Log
+
+#: The tuned gains, in ``[observer]`` key names, with their physical bounds.
+BOUNDS: Mapping[str, tuple[float, float]] = MappingProxyType({
+    "forward_bandwidth": (1.0, 60.0),        # ω_o [rad/s]: slower than 1 rad/s is no observer
+    "forward_damping": (0.3, 3.0),           # ζ [-]
+    "feedback_gain": (0.2, 60.0),            # L_fb [1/s]
+    "feedback_gain_degraded": (0.2, 100.0),  # L_fb while braking / ABS / TCS [1/s]
+    "scaling_gain": (1e-5, 0.2),             # γ_s [1/(N m s)]; γ_s T dt < 1 stays stable
+})
+KEYS = tuple(BOUNDS)
+#: Keys that change the forward observer's output (the others only the combination).
+FORWARD_KEYS = ("forward_bandwidth", "forward_damping", "scaling_gain")
+#: Forward-difference step in ln(gain).
+DIFF_STEP = 0.02
+REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
+
+
+@dataclass(frozen=True)
+class LogRms:
+    """RMS of the combined estimate on one log, before and after tuning [N m]."""
+
+    source: str
+    role: str          # "fit" or "holdout"
+    samples: int
+    before: float
+    after: float
+
+
+@dataclass(frozen=True)
+class GainFit:
+    """Result of :func:`tune_gains`.
+
+    Attributes
+    ----------
+    values : tuned gains by ``[observer]`` key
+    stderr : their standard errors (NaN where a gain had no effect)
+    initial : the gains started from
+    bounds : the bounds used
+    success, message : from :func:`scipy.optimize.least_squares`, plus checks here
+    nfev : evaluations of the estimators (Jacobian columns included)
+    rms_before, rms_after : pooled RMS over the fitted logs [N m]
+    holdout_rms_before, holdout_rms_after : pooled RMS over the held-out logs [N m]
+        (NaN without holdout)
+    per_log : RMS per log
+    reference : the reference used (``clutch_torque_true``, ``flywheel_torque_calibrated``
+        or ``smoother``)
+    evaluator : ``"fast"`` (cached reverse path) or ``"run_estimators"``
+    no_effect : gains whose Jacobian column was zero (kept at their initial value)
+    seconds : wall time of the fit [s] (not written to the calibration file)
+    """
+
+    values: Mapping[str, float]
+    stderr: Mapping[str, float]
+    initial: Mapping[str, float]
+    bounds: Mapping[str, tuple[float, float]]
+    success: bool
+    message: str
+    nfev: int
+    rms_before: float
+    rms_after: float
+    holdout_rms_before: float
+    holdout_rms_after: float
+    per_log: tuple[LogRms, ...]
+    reference: str
+    evaluator: str
+    no_effect: tuple[str, ...] = ()
+    seconds: float = field(default=float("nan"), compare=False)
+
+    def report(self) -> dict[str, Any]:
+        """TOML-ready table (deterministic: no timing)."""
+        return {
+            "success": bool(self.success), "message": self.message, "nfev": int(self.nfev),
+            "reference": self.reference, "evaluator": self.evaluator,
+            "rms_before": _f(self.rms_before), "rms_after": _f(self.rms_after),
+            "holdout_rms_before": _f(self.holdout_rms_before),
+            "holdout_rms_after": _f(self.holdout_rms_after),
+            "no_effect": list(self.no_effect),
+            "initial": {k: _f(v) for k, v in self.initial.items()},
+            "bounds": {k: [_f(a), _f(b)] for k, (a, b) in self.bounds.items()},
+            "logs": [{"source": r.source, "role": r.role, "samples": r.samples,
+                      "rms_before": _f(r.before), "rms_after": _f(r.after)}
+                     for r in self.per_log],
+        }
+
+    def summary_rows(self) -> list[tuple[str, str, str, str, str]]:
+        """Rows for :meth:`CalibrationRun.summary`."""
+        rows = []
+        for k in self.values:
+            se = self.stderr.get(k, math.nan)
+            rows.append((f"[observer] {k}", f"{self.values[k]:.4g}",
+                         "" if not math.isfinite(se) else f"{se:.2g}",
+                         "ok" if self.success else "FAILED",
+                         f"from {self.initial[k]:.4g}"
+                         + (" (no effect)" if k in self.no_effect else "")))
+        rows.append(("combined RMS, fitted logs [N m]", f"{self.rms_after:.2f}", "",
+                     "info", f"before {self.rms_before:.2f}; {self.nfev} evaluations, "
+                     f"{self.seconds:.1f} s, reference {self.reference}"))
+        if math.isfinite(self.holdout_rms_before):
+            rows.append(("combined RMS, held-out logs [N m]",
+                         f"{self.holdout_rms_after:.2f}", "", "info",
+                         f"before {self.holdout_rms_before:.2f}"))
+        return rows
+
+
+# -- the reference -------------------------------------------------------------------
+
+def _smoother():
+    try:
+        from clutchcal.estimators import kalman
+    except ImportError:
+        return None
+    return getattr(kalman, "rts_smoother", None)
+
+
+def reference_for(log: Log, params: Params, calibration: Calibration | None,
+                  reference: str = "auto") -> tuple[str, np.ndarray]:
+    """The reference torque of one log: ``(name, array)``.
+
+    Raises
+    ------
+    CalibrationError
+        If the log cannot give the reference asked for.
+    """
+    from clutchcal.metrics import reference_torque
+
+    if reference not in REFERENCES:
+        raise CalibrationError(f"unknown reference {reference!r}",
+                               hint=f"one of {', '.join(REFERENCES)}")
+    if reference == "smoother":
+        fn = _smoother()
+        if fn is None:
+            raise CalibrationError("reference 'smoother' needs "
+                                   "clutchcal.estimators.kalman.rts_smoother, not available")
+        c_i = calibration.torque_constant if calibration is not None else None
+        y = np.asarray(fn(log, params, torque_constant=c_i), dtype=np.float64)
+        return "smoother", y
+    if reference == "clutch_torque_true":
+        if "clutch_torque_true" not in log:
+            raise CalibrationError("no clutch_torque_true in the log (simulated logs only)",
+                                   path=log.source, hint="use --reference flywheel or auto")
+        return "clutch_torque_true", log["clutch_torque_true"]
+    view = log
+    if reference == "flywheel":
+        if "flywheel_torque_raw" not in log:
+            raise CalibrationError("no flywheel_torque_raw in the log", path=log.source,
+                                   hint="use --reference smoother")
+        view = Log(log.time, {k: v for k, v in log.signals.items()
+                              if k != "clutch_torque_true"}, dict(log.units), log.source,
+                   log.segments, log.meta)
+    if (reference == "flywheel" or "clutch_torque_true" not in log) and (
+            calibration is None or calibration.sensor_inertia is None):
+        raise CalibrationError("the flywheel reference needs the sensor inertia J_s, which "
+                               "was not calibrated", path=log.source,
+                               hint="calibrate J_s from clutch-open windows, or use "
+                               "--reference smoother")
+    name, y = reference_torque(view, calibration, warn=False)
+    if name is None:
+        raise CalibrationError("no reference torque in the log", path=log.source,
+                               hint="needs clutch_torque_true, flywheel_torque_raw, or "
+                               "--reference smoother")
+    return name, np.asarray(y, dtype=np.float64)
+
+
+# -- evaluating the combined estimate --------------------------------------------------
+
+class _Problem:
+    """One log prepared for repeated evaluation of the combined estimate.
+
+    The *fast* evaluator caches what the tuned gains do not change (clutch states,
+    the reverse-direction estimate, the scaling law's inputs, the degraded flags) and
+    recomputes only C_i(t), the forward observer and the combination. It is checked
+    against :func:`clutchcal.estimators.run_estimators` at the initial gains; if they
+    disagree, this log falls back to calling ``run_estimators`` every time.
+    """
+
+    def __init__(self, log: Log, params: Params, calibration: Calibration | None,
+                 reference: str, fast: bool = True):
+        from clutchcal.metrics import default_window
+
+        self.log, self.params, self.calibration = log, params, calibration
+        self.ref_name, ref = reference_for(log, params, calibration, reference)
+        window, _ = default_window(log)
+        window &= np.isfinite(ref)
+        if not window.any():
+            raise CalibrationError("empty evaluation window (engine running, clutch "
+                                   "closed)", path=log.source)
+        self.window, self.ref_w = window, ref[window]
+        self._forward_cache: dict[tuple, np.ndarray] = {}
+        self.mode = "run_estimators"
+        if fast:
+            try:
+                self._prepare()
+                check = self._slow(params.observer)
+                mine = self._fast(params.observer)
+                scale = max(1.0, float(np.nanmax(np.abs(check))))
+                if np.allclose(mine, check, rtol=0, atol=1e-6 * scale, equal_nan=True):
+                    self.mode = "fast"
+            except ClutchcalError:
+                raise
+            except Exception as e:  # internals changed: stay correct, be slower
+                warnings.warn(f"gain tuning: fast evaluator unavailable ({e}); "
+                              "using run_estimators", stacklevel=2)
+        self._forward_cache.clear()
+
+    # the public path
+    def _slow(self, obs) -> np.ndarray:
+        from clutchcal.estimators import run_estimators
+
+        est = run_estimators(self.log, replace(self.params, observer=obs),
+                             calibration=self._cal_without_gains(), only=["combined"])
+        return np.asarray(est.columns["combined"])
+
+    def _cal_without_gains(self):
+        c = self.calibration
+        return None if c is None else replace(c, observer={}, observer_stderr={})
+
+    # the cached path: the steps of run_estimators for the combined column
+    def _prepare(self) -> None:
+        from clutchcal import estimators as E
+        from clutchcal.estimators import modes
+        from clutchcal.estimators.reverse import reverse_torque
+        from clutchcal.estimators.scaling import (batch_torque_constant,
+                                                  scaling_inputs)
+
+        log, params = self.log, self.params
+        get = log.get
+        t = log.time
+        self.dt_log = E._segment_dt(t)
+        we, wm = log["engine_speed"], log["motor_speed"]
+        state = modes.clutch_state(we, wm, get("clutch_torque_nominal"),
+                                   get("engine_clutch_state"))
+        self.inputs = None
+        batch = None
+        if all(s in log for s in E.REQUIRES["torque_constant"]):
+            mask = modes.idle_charging(log["gear"], log["clutch1_engaged"],
+                                       log["clutch2_engaged"], state, we,
+                                       log["engine_torque_nominal"])
+            self.inputs = scaling_inputs(mask, log.segments, log["engine_torque_nominal"],
+                                         we, log["motor_torque"], wm, self.dt_log, params,
+                                         time=t)
+            batch = batch_torque_constant(self.inputs)
+        self.c0, _ = E._initial_torque_constant(self._cal_without_gains(), batch)
+        rev = E.run_estimators(log, params, calibration=self._cal_without_gains(),
+                               only=["reverse"]).columns["reverse"]
+        self.rev = np.asarray(rev)
+        degraded = np.zeros(len(log), dtype=bool)
+        for f in E._DEGRADING_FLAGS:
+            if f in log:
+                degraded |= log[f] > 0.5
+        self.degraded = degraded
+        self.segments = [(s, e, E._segment_dt(t[s:e])) for s, e in log.segments if e - s >= 2]
+
+    def _forward(self, obs) -> np.ndarray:
+        from clutchcal.estimators.forward import forward_observer
+        from clutchcal.estimators.scaling import torque_constant_trajectory
+
+        key = (obs.forward_bandwidth, obs.forward_damping, obs.scaling_gain)
+        hit = self._forward_cache.get(key)
+        if hit is not None:
+            return hit
+        n = len(self.log)
+        if self.inputs is not None:
+            ci = torque_constant_trajectory(self.inputs, n, self.dt_log, obs.scaling_gain,
+                                            self.c0)
+        else:
+            ci = np.full(n, self.c0)
+        ten = self.log["engine_torque_nominal"] * ci
+        we = self.log["engine_speed"]
+        fwd = np.full(n, np.nan)
+        jd = self.params.driveline.engine_inertia
+        for s, e, dt in self.segments:
+            fwd[s:e] = forward_observer(ten[s:e], we[s:e], dt, engine_inertia=jd,
+                                        bandwidth=obs.forward_bandwidth,
+                                        damping=obs.forward_damping)
+        if len(self._forward_cache) >= 2:
+            self._forward_cache.pop(next(iter(self._forward_cache)))
+        self._forward_cache[key] = fwd
+        return fwd
+
+    def _fast(self, obs) -> np.ndarray:
+        from clutchcal.estimators.combined import combination_gains, combined_estimate
+
+        fwd = self._forward(obs)
+        lff, lfb = combination_gains(self.degraded, obs.feedforward_gain, obs.feedback_gain,
+                                     obs.feedback_gain_degraded)
+        out = np.full(len(self.log), np.nan)
+        for s, e, dt in self.segments:
+            out[s:e] = combined_estimate(fwd[s:e], self.rev[s:e], lff[s:e], lfb[s:e], dt)
+        return out
+
+    def combined(self, obs) -> np.ndarray:
+        """The combined estimate with observer gains ``obs``."""
+        return self._fast(obs) if self.mode == "fast" else self._slow(obs)
+
+    def error(self, obs) -> np.ndarray:
+        """Combined minus reference over the evaluation window [N m]."""
+        e = self.combined(obs)[self.window] - self.ref_w
+        return np.where(np.isfinite(e), e, 1e4)
+
+
+def _rms(errors: Sequence[np.ndarray]) -> float:
+    n = sum(e.size for e in errors)
+    return float(np.sqrt(sum(float(e @ e) for e in errors) / n)) if n else math.nan
+
+
+def _autocorr_time(e: np.ndarray, max_lag: int = 2000) -> float:
+    """Integrated autocorrelation time of ``e`` (Sokal's window), in samples (≥ 1)."""
+    e = e - e.mean()
+    n = e.size
+    if n < 4 or not np.any(e):
+        return 1.0
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    f = np.fft.rfft(e, nfft)
+    acf = np.fft.irfft(f * np.conj(f), nfft)[:min(n, max_lag)]
+    acf /= acf[0]
+    tau = 1.0
+    for m in range(1, acf.size):
+        tau += 2.0 * acf[m]
+        if m >= 5 * tau:
+            break
+    return max(1.0, tau)
+
+
+def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration | None = None,
+               holdout: int = 0, reference: str = "auto", keys: Sequence[str] = KEYS,
+               bounds: Mapping[str, tuple[float, float]] | None = None,
+               max_nfev: int = 12, fast: bool = True) -> GainFit:
+    """Tune observer gains so that the combined estimate (eq. 28) fits ``reference``.
+
+    Parameters
+    ----------
+    logs
+        Logs to fit (and to hold out).
+    params
+        Vehicle model; its ``[observer]`` gains are the starting point.
+    calibration
+        J_s and C_i to use (the estimators start C_i there; the flywheel reference
+        uses J_s).
+    holdout
+        Leave the last ``holdout`` logs out of the fit; report their RMS.
+    reference
+        ``"auto"``, ``"clutch_torque_true"``, ``"flywheel"`` or ``"smoother"`` (see the
+        module docstring).
+    keys
+        Which ``[observer]`` gains to tune (default: all of :data:`KEYS`).
+    bounds
+        Bounds per key (default :data:`BOUNDS`).
+    max_nfev
+        Iterations of the trust-region solver (each costs one evaluation plus a
+        Jacobian; :attr:`GainFit.nfev` counts every evaluation).
+    fast
+        Use the cached evaluator (checked against ``run_estimators``).
+
+    Returns
+    -------
+    GainFit
+
+    Raises
+    ------
+    CalibrationError
+        Without logs to fit, with an unknown key, or when a log cannot give the
+        reference.
+    """
+    import time as _time
+
+    t_start = _time.perf_counter()
+    keys = tuple(keys)
+    bad = [k for k in keys if k not in BOUNDS]
+    if bad:
+        raise CalibrationError(f"cannot tune [observer] {bad[0]}",
+                               hint=f"tunable: {', '.join(KEYS)}")
+    bnds = {k: tuple(map(float, (bounds or BOUNDS).get(k, BOUNDS[k]))) for k in keys}
+    if holdout < 0 or holdout >= len(logs):
+        raise CalibrationError(
+            f"--holdout {holdout} leaves no log to fit ({len(logs)} log(s) given)",
+            hint="give more logs than held out")
+    fit_logs = list(logs[:len(logs) - holdout])
+    held = list(logs[len(logs) - holdout:]) if holdout else []
+    problems = [_Problem(lg, params, calibration, reference, fast) for lg in fit_logs]
+    held_problems = [_Problem(lg, params, calibration, reference, fast) for lg in held]
+    ref_names = sorted({p.ref_name for p in problems + held_problems})
+    obs0 = params.observer
+    x0 = {k: float(getattr(obs0, k)) for k in keys}
+    lo = np.log([bnds[k][0] for k in keys])
+    hi = np.log([bnds[k][1] for k in keys])
+    u0 = np.clip(np.log([max(x0[k], 1e-300) for k in keys]), lo, hi)
+    n_total = sum(int(p.window.sum()) for p in problems)
+    norm = 1.0 / math.sqrt(n_total)
+    nfev = [0]
+
+    def observer_at(u: np.ndarray):
+        return replace(obs0, **{k: float(np.exp(v)) for k, v in zip(keys, u)})
+
+    def residuals(u: np.ndarray) -> np.ndarray:
+        nfev[0] += 1
+        obs = observer_at(u)
+        return np.concatenate([p.error(obs) for p in problems]) * norm
+
+    last: dict[str, Any] = {}
+
+    def fun(u):
+        r = residuals(u)
+        last["u"], last["r"] = u.copy(), r
+        return r
+
+    order = sorted(range(len(keys)), key=lambda i: keys[i] in FORWARD_KEYS)
+
+    def jac(u, *args):
+        r0 = last["r"] if "u" in last and np.array_equal(last["u"], u) else residuals(u)
+        J = np.empty((r0.size, u.size))
+        for i in order:  # combination gains first: they reuse the cached forward run
+            h = DIFF_STEP if u[i] + DIFF_STEP <= hi[i] else -DIFF_STEP
+            up = u.copy()
+            up[i] += h
+            J[:, i] = (residuals(up) - r0) / h
+        return J
+
+    e_before = [p.error(obs0) for p in problems]
+    h_before = [p.error(obs0) for p in held_problems]
+    nfev[0] = 0
+    sol = least_squares(fun, u0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
+                        max_nfev=max_nfev, xtol=1e-3, ftol=1e-4, gtol=1e-6)
+    obs_best = observer_at(sol.x)
+    e_after = [p.error(obs_best) for p in problems]
+    rms_before, rms_after = _rms(e_before), _rms(e_after)
+    # never return worse gains than those we started from
+    improved = rms_after <= rms_before
+    if not improved:
+        obs_best, e_after, rms_after = obs0, e_before, rms_before
+    values = {k: float(getattr(obs_best, k)) for k in keys}
+    # standard errors: s² (JᵀJ)⁻¹ in u, inflated by the autocorrelation time
+    J = sol.jac
+    col = np.linalg.norm(J, axis=0)
+    no_effect = tuple(k for k, c in zip(keys, col) if c == 0.0)
+    resid = np.concatenate(e_after)
+    dof = max(resid.size - len(keys), 1)
+    s2 = float(resid @ resid) / dof * _autocorr_time(resid)
+    stderr = {}
+    try:
+        cov_u = np.linalg.pinv((J / norm).T @ (J / norm)) * s2
+        for i, k in enumerate(keys):
+            se_u = math.sqrt(max(cov_u[i, i], 0.0))
+            stderr[k] = values[k] * se_u if k not in no_effect else math.nan
+    except np.linalg.LinAlgError:
+        stderr = {k: math.nan for k in keys}
+    h_after = [p.error(obs_best) for p in held_problems]
+    per_log = tuple(
+        LogRms(p.log.source, role, int(p.window.sum()), _rms([b]), _rms([a]))
+        for role, ps, bs, as_ in (("fit", problems, e_before, e_after),
+                                  ("holdout", held_problems, h_before, h_after))
+        for p, b, a in zip(ps, bs, as_))
+    at_bound = [k for k, v in zip(keys, sol.x) if k not in no_effect
+                and (abs(v - math.log(bnds[k][0])) < 1e-3 or abs(v - math.log(bnds[k][1])) < 1e-3)]
+    for k in at_bound:
+        stderr[k] = math.nan  # a bound, not a minimum: no curvature to speak of
+    msg = sol.message.rstrip(".")
+    msg += f"; RMS {rms_before:.2f} -> {rms_after:.2f} N m on {len(problems)} log(s)"
+    if held_problems:
+        msg += f", held out {_rms(h_before):.2f} -> {_rms(h_after):.2f} N m"
+    if not improved:
+        msg += "; no improvement, initial gains kept"
+    if at_bound:
+        msg += f"; at a bound: {', '.join(at_bound)}"
+    modes_used = sorted({p.mode for p in problems + held_problems})
+    return GainFit(
+        values=MappingProxyType(values), stderr=MappingProxyType(stderr),
+        initial=MappingProxyType(x0), bounds=MappingProxyType(bnds),
+        success=bool(sol.status >= 0 and math.isfinite(rms_after)), message=msg,
+        nfev=int(nfev[0]), rms_before=rms_before, rms_after=rms_after,
+        holdout_rms_before=_rms(h_before) if held_problems else math.nan,
+        holdout_rms_after=_rms(h_after) if held_problems else math.nan,
+        per_log=per_log, reference=", ".join(ref_names), evaluator=", ".join(modes_used),
+        no_effect=no_effect, seconds=_time.perf_counter() - t_start)
