@@ -1,0 +1,76 @@
+"""Combined estimation (§3.4): the Luenberger-like observer of eq. (28).
+
+    dT̂_ec/dt = L_ff dT̂_ec,r/dt + L_fb (T̂_ec,f - T̂_ec)            (28)
+
+With ``L_ff = 1`` this is a complementary filter: the reverse estimate's fast part plus
+the forward estimate's slow part, crossover at ``L_fb`` [rad/s]; the reverse path's
+offset (J_v error, unmodelled load) and the forward path's lag cancel. While the brake,
+ABS or TCS is active the reverse balance misses the brake torque or the tyre slip, so
+``L_ff = 0`` and ``L_fb = feedback_gain_degraded``: the estimate follows the forward one.
+
+Bumpless transfer
+-----------------
+Eq. (28) feeds the reverse estimate's *rate* forward, so switching ``L_ff`` never makes
+``T̂_ec`` jump: when the flags clear, the estimate continues from where the forward
+path held it and takes the reverse path's increments from there on, not its level
+(which may still carry the braking error). In discrete time the feedforward is the
+running sum ``r[k] = Σ_{j<=k} L_ff[j] (T̂_ec,r[j] - T̂_ec,r[j-1])``, and
+``w = T̂_ec - r`` obeys ``dw/dt = L_fb (T̂_ec,f - r - w)``, a first-order system with a
+gain that switches; it is discretized exactly (ZOH) and its state is carried through
+each switch, so only the dynamics change, never the value.
+
+The estimate starts on the forward estimate at the start of each segment.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from clutchcal.estimators.lti import (first_order_runs, first_order_runs_reference,
+                                      run_starts)
+
+
+def combination_gains(degraded: np.ndarray, feedforward_gain: float, feedback_gain: float,
+                      feedback_gain_degraded: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(L_ff, L_fb)`` per sample: normal gains, or ``(0, degraded)`` where flagged."""
+    lff = np.where(degraded, 0.0, feedforward_gain)
+    lfb = np.where(degraded, feedback_gain_degraded, feedback_gain)
+    return lff, lfb
+
+
+def combined_estimate(forward: np.ndarray, reverse: np.ndarray, lff: np.ndarray,
+                      lfb: np.ndarray, dt: float, *, reference: bool = False) -> np.ndarray:
+    """T̂_ec of eq. (28) over one segment [N m].
+
+    Parameters
+    ----------
+    forward : T̂_ec,f [N m]
+    reverse : T̂_ec,r [N m]
+    lff, lfb : L_ff [-], L_fb [1/s] per sample (:func:`combination_gains`)
+    dt : sample interval [s]
+    reference : per-sample reference loop
+    """
+    if reference:
+        return _combined_reference(forward, reverse, lff, lfb, dt)
+    inc = np.zeros_like(reverse, dtype=np.float64)
+    np.subtract(reverse[1:], reverse[:-1], out=inc[1:])
+    inc *= lff
+    r = np.cumsum(inc)
+    a = np.exp(-lfb * dt)
+    w = first_order_runs(a, forward - r, forward[0], run_starts(lfb))
+    return w + r
+
+
+def _combined_reference(forward, reverse, lff, lfb, dt):
+    """Per-sample loop of eq. (28) in the w-form of the module docstring."""
+    tf, tr, gf, gb = forward.tolist(), reverse.tolist(), lff.tolist(), lfb.tolist()
+    out = [0.0] * len(tf)
+    r = 0.0
+    w = tf[0]
+    for k in range(len(tf)):
+        if k > 0:
+            r += gf[k] * (tr[k] - tr[k - 1])   # feedforward of the reverse increment
+        out[k] = w + r
+        a = float(np.exp(-gb[k] * dt))
+        w = a * w + (1.0 - a) * (tf[k] - r)    # feedback over [t_k, t_k+1), ZOH
+    return np.asarray(out)

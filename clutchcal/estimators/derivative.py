@@ -1,0 +1,108 @@
+"""Filtered derivatives: the accelerations of eq. (14), (21)–(25), as an ECU computes them.
+
+The causal filtered derivative is ``D(s) = s / (tau s + 1)``; its companion low-pass is
+``P(s) = 1 / (tau s + 1)``, and ``D = (1 - P) / tau``. Discretized exactly (ZOH) with
+``a = exp(-dt/tau)``, one state ``x`` serves both::
+
+    x[k+1] = a x[k] + (1 - a) w[k]          (x = P w, one sample of ZOH delay)
+    D q [k] = (q[k] - x[k]) / tau            (for w = q)
+
+:func:`derivative_plus_lowpass` returns ``D q + P v`` for two signals with *one* filter
+pass, by filtering ``w = q - tau v``: ``(q - P(q - tau v)) / tau = D q + P v``. That is
+how the reverse-direction estimator runs its whole balance (inertia torques through
+``D``, torques through the matching ``P``, so every term has the same phase) at the
+cost of one ``lfilter``.
+
+Filters start at rest on their first sample (``x[0] = w[0]``: zero derivative,
+low-pass equal to the input), at the start of every segment of a log.
+
+``offline=True`` replaces the causal pair by a zero-phase one (``P`` run forwards and
+backwards by :func:`scipy.signal.filtfilt`, derivative by central differences): no lag,
+but non-causal, so an ECU cannot run it; outputs computed so are labelled as such.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import filtfilt, lfilter
+
+from clutchcal.estimators.lti import lowpass_pole
+
+
+def derivative_plus_lowpass(q: np.ndarray, v: np.ndarray | None, dt: float, tau: float,
+                            *, offline: bool = False) -> np.ndarray:
+    """``D q + P v`` [units of q per s], one filter pass (see module docstring).
+
+    Parameters
+    ----------
+    q : (n,) signal to differentiate (e.g. an angular momentum [N m s])
+    v : (n,) signal to low-pass alongside (e.g. a torque [N m]), or None
+    dt : sample interval [s]
+    tau : derivative_time_constant [s]
+    offline : zero-phase (non-causal) instead of causal
+    """
+    if offline:
+        return _zero_phase(q, v, dt, tau)
+    if tau <= 0:
+        d = np.empty_like(q)
+        d[0] = 0.0
+        d[1:] = np.diff(q) / dt
+        return d if v is None else d + v
+    a = lowpass_pole(tau, dt)
+    w = q if v is None else q - tau * v
+    x = lfilter([0.0, 1.0 - a], [1.0, -a], w, zi=[w[0]])[0]
+    return (q - x) * (1.0 / tau)
+
+
+def derivative_plus_lowpass_reference(q: np.ndarray, v: np.ndarray | None, dt: float,
+                                      tau: float) -> np.ndarray:
+    """Reference path of :func:`derivative_plus_lowpass` (causal): per-sample loop."""
+    a = lowpass_pole(tau, dt)
+    q_ = q.tolist()
+    v_ = [0.0] * len(q_) if v is None else v.tolist()
+    out = [0.0] * len(q_)
+    xd = q_[0]             # state of P on q
+    xv = v_[0]             # state of P on v
+    for k in range(len(q_)):
+        out[k] = (q_[k] - xd) / tau + xv
+        xd = a * xd + (1.0 - a) * q_[k]
+        xv = a * xv + (1.0 - a) * v_[k]
+    return np.asarray(out)
+
+
+def lowpass(v: np.ndarray, dt: float, tau: float, *, offline: bool = False) -> np.ndarray:
+    """``P v``: the low-pass that matches :func:`derivative_plus_lowpass` in phase."""
+    if tau <= 0:
+        return np.array(v, dtype=np.float64)
+    a = lowpass_pole(tau, dt)
+    if offline:
+        return _filtfilt(v, a)
+    return lfilter([0.0, 1.0 - a], [1.0, -a], v, zi=[v[0]])[0]
+
+
+def lowpass_reference(v: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """Reference path of :func:`lowpass`: per-sample loop."""
+    a = lowpass_pole(tau, dt)
+    v_ = v.tolist()
+    out = [0.0] * len(v_)
+    x = v_[0]
+    for k in range(len(v_)):
+        out[k] = x
+        x = a * x + (1.0 - a) * v_[k]
+    return np.asarray(out)
+
+
+def _filtfilt(x: np.ndarray, a: float) -> np.ndarray:
+    if x.shape[0] < 8:
+        return np.array(x, dtype=np.float64)
+    return filtfilt([1.0 - a], [1.0, -a], x, padtype="odd",
+                    padlen=min(x.shape[0] - 1, 3 * max(1, int(round(1 / (1 - a))))))
+
+
+def _zero_phase(q: np.ndarray, v: np.ndarray | None, dt: float, tau: float) -> np.ndarray:
+    a = lowpass_pole(tau, dt)
+    qs = _filtfilt(q, a) if tau > 0 else q
+    d = np.gradient(qs, dt) if q.shape[0] > 1 else np.zeros_like(q)
+    if v is None:
+        return d
+    return d + (_filtfilt(v, a) if tau > 0 else v)

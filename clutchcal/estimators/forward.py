@@ -1,0 +1,105 @@
+"""Forward-direction estimation (§3.1): the PI-type unknown input observer.
+
+Eq. (14), ``J_d dω_e/dt = T_e,n - T_ec``, with the clutch torque as unknown input,
+gives the observer of eq. (15)–(16)::
+
+    dω̂_e/dt  = (T_e,n - T̂_ec,f) / J_d + l_f1 (ω_e - ω̂_e)          (15)
+    dT̂_ec,f/dt = -l_f2 (ω_e - ω̂_e)                                   (16)
+
+with ``l_f1 = 2 ζ ω_o`` and ``l_f2 = J_d ω_o²`` (``forward_bandwidth`` ω_o,
+``forward_damping`` ζ). Its transfer function is
+``T̂_ec,f = ω_o² / (s² + 2ζω_o s + ω_o²) · (T_e,n - J_d s ω_e)``: eq. (14) solved for
+``T_ec`` and low-passed, hence the phase lag of §3.1.
+
+The feedforward form, eq. (17)–(20), estimates only the error ``T̃ = T_ec - T_ec,n`` of
+the clutch actuator map and adds the map back: ``T̂_ec,f = T_ec,n + T̃̂`` with
+``T_ec,n`` replacing part of ``T̂_ec,f`` in (19). Both forms are one linear system,
+
+    x = [ω̂_e, T̃̂],  u = [T_e,n - g, ω_e],  y = T̃̂ + g,
+
+with ``g = 0`` for eq. (15)–(16) and ``g`` = the feedforward for eq. (19)–(20).
+
+What the feedforward ``g`` is
+-----------------------------
+``clutch_torque_nominal`` is the clutch *capacity* from the actuator map. It is the
+transmitted torque only while the clutch slips (``engine_clutch_state == 1``); while
+locked the capacity is held far above the transmitted torque, and while open both are
+zero. So ``g`` takes only the *increments* of ``T_ec,n`` between two samples neither of
+which is locked (slipping, engaging from open, releasing to open), and holds while
+locked: ``g[k] = sum_j ΔT_ec,n[j] · [state_j ≠ locked and state_{j-1} ≠ locked]``.
+Holding ``g`` while locked is eq. (15)–(16) (the integrator takes over); at the switch
+from locked to slipping, the jump of the capacity down to the transmitted torque is
+not fed forward, so the estimate never jumps (bumpless). A constant offset in ``g``
+changes nothing (the integrator state absorbs it), so only increments matter.
+
+The observer starts at rest on the first sample of each segment (ω̂_e = ω_e,
+T̂_ec,f = T_e,n). Discretization is exact ZOH.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from clutchcal.estimators.lti import simulate_ss, simulate_ss_reference, zoh
+from clutchcal.signals import CLUTCH_LOCKED
+
+
+def observer_gains(bandwidth: float, damping: float, engine_inertia: float
+                   ) -> tuple[float, float]:
+    """``(l_f1, l_f2) = (2 ζ ω_o, J_d ω_o²)`` of eq. (15)–(16) [1/s, N m s/rad]."""
+    return 2.0 * damping * bandwidth, engine_inertia * bandwidth**2
+
+
+def forward_matrices(engine_inertia: float, l1: float, l2: float, dt: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ZOH matrices of eq. (19)–(20) (eq. 15–16 with g = 0): ``(Ad, Bd, C)``.
+
+    State ``[ω̂_e, T̃̂]``, inputs ``[T_e,n - g, ω_e]``, output ``T̃̂``.
+    """
+    j = engine_inertia
+    a = np.array([[-l1, -1.0 / j], [l2, 0.0]])
+    b = np.array([[1.0 / j, l1], [0.0, -l2]])
+    ad, bd = zoh(a, b, dt)
+    return ad, bd, np.array([[0.0, 1.0]])
+
+
+def feedforward_signal(clutch_torque_nominal: np.ndarray, clutch_state: np.ndarray
+                       ) -> np.ndarray:
+    """``g`` of the module docstring: increments of T_ec,n while not locked [N m]."""
+    d = np.zeros_like(clutch_torque_nominal, dtype=np.float64)
+    if d.shape[0] > 1:
+        free = clutch_state != CLUTCH_LOCKED
+        np.subtract(clutch_torque_nominal[1:], clutch_torque_nominal[:-1], out=d[1:])
+        d[1:] *= free[1:] & free[:-1]
+    return np.cumsum(d)
+
+
+def forward_observer(engine_torque: np.ndarray, engine_speed: np.ndarray, dt: float, *,
+                     engine_inertia: float, bandwidth: float, damping: float,
+                     feedforward: np.ndarray | None = None,
+                     reference: bool = False) -> np.ndarray:
+    """T̂_ec,f of eq. (15)–(16), or of eq. (17)–(20) with ``feedforward`` [N m].
+
+    Parameters
+    ----------
+    engine_torque : (n,) T_e,n = C_i T'_e,n, the scaled nominal engine torque [N m]
+        (eq. 26)
+    engine_speed : (n,) ω_e [rad/s]
+    dt : sample interval [s]
+    engine_inertia : J_d [kg m²]
+    bandwidth, damping : ω_o [rad/s], ζ [-]
+    feedforward : (n,) g (see :func:`feedforward_signal`), or None for eq. (15)–(16)
+    reference : run the per-sample reference loop instead of ``lfilter``
+
+    One segment: the observer starts at rest on sample 0.
+    """
+    l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
+    ad, bd, c = forward_matrices(engine_inertia, l1, l2, dt)
+    u1 = engine_torque if feedforward is None else engine_torque - feedforward
+    x0 = np.array([engine_speed[0], u1[0]])
+    u = np.vstack([u1, engine_speed]) if reference else (u1, engine_speed)
+    if reference:
+        y = simulate_ss_reference(ad, bd, c, u, x0)
+    else:
+        y = simulate_ss(ad, bd, c, u, x0)
+    return y if feedforward is None else y + feedforward

@@ -1,0 +1,136 @@
+"""Operating states the estimators switch on, derived per sample from a log's arrays.
+
+- the engine clutch state (open / slipping / locked), from ``engine_clutch_state`` or,
+  without it, from the speeds and the nominal capacity;
+- the reverse path's equation (eq. 22, 23 or 25) and the total ratio ``i_t i_f`` of the
+  gear on the engaged input shaft;
+- the idle-charging windows of §3.3 (neutral, engine clutch locked, engine running).
+
+Convention (the usual DCT layout, and the simulator's): clutch 1 / input shaft 1 carry
+the odd gears, clutch 2 / input shaft 2 the even gears.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING
+
+#: Reverse-path equation per sample.
+NEUTRAL, SHAFT1, SHAFT2 = 0, 1, 2
+
+RPM = np.pi / 30.0
+#: Engine speed above which the engine counts as running [rad/s].
+ENGINE_RUNNING_SPEED = 500.0 * RPM
+#: Speed difference below which the engine clutch counts as locked [rad/s].
+LOCK_SPEED_TOLERANCE = 20.0 * RPM
+#: Wheel speed below which the gear is taken from the bus, not from speeds [rad/s].
+RATIO_MIN_WHEEL_SPEED = 1.0
+
+
+def clutch_state(engine_speed: np.ndarray, motor_speed: np.ndarray,
+                 clutch_torque_nominal: np.ndarray | None,
+                 reported: np.ndarray | None = None) -> np.ndarray:
+    """Engine clutch state 0 open, 1 slipping, 2 locked (``engine_clutch_state``).
+
+    The reported state is used when the log has it; otherwise locked where
+    ``|ω_e - ω_m|`` is below :data:`LOCK_SPEED_TOLERANCE` and the nominal capacity is
+    positive (or unknown), open where the capacity is below 1 N m, slipping otherwise.
+    """
+    if reported is not None:
+        return np.rint(reported).astype(np.int8)
+    locked = np.abs(engine_speed - motor_speed) < LOCK_SPEED_TOLERANCE
+    if clutch_torque_nominal is None:
+        return np.where(locked, CLUTCH_LOCKED, CLUTCH_OPEN).astype(np.int8)
+    open_ = clutch_torque_nominal < 1.0
+    return np.where(open_, CLUTCH_OPEN,
+                    np.where(locked, CLUTCH_LOCKED, CLUTCH_SLIPPING)).astype(np.int8)
+
+
+def reverse_mode(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray) -> np.ndarray:
+    """Which equation the reverse path uses: eq. (22), (23) or (25).
+
+    Eq. (25) (:data:`NEUTRAL`) in neutral (gear 0) or with both DCT clutches open; eq.
+    (22) with clutch 1 engaged only, eq. (23) with clutch 2 only; with both engaged
+    (the torque phase of a shift) the shaft of the reported gear's parity (odd: 1).
+    """
+    c1, c2 = clutch1 > 0.5, clutch2 > 0.5
+    g = np.rint(gear).astype(np.int64)
+    both = c1 & c2
+    mode = np.where(c1, SHAFT1, np.where(c2, SHAFT2, NEUTRAL))
+    mode = np.where(both, np.where(g % 2 == 1, SHAFT1, SHAFT2), mode)
+    return np.where((g <= 0) | ~(c1 | c2), NEUTRAL, mode).astype(np.int8)
+
+
+def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
+                  shaft1: np.ndarray | None, shaft2: np.ndarray | None,
+                  gear_ratios: tuple[float, ...], final_drive: tuple[float, ...]
+                  ) -> np.ndarray:
+    """Total ratio ``i_t i_f`` of the gear on the engaged shaft (1 in neutral) [-].
+
+    The bus reports the gear late in a shift (the on-coming shaft is already engaged),
+    so where the input shaft speed is known and the wheels turn, the gear is the one of
+    that shaft's parity whose ratio is nearest ``ω_c / ω_w`` (in log scale);
+    otherwise the reported gear (clipped to the gears there are).
+    """
+    ratios = np.asarray(gear_ratios) * np.asarray(final_drive)
+    ng = ratios.shape[0]
+    g = np.clip(np.rint(gear).astype(np.int64), 1, ng)
+    r = ratios[g - 1]
+    if shaft1 is not None and shaft2 is not None:
+        w = np.abs(wheel_speed)
+        ok = (w > RATIO_MIN_WHEEL_SPEED) & (mode != NEUTRAL)
+        if np.any(ok):
+            shaft = np.where(mode == SHAFT2, shaft2, shaft1)
+            meas = np.log(np.maximum(np.abs(shaft), 1e-6) / np.maximum(w, 1e-6))
+            lr = np.log(ratios)
+            idx = np.arange(ng)
+            best = np.empty(mode.shape[0], dtype=np.int64)
+            for par, m in ((0, SHAFT1), (1, SHAFT2)):   # gear index parity: 0 -> odd
+                cand = idx[idx % 2 == par]
+                if cand.size == 0:
+                    continue
+                sel = mode == m
+                d = np.abs(meas[sel, None] - lr[None, cand])
+                best[sel] = cand[np.argmin(d, axis=1)]
+            r = np.where(ok, ratios[np.where(ok, best, 0)], r)
+    return np.where(mode == NEUTRAL, 1.0, r)
+
+
+def idle_charging(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray,
+                  state: np.ndarray, engine_speed: np.ndarray,
+                  engine_torque_nominal: np.ndarray, *, min_torque: float = 5.0
+                  ) -> np.ndarray:
+    """Idle-charging windows of §3.3: neutral, engine clutch locked, engine running.
+
+    Neutral is gear 0 with both DCT clutches open (no torque through the transmission,
+    so eq. 25 holds, and no launch about to begin); running is ``ω_e`` above :data:`ENGINE_RUNNING_SPEED` with a raw
+    nominal torque above ``min_torque`` [N m] (the law's gain is proportional to it).
+    """
+    neutral = (np.rint(gear) <= 0) & (clutch1 < 0.5) & (clutch2 < 0.5)
+    return (neutral & (state == CLUTCH_LOCKED) & (engine_speed > ENGINE_RUNNING_SPEED)
+            & (engine_torque_nominal > min_torque))
+
+
+def shifting(mode: np.ndarray, gear: np.ndarray, clutch1: np.ndarray,
+             clutch2: np.ndarray) -> np.ndarray:
+    """DCT shifts: both clutches engaged (torque phase) or the engaged clutch not the
+    one of the reported gear (inertia phase, before the bus reports the new gear).
+
+    Eq. (22)/(23) assume one transmission clutch carries the torque (§3.2: the engine
+    clutch is not actuated during shifts, so the paper leaves them out).
+    """
+    g = np.rint(gear).astype(np.int64)
+    both = (clutch1 > 0.5) & (clutch2 > 0.5)
+    wrong = ((mode == SHAFT1) & (g % 2 == 0)) | ((mode == SHAFT2) & (g % 2 == 1))
+    return (both | wrong) & (g > 0)
+
+
+def hold(flag: np.ndarray, time: np.ndarray, seconds: float) -> np.ndarray:
+    """``flag`` extended by ``seconds`` after each time it clears."""
+    if seconds <= 0 or not np.any(flag):
+        return flag
+    idx = np.where(flag, np.arange(flag.shape[0]), -1)
+    last = np.maximum.accumulate(idx)
+    t_last = np.where(last >= 0, time[np.maximum(last, 0)], -np.inf)
+    return flag | (time - t_last <= seconds)

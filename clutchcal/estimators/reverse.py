@@ -1,0 +1,214 @@
+"""Reverse-direction estimation (§3.2): the clutch torque from the driveline balance.
+
+Eq. (21) solved with the transmission clutch that carries torque::
+
+    T̂_ec,r = -T_m + J_m ω̇_m + J_e1 ω̇_c1 + T̂_o / (i_t1 i_f1)      (22) clutch 1 engaged
+    T̂_ec,r = -T_m + J_m ω̇_m + J_e2 ω̇_c2 + T̂_o / (i_t2 i_f2)      (23) clutch 2 engaged
+    T̂_o    = J_v ω̇_w + T_v                                          (24)
+    T_ec,m = -T_m + J_m ω̇_m                                          (25) neutral
+
+with the road load ``T_v`` of eq. (13) from the *nominal* parameters (grade from
+``road_grade`` if logged, else 0). The equation is chosen per sample by
+:func:`~clutchcal.estimators.modes.reverse_mode`.
+
+One filter pass
+---------------
+The inertia terms are the derivative of one angular momentum referred to the motor
+shaft, ``q``, built from sample increments so that it never jumps when the ratio or the
+engaged shaft changes::
+
+    Δq[k] = J_m Δω_m[k] + J_ec Δω_c[k] + J_v Δω_w[k] / (i_t i_f)[k]
+
+(``Δ`` between samples k-1 and k, terms of the equation in force at k; ``J_ec Δω_c`` is
+``J_e1 Δω_c1`` or ``J_e2 Δω_c2``, or ``J_e (i_t i_f) Δω_w`` without shaft speeds). Then
+``T̂_ec,r = D q + P v`` with ``v = -T_m + T_v / (i_t i_f)`` (``-T_m`` in neutral), ``D``
+the causal filtered derivative ``s/(τs+1)`` and ``P = 1/(τs+1)`` its matching low-pass
+(:mod:`~clutchcal.estimators.derivative`): every term of the balance goes through the
+same filter, so a fast motor torque step is not compared with a lagging acceleration.
+``offline=True`` uses the zero-phase pair instead.
+
+The wheel speed on CAN is quantized (0.03125 km/h on Hyundai/Kia) and updated every
+20 ms; one step differentiated is tens of N m at the clutch, through ``J_v / (i_t
+i_f)``. ``derivative_time_constant`` sets the trade between that noise and the lag. The
+remaining errors are the ones §3.2 names: the offset from ``J_v`` (10 % high in the
+nominal model) times the acceleration, and unmodelled loads (brakes, wind, grade, wheel
+slip) — which the combination of eq. (28) removes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from clutchcal.estimators.derivative import (derivative_plus_lowpass,
+                                             derivative_plus_lowpass_reference)
+from clutchcal.estimators.modes import NEUTRAL, SHAFT1, SHAFT2
+from clutchcal.params import G, Params
+
+#: Speed below which rolling resistance fades linearly to zero [m/s] (static friction
+#: at standstill carries no rolling-resistance torque).
+ROLLING_FADE_SPEED = 0.1
+
+
+def alignment(dt: float, params: Params) -> tuple[int, int]:
+    """``(M, D)``: wheel-speed averaging length and the delay of the other inputs [samples].
+
+    ``M = round(wheel_speed_period / dt)`` (at least 1); ``D = round(wheel_speed_latency
+    / dt + (M - 1) / 2)``: the wheel speed's age plus the averaging's group delay.
+    """
+    obs = params.observer
+    m = max(1, int(round(obs.wheel_speed_period / dt)))
+    d = max(0, int(round(obs.wheel_speed_latency / dt + (m - 1) / 2)))
+    return m, d
+
+
+def delayed(x: np.ndarray | None, d: int) -> np.ndarray | None:
+    """``x[k - d]``, holding the first sample before the start (at rest)."""
+    if x is None or d == 0:
+        return x
+    out = np.empty_like(x)
+    n = x.shape[0]
+    if d >= n:
+        out[:] = x[0]
+        return out
+    out[:d] = x[0]
+    out[d:] = x[:n - d]
+    return out
+
+
+def road_load(wheel_speed: np.ndarray, params: Params,
+              road_grade: np.ndarray | None = None) -> np.ndarray:
+    """T_v of eq. (13) at the wheel [N m], from the nominal vehicle parameters.
+
+    ``v_x = r_w ω_w``; rolling resistance ``K_rr m_v g cos θ`` with the sign of ``v_x``
+    (faded to zero below :data:`ROLLING_FADE_SPEED`), drag ``ρ C_d A v_x |v_x| / 2``.
+    """
+    veh = params.vehicle
+    v = veh.wheel_radius * wheel_speed
+    mg = veh.mass * G
+    roll = veh.rolling_resistance * mg * np.clip(v / ROLLING_FADE_SPEED, -1.0, 1.0)
+    force = roll + 0.5 * veh.air_density * veh.drag_area * v * np.abs(v)
+    if road_grade is not None:
+        force = force + mg * np.sin(road_grade) + roll * (np.cos(road_grade) - 1.0)
+    return veh.wheel_radius * force
+
+
+def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
+                  wheel_speed: np.ndarray, mode: np.ndarray, ratio: np.ndarray,
+                  dt: float, params: Params, *, shaft1: np.ndarray | None = None,
+                  shaft2: np.ndarray | None = None,
+                  road_grade: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``(q, v)`` of the module docstring: momentum [N m s] and torque [N m].
+
+    The wheel speed enters as its average over the last ``M`` samples (increments
+    ``(ω_w[k] - ω_w[k-M]) / M``); every other input is delayed by ``D`` samples
+    (:func:`alignment`), ``dt`` being the sample interval.
+    """
+    dl, veh = params.driveline, params.vehicle
+    je1, je2 = dl.input_inertia
+    m_avg, d = alignment(dt, params)
+    motor_torque, motor_speed, mode, ratio, shaft1, shaft2, road_grade = (
+        delayed(x, d) for x in (motor_torque, motor_speed, mode, ratio, shaft1, shaft2,
+                                road_grade))
+    geared = mode != NEUTRAL
+    inv_r = np.where(geared, 1.0 / ratio, 0.0)
+    n = motor_speed.shape[0]
+    dq = np.zeros(n)
+    if n > 1:
+        dww = np.empty(n - 1)             # increments of the M-sample average, k = 1..n-1
+        lag = wheel_speed[:-m_avg] if m_avg < n else np.empty(0)
+        k0 = min(m_avg, n) - 1            # increments with k < M reach back before 0
+        dww[:k0] = (wheel_speed[1:k0 + 1] - wheel_speed[0]) / m_avg
+        dww[k0:] = (wheel_speed[m_avg:] - lag) / m_avg
+        dq[1:] = dl.motor_inertia * np.diff(motor_speed) + veh.equivalent_inertia * dww * inv_r[1:]
+        if shaft1 is not None and shaft2 is not None:
+            dq[1:] += np.where(mode[1:] == SHAFT1, je1 * np.diff(shaft1),
+                               np.where(mode[1:] == SHAFT2, je2 * np.diff(shaft2), 0.0))
+        else:
+            je = np.where(mode == SHAFT1, je1, np.where(mode == SHAFT2, je2, 0.0))
+            dq[1:] += (je * ratio)[1:] * dww
+    q = np.cumsum(dq)
+    ww_avg = wheel_speed[0] + np.concatenate(([0.0], np.cumsum(dww))) if n > 1 else wheel_speed
+    v = road_load(ww_avg, params, road_grade) * inv_r - motor_torque
+    return q, v
+
+
+def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
+                   wheel_speed: np.ndarray, mode: np.ndarray, ratio: np.ndarray,
+                   dt: float, params: Params, *, shaft1: np.ndarray | None = None,
+                   shaft2: np.ndarray | None = None, road_grade: np.ndarray | None = None,
+                   offline: bool = False, reference: bool = False) -> np.ndarray:
+    """T̂_ec,r of eq. (22)–(25) over one segment [N m].
+
+    Parameters
+    ----------
+    motor_torque : T_m [N m]
+    motor_speed : ω_m [rad/s]
+    wheel_speed : ω_w [rad/s]
+    mode : equation per sample (:func:`~clutchcal.estimators.modes.reverse_mode`)
+    ratio : i_t i_f of the engaged gear (:func:`~clutchcal.estimators.modes.engaged_ratio`)
+    dt : sample interval [s]
+    params : nominal model (J_m, J_e1, J_e2, J_v, eq. 13 road load)
+    shaft1, shaft2 : ω_c1, ω_c2 [rad/s], or None (then ``ω_c = i_t i_f ω_w``)
+    road_grade : θ_road [rad], or None (0)
+    offline : zero-phase derivative (non-causal)
+    reference : per-sample reference loop for the filter (same ``q``, ``v``)
+    """
+    q, v = balance_terms(motor_torque, motor_speed, wheel_speed, mode, ratio, dt, params,
+                         shaft1=shaft1, shaft2=shaft2, road_grade=road_grade)
+    tau = params.observer.derivative_time_constant
+    if reference:
+        return derivative_plus_lowpass_reference(q, v, dt, tau)
+    return derivative_plus_lowpass(q, v, dt, tau, offline=offline)
+
+
+def reverse_torque_reference(motor_torque, motor_speed, wheel_speed, mode, ratio, dt,
+                             params, *, shaft1=None, shaft2=None, road_grade=None):
+    """Plain per-sample loop of eq. (22)–(25): one derivative filter per speed, one
+    low-pass per torque, equation chosen per sample; for tests of the fast path."""
+    from clutchcal.estimators.lti import lowpass_pole
+
+    dl, veh = params.driveline, params.vehicle
+    tau = params.observer.derivative_time_constant
+    a = lowpass_pole(tau, dt)
+    m_avg, d = alignment(dt, params)
+    raw_w = wheel_speed.tolist()
+    n = len(raw_w)
+    # the wheel speed averaged over the last M samples (the first one before the start)
+    ww = [sum(raw_w[max(j, 0)] for j in range(k - m_avg + 1, k + 1)) / m_avg
+          for k in range(n)]
+    grade = None if road_grade is None else np.asarray(
+        [road_grade[max(k - d, 0)] for k in range(n)])
+    tv = road_load(np.asarray(ww), params, grade).tolist()
+
+    def late(x):
+        return None if x is None else [x[max(k - d, 0)] for k in range(n)]
+
+    tm, wm = late(motor_torque.tolist()), late(motor_speed.tolist())
+    md, rt = late(mode.tolist()), late(ratio.tolist())
+    s1 = late(shaft1.tolist()) if shaft1 is not None else None
+    s2 = late(shaft2.tolist()) if shaft2 is not None else None
+    out = [0.0] * n
+    q = 0.0
+    xq = 0.0                      # P state of the momentum
+    xv = 0.0                      # P state of the torque terms
+    for k in range(n):
+        m = md[k]
+        if k > 0:
+            dq = dl.motor_inertia * (wm[k] - wm[k - 1])
+            if m != NEUTRAL:
+                dq += veh.equivalent_inertia * (ww[k] - ww[k - 1]) / rt[k]
+                je = dl.input_inertia[0] if m == SHAFT1 else dl.input_inertia[1]
+                if s1 is not None:
+                    sh = s1 if m == SHAFT1 else s2
+                    dq += je * (sh[k] - sh[k - 1])
+                else:
+                    dq += je * rt[k] * (ww[k] - ww[k - 1])
+            q += dq
+        v = -tm[k] + (tv[k] / rt[k] if m != NEUTRAL else 0.0)
+        if k == 0:
+            xq, xv = q, v
+        out[k] = (q - xq) / tau + xv
+        xq = a * xq + (1.0 - a) * q
+        xv = a * xv + (1.0 - a) * v
+    return np.asarray(out)

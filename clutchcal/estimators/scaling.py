@@ -1,0 +1,149 @@
+"""Engine torque scaling (§3.3): the torque constant C_i of eq. (26)–(27).
+
+``T_e,n = C_i T'_e,n`` (26) scales the raw nominal engine torque. C_i is learnt only in
+idle-charging windows (neutral, engine clutch locked, engine running;
+:func:`~clutchcal.estimators.modes.idle_charging`), where no torque passes the
+transmission and eq. (25) gives the clutch torque from the motor alone.
+
+The update law — and the misprint of eq. (27)
+---------------------------------------------
+Eq. (27) as printed, ``dC_i/dt = γ_s (T_ec,m - T̂_ec,r)``, compares two quantities that
+in neutral are the same (eq. 25 *is* the reverse estimate there) and neither depends on
+C_i, so it cannot calibrate anything. clutchcal drives C_i with the difference between
+the motor-side clutch torque of eq. (25) and the forward-direction (C_i-dependent)
+estimate, in the inverse-model form of eq. (14)::
+
+    e       = T_ec,m - T̂_ec,f(C_i)
+    T_ec,m  = -T_m + J_m ω̇_m                         (25)
+    T̂_ec,f  = C_i T'_e,n - J_d ω̇_e                   (14) with (26)
+    dC_i/dt = γ_s e                                   (27), corrected
+
+Both sides go through the same causal filter pair (accelerations through ``D``,
+torques through the matching ``P``; :mod:`~clutchcal.estimators.derivative`), so they
+are compared in phase. Written ``e = r - C_i p`` with ``r = D[J_m ω_m + J_d ω_e] +
+P[-T_m]`` and ``p = P[T'_e,n]``, the law is linear in C_i and is discretized exactly
+for ``r, p`` held over a sample::
+
+    C_i[k+1] = a_k C_i[k] + (1 - a_k) r_k / p_k,   a_k = exp(-γ_s p_k dt)
+
+(``a_k = 1`` outside the windows: C_i holds). The closed-loop time constant is
+``1 / (γ_s T'_e,n)``. The filters restart at the start of each window; C_i itself is
+carried through the whole log, gaps included (it describes the engine, not a segment).
+
+Using the observer output ``T̂_ec,f`` of eq. (15)–(16) itself would make the law
+bilinear (C_i times a filtered input inside a loop through the observer) for no gain in
+information: in the steady state of a charging window the two are equal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from clutchcal.estimators.derivative import (derivative_plus_lowpass,
+                                             derivative_plus_lowpass_reference, lowpass,
+                                             lowpass_reference)
+from clutchcal.estimators.lti import affine_scan, affine_scan_reference
+from clutchcal.params import Params
+
+#: Seconds after a window opens before C_i is updated: the engine clutch has just
+#: locked (or the transmission just opened) and the filters have just restarted.
+SETTLE_TIME = 0.5
+
+
+@dataclass(frozen=True)
+class ScalingInputs:
+    """``r`` and ``p`` of the module docstring at the window samples ``index``."""
+
+    index: np.ndarray
+    r: np.ndarray
+    p: np.ndarray
+
+
+def windows(mask: np.ndarray, segments: tuple[tuple[int, int], ...]
+            ) -> list[tuple[int, int]]:
+    """Contiguous runs ``(start, stop)`` of ``mask``, cut at segment boundaries."""
+    out = []
+    for s, e in segments:
+        m = np.concatenate(([False], mask[s:e], [False]))
+        d = np.flatnonzero(m[1:] != m[:-1])
+        out += [(s + int(a), s + int(b)) for a, b in zip(d[::2], d[1::2])]
+    return out
+
+
+def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
+                   engine_speed: np.ndarray, motor_torque: np.ndarray,
+                   motor_speed: np.ndarray, dt: float, params: Params, *,
+                   time: np.ndarray | None = None,
+                   reference: bool = False) -> ScalingInputs:
+    """``r``, ``p`` over the idle-charging windows.
+
+    The filters restart at each window's start; samples of the first
+    :data:`SETTLE_TIME` of a window are left out (``time`` gives the time base; by
+    default ``dt`` apart).
+    """
+    tau = params.observer.derivative_time_constant
+    jd, jm = params.driveline.engine_inertia, params.driveline.motor_inertia
+    dpl = derivative_plus_lowpass_reference if reference else derivative_plus_lowpass
+    lp = lowpass_reference if reference else lowpass
+    idx, rs, ps = [], [], []
+    for s, e in windows(mask, segments):
+        q = jm * motor_speed[s:e] + jd * engine_speed[s:e]
+        rs.append(dpl(q, -motor_torque[s:e], dt, tau))
+        ps.append(lp(engine_torque_raw[s:e], dt, tau))
+        idx.append(np.arange(s, e))
+        tt = time[s:e] if time is not None else np.arange(e - s) * dt
+        keep = tt >= tt[0] + SETTLE_TIME - 1e-9
+        rs[-1], ps[-1], idx[-1] = rs[-1][keep], ps[-1][keep], idx[-1][keep]
+    if not idx:
+        z = np.empty(0)
+        return ScalingInputs(np.empty(0, dtype=np.int64), z, z)
+    return ScalingInputs(np.concatenate(idx), np.concatenate(rs), np.concatenate(ps))
+
+
+def batch_torque_constant(inputs: ScalingInputs) -> tuple[float, float, int] | None:
+    """Least-squares C_i over the windows: ``argmin sum (r - C p)^2``.
+
+    Returns ``(C_i, stderr, samples)``, or None without usable samples. This is what
+    "calibrated beforehand" (§4.2, Table 4) means when no calibration file is given.
+    """
+    p, r = inputs.p, inputs.r
+    ok = p > 1.0
+    n = int(np.count_nonzero(ok))
+    if n < 10:
+        return None
+    p, r = p[ok], r[ok]
+    c = float(np.dot(p, r) / np.dot(p, p))
+    res = r - c * p
+    stderr = float(np.sqrt(np.dot(res, res) / (n - 1) / np.dot(p, p)))
+    return c, stderr, n
+
+
+def torque_constant_trajectory(inputs: ScalingInputs, n: int, dt: float, gain: float,
+                               c0: float, *, reference: bool = False) -> np.ndarray:
+    """C_i[k] for every sample (value used at sample k, updated causally) [-].
+
+    Parameters
+    ----------
+    inputs : :func:`scaling_inputs`
+    n : number of samples of the log
+    dt : sample interval [s]
+    gain : γ_s [1/(N m s)] (``scaling_gain``)
+    c0 : C_i before the first window
+    """
+    p = np.maximum(inputs.p, 0.0)
+    x = gain * p * dt
+    a = np.exp(-x)
+    # (1 - a) / p written without dividing by p -> 0: gain dt * (1 - e^-x) / x
+    frac = np.where(x > 1e-12, -np.expm1(-x) / np.where(x > 1e-12, x, 1.0), 1.0)
+    b = gain * dt * frac * inputs.r
+    scan = affine_scan_reference if reference else affine_scan
+    before = scan(a, b, c0)                      # C at each window sample, before update
+    after = a * before + b                       # valid from the next sample on
+    count = np.zeros(n, dtype=np.int64)          # window samples strictly before k
+    if inputs.index.size:
+        hit = np.zeros(n, dtype=np.int64)
+        hit[inputs.index] = 1
+        count[1:] = np.cumsum(hit[:-1])
+    return np.concatenate(([float(c0)], after))[count]

@@ -1,0 +1,193 @@
+"""RMS errors of the estimators, in the layout of the paper's Tables 4 and 5.
+
+Every row is evaluated against the same reference on the same window, and the window
+is stated (``Metrics.window_description``):
+
+- reference: ``clutch_torque_true`` (simulated logs), else the flywheel torque sensor
+  compensated for its own inertia (§5.2), ``flywheel_torque_calibrated``
+  ``= flywheel_torque_raw - J_s ω̇_e``;
+- window (default): the engine running (ω_e > 500 rpm) and the engine clutch not open
+  (it transmits torque: slipping or locked), leaving out the first second after each
+  segment start (filters settling after a restart).
+
+Improvement is relative to ``nominal_scaled``, as in Table 4.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from clutchcal.estimators.derivative import derivative_plus_lowpass
+from clutchcal.estimators.modes import ENGINE_RUNNING_SPEED, clutch_state
+from clutchcal.signals import CLUTCH_OPEN, Log
+
+#: Seconds left out after each segment start.
+SETTLE_TIME = 1.0
+#: Time constant of the zero-phase derivative of the flywheel reference [s].
+REFERENCE_DERIVATIVE_TAU = 0.005
+
+_ROW_LABELS = {
+    "nominal_raw": "From nominal engine torque (raw)",
+    "nominal_scaled": "From nominal engine torque (scaled)",
+    "forward": "Forward-direction (unknown input observer)",
+    "forward_feedforward": "Forward-direction with map feedforward",
+    "reverse": "Reverse-direction (wheel speed)",
+    "combined": "Combined (forward and reverse)",
+    "kalman": "Kalman filter",
+    "smoother": "RTS smoother",
+}
+_BASE = "nominal_scaled"
+
+
+def reference_torque(log: Log, calibration=None, *, warn: bool = True
+                     ) -> tuple[str | None, np.ndarray | None]:
+    """The torque to compare against: ``(name, array)``, or ``(None, None)``.
+
+    ``clutch_torque_true`` if the log has it; else ``flywheel_torque_raw - J_s ω̇_e``
+    with J_s the calibration's ``[sensor] inertia``. Without a calibration J_s = 0 (the
+    fit-free default: the raw sensor, not compensated; a warning says so) — run
+    ``clutchcal calibrate`` for J_s. ω̇_e is a zero-phase derivative (the reference is
+    offline by nature).
+    """
+    if "clutch_torque_true" in log:
+        return "clutch_torque_true", log["clutch_torque_true"]
+    if "flywheel_torque_raw" not in log:
+        return None, None
+    raw = log["flywheel_torque_raw"]
+    js = getattr(calibration, "sensor_inertia", None) if calibration is not None else None
+    if js is None:
+        if warn:
+            warnings.warn("no [sensor] inertia calibration given: the reference is the raw "
+                          "flywheel torque (J_s = 0); run clutchcal calibrate", stacklevel=2)
+        return "flywheel_torque_calibrated", raw
+    if "engine_speed" not in log:
+        return "flywheel_torque_calibrated", raw
+    acc = np.empty(len(log))
+    for s, e in log.segments:
+        dt = float(np.median(np.diff(log.time[s:e]))) if e - s > 1 else 0.01
+        acc[s:e] = derivative_plus_lowpass(log["engine_speed"][s:e], None, dt,
+                                           REFERENCE_DERIVATIVE_TAU, offline=True) \
+            if e - s > 1 else 0.0
+    return "flywheel_torque_calibrated", raw - js * acc
+
+
+def default_window(log: Log) -> tuple[np.ndarray, str]:
+    """The evaluation window (boolean mask) and its description."""
+    n = len(log)
+    mask = np.ones(n, dtype=bool)
+    parts = []
+    if "engine_speed" in log:
+        mask &= log["engine_speed"] > ENGINE_RUNNING_SPEED
+        parts.append("engine running (engine_speed > 500 rpm)")
+    if "engine_clutch_state" in log or ("engine_speed" in log and "motor_speed" in log):
+        st = clutch_state(log.get("engine_speed", 0.0), log.get("motor_speed", 0.0),
+                          log.get("clutch_torque_nominal"), log.get("engine_clutch_state"))
+        mask &= st != CLUTCH_OPEN
+        parts.append("engine clutch not open (slipping or locked)")
+    t = log.time
+    for s, e in log.segments:
+        if e > s:
+            mask[s:e] &= t[s:e] >= t[s] + SETTLE_TIME
+    parts.append(f"excluding the first {SETTLE_TIME:g} s after each segment start")
+    return mask, ", ".join(parts)
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """RMS errors of the estimators against a reference, over one stated window.
+
+    Attributes
+    ----------
+    reference : name of the reference torque
+    window_description : what the window is
+    samples : samples in the window
+    seconds : their duration [s]
+    rms_nm : estimator -> RMS error [N m]
+    improvement_pct : estimator -> % lower RMS than ``nominal_scaled``
+    source : the log
+    """
+
+    reference: str
+    window_description: str
+    samples: int
+    seconds: float
+    rms_nm: dict[str, float]
+    improvement_pct: dict[str, float]
+    source: str = ""
+
+    def to_dict(self) -> dict:
+        """The ``--metrics`` JSON of DESIGN.md."""
+        return {"reference": self.reference,
+                "window": {"description": self.window_description, "samples": self.samples,
+                           "seconds": self.seconds},
+                "rms_nm": dict(self.rms_nm), "improvement_pct": dict(self.improvement_pct)}
+
+    def to_json(self) -> str:
+        """:meth:`to_dict` as indented JSON (NaN as null)."""
+        def clean(o):
+            if isinstance(o, dict):
+                return {k: clean(v) for k, v in o.items()}
+            if isinstance(o, float) and not np.isfinite(o):
+                return None
+            return o
+        return json.dumps(clean(self.to_dict()), indent=2) + "\n"
+
+    def table(self) -> str:
+        """Text table in the layout of Tables 4–5: estimator, RMS [N m], % improved."""
+        rows = [(f"{i}. {_ROW_LABELS.get(k, k)}", f"{v:.2f}",
+                 "-" if k == _BASE else (f"{self.improvement_pct[k]:.1f}"
+                                         if k in self.improvement_pct else ""))
+                for i, (k, v) in enumerate(self.rms_nm.items(), 1)]
+        w0 = max(len("Estimator"), *(len(r[0]) for r in rows))
+        base = list(self.rms_nm).index(_BASE) + 1 if _BASE in self.rms_nm else None
+        h2 = f"% improved rel. to {base}" if base else "% improved"
+        lines = [f"RMS error against {self.reference}",
+                 f"window: {self.window_description}; {self.samples} samples, "
+                 f"{self.seconds:.1f} s",
+                 f"{'Estimator':<{w0}}  {'RMS error (N.m)':>15}  {h2}"]
+        lines += [f"{a:<{w0}}  {b:>15}  {c:>{len(h2)}}" for a, b, c in rows]
+        return "\n".join(lines)
+
+
+def evaluate(log: Log, estimates, *, window: np.ndarray | None = None,
+             description: str | None = None) -> Metrics:
+    """RMS of every estimate against the reference, on one window.
+
+    Parameters
+    ----------
+    log : the log the estimates came from
+    estimates : :class:`~clutchcal.estimators.Estimates`
+    window : boolean mask of the samples to evaluate (default :func:`default_window`)
+    description : what ``window`` is (required with a custom window)
+
+    Raises
+    ------
+    ClutchcalError
+        If the estimates have no reference torque.
+    """
+    from clutchcal.errors import ClutchcalError
+
+    if estimates.reference_name is None:
+        raise ClutchcalError("no reference torque in the log", path=log.source,
+                             hint="metrics need clutch_torque_true or flywheel_torque_raw")
+    if window is None:
+        window, desc = default_window(log)
+    else:
+        window = np.asarray(window, dtype=bool)
+        desc = description or "custom window"
+    ref = estimates.reference
+    window = window & np.isfinite(ref)
+    rms = {}
+    for k in estimates.estimators:
+        err = estimates.columns[k][window] - ref[window]
+        rms[k] = float(np.sqrt(np.mean(err * err))) if err.size else float("nan")
+    base = rms.get(_BASE)
+    imp = {k: float(100.0 * (1.0 - v / base)) for k, v in rms.items()
+           if k != _BASE and base and np.isfinite(base)}
+    dt = np.diff(log.time, append=log.time[-1] + (log.dt if len(log) > 1 else 0.0))
+    return Metrics(estimates.reference_name, desc, int(window.sum()),
+                   float(dt[window].sum()), rms, imp, log.source)
