@@ -85,6 +85,15 @@ class Vehicle:
 class Observer:
     """Gains of the estimators (§3.1–3.4).
 
+    Default tuning (clutchcal.estimators): ω_o = 20 rad/s (3 Hz) keeps the observer
+    below the driveline's first torsional modes and the engine torque report's transient
+    lead; τ = 60 ms filters the quantized 50 Hz wheel speed to a few N m at the clutch;
+    L_fb = 8 rad/s puts the complementary crossover between the reverse path's offset
+    (slow) and the forward path's lag (fast); while degraded L_fb = 100 rad/s so the
+    estimate follows the forward one within a few samples; γ_s = 0.02 gives a 1.2 s
+    time constant at a 40 N m charging load (§4.2 tuned the law to finish within one
+    short idle-charging window).
+
     Attributes
     ----------
     forward_bandwidth : ω_o [rad/s] of the unknown input observer (eq. 15–16,
@@ -95,15 +104,29 @@ class Observer:
     feedback_gain_degraded : L_fb [1/s] while brake, ABS or TCS is active (L_ff = 0)
     scaling_gain : γ_s [1/(N m s)] of eq. (27), torque-constant update gain
     derivative_time_constant : τ [s] of the causal filtered derivative s/(τs+1)
+    wheel_speed_period : update period [s] of the wheel speed on the bus; the reverse
+        path averages the wheel speed over one period, which removes the sample-and-hold
+        staircase of a slower message (0: no averaging)
+    degrade_in_shifts : 1 to treat DCT shifts like brake/ABS/TCS in eq. (28), 0 not to
+        (eq. 22-23 hold with one transmission clutch carrying torque)
+    degraded_hold : [s] the degraded gains of eq. (28) stay this long after the
+        condition clears (the reverse path's filter still holds the disturbance)
+    wheel_speed_latency : age [s] of the wheel speed when it arrives; the reverse path
+        delays its other inputs by this plus the averaging delay, so every term of the
+        balance of eq. (21)-(24) refers to the same instant
     """
 
-    forward_bandwidth: float = 10.0
+    forward_bandwidth: float = 20.0
     forward_damping: float = 0.8
     feedforward_gain: float = 1.0
-    feedback_gain: float = 4.0
-    feedback_gain_degraded: float = 12.0
-    scaling_gain: float = 0.002
-    derivative_time_constant: float = 0.03
+    feedback_gain: float = 8.0
+    feedback_gain_degraded: float = 100.0
+    scaling_gain: float = 0.02
+    derivative_time_constant: float = 0.06
+    wheel_speed_period: float = 0.02
+    wheel_speed_latency: float = 0.02
+    degrade_in_shifts: float = 1.0
+    degraded_hold: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -164,7 +187,8 @@ _POSITIVE = {
     "air_density", "forward_bandwidth", "forward_damping", "derivative_time_constant",
 }
 _NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
-                "feedback_gain_degraded", "scaling_gain"}
+                "feedback_gain_degraded", "scaling_gain", "wheel_speed_period",
+                "wheel_speed_latency", "degrade_in_shifts", "degraded_hold"}
 
 
 def _number(value: Any, key: str, path: str) -> float:
