@@ -95,7 +95,8 @@ class KalmanTuning:
         drive shafts at the wheel (not in the parameter file; the defaults are the
         built-in vehicle's nominal values)
     wheel_lag : [s] first-order lag standing for the wheel-speed bus latency plus half
-        its update period (20 ms + 10 ms on the built-in vehicle's CAN)
+        its update period, less the half sample a lag overstates (20 ms latency, 20 ms
+        hold on the built-in vehicle's CAN; tuned on the simulator)
     damper_speed_noise : [rad/s] per-step σ of the engine speed about the motor speed
         while locked (the torsional damper's twist rate; keeps the two speeds separate
         measurements of one body)
@@ -114,22 +115,22 @@ class KalmanTuning:
     wheel_torque_noise: float = 60.0
     clutch_torque_rate: float = 600.0
     locked_clutch_noise: float = 1.0
-    engine_error_std: float = 15.0
+    engine_error_std: float = 8.0
     engine_error_time: float = 0.3
     road_load_std: float = 200.0
     road_load_time: float = 5.0
     shift_torque_rate: float = 2000.0
     shaft_stiffness: float = 12000.0
     shaft_damping: float = 250.0
-    wheel_lag: float = 0.03
+    wheel_lag: float = 0.025
     damper_speed_noise: float = 0.02
     dct_slip_threshold: float = 2.0
     degraded_deweight: float = 1e4
-    degraded_load_factor: float = 30.0
+    degraded_load_factor: float = 3000.0
     engine_speed_std: float | None = None
     motor_speed_std: float | None = None
     wheel_speed_std: float | None = None
-    wheel_noise_factor: float = 2.0
+    wheel_noise_factor: float = 4.0
 
     def replace(self, **changes: Any) -> KalmanTuning:
         """A copy with fields changed."""
@@ -348,7 +349,8 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
         ts[ITH], ts[IWM], ts[IWW] = k, b / ratio, -b
     # torque on the motor body beyond T_ec: T_m - T_s/R - T_c  (row over x, row over u)
     mot_x = -ts / ratio
-    mot_x[ITC] -= 1.0
+    if kind == SHIFT:
+        mot_x[ITC] -= 1.0
     mot_u = np.array([0.0, 1.0, 0.0])
     eng_x = np.zeros(n)
     eng_x[IDE] = 1.0
