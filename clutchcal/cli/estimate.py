@@ -1,0 +1,90 @@
+"""``clutchcal estimate``: run the estimators of §3 and print the RMS table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_params_option,
+                                  logs_argument, map_option, note, params_option)
+from clutchcal.errors import ClutchcalError
+
+
+def _write_frame(df, path: Path, force: bool) -> None:
+    from clutchcal.outputs import write_atomic
+
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        write_atomic(path, lambda t: df.to_csv(t, index=False, float_format="%.9g"), force=force)
+    elif suffix in (".parquet", ".pq"):
+        write_atomic(path, lambda t: df.to_parquet(t, index=False), force=force)
+    else:
+        raise ClutchcalError("unsupported output format", path=path, hint="use .csv or .parquet")
+
+
+@click.command()
+@logs_argument
+@params_option
+@click.option("--calibration", "calibration_path", type=click.Path(dir_okay=False),
+              help="Calibration file (TOML) from `clutchcal calibrate`.")
+@map_option
+@dbc_option
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Estimates (.csv or .parquet): time and one column per estimate.")
+@click.option("--metrics", "metrics_path", type=click.Path(dir_okay=False),
+              help="Write the RMS table as JSON (needs a reference torque in the log).")
+@click.option("--only", help="Comma-separated estimators to run, e.g. forward,combined.")
+@click.option("--offline", is_flag=True,
+              help="Zero-phase (non-causal) derivatives in the reverse path.")
+@force_option
+def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, metrics_path,
+             only, offline, force):
+    """Estimate the engine clutch torque of LOG(s) with the paper's estimators.
+
+    With no LOG, runs on the built-in paper scenario. With several LOGs, their
+    estimates are written one after the other (column ``log`` tells which).
+    """
+    import pandas as pd
+
+    from clutchcal.calibration import load_calibration
+    from clutchcal.estimators import run_estimators
+    from clutchcal.metrics import evaluate
+    from clutchcal.outputs import check_writable, write_text_atomic
+
+    out = Path(output)
+    check_writable(out, force=force)
+    if metrics_path:
+        check_writable(metrics_path, force=force)
+    params = load_params_option(params_path)
+    calibration = load_calibration(calibration_path)
+    names = [s.strip() for s in only.split(",") if s.strip()] if only else None
+    inputs = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
+                         command="estimate")
+    frames, metrics = [], []
+    for log in inputs:
+        est = run_estimators(log, params, calibration=calibration, only=names,
+                             offline=offline)
+        for line in est.notes:
+            note(f"estimate: {log.source}: {line}")
+        df = est.to_dataframe()
+        if len(inputs) > 1:
+            df.insert(0, "log", log.source)
+        frames.append(df)
+        if est.reference_name is not None:
+            m = evaluate(log, est)
+            metrics.append(m)
+            click.echo(f"{log.source} (C_i = {est.torque_constant:.4f}: "
+                       f"{est.torque_constant_source}; derivatives {est.derivative})")
+            click.echo(m.table())
+    _write_frame(pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0],
+                 out, force)
+    note(f"wrote {out}")
+    if metrics_path:
+        if not metrics:
+            raise ClutchcalError("no reference torque in the log, no metrics", path=metrics_path,
+                                 hint="metrics need clutch_torque_true or flywheel_torque_raw")
+        text = metrics[0].to_json() if len(metrics) == 1 else \
+            "[\n" + ",\n".join(m.to_json().rstrip() for m in metrics) + "\n]\n"
+        write_text_atomic(metrics_path, text, force=force)
+        note(f"wrote {metrics_path}")
