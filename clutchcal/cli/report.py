@@ -1,0 +1,64 @@
+"""``clutchcal report``: RMS tables, figures and a self-contained HTML page."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import click
+
+from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_params_option,
+                                  logs_argument, map_option, note, params_option,
+                                  progress_enabled)
+
+
+@click.command()
+@logs_argument
+@params_option
+@click.option("--calibration", "calibration_path", type=click.Path(dir_okay=False),
+              help="Calibration file (TOML) from `clutchcal calibrate`.")
+@map_option
+@dbc_option
+@click.option("-o", "--output", required=True, type=click.Path(file_okay=False),
+              help="Output directory (created; must be empty unless --force).")
+@click.option("--max-event-figures", default=3, show_default=True,
+              type=click.IntRange(0, 50),
+              help="Event comparison figures per event type (the worst by RMS).")
+@click.option("--format", "formats", multiple=True, default=("svg",), show_default=True,
+              type=click.Choice(["svg", "pdf"]),
+              help="Vector format written beside each PNG (repeatable).")
+@force_option
+def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str | None,
+           map_path: str | None, dbc_paths: tuple[str, ...], output: str,
+           max_event_figures: int, formats: tuple[str, ...], force: bool) -> None:
+    """Write DIR/index.html (one self-contained page), rms.json (the --metrics keys),
+    rms.csv, rms.md, events.csv and every figure as PNG and SVG.
+
+    With no LOG, reports on the built-in paper scenario (simulated).
+    """
+    from clutchcal.calibration import load_calibration
+    from clutchcal.calibration.provenance import command_line, file_sha256
+    from clutchcal.report import build_report, prepare_dir, write_report
+
+    t0 = time.perf_counter()
+    prepare_dir(output, force=force)  # refuse early, before the work
+    params = load_params_option(params_path)
+    calibration = load_calibration(calibration_path)
+    logs = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
+                       command="report")
+    inputs: dict[str, str | None] = {}
+    for key, path in (("params", params_path), ("calibration", calibration_path),
+                      ("map", map_path)):
+        if path:
+            inputs[key] = path
+            inputs[f"{key}_sha256"] = file_sha256(path)
+    show = progress_enabled()
+    progress = (lambda msg: click.echo(f"report: {msg}", err=True)) if show else None
+    rep = build_report(logs, params, calibration, inputs=inputs,
+                       command=command_line(["clutchcal", *sys.argv[1:]]),
+                       max_event_figures=max_event_figures, formats=formats,
+                       progress=progress)
+    path = write_report(rep, output, force=True)
+    n_fig = sum(1 for f in rep.files if f.startswith("figures/") and f.endswith(".png"))
+    note(f"wrote {path}/index.html, rms.json, rms.csv, rms.md, events.csv and {n_fig} "
+         f"figures ({time.perf_counter() - t0:.1f} s)")

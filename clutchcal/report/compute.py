@@ -1,0 +1,277 @@
+"""What the report shows, computed (no plotting, no I/O).
+
+:func:`analyse` runs the estimators and the metrics over each log, detects the driving
+events (:mod:`clutchcal.events`) and evaluates every estimator on each event: RMS error,
+peak error and lag against the reference, on the same evaluation window as the overall
+table. The result, a :class:`ReportData`, is what the tables, the figures and the HTML
+page are made from.
+
+Pooling over logs and events is exact: an RMS over several spans is
+``sqrt(Σ n_i rms_i² / Σ n_i)``, the RMS of all their samples together.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.signal import correlate
+
+from clutchcal.events import EVENT_KINDS, Event, detect_events
+from clutchcal.params import Params
+from clutchcal.report import _api
+from clutchcal.report.style import BASELINE
+from clutchcal.signals import Log
+
+#: Largest lag searched by the cross-correlation [s].
+MAX_LAG = 0.5
+#: An event is evaluated when at least this share of it lies in the window.
+MIN_WINDOW_SHARE = 0.2
+
+
+@dataclass(frozen=True)
+class EventStats:
+    """One event, evaluated.
+
+    Attributes
+    ----------
+    event : the detected event
+    samples : samples of the event inside the evaluation window
+    rms_nm, peak_error_nm : estimator -> RMS and largest absolute error [N m]
+        (empty when too little of the event is in the window)
+    lag_s : estimator -> lag [s] of the estimate behind the reference, from the
+        peak of their cross-correlation over the event (positive: the estimate is late)
+    """
+
+    event: Event
+    samples: int
+    rms_nm: dict[str, float]
+    peak_error_nm: dict[str, float]
+    lag_s: dict[str, float]
+
+    @property
+    def evaluated(self) -> bool:
+        """Whether the event had enough samples in the window."""
+        return bool(self.rms_nm)
+
+
+@dataclass(frozen=True)
+class LogResult:
+    """One log: its estimates, metrics, events and their statistics."""
+
+    log: Log
+    name: str
+    estimates: Any
+    metrics: Any
+    window: np.ndarray
+    window_description: str
+    events: tuple[Event, ...]
+    event_stats: tuple[EventStats, ...]
+    notes: tuple[str, ...] = ()
+
+    @property
+    def estimators(self) -> tuple[str, ...]:
+        """Estimators evaluated on this log, in table order."""
+        return tuple(self.metrics.rms_nm)
+
+
+@dataclass(frozen=True)
+class ReportData:
+    """Everything the report shows.
+
+    Attributes
+    ----------
+    logs : per-log results, in the order given
+    params : the parameters used
+    calibration : the calibration used (or None)
+    overall : the ``--metrics`` dictionary pooled over all logs
+    by_kind : event kind -> pooled statistics (see :func:`pool_events`)
+    notes : what was left out or assumed
+    """
+
+    logs: tuple[LogResult, ...]
+    params: Params
+    calibration: Any
+    overall: dict[str, Any]
+    by_kind: dict[str, dict[str, Any]]
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def estimators(self) -> tuple[str, ...]:
+        """Estimators in table order (union over logs)."""
+        out: list[str] = []
+        for r in self.logs:
+            out += [k for k in r.estimators if k not in out]
+        return tuple(out)
+
+
+# -- statistics ------------------------------------------------------------------------
+
+def lag_seconds(estimate: np.ndarray, reference: np.ndarray, dt: float, *,
+                max_lag: float = MAX_LAG) -> float:
+    """Lag [s] of ``estimate`` behind ``reference`` (positive: estimate late).
+
+    The peak of the cross-correlation of the two mean-removed signals within
+    ``±max_lag``, refined by a parabola through the peak and its neighbours. NaN
+    when either signal is flat or not finite.
+    """
+    x = np.asarray(estimate, dtype=np.float64)
+    y = np.asarray(reference, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 8:
+        return math.nan
+    x = np.where(ok, x - x[ok].mean(), 0.0)
+    y = np.where(ok, y - y[ok].mean(), 0.0)
+    if np.std(x) < 1e-9 or np.std(y) < 1e-9:
+        return math.nan
+    n = x.size
+    L = int(min(round(max_lag / dt), n - 2))
+    if L < 1:
+        return math.nan
+    c = correlate(x, y, mode="full", method="fft")  # c[k + n - 1] = Σ x[i+k] y[i]
+    mid = n - 1
+    seg = c[mid - L: mid + L + 1]
+    k = int(np.argmax(seg))
+    lag = float(k - L)
+    if 0 < k < seg.size - 1:
+        a, b, d = seg[k - 1], seg[k], seg[k + 1]
+        den = a - 2 * b + d
+        if den < 0:
+            lag += 0.5 * (a - d) / den
+    return lag * dt
+
+
+def event_stats(ev: Event, estimates, window: np.ndarray, dt: float,
+                estimators: Sequence[str]) -> EventStats:
+    """RMS, peak error and lag of each estimator over one event."""
+    ref = estimates.reference
+    if ref is None:
+        return EventStats(ev, 0, {}, {}, {})
+    sl = slice(ev.i_start, ev.i_stop)
+    r = ref[sl]
+    win = window[sl] & np.isfinite(r)
+    n = int(win.sum())
+    if n < 2 or n < MIN_WINDOW_SHARE * (ev.i_stop - ev.i_start):
+        return EventStats(ev, n, {}, {}, {})
+    rms, peak, lag = {}, {}, {}
+    for k in estimators:
+        x = estimates.columns[k][sl]
+        e = x[win] - r[win]
+        e = e[np.isfinite(e)]
+        if e.size == 0:
+            continue
+        rms[k] = float(np.sqrt(np.mean(e * e)))
+        peak[k] = float(np.max(np.abs(e)))
+        lag[k] = lag_seconds(x, np.where(win, r, np.nan), dt)
+    return EventStats(ev, n, rms, peak, lag)
+
+
+def pool_rms(parts: Sequence[tuple[int, float]]) -> float:
+    """RMS over spans given as ``(samples, rms)``."""
+    parts = [(n, v) for n, v in parts if n > 0 and np.isfinite(v)]
+    tot = sum(n for n, _ in parts)
+    return float(math.sqrt(sum(n * v * v for n, v in parts) / tot)) if tot else math.nan
+
+
+def improvement(rms: dict[str, float], base: str = BASELINE) -> dict[str, float]:
+    """% lower RMS than ``base`` (Table 4), for every other row."""
+    b = rms.get(base)
+    if not b or not np.isfinite(b):
+        return {}
+    return {k: float(100.0 * (1.0 - v / b)) for k, v in rms.items() if k != base}
+
+
+def pool_metrics(results: Sequence[LogResult]) -> dict[str, Any]:
+    """The ``--metrics`` dictionary over all logs (identical to it for one log)."""
+    dicts = [r.metrics.to_dict() for r in results]
+    if len(dicts) == 1:
+        return dicts[0]
+    refs = sorted({d["reference"] for d in dicts})
+    names: list[str] = []
+    for d in dicts:
+        names += [k for k in d["rms_nm"] if k not in names]
+    rms = {k: pool_rms([(d["window"]["samples"], d["rms_nm"][k]) for d in dicts
+                        if k in d["rms_nm"]]) for k in names}
+    descs = sorted({d["window"]["description"] for d in dicts})
+    return {
+        "reference": refs[0] if len(refs) == 1 else " / ".join(refs),
+        "window": {"description": descs[0] if len(descs) == 1 else " / ".join(descs),
+                   "samples": int(sum(d["window"]["samples"] for d in dicts)),
+                   "seconds": float(sum(d["window"]["seconds"] for d in dicts))},
+        "rms_nm": rms,
+        "improvement_pct": improvement(rms),
+    }
+
+
+def pool_events(results: Sequence[LogResult]) -> dict[str, dict[str, Any]]:
+    """Per event kind over all logs: count, samples, seconds, pooled RMS, %
+    improvement, largest peak error and median lag of each estimator."""
+    out: dict[str, dict[str, Any]] = {}
+    for kind in EVENT_KINDS:
+        stats = [s for r in results for s in r.event_stats if s.event.kind == kind]
+        if not stats:
+            continue
+        ev = [s for s in stats if s.evaluated]
+        names: list[str] = []
+        for s in ev:
+            names += [k for k in s.rms_nm if k not in names]
+        rms = {k: pool_rms([(s.samples, s.rms_nm[k]) for s in ev if k in s.rms_nm])
+               for k in names}
+        peak = {k: max(s.peak_error_nm[k] for s in ev if k in s.peak_error_nm)
+                for k in names}
+        lag = {}
+        for k in names:
+            v = [s.lag_s[k] for s in ev if np.isfinite(s.lag_s.get(k, math.nan))]
+            lag[k] = float(np.median(v)) if v else math.nan
+        out[kind] = {"count": len(stats), "evaluated": len(ev),
+                     "samples": int(sum(s.samples for s in ev)),
+                     "seconds": float(sum(s.event.duration for s in stats)),
+                     "rms_nm": rms, "improvement_pct": improvement(rms),
+                     "peak_error_nm": peak, "lag_s": lag}
+    return out
+
+
+# -- the whole analysis ------------------------------------------------------------
+
+def log_name(log: Log, i: int, n: int) -> str:
+    """A short name for a log: its file name, or the simulated scenario."""
+    src = str(log.source)
+    if src.startswith("simulated:"):
+        return src.removeprefix("simulated:").strip()
+    from pathlib import Path
+
+    name = Path(src).name or src
+    return name if n == 1 else f"{i + 1}: {name}"
+
+
+def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None = None,
+                wheel_radius: float | None = None) -> LogResult:
+    """Estimates, metrics, events and event statistics of one log."""
+    est, notes = _api.estimate(log, params, calibration)
+    met = _api.evaluate(log, est)
+    window, desc = _api.window(log)
+    window = window & np.isfinite(est.reference) if est.reference is not None else window
+    r_w = params.vehicle.wheel_radius if wheel_radius is None else wheel_radius
+    events = detect_events(log, wheel_radius=r_w)
+    names = tuple(met.rms_nm)
+    dt = log.dt
+    stats = tuple(event_stats(e, est, window, dt, names) for e in events)
+    return LogResult(log, name or log_name(log, 0, 1), est, met, window, desc, events,
+                     stats, tuple(notes) + tuple(est.notes))
+
+
+def analyse(logs: Sequence[Log], params: Params, calibration=None, *,
+            progress: Callable[[str], None] | None = None) -> ReportData:
+    """Analyse every log and pool the results (see the module docstring)."""
+    results = []
+    for i, log in enumerate(logs):
+        if progress:
+            progress(f"estimating {i + 1}/{len(logs)}: {log.source}")
+        results.append(analyse_log(log, params, calibration,
+                                   name=log_name(log, i, len(logs))))
+    notes = tuple(n for r in results for n in r.notes)
+    return ReportData(tuple(results), params, calibration, pool_metrics(results),
+                      pool_events(results), notes)
