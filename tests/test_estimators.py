@@ -1,0 +1,196 @@
+"""Estimators: the fast paths equal the per-sample references; behaviour against truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from clutchcal.errors import MissingSignalsError
+from clutchcal.estimators import ESTIMATORS, run_estimators
+from clutchcal.estimators.combined import combined_estimate
+from clutchcal.estimators.derivative import (derivative_plus_lowpass,
+                                             derivative_plus_lowpass_reference, lowpass,
+                                             lowpass_reference)
+from clutchcal.estimators.forward import forward_observer
+from clutchcal.estimators.lti import (affine_scan, affine_scan_reference, first_order_runs,
+                                      first_order_runs_reference, run_starts)
+from clutchcal.estimators.modes import reverse_mode
+from clutchcal.estimators.reverse import reverse_torque, reverse_torque_reference
+from clutchcal.params import default_params
+from clutchcal.sim import simulate
+
+PARAMS = default_params()
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return simulate("paper", seed=1)
+
+
+def close(a, b, rtol=1e-9):
+    a, b = np.asarray(a), np.asarray(b)
+    scale = max(1.0, float(np.max(np.abs(b))))
+    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * scale)
+
+
+def test_run_estimators_fast_equals_reference_on_a_slice(paper):
+    # a slice with engine-clutch engagement and the first shift, 4 s at 100 Hz
+    log = paper.slice(150, 550)
+    only = list(ESTIMATORS)
+    fast = run_estimators(log, PARAMS, only=only)
+    ref = run_estimators(log, PARAMS, only=only, reference=True)
+    for k in only:
+        close(fast.columns[k], ref.columns[k])
+
+
+def test_idle_charging_slice_fast_equals_reference(paper):
+    log = paper.slice(2300, 2750)   # engine start, lock, idle charging
+    fast = run_estimators(log, PARAMS, only=["combined", "nominal_scaled"])
+    ref = run_estimators(log, PARAMS, only=["combined", "nominal_scaled"], reference=True)
+    close(fast.columns["torque_constant"], ref.columns["torque_constant"])
+    close(fast.columns["combined"], ref.columns["combined"])
+
+
+def test_restart_after_gap(paper):
+    log = paper.slice(400, 1000)
+    gapped = type(log)(log.time, dict(log.signals), dict(log.units), log.source,
+                       ((0, 300), (300, 600)), log.meta)
+    est = run_estimators(gapped, PARAMS, only=["forward", "reverse", "combined"])
+    second = run_estimators(log.slice(300, 600), PARAMS, only=["forward", "reverse",
+                                                              "combined"])
+    for k in ("forward", "reverse", "combined"):
+        close(est.columns[k][300:], second.columns[k])
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 120),
+       tau=st.floats(0.005, 0.5), dt=st.sampled_from([0.001, 0.01, 0.02]))
+def test_derivative_fast_equals_reference(seed, n, tau, dt):
+    rng = np.random.default_rng(seed)
+    q = np.cumsum(rng.standard_normal(n))
+    v = rng.standard_normal(n) * 50
+    close(derivative_plus_lowpass(q, v, dt, tau), derivative_plus_lowpass_reference(q, v, dt, tau))
+    close(lowpass(v, dt, tau), lowpass_reference(v, dt, tau))
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 150),
+       w=st.floats(1.0, 60.0), zeta=st.floats(0.3, 1.5), ff=st.booleans())
+def test_forward_fast_equals_reference(seed, n, w, zeta, ff):
+    rng = np.random.default_rng(seed)
+    te = 80 + np.cumsum(rng.standard_normal(n))
+    we = 150 + np.cumsum(rng.standard_normal(n)) * 0.3
+    g = np.cumsum(rng.standard_normal(n)) if ff else None
+    kw = dict(engine_inertia=0.2, bandwidth=w, damping=zeta, feedforward=g)
+    close(forward_observer(te, we, 0.01, **kw), forward_observer(te, we, 0.01, reference=True, **kw))
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 150))
+def test_reverse_fast_equals_reference(seed, n):
+    rng = np.random.default_rng(seed)
+    gear = rng.integers(0, 7, n).astype(float)
+    c1 = rng.integers(0, 2, n).astype(float)
+    c2 = rng.integers(0, 2, n).astype(float)
+    mode = reverse_mode(gear, c1, c2)
+    ratio = np.where(mode == 0, 1.0, rng.choice([14.76, 8.58, 6.15], n))
+    args = (rng.standard_normal(n) * 50, 200 + np.cumsum(rng.standard_normal(n)),
+            20 + np.cumsum(rng.standard_normal(n)) * 0.1, mode, ratio, 0.01, PARAMS)
+    s1, s2 = 200 + rng.standard_normal(n), 120 + rng.standard_normal(n)
+    grade = rng.standard_normal(n) * 0.02
+    for shafts in ((s1, s2), (None, None)):
+        kw = dict(shaft1=shafts[0], shaft2=shafts[1], road_grade=grade)
+        fast = reverse_torque(*args, **kw)
+        close(fast, reverse_torque(*args, reference=True, **kw))
+        close(fast, reverse_torque_reference(*args, **kw))
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 200))
+def test_combined_fast_equals_reference(seed, n):
+    rng = np.random.default_rng(seed)
+    flags = rng.random(n) < 0.1
+    flags = np.cumsum(flags) % 2 == 1
+    lff = np.where(flags, 0.0, 1.0)
+    lfb = np.where(flags, 100.0, 8.0)
+    f = np.cumsum(rng.standard_normal(n))
+    r = np.cumsum(rng.standard_normal(n)) + 20
+    close(combined_estimate(f, r, lff, lfb, 0.01),
+          combined_estimate(f, r, lff, lfb, 0.01, reference=True))
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 400), drop=st.floats(1e-4, 0.5))
+def test_scans_fast_equal_reference(seed, n, drop):
+    rng = np.random.default_rng(seed)
+    a = np.exp(-rng.random(n) * drop)
+    b = rng.standard_normal(n)
+    close(affine_scan(a, b, 1.0, block_log=3.0), affine_scan_reference(a, b, 1.0))
+    runs = np.repeat(rng.random(max(1, n // 10)), 10)[:n]
+    if runs.shape[0] < n:
+        runs = np.concatenate([runs, np.full(n - runs.shape[0], 0.5)])
+    u = rng.standard_normal(n)
+    close(first_order_runs(runs, u, 0.3, run_starts(runs)), first_order_runs_reference(runs, u, 0.3))
+
+
+def test_combined_is_bumpless_when_feedforward_returns():
+    n = 200
+    f = np.full(n, 50.0)
+    r = np.full(n, 50.0)
+    r[100:] = 250.0                  # the reverse path is off by 200 N m from sample 100
+    flags = np.zeros(n, dtype=bool)
+    flags[90:150] = True             # ... while the brake is on
+    lff = np.where(flags, 0.0, 1.0)
+    lfb = np.where(flags, 100.0, 8.0)
+    t = combined_estimate(f, r, lff, lfb, 0.01)
+    assert np.max(np.abs(np.diff(t))) < 1e-6    # no jump at 90, 100 or 150
+    np.testing.assert_allclose(t, 50.0, atol=1e-9)
+
+
+def test_scaling_law_learns_the_true_torque_constant(paper):
+    from clutchcal.calibration import Calibration
+
+    est = run_estimators(paper, PARAMS, calibration=Calibration(torque_constant=1.0),
+                         only=["forward"])
+    ci = est.columns["torque_constant"]
+    truth = paper.meta["truth"]["torque_constant"]
+    assert ci[0] == 1.0
+    # one 2.8 s idle-charging window, time constant 1/(γ_s T') ≈ 1.25 s: most of the way
+    assert 0.85 * (truth - 1.0) < ci[-1] - 1.0 < 1.02 * (truth - 1.0)
+    # the batch estimate ("calibrated beforehand") is what nominal_scaled uses by default
+    est2 = run_estimators(paper, PARAMS, only=["nominal_scaled"])
+    assert abs(est2.torque_constant - truth) < 0.01 * truth
+    np.testing.assert_allclose(est2.columns["nominal_scaled"],
+                               est2.torque_constant * paper["engine_torque_nominal"])
+
+
+def test_estimates_follow_truth_in_steady_driving(paper):
+    est = run_estimators(paper, PARAMS)
+    t = paper.time
+    m = (t > 6.0) & (t < 8.0)            # gear 3, engine and motor, steady throttle
+    ref = est.reference[m]
+    rms = {k: np.sqrt(np.mean((est.columns[k][m] - ref) ** 2)) for k in est.estimators}
+    assert rms["forward"] < 3.0 and rms["combined"] < 5.0
+    # the baseline misses J_d dω_e/dt while the engine accelerates
+    assert rms["forward"] < rms["nominal_scaled"] < 8.0
+    # the reverse path has the offset of §3.2 (J_v 10 % high, transmission inertia)
+    assert abs(np.mean(est.columns["reverse"][m] - ref)) > 5.0
+
+
+def test_missing_signals_are_listed_with_who_needs_them(paper):
+    log = paper.with_signals()
+    sigs = {k: v for k, v in log.signals.items() if k not in ("wheel_speed", "motor_torque")}
+    log = type(log)(log.time, sigs, {}, "x.csv", log.segments, log.meta)
+    with pytest.raises(MissingSignalsError) as e:
+        run_estimators(log, PARAMS)
+    assert "wheel_speed" in str(e.value) and "reverse" in str(e.value)
+    est = run_estimators(log, PARAMS, only=["forward", "nominal_scaled"])
+    assert set(est.estimators) == {"forward", "nominal_scaled"}
+
+
+def test_offline_is_labelled(paper):
+    est = run_estimators(paper.slice(0, 800), PARAMS, only=["reverse"], offline=True)
+    assert "zero-phase" in est.derivative
+    assert np.all(np.isfinite(est.columns["reverse"]))
