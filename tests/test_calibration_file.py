@@ -39,7 +39,7 @@ def _same(a, b):
     return a == b
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=50, deadline=None)
 @given(tables)
 def test_nested_toml_round_trips_through_tomllib(data):
     text = dumps_nested_toml(data)

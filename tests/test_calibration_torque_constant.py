@@ -13,11 +13,16 @@ from clutchcal.signals import Log
 from clutchcal.sim import MODEL_ERRORS, TRUE_VEHICLE, simulate
 
 PARAMS = default_params()
+#: Plant variations (the same in the sensor, torque-constant and gain tests, so each
+#: plant is integrated once per test session: the simulator caches its traces).
 VARIATIONS = {
-    "default (C_i 1.25)": (TRUE_VEHICLE, MODEL_ERRORS),
-    "C_i 1.43": (TRUE_VEHICLE, replace(MODEL_ERRORS, engine_torque_scale=0.7)),
-    "C_i 0.91": (TRUE_VEHICLE, replace(MODEL_ERRORS, engine_torque_scale=1.1)),
-    "C_i 1.11, soft damper": (replace(TRUE_VEHICLE, damper_stiffness=600.0),
+    "default (J_s 0.035, C_i 1.25)": (TRUE_VEHICLE, MODEL_ERRORS),
+    "light sensor, C_i 1.43": (replace(TRUE_VEHICLE, sensor_inertia=0.02),
+                               replace(MODEL_ERRORS, engine_torque_scale=0.7)),
+    "heavy sensor and secondary, C_i 0.91": (
+        replace(TRUE_VEHICLE, sensor_inertia=0.06, damper_inertia=0.09, engine_inertia=0.11),
+        replace(MODEL_ERRORS, engine_torque_scale=1.1)),
+    "soft damper, C_i 1.11": (replace(TRUE_VEHICLE, damper_stiffness=600.0),
                               replace(MODEL_ERRORS, engine_torque_scale=0.9)),
 }
 

@@ -298,11 +298,7 @@ class _Problem:
         rev = E.run_estimators(log, params, calibration=self._cal_without_gains(),
                                only=["reverse"]).columns["reverse"]
         self.rev = np.asarray(rev)
-        degraded = np.zeros(len(log), dtype=bool)
-        for f in E._DEGRADING_FLAGS:
-            if f in log:
-                degraded |= log[f] > 0.5
-        self.degraded = degraded
+        self.degraded = _degraded_mask(log, params)
         self.segments = [(s, e, E._segment_dt(t[s:e])) for s, e in log.segments if e - s >= 2]
 
     def _forward(self, obs) -> np.ndarray:
@@ -351,6 +347,34 @@ class _Problem:
         """Combined minus reference over the evaluation window [N m]."""
         e = self.combined(obs)[self.window] - self.ref_w
         return np.where(np.isfinite(e), e, 1e4)
+
+
+def _degraded_mask(log: Log, params: Params) -> np.ndarray:
+    """Where eq. (28) runs with the degraded gains (L_ff = 0, L_fb degraded).
+
+    Uses ``clutchcal.estimators.degraded_mask`` when the estimators provide it;
+    otherwise mirrors ``run_estimators`` (brake/ABS/TCS flags, optionally DCT shifts,
+    held for ``degraded_hold``). Either way the result is checked against
+    ``run_estimators`` before it is used.
+    """
+    from clutchcal import estimators as E
+    from clutchcal.estimators import modes
+
+    public = getattr(E, "degraded_mask", None)
+    if public is not None:
+        return np.asarray(public(log, params), dtype=bool)
+    obs = params.observer
+    degraded = np.zeros(len(log), dtype=bool)
+    for f in E._DEGRADING_FLAGS:
+        if f in log:
+            degraded |= log[f] > 0.5
+    if getattr(obs, "degrade_in_shifts", False) and hasattr(modes, "shifting"):
+        mode = modes.reverse_mode(log["gear"], log["clutch1_engaged"], log["clutch2_engaged"])
+        degraded |= modes.shifting(mode, log["gear"], log["clutch1_engaged"],
+                                   log["clutch2_engaged"])
+    if hasattr(modes, "hold"):
+        degraded = modes.hold(degraded, log.time, getattr(obs, "degraded_hold", 0.0))
+    return degraded
 
 
 def _rms(errors: Sequence[np.ndarray]) -> float:

@@ -1,0 +1,80 @@
+"""Observer-gain tuning by least squares (on top of the estimators)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("clutchcal.estimators")
+from clutchcal.estimators import run_estimators  # noqa: E402
+
+from clutchcal.calibration.file import Calibration  # noqa: E402
+from clutchcal.calibration.gains import (KEYS, _Problem, reference_for,  # noqa: E402
+                                         tune_gains)
+from clutchcal.errors import CalibrationError  # noqa: E402
+from clutchcal.params import default_params  # noqa: E402
+from clutchcal.signals import Log  # noqa: E402
+from clutchcal.sim import MODEL_ERRORS, TRUE_VEHICLE, simulate  # noqa: E402
+
+PARAMS = default_params()
+CAL = Calibration(sensor_inertia=0.035, torque_constant=1.25)
+#: "soft damper, C_i 1.11" of the sensor and torque-constant tests
+VARIANT = (replace(TRUE_VEHICLE, damper_stiffness=600.0),
+           replace(MODEL_ERRORS, engine_torque_scale=0.9))
+
+
+def test_fast_evaluator_equals_run_estimators_at_other_gains():
+    log = simulate("paper", seed=1)
+    prob = _Problem(log, PARAMS, CAL, "auto")
+    assert prob.mode == "fast"
+    obs = replace(PARAMS.observer, forward_bandwidth=23.0, forward_damping=1.3,
+                  feedback_gain=9.0, feedback_gain_degraded=30.0, scaling_gain=0.01)
+    want = run_estimators(log, replace(PARAMS, observer=obs), calibration=CAL,
+                          only=["combined"]).columns["combined"]
+    np.testing.assert_allclose(prob.combined(obs), want, rtol=0, atol=1e-6)
+
+
+def test_tuned_gains_lower_the_rms_on_held_out_logs():
+    # fit on two paper logs; hold out a paper log of another plant (softer damper,
+    # other C_i) and the proving ground, which the fit never saw
+    logs = [simulate("paper", seed=1), simulate("paper", seed=2),
+            simulate("paper", seed=3, truth=VARIANT[0], errors=VARIANT[1]),
+            simulate("proving-ground", seed=1)]
+    fit = tune_gains(logs, PARAMS, calibration=CAL, holdout=2)
+    assert fit.success, fit.message
+    assert set(fit.values) == set(KEYS)
+    assert fit.rms_after < fit.rms_before
+    assert fit.holdout_rms_after < fit.holdout_rms_before
+    held = [r for r in fit.per_log if r.role == "holdout"]
+    assert len(held) == 2 and all(r.after < r.before for r in held)
+    assert fit.nfev <= 100 and fit.evaluator == "fast"
+    # within bounds, and reported
+    for k, v in fit.values.items():
+        lo, hi = fit.bounds[k]
+        assert lo <= v <= hi
+
+
+def test_only_some_keys_and_bad_keys():
+    log = simulate("paper", seed=4)
+    fit = tune_gains([log], PARAMS, calibration=CAL, keys=["feedback_gain"], max_nfev=4)
+    assert set(fit.values) == {"feedback_gain"} and fit.rms_after <= fit.rms_before
+    with pytest.raises(CalibrationError, match="cannot tune"):
+        tune_gains([log], PARAMS, keys=["engine_inertia"])
+    with pytest.raises(CalibrationError, match="holdout"):
+        tune_gains([log], PARAMS, holdout=1)
+
+
+def test_references():
+    log = simulate("paper", seed=1)
+    assert reference_for(log, PARAMS, CAL, "auto")[0] == "clutch_torque_true"
+    name, fly = reference_for(log, PARAMS, CAL, "flywheel")
+    assert name == "flywheel_torque_calibrated"
+    true = log["clutch_torque_true"]
+    assert np.sqrt(np.mean((fly - true) ** 2)) < 2.0
+    with pytest.raises(CalibrationError, match="sensor inertia"):
+        reference_for(log, PARAMS, Calibration(torque_constant=1.25), "flywheel")
+    no_truth = Log(log.time, {k: v for k, v in log.signals.items()
+                              if k != "clutch_torque_true"}, source="x")
+    with pytest.raises(CalibrationError, match="clutch_torque_true"):
+        reference_for(no_truth, PARAMS, CAL, "clutch_torque_true")
+    assert reference_for(no_truth, PARAMS, CAL, "auto")[0] == "flywheel_torque_calibrated"
