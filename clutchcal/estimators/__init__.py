@@ -137,7 +137,8 @@ def _missing_error(log: Log, wanted: Iterable[str]) -> MissingSignalsError | Non
 
 
 def _segment_dt(t: np.ndarray) -> float:
-    return float(np.median(np.diff(t))) if t.shape[0] > 1 else 0.01
+    """Mean sample interval of a segment [s] (a log has one time base; ingest resamples)."""
+    return float((t[-1] - t[0]) / (t.shape[0] - 1)) if t.shape[0] > 1 else 0.01
 
 
 def _initial_torque_constant(calibration, batch) -> tuple[float, str]:
@@ -231,8 +232,8 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
         cols["nominal_scaled"] = nominal_torque(ten_raw, c0)
 
     # -- per segment: forward, reverse, combined ----------------------------------------
-    out = {k: np.full(n, np.nan) for k in ("forward", "forward_feedforward", "reverse",
-                                           "combined") if k in wanted}
+    out = {k: np.empty(n) for k in ("forward", "forward_feedforward", "reverse",
+                                    "combined") if k in wanted}
     need_rev = {"reverse", "combined"} & set(wanted)
     ten = ten_raw * ci if need_fwd else None
     g_ff = None
@@ -262,6 +263,8 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
                                      obs.feedback_gain_degraded)
     for s, e in log.segments:
         if e - s < 2:
+            for v in out.values():
+                v[s:e] = np.nan
             continue
         dt = _segment_dt(t[s:e])
         sl = slice(s, e)

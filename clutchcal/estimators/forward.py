@@ -38,6 +38,8 @@ T̂_ec,f = T_e,n). Discretization is exact ZOH.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from clutchcal.estimators.lti import simulate_ss, simulate_ss_reference, zoh
@@ -50,6 +52,7 @@ def observer_gains(bandwidth: float, damping: float, engine_inertia: float
     return 2.0 * damping * bandwidth, engine_inertia * bandwidth**2
 
 
+@lru_cache(maxsize=64)
 def forward_matrices(engine_inertia: float, l1: float, l2: float, dt: float
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ZOH matrices of eq. (19)–(20) (eq. 15–16 with g = 0): ``(Ad, Bd, C)``.
@@ -94,7 +97,7 @@ def forward_observer(engine_torque: np.ndarray, engine_speed: np.ndarray, dt: fl
     One segment: the observer starts at rest on sample 0.
     """
     l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
-    ad, bd, c = forward_matrices(engine_inertia, l1, l2, dt)
+    ad, bd, c = forward_matrices(float(engine_inertia), float(l1), float(l2), float(dt))
     u1 = engine_torque if feedforward is None else engine_torque - feedforward
     x0 = np.array([engine_speed[0], u1[0]])
     u = np.vstack([u1, engine_speed]) if reference else (u1, engine_speed)

@@ -85,14 +85,15 @@ def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
             meas = np.log(np.maximum(np.abs(shaft), 1e-6) / np.maximum(w, 1e-6))
             lr = np.log(ratios)
             idx = np.arange(ng)
-            best = np.empty(mode.shape[0], dtype=np.int64)
+            best = np.zeros(mode.shape[0], dtype=np.int64)
             for par, m in ((0, SHAFT1), (1, SHAFT2)):   # gear index parity: 0 -> odd
                 cand = idx[idx % 2 == par]
                 if cand.size == 0:
                     continue
-                sel = mode == m
-                d = np.abs(meas[sel, None] - lr[None, cand])
-                best[sel] = cand[np.argmin(d, axis=1)]
+                order = cand[np.argsort(lr[cand])]
+                mids = (lr[order][1:] + lr[order][:-1]) / 2   # nearest in log scale
+                pick = order[np.searchsorted(mids, meas)]
+                best = np.where(mode == m, pick, best)
             r = np.where(ok, ratios[np.where(ok, best, 0)], r)
     return np.where(mode == NEUTRAL, 1.0, r)
 

@@ -141,9 +141,8 @@ def torque_constant_trajectory(inputs: ScalingInputs, n: int, dt: float, gain: f
     scan = affine_scan_reference if reference else affine_scan
     before = scan(a, b, c0)                      # C at each window sample, before update
     after = a * before + b                       # valid from the next sample on
-    count = np.zeros(n, dtype=np.int64)          # window samples strictly before k
-    if inputs.index.size:
-        hit = np.zeros(n, dtype=np.int64)
-        hit[inputs.index] = 1
-        count[1:] = np.cumsum(hit[:-1])
-    return np.concatenate(([float(c0)], after))[count]
+    # C_i[k] = value after the last window sample before k: hold between updates
+    values = np.concatenate(([float(c0)], after))
+    starts = np.concatenate(([0], inputs.index + 1))
+    lengths = np.diff(np.concatenate((np.minimum(starts, n), [n])))
+    return np.repeat(values, lengths)
