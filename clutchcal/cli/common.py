@@ -18,6 +18,9 @@ map_option = click.option("--map", "map_path", type=click.Path(dir_okay=False),
 dbc_option = click.option("--dbc", "dbc_paths", multiple=True, type=click.Path(dir_okay=False),
                           help="DBC file for CAN logs (repeatable).")
 logs_argument = click.argument("logs", nargs=-1, type=click.Path())
+rate_option = click.option("--rate", type=float, default=None,
+                           help="Resample logs onto this raster [Hz]; default: the fastest "
+                           "signal the map uses.")
 
 
 def load_params_option(path: str | None) -> Params:
@@ -36,7 +39,7 @@ def progress_enabled() -> bool:
 
 
 def load_inputs(logs: tuple[str, ...], *, map_path: str | None, dbc_paths: tuple[str, ...],
-                params: Params, command: str) -> list:
+                params: Params, command: str, rate: float | None = None) -> list:
     """The logs named on the command line, read through the map; with none, the
     built-in paper scenario, simulated on the fly (said on stderr).
 
@@ -48,10 +51,7 @@ def load_inputs(logs: tuple[str, ...], *, map_path: str | None, dbc_paths: tuple
         note(f"{command}: no LOG given, running on the built-in paper scenario "
              "(simulated, seed 1)")
         return [simulate("paper", seed=1)]
-    import clutchcal.ingest as ingest
+    from clutchcal.ingest import load_logs
 
-    loader = getattr(ingest, "load_logs", None)
-    if loader is not None:
-        return loader(list(logs), channel_map=map_path, dbc=dbc_paths, params=params)
-    return [ingest.read_log(p, channel_map=map_path, dbc=dbc_paths, params=params)
-            for p in logs]
+    return load_logs(list(logs), channel_map=map_path, dbc=dbc_paths, params=params,
+                     rate=rate)
