@@ -27,10 +27,14 @@ from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_pa
 @click.option("--format", "formats", multiple=True, default=("svg",), show_default=True,
               type=click.Choice(["svg", "pdf"]),
               help="Vector format written beside each PNG (repeatable).")
+@click.option("--kalman/--no-kalman", default=None,
+              help="Include the Kalman filter and RTS smoother rows (default: for logs "
+              "of up to 1 M samples; they are slow on long logs).")
 @force_option
 def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str | None,
            map_path: str | None, dbc_paths: tuple[str, ...], output: str,
-           max_event_figures: int, formats: tuple[str, ...], force: bool) -> None:
+           max_event_figures: int, formats: tuple[str, ...], kalman: bool | None,
+           force: bool) -> None:
     """Write DIR/index.html (one self-contained page), rms.json (the --metrics keys),
     rms.csv, rms.md, events.csv and every figure as PNG and SVG.
 
@@ -56,7 +60,7 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
     progress = (lambda msg: click.echo(f"report: {msg}", err=True)) if show else None
     rep = build_report(logs, params, calibration, inputs=inputs,
                        command=command_line(["clutchcal", *sys.argv[1:]]),
-                       max_event_figures=max_event_figures, formats=formats,
+                       max_event_figures=max_event_figures, formats=formats, kalman=kalman,
                        progress=progress)
     path = write_report(rep, output, force=True)
     n_fig = sum(1 for f in rep.files if f.startswith("figures/") and f.endswith(".png"))

@@ -14,23 +14,43 @@ from clutchcal.params import Params
 from clutchcal.signals import Log
 
 
-def estimate(log: Log, params: Params, calibration=None):
+#: Logs longer than this (samples) leave out the Kalman filter and the smoother unless
+#: asked for: they take ~15-20 s per 1 M samples, the paper's rows ~2 s.
+KALMAN_AUTO_LIMIT = 1_000_000
+
+
+def estimate(log: Log, params: Params, calibration=None, *, kalman: bool | None = None):
     """All estimators over ``log``; if the log lacks signals for some, the others.
 
-    Returns ``(estimates, notes)``; ``notes`` says which estimators were left out.
+    ``kalman``: also run the Kalman filter and RTS smoother (None: when the log has at
+    most :data:`KALMAN_AUTO_LIMIT` samples). Returns ``(estimates, notes)``; ``notes``
+    says which estimators were left out and why.
     """
     from clutchcal.estimators import ESTIMATORS, REQUIRES, run_estimators
 
+    notes = []
+    if kalman is None:
+        kalman = len(log) <= KALMAN_AUTO_LIMIT
+        if not kalman:
+            notes.append(f"{log.source}: Kalman filter and RTS smoother left out "
+                         f"({len(log)} samples > {KALMAN_AUTO_LIMIT}; --kalman includes "
+                         "them)")
+    extra = ("kalman", "smoother") if kalman else ()
+    only = None if kalman else ESTIMATORS
     try:
-        return run_estimators(log, params, calibration=calibration), []
+        return run_estimators(log, params, calibration=calibration, only=only), notes
     except MissingSignalsError as e:
         ok = [k for k in ESTIMATORS if all(s in log for s in REQUIRES.get(k, ()))]
         if not ok:
             raise
         left = [k for k in ESTIMATORS if k not in ok]
-        note = (f"{log.source}: left out {', '.join(left)} (missing "
-                f"{', '.join(e.missing)})")
-        return run_estimators(log, params, calibration=calibration, only=ok), [note]
+        notes.append(f"{log.source}: left out {', '.join(left)} (missing "
+                     f"{', '.join(e.missing)})")
+        try:
+            return run_estimators(log, params, calibration=calibration,
+                                  only=ok + list(extra)), notes
+        except MissingSignalsError:
+            return run_estimators(log, params, calibration=calibration, only=ok), notes
 
 
 def evaluate(log: Log, estimates):

@@ -111,7 +111,7 @@ def _sensor_fit(data: ReportData, notes: list[str]):
 def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
                  inputs: dict[str, str | None] | None = None, command: str = "",
                  max_event_figures: int = MAX_EVENT_FIGURES,
-                 formats: Sequence[str] = ("png", "svg"),
+                 formats: Sequence[str] = ("png", "svg"), kalman: bool | None = None,
                  progress: Callable[[str], None] | None = None) -> Report:
     """Analyse ``logs`` and render every output of ``clutchcal report``.
 
@@ -125,13 +125,15 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
     command : the command line, for provenance
     max_event_figures : event figures per event type
     formats : vector/raster formats written for each figure besides the embedded PNG
+    kalman : include the Kalman filter and RTS smoother (None: for logs up to
+        :data:`clutchcal.report._api.KALMAN_AUTO_LIMIT` samples)
     progress : called with a line of text at each step (e.g. printing to a terminal)
     """
     from clutchcal.report import plots
 
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    data = compute.analyse(logs, params, calibration, progress=progress)
+    data = compute.analyse(logs, params, calibration, kalman=kalman, progress=progress)
     timings["analysis"] = time.perf_counter() - t0
     notes: list[str] = list(data.notes)
     files: dict[str, bytes] = {}
@@ -165,7 +167,9 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
                "the RMS error and lag of each estimator over the event.")
         figs.append((f"ev:{kind}", stem, cap, lambda r=r, st=st: plots.event_figure(r, st)))
     figs.append(("errors", "error-histograms",
-                 "Distribution of the estimation error over the evaluation window.",
+                 "Distribution of the estimation error over the evaluation window, one panel "
+                 "per estimator on a common axis (errors beyond the axis are drawn at its "
+                 "edge).",
                  lambda: plots.error_histograms(data)))
     fit, inertia, origin = _sensor_fit(data, notes)
     if fit is not None:

@@ -248,9 +248,10 @@ def log_name(log: Log, i: int, n: int) -> str:
 
 
 def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None = None,
-                wheel_radius: float | None = None) -> LogResult:
-    """Estimates, metrics, events and event statistics of one log."""
-    est, notes = _api.estimate(log, params, calibration)
+                wheel_radius: float | None = None, kalman: bool | None = None) -> LogResult:
+    """Estimates, metrics, events and event statistics of one log (``kalman``: see
+    :func:`clutchcal.report._api.estimate`)."""
+    est, notes = _api.estimate(log, params, calibration, kalman=kalman)
     met = _api.evaluate(log, est)
     window, desc = _api.window(log)
     window = window & np.isfinite(est.reference) if est.reference is not None else window
@@ -264,6 +265,7 @@ def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None 
 
 
 def analyse(logs: Sequence[Log], params: Params, calibration=None, *,
+            kalman: bool | None = None,
             progress: Callable[[str], None] | None = None) -> ReportData:
     """Analyse every log and pool the results (see the module docstring)."""
     results = []
@@ -271,7 +273,7 @@ def analyse(logs: Sequence[Log], params: Params, calibration=None, *,
         if progress:
             progress(f"estimating {i + 1}/{len(logs)}: {log.source}")
         results.append(analyse_log(log, params, calibration,
-                                   name=log_name(log, i, len(logs))))
+                                   name=log_name(log, i, len(logs)), kalman=kalman))
     notes = tuple(n for r in results for n in r.notes)
     return ReportData(tuple(results), params, calibration, pool_metrics(results),
                       pool_events(results), notes)

@@ -42,6 +42,11 @@ _RC = {
 }
 
 
+#: A legend above the axes, right-aligned (the title sits on the left).
+_TOP_LEGEND = {"loc": "lower right", "bbox_to_anchor": (1.0, 1.0), "borderaxespad": 0.2,
+               "handlelength": 1.6, "columnspacing": 1.2}
+
+
 def _figure(h: float) -> Figure:
     with matplotlib.rc_context(_RC):
         return Figure(figsize=(WIDTH, h), layout="constrained")
@@ -165,7 +170,7 @@ def overview(r: LogResult) -> Figure:
                     ax2.set_ylim(bottom=0)
                     h1, l1 = ax.get_legend_handles_labels()
                     h2, l2 = ax2.get_legend_handles_labels()
-                    ax.legend(h1 + h2, l1 + l2, loc="upper left", ncol=3)
+                    ax.legend(h1 + h2, l1 + l2, **_TOP_LEGEND, ncol=3)
                     continue
             elif p == "gear":
                 tt, gg = t, log["gear"]
@@ -180,7 +185,7 @@ def overview(r: LogResult) -> Figure:
                 ax.grid(axis="y", visible=False)
                 ax.set_title("Gear (0 = neutral)", fontsize=8)
                 continue
-            ax.legend(loc="upper left", ncol=3)
+            ax.legend(**_TOP_LEGEND, ncol=3)
         axes[-1].set_xlabel("time [s]")
         axes[-1].set_xlim(t[0], t[-1])
         present = sorted(set(np.unique(modes).tolist()))
@@ -300,8 +305,8 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
 # -- error histograms ------------------------------------------------------------
 
 def error_histograms(data: ReportData) -> Figure:
-    """Distribution of the error of each estimator over the evaluation window
-    (all logs pooled)."""
+    """Distribution of the error of each estimator over the evaluation window (all
+    logs pooled), one small panel per estimator on a common axis."""
     errs: dict[str, list[np.ndarray]] = {}
     for r in data.logs:
         ref = r.estimates.reference
@@ -311,31 +316,40 @@ def error_histograms(data: ReportData) -> Figure:
         for k in r.estimators:
             errs.setdefault(k, []).append(r.estimates.columns[k][w] - ref[w])
     e = {k: np.concatenate(v) for k, v in errs.items()}
-    e = {k: v[np.isfinite(v)] for k, v in e.items()}
+    e = {k: v[np.isfinite(v)] for k, v in e.items() if v.size}
     core = [v for k, v in e.items() if k not in ("reverse", "nominal_raw") and v.size]
-    m = float(np.percentile(np.abs(np.concatenate(core)), 99.5)) if core else 50.0
+    m = float(np.percentile(np.abs(np.concatenate(core)), 99.0)) if core else 50.0
     m = max(m, 5.0)
-    bins = np.linspace(-m, m, 81)
-    keys = list(e)
-    fig = _figure(3.0 + 0.0)
+    bins = np.linspace(-m, m, 61)
+    keys = list(e) or ["none"]
+    ncol = 4 if len(keys) > 4 else len(keys)
+    nrow = int(math.ceil(len(keys) / ncol))
+    fig = _figure(0.8 + 1.55 * nrow)
     with matplotlib.rc_context(_RC):
-        ax = fig.subplots()
-        for k in keys:
-            v = e[k]
-            if not v.size:
-                continue
-            out = float(np.mean(np.abs(v) > m)) * 100
-            lab = f"{short(k)} (RMS {np.sqrt(np.mean(v * v)):.1f}"
-            lab += f", {out:.1f} % off scale)" if out >= 0.05 else ")"
-            ax.hist(np.clip(v, -m, m), bins=bins, density=True, histtype="step",
-                    color=color(k), ls=LINESTYLES.get(k, "-"), lw=1.2 if k == "combined"
-                    else 0.9, label=lab)
-        ax.axvline(0, color="black", lw=0.6)
-        ax.set_xlim(-m, m)
-        ax.set_xlabel("estimate − reference [N·m] (values beyond the axis drawn at its edge)")
-        ax.set_ylabel("probability density [1/(N·m)]")
-        ax.legend(loc="upper left", fontsize=6.8)
-        ax.set_title("Error distribution over the evaluation window, all logs")
+        axes = np.atleast_2d(fig.subplots(nrow, ncol, sharex=True, sharey=True,
+                                          squeeze=False))
+        for ax in axes.flat[len(keys):]:
+            ax.set_visible(False)
+        for ax, k in zip(axes.flat, keys):
+            v = e.get(k, np.zeros(0))
+            if v.size:
+                ax.hist(np.clip(v, -m, m), bins=bins, density=True, color=color(k),
+                        alpha=0.85, edgecolor="none")
+                out = float(np.mean(np.abs(v) > m)) * 100
+                txt = f"RMS {np.sqrt(np.mean(v * v)):.1f} N·m\nmean {np.mean(v):+.1f} N·m"
+                if out >= 0.05:
+                    txt += f"\n{out:.1f} % beyond ±{m:.0f}"
+                ax.text(0.98, 0.95, txt, transform=ax.transAxes, ha="right", va="top",
+                        fontsize=6.5)
+            ax.axvline(0, color="black", lw=0.6)
+            ax.set_title(short(k), fontsize=7.5)
+            ax.set_xlim(-m, m)
+        for ax in axes[-1, :]:
+            ax.set_xlabel("error [N·m]")
+        for ax in axes[:, 0]:
+            ax.set_ylabel("density [1/(N·m)]")
+        fig.suptitle("Error distribution (estimate − reference), evaluation window, "
+                     "all logs", x=0.01, ha="left", fontsize=10, fontweight="bold")
     return fig
 
 
@@ -368,13 +382,15 @@ def rms_by_event(data: ReportData) -> Figure | None:
                     ax.text(x[j] - 0.4 + (i + 0.5) * w, top * 0.98, f"{v:.0f}", rotation=90,
                             ha="center", va="top", fontsize=6, color="white")
         ax.set_ylim(0, top)
-        ax.set_xticks(x, [EVENT_KINDS[c].replace(" (", "\n(").replace(" acceleration",
-                                                                    "\nacceleration")
-                          for c in kinds], fontsize=6.8)
+        import textwrap
+
+        ax.set_xticks(x, ["\n".join(textwrap.wrap(EVENT_KINDS[c], 15)) for c in kinds],
+                      fontsize=6.8)
         ax.grid(axis="x", visible=False)
         ax.set_ylabel("RMS error [N·m]")
-        ax.legend(ncol=min(n, 4), loc="upper left", fontsize=6.8)
-        ax.set_title("RMS error per event type, all logs (bars cut at the top are labelled)")
+        ax.legend(ncol=min(n, 4), loc="lower left", bbox_to_anchor=(0, 1.0), fontsize=6.8)
+        fig.suptitle("RMS error per event type, all logs (bars cut at the top are labelled)",
+                     x=0.01, ha="left", fontsize=10, fontweight="bold")
     return fig
 
 
@@ -441,24 +457,29 @@ def sensor_fit_figure(log: LogResult, fit, inertia: float, origin: str) -> Figur
     if lag:
         alpha = np.interp(t + lag, t, alpha)
     inertial = inertia * alpha + offset
-    best = max(windows, key=lambda w: w.stop - w.start)
+    def swing(w):
+        i0 = int(np.searchsorted(t, w.start))
+        i1 = int(np.searchsorted(t, w.stop, side="right"))
+        seg = alpha[i0:i1]
+        return float(np.ptp(seg)) if seg.size else 0.0
+
+    best = max(windows, key=swing)
     fig = _figure(3.3)
     with matplotlib.rc_context(_RC):
         ax, axs = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.7, 1]})
-        a = int(np.searchsorted(t, best.start - 0.3))
-        b = int(np.searchsorted(t, best.stop + 0.3))
+        a = int(np.searchsorted(t, best.start))
+        b = int(np.searchsorted(t, best.stop, side="right"))
         ax.plot(t[a:b], lg["flywheel_torque_raw"][a:b], color="#bbbbbb", lw=0.8,
                 label="raw sensor torque")
         ax.plot(t[a:b], raw_lp[a:b], color="black", lw=1.3,
                 label=f"raw, low-passed {cutoff:g} Hz")
         ax.plot(t[a:b], inertial[a:b], color=color("combined"), lw=1.3, ls="--",
                 label="tuned inertial torque $J_s\\dot\\omega_e$")
-        ax.axvspan(best.start, best.stop, facecolor="none", edgecolor="#888888", lw=0.6,
-                   ls=(0, (2, 2)))
         ax.set_xlabel("time [s]")
         ax.set_ylabel("torque [N·m]")
         ax.legend(loc="best", fontsize=6.8)
-        ax.set_title("clutch open (longest window, dashed)", fontsize=8)
+        ax.set_title("clutch open: the window with the largest engine acceleration",
+                     fontsize=8)
         xs, ys = [], []
         for w in windows:
             i0 = int(np.searchsorted(t, w.start))
@@ -497,4 +518,6 @@ def save(fig: Figure, stem, *, formats: Sequence[str] = ("png", "svg")) -> dict[
         meta = {"Date": None} if fmt == "svg" else ({"Software": None} if fmt == "png" else {})
         fig.savefig(buf, format=fmt, dpi=150, metadata=meta)
         out[fmt] = buf.getvalue()
+        # the layout is settled by the first rendering: keep it for the others
+        fig.set_layout_engine("none")
     return out

@@ -58,12 +58,12 @@ REFERENCE_LABELS: dict[str, str] = {
 #: Background colours of the torque-flow modes (codes of clutchcal.events.MODES).
 MODE_COLORS: tuple[str | None, ...] = (
     None,        # standstill: no band
-    "#d4ecd0",   # electric
-    "#fbe3a6",   # clutch slipping
-    "#f9cfa9",   # engine + motor
-    "#f4b9b9",   # engine only
-    "#dccbe6",   # charge (E to G)
-    "#cfe0f1",   # regen / coast
+    "#e3f2df",   # electric
+    "#fcecc0",   # clutch slipping
+    "#fbe0c6",   # engine + motor
+    "#f7d3d3",   # engine only
+    "#e8dcef",   # charge (E to G)
+    "#dfeaf5",   # regen / coast
 )
 
 #: The baseline of "% improved" (Table 4).
