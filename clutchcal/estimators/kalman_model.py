@@ -454,8 +454,14 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
         noise = noise_levels(log, tu)
     sigma = np.array([noise[k] for k in MEASUREMENTS])
     keys = sample_modes(log, params, sl, slip_threshold=tu.dct_slip_threshold)
-    uniq, idx = np.unique(keys, axis=0, return_inverse=True)
-    modes = [build_mode(tuple(k), params, tu, dt, sigma) for k in uniq]
+    # one integer per key; unique over the run starts only (modes switch rarely)
+    code = ((keys[:, 0] * 64 + keys[:, 1]) * 4 + keys[:, 2]) * 2 + keys[:, 3]
+    starts = np.r_[0, np.flatnonzero(np.diff(code)) + 1] if code.size else np.zeros(0, int)
+    ucode, first = np.unique(code[starts], return_index=True)
+    run_idx = np.searchsorted(ucode, code[starts])
+    lens = np.diff(np.r_[starts, code.size])
+    idx = np.repeat(run_idx, lens)
+    modes = [build_mode(tuple(keys[starts[f]]), params, tu, dt, sigma) for f in first]
     u = np.stack([ci * log["engine_torque_nominal"][sl], log["motor_torque"][sl],
                   road_load_model(log, params, sl)], axis=1)
     y = np.stack([log[k][sl] for k in MEASUREMENTS], axis=1)

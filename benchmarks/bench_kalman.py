@@ -1,0 +1,150 @@
+"""Throughput of the driveline Kalman filter and RTS smoother.
+
+A synthetic one-hour log at 1 kHz (3.6 M samples) whose engine clutch, gear, DCT and
+brake states switch every 2–20 s. Measured in the same run, medians of repeats:
+
+- the numpy floor: one ``a*b+c`` pass over the same number of samples;
+- ``kalman_filter`` (steady-state gains, exact modal LTI runs) and ``rts_smoother``
+  (filter + backward pass) over the whole log;
+- filterpy's ``KalmanFilter`` predict/update and ``rts_smoother`` and this module's
+  exact per-sample path on a short slice, extrapolated to the hour.
+
+Run: ``python benchmarks/bench_kalman.py [--hours H] [--repeat N]``. OpenBLAS threads
+on tiny matrices cost a lot on this 2-core machine; compare with
+``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_kalman.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+
+def synthetic_log(hours: float = 1.0, rate: float = 1000.0, seed: int = 0):
+    """A log with plausible speeds and torques and a mode switch every 2–20 s."""
+    from clutchcal.params import default_params
+    from clutchcal.signals import Log
+
+    rng = np.random.default_rng(seed)
+    n = int(hours * 3600 * rate)
+    t = np.arange(n) / rate
+    dl = default_params().driveline
+    # piecewise-constant states
+    edges = [0]
+    while edges[-1] < n:
+        edges.append(edges[-1] + int(rng.uniform(2, 20) * rate))
+    edges[-1] = n
+    k = len(edges) - 1
+    gear_r = rng.integers(0, 7, k)
+    ec_r = rng.integers(0, 3, k)
+    brake_r = (rng.random(k) < 0.2).astype(float)
+    lens = np.diff(edges)
+    gear = np.repeat(gear_r, lens).astype(float)
+    ec = np.repeat(ec_r, lens).astype(float)
+    brake = np.repeat(brake_r, lens)
+    c1 = ((gear % 2 == 1) & (gear > 0)).astype(float)
+    c2 = ((gear % 2 == 0) & (gear > 0)).astype(float)
+    ratio = np.array([1.0] + [dl.total_ratio(g) for g in range(1, 7)])[gear.astype(int)]
+    ww = 20 + 10 * np.sin(2 * np.pi * t / 300) + np.cumsum(rng.standard_normal(n)) * 1e-3
+    wm = ratio * ww
+    we = np.where(ec == 2, wm, 90.0 + rng.standard_normal(n) * 0.05)
+    q_w = 0.03125 / 3.6 / 0.33
+    sig = {
+        "engine_speed": np.round(we / 0.026) * 0.026,
+        "motor_speed": np.round(wm / 0.052) * 0.052,
+        "wheel_speed": np.round(ww / q_w) * q_w,
+        "engine_torque_nominal": 80 + 20 * np.sin(2 * np.pi * t / 7),
+        "motor_torque": 40 * np.sin(2 * np.pi * t / 11),
+        "gear": gear, "clutch1_engaged": c1, "clutch2_engaged": c2,
+        "engine_clutch_state": ec, "brake_active": brake,
+        "abs_active": np.zeros(n), "tcs_active": np.zeros(n),
+    }
+    return Log(t, sig, source=f"synthetic {hours:g} h at {rate:g} Hz"), k - 1
+
+
+def median_time(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def filterpy_time(md, n_slice: int) -> tuple[float, float]:
+    """Seconds per sample of filterpy's filter and smoother on the first samples."""
+    from filterpy.kalman import KalmanFilter, rts_smoother
+
+    from clutchcal.estimators.kalman_model import N_STATE
+    kf = KalmanFilter(dim_x=N_STATE, dim_z=3, dim_u=3)
+    kf.x, kf.P = md.x0.copy(), md.P0.copy()
+    xs = np.zeros((n_slice, N_STATE))
+    Ps = np.zeros((n_slice, N_STATE, N_STATE))
+    Fs, Qs = [], []
+    t0 = time.perf_counter()
+    for k in range(n_slice):
+        if k:
+            mo = md.modes[md.mode[k - 1]]
+            kf.F, kf.B, kf.Q = mo.F, mo.G, mo.Q
+            kf.predict(u=md.u[k - 1])
+        mo = md.modes[md.mode[k]]
+        kf.update(md.y[k], R=mo.R, H=mo.H)
+        xs[k], Ps[k] = kf.x, kf.P
+        Fs.append(mo.F)
+        Qs.append(mo.Q)
+    t_f = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    rts_smoother(xs, Ps, np.array(Fs), np.array(Qs))
+    t_s = time.perf_counter() - t0
+    return t_f / n_slice, t_s / n_slice
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hours", type=float, default=1.0)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--slice", type=int, default=20000, help="samples for filterpy")
+    a = ap.parse_args()
+
+    from clutchcal.estimators.kalman import (filter_exact, kalman_estimate, kalman_filter,
+                                             rts_smoother)
+    from clutchcal.estimators.kalman_model import prepare
+    from clutchcal.params import default_params
+
+    params = default_params()
+    log, switches = synthetic_log(a.hours)
+    n = len(log)
+    print(f"{log.describe()}; {switches} mode switches; "
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
+    x, y, z = (np.random.default_rng(1).standard_normal(n) for _ in range(3))
+    t_floor = median_time(lambda: x * y + z, a.repeat)
+    kalman_filter(log, params)  # warm the per-mode gain cache like any second log would
+    r = kalman_estimate(log, params, smooth=False)
+    t_f = median_time(lambda: kalman_filter(log, params), a.repeat)
+    t_s = median_time(lambda: rts_smoother(log, params), a.repeat)
+    sl = log.slice(0, a.slice)
+    md = prepare(sl, params, torque_constant=r.torque_constant)
+    fp_f, fp_s = filterpy_time(md, a.slice)
+    t0 = time.perf_counter()
+    filter_exact(md)
+    ex_f = (time.perf_counter() - t0) / a.slice
+
+    def row(name, sec):
+        print(f"  {name:<42} {sec:9.3f} s  {n / sec / 1e6:8.2f} M samples/s"
+              f"  {sec / t_floor:9.1f}x floor")
+    print(f"samples {n}, medians of {a.repeat}")
+    row("numpy a*b+c (floor)", t_floor)
+    row("kalman_filter (steady, modal lfilter)", t_f)
+    row("rts_smoother (filter + backward pass)", t_s)
+    row(f"filterpy KalmanFilter (x{n / a.slice:.0f} of {a.slice})", fp_f * n)
+    row(f"filterpy KF + rts_smoother (x{n / a.slice:.0f})", (fp_f + fp_s) * n)
+    row(f"exact per-sample path (x{n / a.slice:.0f})", ex_f * n)
+    print(f"smoother / filter: {t_s / t_f:.2f}; filter speed-up over filterpy: "
+          f"{fp_f * n / t_f:.0f}x")
+
+
+if __name__ == "__main__":
+    main()
