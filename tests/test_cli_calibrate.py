@@ -68,3 +68,30 @@ def test_log_without_sensor_keeps_inertia_out_and_says_why(tmp_path):
     cal = tomllib.loads(out.read_text())
     assert "sensor" not in cal and "torque_constant" in cal["engine"]
     assert cal["fit"]["sensor_inertia"]["success"] is False
+
+
+def test_tune_gains_with_holdout_and_estimate_reads_the_file(paper_csv, tmp_path):
+    pytest.importorskip("clutchcal.estimators")
+    other = write_log(simulate("paper", seed=2), tmp_path / "p2.csv", force=False)
+    out = tmp_path / "gains.toml"
+    r = run("calibrate", paper_csv, str(other), "--tune-gains", "--holdout", "1",
+            "-o", str(out))
+    assert r.exit_code == 0, r.output
+    assert "held-out" in r.output
+    cal = tomllib.loads(out.read_text())
+    assert {"forward_bandwidth", "feedback_gain"} <= set(cal["observer"])
+    fit = cal["fit"]["observer"]
+    assert fit["holdout_rms_after"] <= fit["holdout_rms_before"]
+    assert cal["provenance"]["settings"]["holdout"] == 1
+    assert [i["source"] for i in cal["provenance"]["inputs"]] == [paper_csv, str(other)]
+    from clutchcal.calibration import load_calibration
+    loaded = load_calibration(out)
+    assert loaded.observer["feedback_gain"] == cal["observer"]["feedback_gain"]
+    from clutchcal.cli import main as cli
+    if "estimate" in cli.commands:
+        r = run("estimate", paper_csv, "--calibration", str(out), "-o",
+                str(tmp_path / "e.csv"))
+        assert r.exit_code == 0, r.output
+    r = run("calibrate", paper_csv, "--tune-gains", "--holdout", "1", "-o",
+            str(tmp_path / "h.toml"))
+    assert r.exit_code == 2 and "holdout" in r.output

@@ -140,6 +140,9 @@ def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
         raise CalibrationError("no logs to calibrate from")
     if holdout and not tune_gains:
         raise CalibrationError("--holdout applies to gain tuning", hint="add --tune-gains")
+    if holdout >= len(logs):
+        raise CalibrationError(f"--holdout {holdout} leaves no log to fit ({len(logs)} "
+                               "log(s) given)", hint="give more logs than held out")
     skipped: list[tuple[str, str]] = []
     sensor = ci = scaling = gains = None
     try:
