@@ -357,7 +357,11 @@ class Supervisor:
             if f >= 1.0:
                 sh["phase"], sh["s"] = "inertia", 0.0
         else:
-            caps[on] = t_in + 90.0
+            # inertia phase: the excess torque that synchronises the motor ramps in and
+            # fades with the remaining slip, so the speed lands softly on the new gear
+            slip = abs(m.wm - self._ratio(to) * m.wt)
+            excess = 10.0 + 80.0 * min(1.0, sh["s"] / 0.15) * min(1.0, slip / (300.0 * RPM))
+            caps[on] = t_in + excess
             if locked_on or sh["s"] > 1.5:
                 self.gear = to
                 self.shift = None
