@@ -66,7 +66,8 @@ def command_line(argv: Sequence[str]) -> str:
 
 
 def build_provenance(logs: Sequence[Log], params: Params, *, command: str,
-                     settings: dict[str, Any] | None = None) -> dict[str, Any]:
+                     settings: dict[str, Any] | None = None,
+                     files: Sequence[tuple[str, str | Path]] = ()) -> dict[str, Any]:
     """The ``[provenance]`` table.
 
     Parameters
@@ -79,6 +80,9 @@ def build_provenance(logs: Sequence[Log], params: Params, *, command: str,
         The command line (see :func:`command_line`).
     settings
         Further choices that shaped the result (reference, holdout, ...).
+    files
+        Other input files as ``(role, path)``: the parameter file, channel map, DBC
+        files; each is recorded with its SHA-256.
     """
     out: dict[str, Any] = {
         "clutchcal_version": __version__,
@@ -88,5 +92,8 @@ def build_provenance(logs: Sequence[Log], params: Params, *, command: str,
     if settings:
         out["settings"] = dict(settings)
     out["inputs"] = [input_record(lg) for lg in logs]
+    if files:
+        out["files"] = [{"role": role, "path": str(path), "sha256": file_sha256(path)}
+                        for role, path in files]
     out["params"] = params.to_dict()
     return out

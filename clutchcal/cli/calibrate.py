@@ -72,7 +72,10 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
                 "reference": reference}
     if result.gains is not None:
         settings["reference_used"] = result.gains.reference
-    prov = build_provenance(inputs, params, settings=settings,
+    files = [("params", params_path)] if params_path else []
+    files += [("channel_map", map_path)] if map_path else []
+    files += [("dbc", d) for d in dbc_paths]
+    prov = build_provenance(inputs, params, settings=settings, files=files,
                             command=_command(logs, params_path, map_path, dbc_paths,
                                              tune_gains, holdout, reference, output))
     path = write_calibration(result.calibration(prov), output, force=force)
