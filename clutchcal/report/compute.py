@@ -32,7 +32,7 @@ MAX_LAG = 0.5
 MIN_WINDOW_SHARE = 0.2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class EventStats:
     """One event, evaluated.
 
@@ -58,7 +58,7 @@ class EventStats:
         return bool(self.rms_nm)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LogResult:
     """One log: its estimates, metrics, events and their statistics."""
 
@@ -78,7 +78,7 @@ class LogResult:
         return tuple(self.metrics.rms_nm)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ReportData:
     """Everything the report shows.
 

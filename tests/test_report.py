@@ -1,0 +1,256 @@
+"""clutchcal report: the files exist and parse, the tables agree with
+``estimate --metrics``, the directory rules hold."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import io
+import json
+import math
+import re
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from clutchcal.cli import main
+from clutchcal.params import default_params
+from clutchcal.report import analyse, select_events
+from clutchcal.report.compute import lag_seconds, pool_rms
+from clutchcal.report.tables import rms_csv, rms_dict, rms_md
+from clutchcal.sim import simulate
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _run(args):
+    r = CliRunner().invoke(main, args, catch_exceptions=False)
+    return r.exit_code, r.output
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rep") / "new" / "report"  # parents created
+    code, text = _run(["report", "-o", str(out), "--max-event-figures", "1"])
+    assert code == 0, text
+    assert "built-in paper scenario" in text
+    return out
+
+
+def test_files_exist(report_dir):
+    for name in ("index.html", "rms.json", "rms.csv", "rms.md", "events.csv"):
+        assert (report_dir / name).stat().st_size > 0, name
+    pngs = sorted((report_dir / "figures").glob("*.png"))
+    svgs = sorted((report_dir / "figures").glob("*.svg"))
+    stems = {p.stem for p in pngs}
+    assert {"overview", "error-histograms", "torque-constant", "sensor-inertia",
+            "rms-by-event"} <= stems
+    assert any(s.startswith("event-launch") for s in stems)
+    assert any(s.startswith("event-engagement") for s in stems)
+    assert stems == {p.stem for p in svgs}
+    for p in pngs:
+        assert p.read_bytes()[:8] == PNG
+    for p in svgs:
+        ET.parse(p)  # well-formed XML
+    assert not list(report_dir.rglob("*.tmp"))
+
+
+class _Collect(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.imgs, self.links, self.stack, self.ids = [], [], [], set()
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "img":
+            self.imgs.append(a.get("src", ""))
+        if tag in ("link", "script") or (tag == "a" and not a.get("href", "#").startswith("#")):
+            self.links.append((tag, a))
+        if "id" in a:
+            self.ids.add(a["id"])
+
+
+def test_html_is_self_contained(report_dir):
+    text = (report_dir / "index.html").read_text(encoding="utf-8")
+    p = _Collect()
+    p.feed(text)
+    assert not p.links  # no external style sheets, scripts or links
+    n_png = len(list((report_dir / "figures").glob("*.png")))
+    assert len(p.imgs) == n_png
+    for src in p.imgs:
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1])[:8] == PNG
+    for sec in ("summary", "inputs", "events", "overview", "comparisons", "calibration",
+                "provenance"):
+        assert sec in p.ids
+    assert "clutchcal" in text and "SHA-256" in text
+    assert "Forward-direction (unknown input observer)" in text
+
+
+def test_rms_json_has_the_metrics_keys(report_dir):
+    m = json.loads((report_dir / "rms.json").read_text())
+    assert m["reference"] == "clutch_torque_true"
+    assert {"description", "samples", "seconds"} <= set(m["window"])
+    need = {"nominal_raw", "nominal_scaled", "forward", "forward_feedforward", "reverse",
+            "combined"}
+    assert need <= set(m["rms_nm"])
+    assert {"forward", "combined"} <= set(m["improvement_pct"])
+    assert len(m["logs"]) == 1 and m["logs"][0]["rms_nm"] == m["rms_nm"]
+    assert "launch" in m["event_types"] and m["events"]
+    for ev in m["events"]:
+        assert ev["t_end"] >= ev["t_start"]
+        assert set(ev["rms_nm"]) == set(ev["peak_error_nm"]) == set(ev["lag_s"])
+
+
+def test_tables_agree_with_estimate_metrics(report_dir, tmp_path):
+    code, text = _run(["estimate", "-o", str(tmp_path / "e.csv"), "--metrics",
+                       str(tmp_path / "m.json")])
+    assert code == 0, text
+    want = json.loads((tmp_path / "m.json").read_text())
+    got = json.loads((report_dir / "rms.json").read_text())
+    assert got["reference"] == want["reference"]
+    assert got["window"] == want["window"]
+    assert set(got["rms_nm"]) == set(want["rms_nm"])
+    for k, v in want["rms_nm"].items():
+        assert got["rms_nm"][k] == pytest.approx(v, rel=1e-12), k
+    for k, v in want["improvement_pct"].items():
+        assert got["improvement_pct"][k] == pytest.approx(v, rel=1e-9, abs=1e-9), k
+    # the CSV and the Markdown say the same numbers
+    rows = list(csv.DictReader(io.StringIO((report_dir / "rms.csv").read_text())))
+    overall = {r["estimator"]: float(r["rms_nm"]) for r in rows if r["scope"] == "all logs"}
+    for k, v in want["rms_nm"].items():
+        assert overall[k] == pytest.approx(v, abs=5e-5)
+    md = (report_dir / "rms.md").read_text()
+    assert f"{want['rms_nm']['combined']:.2f}" in md
+    assert "% improved relative to 2" in md
+
+
+def test_events_csv_parses(report_dir):
+    rows = list(csv.DictReader(io.StringIO((report_dir / "events.csv").read_text())))
+    assert rows and {"log", "event_kind", "t_start", "estimator", "rms_nm", "lag_ms"} <= \
+        set(rows[0])
+
+
+def test_non_empty_directory_needs_force(report_dir):
+    r = CliRunner().invoke(main, ["report", "-o", str(report_dir)])
+    assert r.exit_code == 2
+    lines = [ln for ln in r.output.splitlines() if ln.startswith("Error:")]
+    assert len(lines) == 1 and "--force" in lines[0]
+    assert "Traceback" not in r.output
+
+
+def test_output_that_is_a_file(tmp_path):
+    f = tmp_path / "x"
+    f.write_text("keep")
+    r = CliRunner().invoke(main, ["report", "-o", str(f)])
+    assert r.exit_code == 2 and f.read_text() == "keep"
+
+
+def test_force_and_empty_directory(tmp_path, monkeypatch):
+    """An existing empty directory is fine; a non-empty one with --force too (the
+    report itself is stubbed: only the directory rules are tested here)."""
+    import clutchcal.report as rep
+
+    monkeypatch.setattr(rep, "build_report", lambda *a, **k: rep.Report(
+        {"index.html": b"new", "rms.json": b"{}", "figures/x.png": PNG}, None))
+    d = tmp_path / "d"
+    d.mkdir()
+    code, text = _run(["report", "-o", str(d)])
+    assert code == 0, text
+    assert (d / "index.html").read_bytes() == b"new" and (d / "figures" / "x.png").exists()
+    (d / "index.html").write_text("old")
+    code, text = _run(["report", "-o", str(d)])
+    assert code == 2 and (d / "index.html").read_text() == "old"
+    code, text = _run(["report", "-o", str(d), "--force"])
+    assert code == 0, text
+    assert (d / "index.html").read_bytes() == b"new"
+
+
+@pytest.fixture(scope="module")
+def two_logs():
+    return [simulate("paper", seed=1), simulate("proving-ground", seed=1)]
+
+
+@pytest.fixture(scope="module")
+def fleet(two_logs):
+    return analyse(two_logs, default_params())
+
+
+def test_pooled_over_logs(fleet):
+    d = rms_dict(fleet)
+    per = d["logs"]
+    assert len(per) == 2
+    assert d["window"]["samples"] == sum(p["window"]["samples"] for p in per)
+    for k, v in d["rms_nm"].items():
+        n = [p["window"]["samples"] for p in per]
+        r = [p["rms_nm"][k] for p in per]
+        assert v == pytest.approx(math.sqrt((n[0] * r[0] ** 2 + n[1] * r[1] ** 2) / sum(n)))
+    base = d["rms_nm"]["nominal_scaled"]
+    assert d["improvement_pct"]["combined"] == pytest.approx(
+        100 * (1 - d["rms_nm"]["combined"] / base))
+    assert "tcs" in d["event_types"] and "abs" in d["event_types"]
+    assert "All logs" in rms_md(fleet) and "event type" in rms_csv(fleet)
+
+
+def test_per_log_equals_evaluate(fleet, two_logs):
+    from clutchcal.estimators import run_estimators
+    from clutchcal.metrics import evaluate
+
+    m = evaluate(two_logs[1], run_estimators(two_logs[1], default_params())).to_dict()
+    assert rms_dict(fleet)["logs"][1]["rms_nm"] == m["rms_nm"]
+
+
+def test_event_stats_are_consistent(fleet):
+    for r in fleet.logs:
+        ref = r.estimates.reference
+        for st in r.event_stats:
+            if not st.evaluated:
+                continue
+            sl = slice(st.event.i_start, st.event.i_stop)
+            w = r.window[sl]
+            e = r.estimates.columns["combined"][sl][w] - ref[sl][w]
+            assert st.samples == w.sum()
+            assert st.rms_nm["combined"] == pytest.approx(np.sqrt(np.mean(e * e)))
+            assert st.peak_error_nm["combined"] == pytest.approx(np.max(np.abs(e)))
+            assert st.peak_error_nm["combined"] >= st.rms_nm["combined"]
+
+
+def test_select_events_is_bounded(fleet):
+    sel = select_events(fleet, 2)
+    kinds = [s.event.kind for _, s in sel]
+    assert all(kinds.count(k) <= 2 for k in set(kinds))
+    assert select_events(fleet, 0) == []
+
+
+def test_lag_of_a_delayed_signal():
+    dt = 0.01
+    t = np.arange(0, 10, dt)
+    ref = np.sin(2 * np.pi * 0.4 * t) + 0.5 * np.sin(2 * np.pi * 1.3 * t)
+    late = np.interp(t - 0.083, t, ref)
+    assert lag_seconds(late, ref, dt) == pytest.approx(0.083, abs=0.004)
+    early = np.interp(t + 0.05, t, ref)
+    assert lag_seconds(early, ref, dt) == pytest.approx(-0.05, abs=0.004)
+    assert math.isnan(lag_seconds(np.ones_like(t), ref, dt))
+
+
+def test_pool_rms():
+    assert pool_rms([(2, 3.0), (2, 4.0)]) == pytest.approx(math.sqrt(12.5))
+    assert math.isnan(pool_rms([]))
+
+
+def test_only_the_report_imports_matplotlib():
+    root = Path(__file__).resolve().parents[1] / "clutchcal"
+    bad = [p for p in root.rglob("*.py") if "report" not in p.relative_to(root).parts
+           and re.search(r"^\s*(import|from)\s+matplotlib", p.read_text(), re.M)]
+    assert not bad
+    # and importing the CLI does not pull it in
+    code = ("import sys, clutchcal.cli, clutchcal.events, clutchcal.report; "
+            "print('matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout.strip() == "False", out.stderr
