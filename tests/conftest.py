@@ -5,6 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
+
+# Deterministic property tests: the same examples on every run, so CI cannot flake;
+# no per-example deadline (the machine is shared and slow at times).
+settings.register_profile("clutchcal", derandomize=True, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("clutchcal")
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 

@@ -43,8 +43,7 @@ def test_python_dash_m_and_debug_traceback(tmp_path):
            str(tmp_path / "x.csv")]
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr
-    r = subprocess.run(cmd[:3] + ["--debug"] + cmd[3:], capture_output=True, text=True)
-    # the option belongs to the group: put it before the command
+    # --debug belongs to the group: it comes before the command
     r = subprocess.run([sys.executable, "-m", "clutchcal", "--debug", *cmd[3:]],
                        capture_output=True, text=True)
     assert r.returncode != 0 and "Traceback" in r.stderr
