@@ -31,9 +31,14 @@ class ClutchcalError(Exception):
         super().__init__(self.line())
 
     def line(self) -> str:
-        """The one-line message, without the ``Error:`` prefix."""
+        """The one-line message, without the ``Error:`` prefix.
+
+        Characters that are not printable (newlines, bytes quoted from a damaged file)
+        are escaped, so the message stays one line whatever it quotes.
+        """
         parts = f"{self.path}: {self.what}" if self.path else self.what
-        return f"{parts} ({self.hint})" if self.hint else parts
+        text = f"{parts} ({self.hint})" if self.hint else parts
+        return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 class ParameterError(ClutchcalError):
