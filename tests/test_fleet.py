@@ -1,0 +1,61 @@
+"""One job per log, here, on local processes and on a local dask cluster."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from clutchcal.errors import ClutchcalError, LogFormatError
+from clutchcal.fleet import map_logs
+
+
+def _rms_of_log(path):
+    from clutchcal.ingest import read_log
+
+    log = read_log(path)
+    return path, float(np.sqrt(np.mean(log["clutch_torque_true"] ** 2)))
+
+
+def _scaled(x, k):
+    if x < 0:
+        raise LogFormatError("negative", path=f"log{x}")
+    return x * k
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    from clutchcal.ingest import write_canonical
+    from clutchcal.sim import simulate
+
+    d = tmp_path_factory.mktemp("fleet")
+    return [str(write_canonical(simulate("paper", seed=s), d / f"p{s}.csv")) for s in (1, 2, 3)]
+
+
+def test_serial_and_process_pool_agree_in_input_order(logs):
+    serial = map_logs(_rms_of_log, logs)
+    pooled = map_logs(_rms_of_log, logs, workers=2)
+    assert [p for p, _ in serial] == logs
+    assert serial == pooled
+
+
+def test_job_errors_reach_the_caller_as_they_are():
+    job = functools.partial(_scaled, k=2)
+    assert map_logs(job, [1, 2, 3], workers=2) == [2, 4, 6]
+    with pytest.raises(LogFormatError, match="log-1: negative"):
+        map_logs(job, [1, -1, 3], workers=2)
+    with pytest.raises(ClutchcalError, match="workers must be >= 1"):
+        map_logs(job, [1], workers=0)
+
+
+def test_local_dask_cluster(logs):
+    pytest.importorskip("distributed")
+    out = map_logs(_rms_of_log, logs, scheduler="local", workers=2)
+    assert out == map_logs(_rms_of_log, logs)
+
+
+def test_unreachable_scheduler_is_one_error():
+    pytest.importorskip("distributed")
+    with pytest.raises(ClutchcalError, match="cannot reach the dask scheduler"):
+        map_logs(_scaled, [1], scheduler="tcp://127.0.0.1:9", connect_timeout=1.0)
