@@ -297,6 +297,10 @@ def _page(data: ReportData, rendered, records, inputs, command, notes, formats) 
                  "of the per-event lags from the peak of the cross-correlation with the "
                  "reference (±0.5 s; positive: the estimate is late). Bold: best in the "
                  "column.</p>")
+        never = [EVENT_KINDS[k] for k, d in data.by_kind.items() if not d["evaluated"]]
+        if never:
+            s.append(f"<p class=\"sub\">Detected but never evaluated (clutch open "
+                     f"throughout): {E(', '.join(never))}.</p>")
         s.append("<h3>RMS error (N·m)</h3>" + H.kind_table(data, "rms_nm", ".2f"))
         s.append("<h3>% improved relative to the scaled nominal torque</h3>"
                  + H.kind_table(data, "improvement_pct", ".1f").replace("<b>", "")

@@ -13,7 +13,7 @@ from typing import Any
 
 from clutchcal.events import EVENT_KINDS
 from clutchcal.report.compute import ReportData
-from clutchcal.report.style import REFERENCE_LABELS, color, label
+from clutchcal.report.style import BASELINE, REFERENCE_LABELS, color, label, short
 from clutchcal.report.tables import baseline_number, kind_matrix, paper_rows
 
 CSS = """
@@ -53,7 +53,10 @@ def _n(v: Any, fmt: str) -> str:
         f = float(v)
     except (TypeError, ValueError):
         return esc(v) if v not in (None, "") else ""
-    return format(f, fmt) if math.isfinite(f) else ""
+    if not math.isfinite(f):
+        return ""
+    out = format(f, fmt)
+    return out[1:] if out.startswith("-") and float(out) == 0 else out
 
 
 def _swatch(name: str) -> str:
@@ -81,8 +84,11 @@ def paper_table(m: dict[str, Any]) -> str:
 
 
 def kind_table(data: ReportData, what: str, fmt: str, scale: float = 1.0) -> str:
-    """Estimators × event types."""
+    """Estimators × event types (types with no evaluated event left out)."""
     kinds, rows = kind_matrix(data, what, fmt, scale)
+    keep = [j for j, k in enumerate(kinds) if data.by_kind[k]["evaluated"]]
+    kinds = [kinds[j] for j in keep]
+    rows = [(k, [c[j] for j in keep]) for k, c in rows]
     head = "".join(f'<th class="n">{esc(EVENT_KINDS[k])}<br><span style="font-weight:400;'
                    f'color:#777">{data.by_kind[k]["evaluated"]}/{data.by_kind[k]["count"]}'
                    f'</span></th>' for k in kinds)
@@ -95,10 +101,13 @@ def kind_table(data: ReportData, what: str, fmt: str, scale: float = 1.0) -> str
         if vals:
             best[j] = min(vals, key=vals.get)
     for k, cells in rows:
+        if what == "improvement_pct" and k == BASELINE:
+            cells = ["–"] * len(cells)
         tds = "".join(
             f'<td class="n">{"<b>" + c + "</b>" if best.get(j) == k and c else c}</td>'
             for j, c in enumerate(cells))
-        out.append(f"<tr><td>{_swatch(k)}{esc(label(k))}</td>{tds}</tr>")
+        out.append(f'<tr><td style="white-space:nowrap" title="{esc(label(k))}">'
+                   f"{_swatch(k)}{esc(short(k))}</td>{tds}</tr>")
     out.append("</table>")
     return "\n".join(out)
 

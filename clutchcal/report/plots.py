@@ -416,11 +416,11 @@ def torque_constant_figure(data: ReportData) -> Figure | None:
             _bands(ax, t, idle, (None, MODE_COLORS[5]))
             _line(ax, t, ci, color=color("combined"), lw=1.3, label="$C_i$, eq. (27) online")
             ax.axhline(r.estimates.torque_constant, color=color("nominal_scaled"), ls="--",
-                       lw=0.9, label=f"start value {r.estimates.torque_constant:.3f}")
+                       lw=0.9, label=f"start value {r.estimates.torque_constant:.4f}")
             truth = (r.log.meta.get("truth") or {}).get("torque_constant")
             if truth is not None:
                 ax.axhline(truth, color="black", ls=":", lw=1.0,
-                           label=f"true value {truth:.3f} (simulator)")
+                           label=f"true value {truth:.4f} (simulator)")
             ax.set_ylabel("$C_i$ [–]")
             ax.set_xlim(t[0], t[-1])
             h, l_ = ax.get_legend_handles_labels()

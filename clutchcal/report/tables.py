@@ -62,7 +62,10 @@ def rms_json(data: ReportData, inputs=None) -> str:
 
 
 def _num(v: float | None, fmt: str) -> str:
-    return "" if v is None or not math.isfinite(v) else format(v, fmt)
+    if v is None or not math.isfinite(v):
+        return ""
+    out = format(v, fmt)
+    return out[1:] if out.startswith("-") and float(out) == 0 else out
 
 
 def rms_csv(data: ReportData) -> str:
