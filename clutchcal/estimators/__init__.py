@@ -296,7 +296,7 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
                                                     reference=reference)
     cols.update(out)
     cols = {k: cols[k] for k in ESTIMATORS if k in cols}
-    _kalman_rows(log, params, wanted, only is not None, cols, notes)
+    _kalman_rows(log, params, wanted, only is not None, cols, notes, c0)
     if need_ci:
         cols["torque_constant"] = ci
 
@@ -313,8 +313,14 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
         meta={"observer": params.to_dict()["observer"]})
 
 
-def _kalman_rows(log, params, wanted, explicit, cols, notes) -> None:
-    """Rows ``kalman`` and ``smoother`` from :mod:`clutchcal.estimators.kalman`."""
+def _kalman_rows(log, params, wanted, explicit, cols, notes, torque_constant) -> None:
+    """Rows ``kalman`` and ``smoother`` from :mod:`clutchcal.estimators.kalman`.
+
+    They get the same calibrated C_i as ``nominal_scaled`` and the forward observers
+    (``torque_constant``), so every row of the table starts from the same engine torque
+    calibration; filter and smoother come from one :func:`~.kalman.kalman_estimate` call
+    when that function exists.
+    """
     ask = [k for k in ("kalman", "smoother") if k in wanted or not explicit]
     if not ask:
         return
@@ -324,19 +330,27 @@ def _kalman_rows(log, params, wanted, explicit, cols, notes) -> None:
         if explicit:
             raise ClutchcalError("the kalman estimators are not available") from None
         return
-    for name, fn in (("kalman", "kalman_filter"), ("smoother", "rts_smoother")):
-        if name not in ask or not hasattr(kalman, fn):
-            continue
-        try:
-            y = np.asarray(getattr(kalman, fn)(log, params), dtype=np.float64)
+    try:
+        if hasattr(kalman, "kalman_estimate"):
+            res = kalman.kalman_estimate(log, params, torque_constant=torque_constant,
+                                         smooth="smoother" in ask)
+            got = {"kalman": res.clutch_torque, "smoother": res.clutch_torque_smoothed}
+        else:
+            got = {name: getattr(kalman, fn)(log, params, torque_constant=torque_constant)
+                   for name, fn in (("kalman", "kalman_filter"), ("smoother", "rts_smoother"))
+                   if name in ask and hasattr(kalman, fn)}
+        for name in ask:
+            if got.get(name) is None:
+                continue
+            y = np.asarray(got[name], dtype=np.float64)
             if y.shape != (len(log),):
-                raise ValueError(f"{fn} returned shape {y.shape}")
+                raise ValueError(f"{name} has shape {y.shape}")
             cols[name] = y
-        except ClutchcalError:
-            if explicit:
-                raise
-            notes.append(f"{name}: not computed (missing signals)")
-        except Exception as e:  # another module's bug must not stop the paper's rows
-            if explicit:
-                raise
-            warnings.warn(f"{name} estimator failed and is left out: {e}", stacklevel=2)
+    except ClutchcalError:
+        if explicit:
+            raise
+        notes.append("kalman, smoother: not computed (missing signals)")
+    except Exception as e:  # another module's bug must not stop the paper's rows
+        if explicit:
+            raise
+        warnings.warn(f"kalman estimators failed and are left out: {e}", stacklevel=2)
