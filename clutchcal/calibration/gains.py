@@ -67,6 +67,9 @@ KEYS = tuple(BOUNDS)
 FORWARD_KEYS = ("forward_bandwidth", "forward_damping", "scaling_gain")
 #: Forward-difference step in ln(gain).
 DIFF_STEP = 0.02
+#: Stop when the gains change by less than 1 % (in ln) or the cost by less than 0.1 %:
+#: finer than their standard errors, and every iteration costs a Jacobian.
+XTOL, FTOL = 1e-2, 1e-3
 REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
 
 
@@ -498,7 +501,7 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
     h_before = [p.error(obs0) for p in held_problems]
     nfev[0] = 0
     sol = least_squares(fun, u0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
-                        max_nfev=max_nfev, xtol=1e-3, ftol=1e-4, gtol=1e-6)
+                        max_nfev=max_nfev, xtol=XTOL, ftol=FTOL, gtol=1e-8)
     obs_best = observer_at(sol.x)
     e_after = [p.error(obs_best) for p in problems]
     rms_before, rms_after = _rms(e_before), _rms(e_after)

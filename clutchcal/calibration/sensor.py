@@ -120,11 +120,14 @@ def fit_sensor_inertia(logs: Sequence[Log], *, cutoff_hz: float = CUTOFF_HZ,
         return out
 
     def sse(d: float) -> float:
-        X = np.concatenate([b[0] for b in blocks_at(d)])
-        y = np.concatenate([b[1] for b in blocks_at(d)])
-        coef = np.linalg.lstsq(X, y, rcond=None)[0]
-        e = y - X @ coef
-        return float(e @ e)
+        # residual sum of squares of the linear solve, from its normal equations
+        xtx, xty, yty = 0.0, 0.0, 0.0
+        for X, y in blocks_at(d):
+            xtx = xtx + X.T @ X
+            xty = xty + X.T @ y
+            yty += float(y @ y)
+        coef = np.linalg.lstsq(xtx, xty, rcond=None)[0]
+        return yty - float(coef @ xty)
 
     lag, nfev = 0.0, 1
     if estimate_lag:
