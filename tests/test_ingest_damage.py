@@ -16,7 +16,8 @@ from clutchcal.ingest import read_log
 from clutchcal.ingest.writers import write_log
 from clutchcal.signals import Log
 
-FORMATS = [".csv", ".parquet", ".log", ".asc", ".blf", ".trc", ".mcap", ".mf4"]
+FORMATS = [".csv", ".parquet", ".log", ".asc", ".blf", ".trc", ".mcap", ".mcap:protobuf",
+           ".mcap:ros2", ".mf4"]
 
 
 def _log() -> Log:
@@ -33,8 +34,10 @@ def good_bytes(ext: str) -> bytes:
     if ext not in _GOOD:
         if ext == ".mf4":
             pytest.importorskip("asammdf")
+        suffix, _, encoding = ext.partition(":")
         with tempfile.TemporaryDirectory() as d:
-            _GOOD[ext] = write_log(_log(), Path(d) / f"x{ext}").read_bytes()
+            _GOOD[ext] = write_log(_log(), Path(d) / f"x{suffix}",
+                                   encoding=encoding or None).read_bytes()
     return _GOOD[ext]
 
 
@@ -63,7 +66,7 @@ def test_damaged_bytes_give_clean_error_or_salvage(ext, ops):
     for op in ops:
         data = _apply(data, op)
     with tempfile.TemporaryDirectory() as d:
-        p = Path(d) / f"damaged{ext}"
+        p = Path(d) / f"damaged{ext.partition(':')[0]}"
         p.write_bytes(data)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

@@ -24,11 +24,13 @@ def paper():
     return sim.simulate("paper", seed=1, rate=100.0)
 
 
-@pytest.mark.parametrize("ext", [".csv", ".parquet", ".log", ".blf", ".mcap", ".mf4"])
+@pytest.mark.parametrize("ext", [".csv", ".parquet", ".log", ".blf", ".mcap",
+                                 ".mcap:protobuf", ".mcap:ros2", ".mf4"])
 def test_simulated_log_round_trips_within_quantization(tmp_path, paper, ext):
     if ext == ".mf4":
         pytest.importorskip("asammdf")
-    got = read_log(write_log(paper, tmp_path / f"paper{ext}"))
+    ext, _, encoding = ext.partition(":")
+    got = read_log(write_log(paper, tmp_path / f"paper{ext}", encoding=encoding or None))
     canonical = {n for n in paper.names}
     assert set(got.names) == canonical
     assert got.dt == pytest.approx(paper.dt)

@@ -7,7 +7,8 @@ maps them through the channel map onto canonical signals in SI units on one time
 
 Formats: CSV and Parquet (``csv_parquet``), CAN dumps decoded with DBC files
 (``can``, ``dbc``: candump ``.log``, Vector ``.asc`` and ``.blf``, PEAK ``.trc``), MCAP
-with JSON messages (``mcap_json``), MDF4 (``mdf``, needs ``clutchcal[mdf]``).
+with JSON, protobuf or ROS 2 (CDR, ``ros2msg``) messages (``mcap_json`` walks the file,
+``mcap_typed`` decodes schema'd messages), MDF4 (``mdf``, needs ``clutchcal[mdf]``).
 """
 
 from __future__ import annotations

@@ -1,13 +1,18 @@
-"""MCAP logs with JSON-encoded messages.
+"""MCAP logs with JSON, protobuf or ROS 2 (CDR) messages.
 
-Every numeric or boolean field of every JSON channel becomes a source named
-``topic.field.subfield`` (write it in braces in a channel map expression when the topic
-has slashes: ``{/chassis/wheels.fl_kph}``), timed by the message's log time. Booleans
-are flags. Reading walks the file record by record (chunks decompressed one at a time), so a
-truncated file gives every complete message before the damage, with a warning. The messages of one channel are
-decoded together by pyarrow's JSON reader (per-message :mod:`json` only as a fallback
-for damaged or multi-line messages).
+Every numeric or boolean field of every JSON, protobuf or ROS 2 channel becomes a source
+named ``topic.field.subfield`` (write it in braces in a channel map expression when the
+topic has slashes: ``{/chassis/wheels.fl_kph}``), timed by the message's log time.
+Booleans are flags; integers and enums are numbers (a map can still use them as flags:
+nonzero is 1). Reading walks the file record by record (chunks decompressed one at a
+time), so a truncated file gives every complete message before the damage -- inside a
+chunk cut short too -- with a warning. The messages of one JSON channel are decoded
+together by pyarrow's JSON reader (per-message :mod:`json` only as a fallback for
+damaged or multi-line messages); protobuf and ROS 2 messages by
+:mod:`clutchcal.ingest.mcap_typed`. A message that does not decode is skipped and
+counted; a channel whose schema cannot be used is named in a warning.
 
+:func:`write_mcap` writes the same layout in any of the three encodings.
 :class:`JsonDecoderFactory` is the decoder factory for ``mcap``'s
 ``iter_decoded_messages``.
 """
@@ -26,6 +31,8 @@ import pyarrow.json as pajson
 
 from clutchcal.errors import LogFormatError
 from clutchcal.ingest.csv_parquet import file_sha256
+from clutchcal.ingest.mcap_typed import (Columns, SchemaError, decode_protobuf,
+                                         decode_ros2)
 from clutchcal.ingest.sources import Series, Sources
 
 try:  # the mcap package's interface for decoders
@@ -81,21 +88,26 @@ def _decode_channel(datas: list[bytes]) -> tuple[pa.Table, np.ndarray, int]:
 _U16_U32_U64 = struct.Struct("<HIQ")
 _U8_U64 = struct.Struct("<BQ")
 _U16_U16_U32 = struct.Struct("<HHI")
+_U16_U32 = struct.Struct("<HI")
 _U32 = struct.Struct("<I")
-_OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x04, 0x05, 0x06
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x03, 0x04, 0x05, 0x06
 _MAGIC = b"\x89MCAP0\r\n"
+
+#: message encodings read: JSON, protobuf, ROS 2 CDR
+ENCODINGS = ("json", "protobuf", "cdr")
 
 
 class _Truncated(Exception):
     """A record runs past the end of the data."""
 
 
-def _chunk_records(buf: bytes, pos: int, channels: dict, datas: dict, times: dict,
-                   counter: list) -> None:
-    """Channels and messages of a run of records from ``buf[pos:]``, chunks included.
+def _chunk_records(buf: bytes, pos: int, schemas: dict, channels: dict, datas: dict,
+                   times: dict, counter: list) -> None:
+    """Schemas, channels and messages of a run of records from ``buf[pos:]``.
 
-    A tight loop over the records; ``counter[0]`` counts the JSON messages taken.
-    Raises :class:`_Truncated` at a record cut short (what came before is kept).
+    A tight loop over the records, into chunks; ``counter[0]`` counts the messages
+    taken (those of channels in a read encoding). Raises :class:`_Truncated` at a
+    record cut short (what came before is kept).
     """
     n = len(buf)
     unpack_head, unpack_msg = _U8_U64.unpack_from, _U16_U32_U64.unpack_from
@@ -103,6 +115,12 @@ def _chunk_records(buf: bytes, pos: int, channels: dict, datas: dict, times: dic
         op, ln = unpack_head(buf, pos)
         start, end = pos + 9, pos + 9 + ln
         if end > n:
+            if op == _OP_CHUNK:  # the messages of a chunk cut short, up to the cut
+                try:
+                    _chunk_records(_chunk_payload(buf, start, n, partial=True), 0,
+                                   schemas, channels, datas, times, counter)
+                except Exception:
+                    pass
             raise _Truncated(f"record at byte {pos} is cut short")
         if op == _OP_MESSAGE:
             cid, _seq, log_time = unpack_msg(buf, start)
@@ -112,46 +130,94 @@ def _chunk_records(buf: bytes, pos: int, channels: dict, datas: dict, times: dic
                 times[cid].append(log_time)
                 counter[0] += 1
         elif op == _OP_CHUNK:
-            _chunk_records(_chunk_payload(buf, start, end), 0, channels, datas, times,
-                           counter)
+            _chunk_records(_chunk_payload(buf, start, end), 0, schemas, channels, datas,
+                           times, counter)
         elif op == _OP_CHANNEL:
-            cid, _sid, tl = _U16_U16_U32.unpack_from(buf, start)
+            cid, sid, tl = _U16_U16_U32.unpack_from(buf, start)
             topic = buf[start + 8:start + 8 + tl].decode("utf-8", "replace")
             el = _U32.unpack_from(buf, start + 8 + tl)[0]
             enc = buf[start + 12 + tl:start + 12 + tl + el].decode("utf-8", "replace")
-            _add_channel(cid, topic, enc, channels, datas, times)
+            _add_channel(cid, topic, enc, sid, channels, datas, times)
+        elif op == _OP_SCHEMA:
+            sid, nl = _U16_U32.unpack_from(buf, start)
+            name = buf[start + 6:start + 6 + nl].decode("utf-8", "replace")
+            p = start + 6 + nl
+            el = _U32.unpack_from(buf, p)[0]
+            enc = buf[p + 4:p + 4 + el].decode("utf-8", "replace")
+            p += 4 + el
+            dl = _U32.unpack_from(buf, p)[0]
+            if p + 4 + dl > end:
+                raise _Truncated(f"schema record at byte {pos} is inconsistent")
+            schemas[sid] = (name, enc, buf[p + 4:p + 4 + dl])
         pos = end
 
 
-def _add_channel(cid, topic, enc, channels, datas, times) -> None:
-    channels[cid] = (topic, enc)
-    if enc == "json":
+def _add_channel(cid, topic, enc, sid, channels, datas, times) -> None:
+    channels[cid] = (topic, enc, sid)
+    if enc in ENCODINGS:
         datas.setdefault(cid, [])
         times.setdefault(cid, [])
 
 
-def _chunk_payload(buf: bytes, start: int, end: int) -> bytes:
-    """The decompressed records of a Chunk record's content ``buf[start:end]``."""
+def _chunk_payload(buf: bytes, start: int, end: int, *, partial: bool = False) -> bytes:
+    """The decompressed records of a Chunk record's content ``buf[start:end]``.
+
+    ``partial``: the chunk is cut short at ``end``; decompress what is there (the
+    records after the cut are lost, those before it are kept).
+    """
     size = struct.unpack_from("<Q", buf, start + 16)[0]
     cl = _U32.unpack_from(buf, start + 28)[0]
     compression = buf[start + 32:start + 32 + cl].decode("ascii", "replace")
     rl = struct.unpack_from("<Q", buf, start + 32 + cl)[0]
-    data = buf[start + 40 + cl:start + 40 + cl + rl]
-    if start + 40 + cl + rl > end:
+    data = buf[start + 40 + cl:min(start + 40 + cl + rl, end)]
+    if start + 40 + cl + rl > end and not partial:
         raise _Truncated("chunk records run past the chunk")
     if compression == "zstd":
         import zstandard
+        if partial:
+            return zstandard.ZstdDecompressor().decompressobj().decompress(data)
         return zstandard.decompress(data, size)
     if compression == "lz4":
         import lz4.frame
+        if partial:
+            return lz4.frame.LZ4FrameDecompressor().decompress(data)
         return lz4.frame.decompress(data)
     if compression:
         raise ValueError(f"unsupported chunk compression {compression!r}")
     return data
 
 
+def _decode(enc: str, ds: list[bytes], schema) -> Columns:
+    """Columns of one channel's payloads in message encoding ``enc``."""
+    if enc == "json":
+        table, keep, nbad = _decode_channel(ds)
+        values, flags = {}, set()
+        for name, col in zip(table.column_names, table.columns):
+            typ = col.type
+            if not (pa.types.is_integer(typ) or pa.types.is_floating(typ)
+                    or pa.types.is_boolean(typ)):
+                continue
+            values[name] = np.asarray(col.cast(pa.float64()).to_numpy(
+                zero_copy_only=False), dtype=np.float64)
+            if pa.types.is_boolean(typ):
+                flags.add(name)
+        return Columns(values, frozenset(flags), keep, nbad)
+    if schema is None:
+        raise SchemaError("the channel's schema is missing")
+    sname, senc, sdata = schema
+    if enc == "protobuf":
+        if senc != "protobuf":
+            raise SchemaError(f"schema encoding {senc!r} for protobuf messages")
+        return decode_protobuf(ds, 0, sname, sdata)
+    if senc != "ros2msg":
+        raise SchemaError(f"schema encoding {senc!r} for CDR messages "
+                          "(ros2msg is read; ros2idl is not)")
+    return decode_ros2(ds, 0, sname, sdata)
+
+
 def parse_mcap(stream) -> tuple[dict[str, Series], dict[str, Any]]:
-    """Sources of the JSON channels of an MCAP stream, and what was skipped.
+    """Sources of the JSON, protobuf and ROS 2 channels of an MCAP stream, and what
+    was skipped.
 
     The records are walked by :func:`_chunk_records` at the top level and inside each
     chunk (``mcap``'s reader builds a Python object per message and per index entry,
@@ -160,13 +226,14 @@ def parse_mcap(stream) -> tuple[dict[str, Series], dict[str, Any]]:
     buf = stream.read()
     if not buf.startswith(_MAGIC):
         raise ValueError("bad magic")
-    channels: dict[int, tuple[str, str]] = {}
+    schemas: dict[int, tuple[str, str, bytes]] = {}
+    channels: dict[int, tuple[str, str, int]] = {}
     datas: dict[int, list[bytes]] = {}
     times: dict[int, list[int]] = {}
     damaged = ""
     counter = [0]
     try:
-        _chunk_records(buf, len(_MAGIC), channels, datas, times, counter)
+        _chunk_records(buf, len(_MAGIC), schemas, channels, datas, times, counter)
     except Exception as e:  # _Truncated, struct.error, zstd errors, ...
         damaged = (str(e).splitlines() or [""])[0][:100] or type(e).__name__
     if not damaged and (len(buf) < 2 * len(_MAGIC) or not buf.endswith(_MAGIC)):
@@ -174,28 +241,29 @@ def parse_mcap(stream) -> tuple[dict[str, Series], dict[str, Any]]:
     n = counter[0]
     series: dict[str, Series] = {}
     bad = 0
-    other = sorted({enc for _, enc in channels.values()} - {"json"})
+    schema_errors: dict[str, str] = {}
+    other = sorted({enc for _, enc, _ in channels.values()} - set(ENCODINGS))
     for cid, ds in datas.items():
         if not ds:
             continue
-        topic = channels[cid][0]
-        table, keep, nbad = _decode_channel(ds)
-        bad += nbad
-        t = np.asarray(times[cid], dtype=np.int64)[keep] * 1e-9
-        for name, col in zip(table.column_names, table.columns):
-            typ = col.type
-            if not (pa.types.is_integer(typ) or pa.types.is_floating(typ)
-                    or pa.types.is_boolean(typ)):
-                continue
-            v = col.cast(pa.float64()).to_numpy(zero_copy_only=False)
-            series[f"{topic}.{name}"] = Series(np.asarray(v, dtype=np.float64), t,
-                                               flag=pa.types.is_boolean(typ))
+        topic, enc, sid = channels[cid]
+        try:
+            cols = _decode(enc, ds, schemas.get(sid))
+        except SchemaError as e:
+            schema_errors[topic] = str(e)
+            continue
+        bad += cols.bad
+        t = np.asarray(times[cid], dtype=np.int64)[cols.keep] * 1e-9
+        for name, v in cols.values.items():
+            series[f"{topic}.{name}"] = Series(v, t, flag=name in cols.flags)
     return series, {"messages": n, "damaged": damaged, "skipped_bad_messages": bad,
-                    "other_encodings": other}
+                    "other_encodings": other, "schema_errors": schema_errors,
+                    "encodings": sorted({channels[c][1] for c, d in datas.items() if d})}
 
 
 def read_mcap_sources(path: str | Path) -> Sources:
-    """Sources of an MCAP file's JSON channels (streaming: a truncated file is salvaged)."""
+    """Sources of an MCAP file's JSON, protobuf and ROS 2 channels (streaming: a
+    truncated file is salvaged)."""
     p = Path(path)
     with open(p, "rb") as f:
         head = f.read(8)
@@ -208,12 +276,17 @@ def read_mcap_sources(path: str | Path) -> Sources:
                       f"the {info['messages']} complete message(s) before it",
                       stacklevel=2)
     if info["skipped_bad_messages"]:
-        warnings.warn(f"{p}: skipped {info['skipped_bad_messages']} message(s) that are "
-                      "not JSON objects", stacklevel=2)
+        warnings.warn(f"{p}: skipped {info['skipped_bad_messages']} message(s) that "
+                      "could not be decoded", stacklevel=2)
+    for topic, err in info["schema_errors"].items():
+        warnings.warn(f"{p}: channel {topic} is not read: {err}", stacklevel=2)
     if not series:
         extra = (f"; channels encoded as {', '.join(info['other_encodings'])} are not "
                  "read") if info["other_encodings"] else ""
-        raise LogFormatError(f"no numeric JSON fields in the MCAP{extra}", path=p)
+        if info["schema_errors"]:
+            extra += f"; {len(info['schema_errors'])} channel(s) with unusable schemas"
+        raise LogFormatError(f"no numeric fields in the MCAP's JSON, protobuf or ROS 2 "
+                             f"messages{extra}", path=p)
     meta = {"format": "mcap", "sha256": file_sha256(p), **{k: v for k, v in info.items()
                                                           if v}}
     return Sources(series, str(p), meta)
@@ -248,40 +321,108 @@ def _json_values(name: str, v: np.ndarray) -> list:
     return [float(x) for x in v.tolist()]
 
 
-def write_mcap(log, path: str | Path, *, force: bool = False) -> Path:
-    """Write ``log`` as MCAP with JSON messages (SI units; flags as JSON booleans)."""
+def _groups(log) -> list[tuple[str, dict[str, list[str]]]]:
+    """(topic, {group: [canonical names present]}) of the LAYOUT, empty ones left out."""
+    out = []
+    for topic, groups in LAYOUT.items():
+        present = {g: [n for n in names if n in log.signals] for g, names in groups.items()}
+        present = {g: ns for g, ns in present.items() if ns}
+        if present:
+            out.append((topic, present))
+    return out
+
+
+def _kind(name: str) -> str:
+    from clutchcal.signals import FLAG, SIGNALS
+
+    if name in SIGNALS and SIGNALS[name].kind == FLAG:
+        return "bool"
+    return "int" if name in ("gear", "engine_clutch_state") else "double"
+
+
+#: the message encodings :func:`write_mcap` writes
+WRITE_ENCODINGS = ("json", "protobuf", "ros2")
+
+
+def write_mcap(log, path: str | Path, *, force: bool = False,
+               encoding: str = "json") -> Path:
+    """Write ``log`` as MCAP (SI units; flags as booleans, gear and clutch state as
+    integers), one topic per :data:`LAYOUT` entry with one nested group per subsystem.
+
+    Parameters
+    ----------
+    encoding
+        ``"json"`` (JSON Schema), ``"protobuf"`` (a ``FileDescriptorSet`` built at
+        run time, type ``clutchcal.Powertrain`` ...) or ``"ros2"`` (CDR with ``ros2msg``
+        definitions ``clutchcal_msgs/msg/Powertrain`` ...). All three give the same
+        ``topic.group.signal`` sources.
+    """
     from mcap.writer import CompressionType, Writer
 
     from clutchcal.outputs import write_atomic
 
+    if encoding not in WRITE_ENCODINGS:
+        raise LogFormatError(f"unknown MCAP message encoding {encoding!r}", path=path,
+                             hint="use " + ", ".join(WRITE_ENCODINGS))
+    layout = _groups(log)
+    stamps = np.round(log.time * 1e9).astype(np.int64).tolist()
+    times = log.time.tolist()
+    cols = {n: _json_values(n, log.signals[n]) for _, present in layout
+            for ns in present.values() for n in ns}
+
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as f:
+            if encoding == "ros2":
+                from mcap_ros2.writer import Writer as Ros2Writer
+
+                from clutchcal.ingest.mcap_typed import ros2_msgdef
+
+                w = Ros2Writer(f, compression=CompressionType.ZSTD)
+                chans = []
+                for topic, present in layout:
+                    name, text = ros2_msgdef(topic, {g: [(n, _kind(n)) for n in ns]
+                                                     for g, ns in present.items()})
+                    chans.append((topic, w.register_msgdef(name, text), present))
+                for i, ns in enumerate(stamps):  # time order across topics
+                    for topic, schema, present in chans:
+                        msg = {"stamp": times[i]}
+                        for g, names in present.items():
+                            msg[g] = {n: cols[n][i] for n in names}
+                        w.write_message(topic, schema, msg, log_time=ns,
+                                        publish_time=ns, sequence=i)
+                w.finish()
+                return
             w = Writer(f, compression=CompressionType.ZSTD)
             w.start(profile="", library="clutchcal")
             chans = []
-            for topic, groups in LAYOUT.items():
-                present = {g: [n for n in names if n in log.signals]
-                           for g, names in groups.items()}
-                present = {g: ns for g, ns in present.items() if ns}
-                if not present:
-                    continue
-                schema = {"type": "object", "properties": {
-                    g: {"type": "object", "properties": {n: {"type": "number"} for n in ns}}
-                    for g, ns in present.items()}}
-                sid = w.register_schema(topic.rsplit("/", 1)[-1], "jsonschema",
-                                        json.dumps(schema).encode())
-                cid = w.register_channel(topic, "json", sid)
-                cols = {(g, n): _json_values(n, log.signals[n])
-                        for g, ns in present.items() for n in ns}
-                chans.append((cid, present, cols))
-            stamps = np.round(log.time * 1e9).astype(np.int64).tolist()
+            for topic, present in layout:
+                if encoding == "protobuf":
+                    from clutchcal.ingest.mcap_typed import protobuf_schema
+
+                    name, fds, cls = protobuf_schema(
+                        topic, {g: [(n, _kind(n)) for n in ns]
+                                for g, ns in present.items()})
+                    sid = w.register_schema(name, "protobuf", fds)
+                    cid = w.register_channel(topic, "protobuf", sid)
+                else:
+                    cls = None
+                    schema = {"type": "object", "properties": {
+                        g: {"type": "object", "properties": {n: {"type": "number"}
+                                                             for n in ns}}
+                        for g, ns in present.items()}}
+                    sid = w.register_schema(topic.rsplit("/", 1)[-1], "jsonschema",
+                                            json.dumps(schema).encode())
+                    cid = w.register_channel(topic, "json", sid)
+                chans.append((cid, present, cls))
             for i, ns in enumerate(stamps):
-                for cid, present, cols in chans:
-                    msg = {"stamp": log.time[i].item()}
+                for cid, present, cls in chans:
+                    msg = {"stamp": times[i]}
                     for g, names in present.items():
-                        msg[g] = {n: cols[(g, n)][i] for n in names}
-                    w.add_message(cid, log_time=ns, data=json.dumps(msg).encode(),
-                                  publish_time=ns, sequence=i)
+                        msg[g] = {n: cols[n][i] for n in names}
+                    data = json.dumps(msg).encode() if cls is None else \
+                        cls(**msg).SerializeToString()
+                    w.add_message(cid, log_time=ns, data=data, publish_time=ns,
+                                  sequence=i)
             w.finish()
 
     return write_atomic(path, write, force=force)

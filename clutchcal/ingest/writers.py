@@ -1,7 +1,7 @@
 """Writing a :class:`Log` in the format its extension names.
 
 ``.csv`` ``.parquet``: canonical tables; ``.log`` (candump) ``.asc`` ``.blf`` ``.trc``:
-CAN dumps encoded with the project DBC; ``.mcap``: JSON messages; ``.mf4``: MDF4
+CAN dumps encoded with the project DBC; ``.mcap``: JSON, protobuf or ROS 2 messages; ``.mf4``: MDF4
 (needs ``clutchcal[mdf]``).
 """
 
@@ -16,10 +16,17 @@ from clutchcal.signals import Log
 _CAN = {".log": "candump", ".asc": "asc", ".blf": "blf", ".trc": "trc"}
 
 
-def write_log(log: Log, path: str | Path, *, force: bool = False) -> Path:
-    """Write ``log`` in the format of the extension of ``path`` (atomically)."""
+def write_log(log: Log, path: str | Path, *, force: bool = False,
+              encoding: str | None = None) -> Path:
+    """Write ``log`` in the format of the extension of ``path`` (atomically).
+
+    ``encoding`` chooses the message encoding of an ``.mcap`` file: ``"json"`` (the
+    default), ``"protobuf"`` or ``"ros2"``; other formats take none.
+    """
     p = Path(path)
     suffix = p.suffix.lower()
+    if encoding is not None and suffix != ".mcap":
+        raise LogFormatError(f"a message encoding is for .mcap logs, not {suffix}", path=p)
     if suffix in (".csv", ".parquet", ".pq"):
         return write_canonical(log, p, force=force)
     if suffix in _CAN:
@@ -27,7 +34,7 @@ def write_log(log: Log, path: str | Path, *, force: bool = False) -> Path:
         return write_can_log(log, p, force=force, fmt=_CAN[suffix])
     if suffix == ".mcap":
         from clutchcal.ingest.mcap_json import write_mcap
-        return write_mcap(log, p, force=force)
+        return write_mcap(log, p, force=force, encoding=encoding or "json")
     if suffix in (".mf4", ".mdf"):
         from clutchcal.ingest.mdf import write_mdf
         return write_mdf(log, p, force=force)
