@@ -114,6 +114,11 @@ class Observer:
     wheel_speed_latency : age [s] of the wheel speed when it arrives; the reverse path
         delays its other inputs by this plus the averaging delay, so every term of the
         balance of eq. (21)-(24) refers to the same instant
+    shaft_acceleration : 1 to take the vehicle acceleration of eq. (24) from the engaged
+        input shaft (ω̇_c / (i_t i_f), TCU speed, no wheel-speed latency), 0 for the
+        paper's wheel speed (default: the input shaft sits on the light side of the drive
+        shafts' compliance, so at their ~4 Hz mode its acceleration overstates the
+        vehicle's many times over; see clutchcal.estimators.reverse)
     """
 
     forward_bandwidth: float = 20.0
@@ -127,6 +132,7 @@ class Observer:
     wheel_speed_latency: float = 0.02
     degrade_in_shifts: float = 1.0
     degraded_hold: float = 0.0
+    shaft_acceleration: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,19 @@ i_f)``. ``derivative_time_constant`` sets the trade between that noise and the l
 remaining errors are the ones §3.2 names: the offset from ``J_v`` (10 % high in the
 nominal model) times the acceleration, and unmodelled loads (brakes, wind, grade, wheel
 slip) — which the combination of eq. (28) removes.
+
+Vehicle acceleration from the input shaft (``shaft_acceleration = 1``, a deviation)
+-------------------------------------------------------------------------------------
+The TCU's input-shaft speeds are finer (0.5 rpm, i.e. ~10x the wheel speed's
+resolution in low gears) and carry no 20 ms latency, so ``ω̇_c / (i_t i_f)`` in place of
+``ω̇_w`` in the ``J_v`` term of eq. (24) looks attractive; with it the other inputs are
+not delayed (only the slow road load still uses the wheel speed). It is *off* by
+default, measured on the simulated vehicle: the input shaft sits on the transmission
+side of the drive shafts' torsional compliance (eq. 12), whose mode (~4 Hz, transmission
+and engine against the vehicle) makes the light side swing many times more than the
+wheels; multiplied by ``J_v / (i_t i_f)^2`` that swing is +-150 N m at the clutch after
+every launch and shift (reverse RMS 26 -> 82 N m on the paper scenario). The wheel speed
+is on the heavy side and measures ``T_o`` through eq. (6) as the paper intends.
 """
 
 from __future__ import annotations
@@ -107,6 +120,10 @@ def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
     dl, veh = params.driveline, params.vehicle
     je1, je2 = dl.input_inertia
     m_avg, d = alignment(dt, params)
+    shafts = shaft1 is not None and shaft2 is not None
+    use_shaft = shafts and params.observer.shaft_acceleration > 0.5
+    if use_shaft:
+        d = 0
     motor_torque, motor_speed, mode, ratio, shaft1, shaft2, road_grade = (
         delayed(x, d) for x in (motor_torque, motor_speed, mode, ratio, shaft1, shaft2,
                                 road_grade))
@@ -120,11 +137,17 @@ def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
         k0 = min(m_avg, n) - 1            # increments with k < M reach back before 0
         dww[:k0] = (wheel_speed[1:k0 + 1] - wheel_speed[0]) / m_avg
         dww[k0:] = (wheel_speed[m_avg:] - lag) / m_avg
-        dq[1:] = dl.motor_inertia * np.diff(motor_speed) + veh.equivalent_inertia * dww * inv_r[1:]
-        if shaft1 is not None and shaft2 is not None:
+        dq[1:] = dl.motor_inertia * np.diff(motor_speed)
+        if use_shaft:
+            jv = veh.equivalent_inertia * inv_r[1:] ** 2
+            dq[1:] += np.where(mode[1:] == SHAFT1, (je1 + jv) * np.diff(shaft1),
+                               np.where(mode[1:] == SHAFT2, (je2 + jv) * np.diff(shaft2), 0.0))
+        elif shafts:
+            dq[1:] += veh.equivalent_inertia * dww * inv_r[1:]
             dq[1:] += np.where(mode[1:] == SHAFT1, je1 * np.diff(shaft1),
                                np.where(mode[1:] == SHAFT2, je2 * np.diff(shaft2), 0.0))
         else:
+            dq[1:] += veh.equivalent_inertia * dww * inv_r[1:]
             je = np.where(mode == SHAFT1, je1, np.where(mode == SHAFT2, je2, 0.0))
             dq[1:] += (je * ratio)[1:] * dww
     q = np.cumsum(dq)
