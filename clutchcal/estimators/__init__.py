@@ -38,7 +38,8 @@ import pandas as pd
 from clutchcal.errors import ClutchcalError, MissingSignalsError
 from clutchcal.estimators import modes
 from clutchcal.estimators.combined import combination_gains, combined_estimate
-from clutchcal.estimators.forward import feedforward_signal, forward_observer
+from clutchcal.estimators.forward import (feedforward_correction, feedforward_signal,
+                                          forward_observer)
 from clutchcal.estimators.nominal import nominal_torque
 from clutchcal.estimators.reverse import reverse_torque
 from clutchcal.estimators.scaling import (batch_torque_constant, scaling_inputs,
@@ -269,7 +270,7 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
         dt = _segment_dt(t[s:e])
         sl = slice(s, e)
         fwd = None
-        if {"forward", "combined"} & set(wanted):
+        if need_fwd:
             fwd = forward_observer(ten[sl], we[sl], dt, engine_inertia=dl.engine_inertia,
                                    bandwidth=obs.forward_bandwidth,
                                    damping=obs.forward_damping, reference=reference)
@@ -277,10 +278,13 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
                 out["forward"][sl] = fwd
         if "forward_feedforward" in out:
             g_ff = feedforward_signal(log["clutch_torque_nominal"][sl], st[sl])
-            out["forward_feedforward"][sl] = forward_observer(
-                ten[sl], we[sl], dt, engine_inertia=dl.engine_inertia,
-                bandwidth=obs.forward_bandwidth, damping=obs.forward_damping,
-                feedforward=g_ff, reference=reference)
+            kw = dict(engine_inertia=dl.engine_inertia, bandwidth=obs.forward_bandwidth,
+                      damping=obs.forward_damping)
+            if reference or fwd is None:
+                out["forward_feedforward"][sl] = forward_observer(
+                    ten[sl], we[sl], dt, feedforward=g_ff, reference=reference, **kw)
+            else:   # linear: the plain observer plus the feedforward's part
+                out["forward_feedforward"][sl] = fwd + feedforward_correction(g_ff, dt, **kw)
         if need_rev:
             rev = reverse_torque(log["motor_torque"][sl], wm[sl], log["wheel_speed"][sl],
                                  mode[sl], ratio[sl], dt, params,

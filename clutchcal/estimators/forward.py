@@ -42,7 +42,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from clutchcal.estimators.lti import simulate_ss, simulate_ss_reference, zoh
+from scipy.signal import lfilter
+
+from clutchcal.estimators.lti import (initial_zi, simulate_ss_reference, transfer_functions,
+                                      zoh)
 from clutchcal.signals import CLUTCH_LOCKED
 
 
@@ -77,6 +80,18 @@ def feedforward_signal(clutch_torque_nominal: np.ndarray, clutch_state: np.ndarr
     return np.cumsum(d)
 
 
+@lru_cache(maxsize=64)
+def forward_filter(engine_inertia: float, l1: float, l2: float, dt: float
+                   ) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, np.ndarray]:
+    """``lfilter`` coefficients of eq. (15)–(16): numerators per input, denominator, and
+    the 2x2 map ``Z`` from the initial state to ``zi`` (``zi = Z x0``; the free response
+    is linear in ``x0``). Cached: no ``ss2tf`` in the per-segment loop."""
+    ad, bd, c = forward_matrices(engine_inertia, l1, l2, dt)
+    nums, den = transfer_functions(ad, bd, c)
+    z = np.column_stack([initial_zi(ad, c, e) for e in np.eye(2)])
+    return (nums[0], nums[1]), den, z
+
+
 def forward_observer(engine_torque: np.ndarray, engine_speed: np.ndarray, dt: float, *,
                      engine_inertia: float, bandwidth: float, damping: float,
                      feedforward: np.ndarray | None = None,
@@ -94,15 +109,32 @@ def forward_observer(engine_torque: np.ndarray, engine_speed: np.ndarray, dt: fl
     feedforward : (n,) g (see :func:`feedforward_signal`), or None for eq. (15)–(16)
     reference : run the per-sample reference loop instead of ``lfilter``
 
-    One segment: the observer starts at rest on sample 0.
+    One segment: the observer starts at rest on sample 0. The fast path is two
+    ``lfilter`` passes (one per input, common denominator, cached coefficients).
     """
     l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
-    ad, bd, c = forward_matrices(float(engine_inertia), float(l1), float(l2), float(dt))
+    key = (float(engine_inertia), float(l1), float(l2), float(dt))
     u1 = engine_torque if feedforward is None else engine_torque - feedforward
     x0 = np.array([engine_speed[0], u1[0]])
-    u = np.vstack([u1, engine_speed]) if reference else (u1, engine_speed)
     if reference:
-        y = simulate_ss_reference(ad, bd, c, u, x0)
-    else:
-        y = simulate_ss(ad, bd, c, u, x0)
+        ad, bd, c = forward_matrices(*key)
+        y = simulate_ss_reference(ad, bd, c, np.vstack([u1, engine_speed]), x0)
+        return y if feedforward is None else y + feedforward
+    (n1, n2), den, z = forward_filter(*key)
+    y = lfilter(n1, den, u1, zi=z @ x0)[0]
+    y += lfilter(n2, den, engine_speed)
     return y if feedforward is None else y + feedforward
+
+
+def feedforward_correction(feedforward: np.ndarray, dt: float, *, engine_inertia: float,
+                           bandwidth: float, damping: float) -> np.ndarray:
+    """``y_ff - y``: what the feedforward ``g`` adds to :func:`forward_observer`'s output.
+
+    The observer is linear in its inputs and initial state, so the feedforward form is
+    the plain one plus ``g`` minus the observer's response to ``g`` (input 1, with the
+    initial state's part ``[0, g[0]]``): one ``lfilter`` instead of two.
+    """
+    l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
+    (n1, _), den, z = forward_filter(float(engine_inertia), float(l1), float(l2), float(dt))
+    resp = lfilter(n1, den, feedforward, zi=z[:, 1] * feedforward[0])[0]
+    return feedforward - resp

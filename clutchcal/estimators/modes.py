@@ -47,6 +47,14 @@ def clutch_state(engine_speed: np.ndarray, motor_speed: np.ndarray,
                     np.where(locked, CLUTCH_LOCKED, CLUTCH_SLIPPING)).astype(np.int8)
 
 
+def _gear_int(gear: np.ndarray) -> np.ndarray:
+    """The reported gear as small integers (rounded; negative means reverse/invalid)."""
+    g = np.asarray(gear)
+    if g.dtype.kind in "iu":
+        return g.astype(np.int16, copy=False)
+    return np.rint(g).astype(np.int16)
+
+
 def reverse_mode(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray) -> np.ndarray:
     """Which equation the reverse path uses: eq. (22), (23) or (25).
 
@@ -55,11 +63,16 @@ def reverse_mode(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray) -> 
     (the torque phase of a shift) the shaft of the reported gear's parity (odd: 1).
     """
     c1, c2 = clutch1 > 0.5, clutch2 > 0.5
-    g = np.rint(gear).astype(np.int64)
-    both = c1 & c2
-    mode = np.where(c1, SHAFT1, np.where(c2, SHAFT2, NEUTRAL))
-    mode = np.where(both, np.where(g % 2 == 1, SHAFT1, SHAFT2), mode)
-    return np.where((g <= 0) | ~(c1 | c2), NEUTRAL, mode).astype(np.int8)
+    g = _gear_int(gear)
+    odd = (g & 1).astype(bool)
+    # c1 only -> 1, c2 only -> 2, both -> by parity; computed as small integers
+    mode = c1.astype(np.int8)
+    mode += c2.view(np.int8) * 2
+    both = mode == 3
+    if np.any(both):
+        mode[both] = np.where(odd[both], SHAFT1, SHAFT2)
+    mode[g <= 0] = NEUTRAL
+    return mode
 
 
 def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
@@ -70,32 +83,37 @@ def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
 
     The bus reports the gear late in a shift (the on-coming shaft is already engaged),
     so where the input shaft speed is known and the wheels turn, the gear is the one of
-    that shaft's parity whose ratio is nearest ``ω_c / ω_w`` (in log scale);
+    that shaft's parity whose ratio is nearest ``ω_c / ω_w`` in log scale (compared as
+    ``|ω_c| > sqrt(R_a R_b) |ω_w|`` against the geometric midpoints, no logarithms);
     otherwise the reported gear (clipped to the gears there are).
     """
-    ratios = np.asarray(gear_ratios) * np.asarray(final_drive)
+    ratios = np.asarray(gear_ratios, dtype=np.float64) * np.asarray(final_drive)
     ng = ratios.shape[0]
-    g = np.clip(np.rint(gear).astype(np.int64), 1, ng)
-    r = ratios[g - 1]
+    g = np.clip(_gear_int(gear), 1, ng) - 1
+    r = ratios[g]
     if shaft1 is not None and shaft2 is not None:
         w = np.abs(wheel_speed)
         ok = (w > RATIO_MIN_WHEEL_SPEED) & (mode != NEUTRAL)
         if np.any(ok):
-            shaft = np.where(mode == SHAFT2, shaft2, shaft1)
-            meas = np.log(np.maximum(np.abs(shaft), 1e-6) / np.maximum(w, 1e-6))
-            lr = np.log(ratios)
-            idx = np.arange(ng)
-            best = np.zeros(mode.shape[0], dtype=np.int64)
-            for par, m in ((0, SHAFT1), (1, SHAFT2)):   # gear index parity: 0 -> odd
-                cand = idx[idx % 2 == par]
+            idx = np.flatnonzero(ok)
+            m = mode[idx]
+            wi = w[idx]
+            shaft = np.abs(np.where(m == SHAFT2, shaft2[idx], shaft1[idx]))
+            best = np.zeros(idx.shape[0], dtype=np.int64)
+            for par, sm in ((0, SHAFT1), (1, SHAFT2)):   # gear index parity: 0 -> odd
+                cand = np.arange(ng)[np.arange(ng) % 2 == par]
                 if cand.size == 0:
                     continue
-                order = cand[np.argsort(lr[cand])]
-                mids = (lr[order][1:] + lr[order][:-1]) / 2   # nearest in log scale
-                pick = order[np.searchsorted(mids, meas)]
-                best = np.where(mode == m, pick, best)
-            r = np.where(ok, ratios[np.where(ok, best, 0)], r)
-    return np.where(mode == NEUTRAL, 1.0, r)
+                order = cand[np.argsort(ratios[cand])]
+                mids = np.sqrt(ratios[order][1:] * ratios[order][:-1])
+                pick = np.zeros(idx.shape[0], dtype=np.int64)
+                for mid in mids:
+                    pick += shaft > mid * wi
+                sel = m == sm
+                best[sel] = order[pick[sel]]
+            r[idx] = ratios[best]
+    r[mode == NEUTRAL] = 1.0
+    return r
 
 
 def idle_charging(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray,
