@@ -186,23 +186,70 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
 
     rendered: list[tuple[str, str, str, bytes]] = []
     t1 = time.perf_counter()
-    for j, (section, stem, cap, make) in enumerate(figs):
-        if progress:
-            progress(f"figure {j + 1}/{len(figs)}: {stem}")
-        fig = make()
-        if fig is None:
+    fmts = tuple(dict.fromkeys(("png", *formats)))
+    for j, (section, stem, cap, out) in enumerate(_render_all(figs, fmts, progress)):
+        if out is None:
             continue
-        out = plots.save(fig, stem, formats=tuple(dict.fromkeys(("png", *formats))))
         for fmt, b in out.items():
             files[f"figures/{stem}.{fmt}"] = b
         rendered.append((section, stem, cap, out["png"]))
-        del fig
     timings["figures"] = time.perf_counter() - t1
 
     files["index.html"] = _page(data, rendered, records, inputs or {}, command, notes,
                                 formats).encode()
     timings["total"] = time.perf_counter() - t0
     return Report(files, data, timings, tuple(notes))
+
+
+#: The figures being rendered, for forked workers (they inherit it, nothing is pickled
+#: but the figure index and the rendered bytes).
+_FIGS: list = []
+_FMTS: tuple = ()
+
+
+def _render_one(j: int):
+    from clutchcal.report import plots
+
+    fig = _FIGS[j][3]()
+    return None if fig is None else plots.save(fig, _FIGS[j][1], formats=_FMTS)
+
+
+def _workers(n_figs: int) -> int:
+    import multiprocessing
+    import os
+
+    if n_figs < 4 or "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover
+        cpus = os.cpu_count() or 1
+    return max(1, min(cpus, 4))
+
+
+def _render_all(figs, fmts, progress):
+    """Render every figure, in forked worker processes when there are several CPUs
+    (matplotlib is single-threaded); yields ``(section, stem, caption, bytes|None)``
+    in order."""
+    global _FIGS, _FMTS
+    _FIGS, _FMTS = figs, fmts
+    n = _workers(len(figs))
+    try:
+        if n > 1:
+            import multiprocessing
+
+            with multiprocessing.get_context("fork").Pool(n) as pool:
+                for j, out in enumerate(pool.imap(_render_one, range(len(figs)))):
+                    if progress:
+                        progress(f"figure {j + 1}/{len(figs)}: {figs[j][1]}")
+                    yield (*figs[j][:3], out)
+            return
+        for j in range(len(figs)):
+            if progress:
+                progress(f"figure {j + 1}/{len(figs)}: {figs[j][1]}")
+            yield (*figs[j][:3], _render_one(j))
+    finally:
+        _FIGS, _FMTS = [], ()
 
 
 def _fmt_dur(s: float) -> str:

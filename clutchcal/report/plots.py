@@ -262,8 +262,8 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
                 inset_series.append(x)
         lo, hi = _robust_limits(inset_series)
         if ref is not None:
-            ax.plot(t, ref[sl], color="black", lw=1.6,
-                    label=REFERENCE_LABELS.get(est.reference_name, "reference"), zorder=5)
+            _line(ax, t, ref[sl], color="black", lw=1.6,
+                  label=REFERENCE_LABELS.get(est.reference_name, "reference"), zorder=5)
         for k in names:
             x = est.columns[k][sl]
             lab = short(k)
@@ -274,10 +274,10 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
             fin = x[np.isfinite(x)]
             if fin.size and (fin.max() > hi or fin.min() < lo):
                 off_scale.append(short(k))
-            ax.plot(t, x, color=color(k), ls=LINESTYLES.get(k, "-"), label=lab,
-                    zorder=4 if k == "combined" else 3)
+            _line(ax, t, x, color=color(k), ls=LINESTYLES.get(k, "-"), label=lab,
+                  zorder=4 if k == "combined" else 3)
             if ref is not None:
-                axe.plot(t, x - ref[sl], color=color(k), ls=LINESTYLES.get(k, "-"), lw=0.9)
+                _line(axe, t, x - ref[sl], color=color(k), ls=LINESTYLES.get(k, "-"), lw=0.9)
         ax.set_ylim(lo, hi)
         ax.set_ylabel("engine clutch torque [N·m]")
         axe.axhline(0, color="black", lw=0.6)
