@@ -80,3 +80,13 @@ def test_references():
     with pytest.raises(CalibrationError, match="clutch_torque_true"):
         reference_for(no_truth, PARAMS, CAL, "clutch_torque_true")
     assert reference_for(no_truth, PARAMS, CAL, "auto")[0] == "flywheel_torque_calibrated"
+
+
+def test_coarse_to_fine_on_long_logs(monkeypatch):
+    import clutchcal.calibration.gains as gains
+
+    monkeypatch.setattr(gains, "COARSE_SAMPLES", 1_500)
+    log = simulate("paper", seed=1)
+    fit = gains.tune_gains([log], PARAMS, calibration=CAL, max_nfev=6)
+    assert "coarse on" in fit.message and "fine:" in fit.message
+    assert fit.rms_after < fit.rms_before

@@ -70,6 +70,11 @@ DIFF_STEP = 0.02
 #: Stop when the gains change by less than 1 % (in ln) or the cost by less than 0.1 %:
 #: finer than their standard errors, and every iteration costs a Jacobian.
 XTOL, FTOL = 1e-2, 1e-3
+#: Above this many samples in all, the search first runs on evenly spaced chunks of
+#: about this many samples in all (coarse), then polishes on everything (fine).
+COARSE_SAMPLES = 500_000
+#: Iterations of the fine stage after a coarse one.
+FINE_ITERATIONS = 3
 REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
 
 
@@ -380,6 +385,25 @@ def _degraded_mask(log: Log, params: Params) -> np.ndarray:
     return degraded
 
 
+def _coarse_logs(logs: Sequence[Log], budget: int, *, chunk: int = 60_000
+                 ) -> list[Log] | None:
+    """Evenly spaced chunks of ``logs``, about ``budget`` samples in all; None if the
+    logs are small enough to fit whole."""
+    total = sum(len(lg) for lg in logs)
+    if total <= 2 * budget:
+        return None
+    out = []
+    for lg in logs:
+        share = int(budget * len(lg) / total)
+        if share < 1_000:
+            continue
+        k = max(1, share // chunk)
+        length = share // k
+        for s in np.linspace(0, len(lg) - length, k).astype(int):
+            out.append(lg.slice(int(s), int(s) + length))
+    return out or None
+
+
 def _rms(errors: Sequence[np.ndarray]) -> float:
     n = sum(e.size for e in errors)
     return float(np.sqrt(sum(float(e @ e) for e in errors) / n)) if n else math.nan
@@ -466,42 +490,65 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
     lo = np.log([bnds[k][0] for k in keys])
     hi = np.log([bnds[k][1] for k in keys])
     u0 = np.clip(np.log([max(x0[k], 1e-300) for k in keys]), lo, hi)
-    n_total = sum(int(p.window.sum()) for p in problems)
-    norm = 1.0 / math.sqrt(n_total)
     nfev = [0]
+    order = sorted(range(len(keys)), key=lambda i: keys[i] in FORWARD_KEYS)
 
     def observer_at(u: np.ndarray):
         return replace(obs0, **{k: float(np.exp(v)) for k, v in zip(keys, u)})
 
-    def residuals(u: np.ndarray) -> np.ndarray:
-        nfev[0] += 1
-        obs = observer_at(u)
-        return np.concatenate([p.error(obs) for p in problems]) * norm
+    def solve(probs: list[_Problem], u_start: np.ndarray, iterations: int):
+        norm = 1.0 / math.sqrt(sum(int(p.window.sum()) for p in probs))
+        last: dict[str, Any] = {}
 
-    last: dict[str, Any] = {}
+        def residuals(u: np.ndarray) -> np.ndarray:
+            nfev[0] += 1
+            obs = observer_at(u)
+            return np.concatenate([p.error(obs) for p in probs]) * norm
 
-    def fun(u):
-        r = residuals(u)
-        last["u"], last["r"] = u.copy(), r
-        return r
+        def fun(u):
+            r = residuals(u)
+            last["u"], last["r"] = u.copy(), r
+            return r
 
-    order = sorted(range(len(keys)), key=lambda i: keys[i] in FORWARD_KEYS)
+        def jac(u, *args):
+            r0 = last["r"] if "u" in last and np.array_equal(last["u"], u) else residuals(u)
+            J = np.empty((r0.size, u.size))
+            for i in order:  # combination gains first: they reuse the cached forward run
+                h = DIFF_STEP if u[i] + DIFF_STEP <= hi[i] else -DIFF_STEP
+                up = u.copy()
+                up[i] += h
+                J[:, i] = (residuals(up) - r0) / h
+            return J
 
-    def jac(u, *args):
-        r0 = last["r"] if "u" in last and np.array_equal(last["u"], u) else residuals(u)
-        J = np.empty((r0.size, u.size))
-        for i in order:  # combination gains first: they reuse the cached forward run
-            h = DIFF_STEP if u[i] + DIFF_STEP <= hi[i] else -DIFF_STEP
-            up = u.copy()
-            up[i] += h
-            J[:, i] = (residuals(up) - r0) / h
-        return J
+        sol = least_squares(fun, u_start, jac=jac, bounds=(lo, hi), method="trf",
+                            x_scale=1.0, max_nfev=iterations, xtol=XTOL, ftol=FTOL,
+                            gtol=1e-8)
+        return sol, norm
 
     e_before = [p.error(obs0) for p in problems]
     h_before = [p.error(obs0) for p in held_problems]
     nfev[0] = 0
-    sol = least_squares(fun, u0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
-                        max_nfev=max_nfev, xtol=XTOL, ftol=FTOL, gtol=1e-8)
+    stages = []
+    coarse = _coarse_logs(fit_logs, COARSE_SAMPLES) if fast else None
+    u_start = u0
+    if coarse is not None:
+        coarse_problems = []
+        for lg in coarse:
+            try:
+                coarse_problems.append(_Problem(lg, params, calibration, reference, fast))
+            except CalibrationError:  # a chunk with the engine off: nothing to fit
+                continue
+        if not coarse_problems:
+            coarse = None
+    if coarse is not None:
+        sol_c, _ = solve(coarse_problems, u0, max_nfev)
+        u_start = np.clip(sol_c.x, lo, hi)
+        stages.append(f"coarse on {len(coarse_problems)} chunks: {sol_c.nfev} iterations")
+        del coarse_problems
+        sol, norm = solve(problems, u_start, FINE_ITERATIONS)
+        stages.append(f"fine: {sol.nfev} iterations")
+    else:
+        sol, norm = solve(problems, u0, max_nfev)
     obs_best = observer_at(sol.x)
     e_after = [p.error(obs_best) for p in problems]
     rms_before, rms_after = _rms(e_before), _rms(e_after)
@@ -536,6 +583,8 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
     for k in at_bound:
         stderr[k] = math.nan  # a bound, not a minimum: no curvature to speak of
     msg = sol.message.rstrip(".")
+    if stages:
+        msg += f" ({'; '.join(stages)})"
     msg += f"; RMS {rms_before:.2f} -> {rms_after:.2f} N m on {len(problems)} log(s)"
     if held_problems:
         msg += f", held out {_rms(h_before):.2f} -> {_rms(h_after):.2f} N m"
