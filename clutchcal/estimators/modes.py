@@ -91,28 +91,32 @@ def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
     ng = ratios.shape[0]
     g = np.clip(_gear_int(gear), 1, ng) - 1
     r = ratios[g]
+    geared = mode != NEUTRAL
     if shaft1 is not None and shaft2 is not None:
         w = np.abs(wheel_speed)
-        ok = (w > RATIO_MIN_WHEEL_SPEED) & (mode != NEUTRAL)
+        ok = (w > RATIO_MIN_WHEEL_SPEED) & geared
         if np.any(ok):
-            idx = np.flatnonzero(ok)
-            m = mode[idx]
-            wi = w[idx]
-            shaft = np.abs(np.where(m == SHAFT2, shaft2[idx], shaft1[idx]))
-            best = np.zeros(idx.shape[0], dtype=np.int64)
-            for par, sm in ((0, SHAFT1), (1, SHAFT2)):   # gear index parity: 0 -> odd
+            on2 = mode == SHAFT2
+            shaft = np.abs(np.where(on2, shaft2, shaft1))
+            # lookup code: 0..k-1 the rank on shaft 1's gears, k.. on shaft 2's
+            code = np.zeros(mode.shape[0], dtype=np.int8)
+            lut = []
+            for par, sel in ((0, ~on2), (1, on2)):   # gear index parity: 0 -> odd
                 cand = np.arange(ng)[np.arange(ng) % 2 == par]
-                if cand.size == 0:
-                    continue
                 order = cand[np.argsort(ratios[cand])]
-                mids = np.sqrt(ratios[order][1:] * ratios[order][:-1])
-                pick = np.zeros(idx.shape[0], dtype=np.int64)
-                for mid in mids:
-                    pick += shaft > mid * wi
-                sel = m == sm
-                best[sel] = order[pick[sel]]
-            r[idx] = ratios[best]
-    r[mode == NEUTRAL] = 1.0
+                base = len(lut)
+                lut += list(ratios[order]) if order.size else [1.0]
+                if order.size > 1:
+                    mids = np.sqrt(ratios[order][1:] * ratios[order][:-1])
+                    rank = np.zeros(mode.shape[0], dtype=np.int8)
+                    for mid in mids:
+                        rank += shaft > mid * w
+                    rank *= sel
+                    code += rank
+                if base:
+                    code += sel.view(np.int8) * np.int8(base)
+            r = np.where(ok, np.take(np.asarray(lut), code), r)
+    r[~geared] = 1.0
     return r
 
 
