@@ -13,7 +13,7 @@ from clutchcal.estimators.combined import combined_estimate
 from clutchcal.estimators.derivative import (derivative_plus_lowpass,
                                              derivative_plus_lowpass_reference, lowpass,
                                              lowpass_reference)
-from clutchcal.estimators.forward import forward_observer
+from clutchcal.estimators.forward import feedforward_correction, forward_observer
 from clutchcal.estimators.lti import (affine_scan, affine_scan_reference, first_order_runs,
                                       first_order_runs_reference, run_starts)
 from clutchcal.estimators.modes import reverse_mode
@@ -85,6 +85,10 @@ def test_forward_fast_equals_reference(seed, n, w, zeta, ff):
     g = np.cumsum(rng.standard_normal(n)) if ff else None
     kw = dict(engine_inertia=0.2, bandwidth=w, damping=zeta, feedforward=g)
     close(forward_observer(te, we, 0.01, **kw), forward_observer(te, we, 0.01, reference=True, **kw))
+    if ff:   # the feedforward form as the plain observer plus one extra filter pass
+        kw.pop("feedforward")
+        close(forward_observer(te, we, 0.01, **kw) + feedforward_correction(g, 0.01, **kw),
+              forward_observer(te, we, 0.01, feedforward=g, reference=True, **kw))
 
 
 @settings(max_examples=15, deadline=None)
@@ -194,3 +198,22 @@ def test_offline_is_labelled(paper):
     est = run_estimators(paper.slice(0, 800), PARAMS, only=["reverse"], offline=True)
     assert "zero-phase" in est.derivative
     assert np.all(np.isfinite(est.columns["reverse"]))
+
+
+def test_shaft_acceleration_equals_wheel_form_when_shafts_are_geared_wheels():
+    # ω_c = i_t i_f ω_w exactly, no wheel-speed latency or averaging: the deviation of
+    # eq. (24) (vehicle acceleration from the input shaft) is the paper's form.
+    rng = np.random.default_rng(3)
+    n = 300
+    p = PARAMS.with_observer(wheel_speed_period=0.0, wheel_speed_latency=0.0)
+    gear = np.full(n, 3.0)
+    c1, c2 = np.ones(n), np.zeros(n)
+    mode = reverse_mode(gear, c1, c2)
+    ratio = np.full(n, 1.5 * 4.1)
+    ww = 20 + np.cumsum(rng.standard_normal(n)) * 0.05
+    args = (rng.standard_normal(n) * 50, ratio * ww, ww, mode, ratio, 0.01)
+    kw = dict(shaft1=ratio * ww, shaft2=ratio * ww * 0.7)
+    wheel = reverse_torque(*args, p, **kw)
+    shaft = reverse_torque(*args, p.with_observer(shaft_acceleration=1.0), **kw)
+    close(shaft, wheel)
+    assert PARAMS.observer.shaft_acceleration == 0.0     # the paper's form by default

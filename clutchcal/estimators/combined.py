@@ -52,13 +52,18 @@ def combined_estimate(forward: np.ndarray, reverse: np.ndarray, lff: np.ndarray,
     """
     if reference:
         return _combined_reference(forward, reverse, lff, lfb, dt)
-    inc = np.zeros_like(reverse, dtype=np.float64)
+    inc = np.empty(reverse.shape[0], dtype=np.float64)
+    inc[0] = 0.0
     np.subtract(reverse[1:], reverse[:-1], out=inc[1:])
     inc *= lff
-    r = np.cumsum(inc)
-    a = np.exp(-lfb * dt)
-    w = first_order_runs(a, forward - r, forward[0], run_starts(lfb))
-    return w + r
+    r = np.cumsum(inc, out=inc)
+    starts = run_starts(lfb)
+    a = np.zeros(reverse.shape[0])          # read only at the run starts
+    a[starts] = np.exp(-lfb[starts] * dt)
+    u = np.subtract(forward, r)
+    w = first_order_runs(a, u, forward[0], starts)
+    w += r
+    return w
 
 
 def _combined_reference(forward, reverse, lff, lfb, dt):
