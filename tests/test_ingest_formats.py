@@ -184,3 +184,40 @@ def test_mcap_walker_equals_mcap_reader(tmp_path, chunked, compression):
     np.testing.assert_array_equal(src.series["/a/b.x.y"].values, [v for _, v in ref])
     np.testing.assert_allclose(src.series["/a/b.x.y"].time, [t * 1e-9 for t, _ in ref])
     np.testing.assert_array_equal(src.series["/a/b.k"].values, np.arange(500))
+
+
+@pytest.mark.parametrize("kind", ["template", "changing string", "reordered keys",
+                                  "missing key", "literals", "arrays and strings"])
+def test_json_template_decoder_equals_general_reader(kind):
+    from clutchcal.ingest.mcap_json import _decode_channel, decode_json_template
+
+    rng = np.random.default_rng(11)
+    msgs = []
+    for i in range(300):
+        m = {"a": {"x1": float(rng.normal()), "n": int(rng.integers(-5, 10**12))},
+             "ok": bool(i % 3), "s": "same, [text]: {x}", "e": float(rng.normal()) * 1e-30}
+        if kind == "changing string":
+            m["s"] = f"v{i % 2}"
+        if kind == "reordered keys" and i % 2:
+            m = {"ok": m["ok"], "a": m["a"], "s": m["s"], "e": m["e"]}
+        if kind == "missing key" and i == 7:
+            del m["e"]
+        if kind == "literals":
+            m["z"] = None if i % 2 else 1.5
+        if kind == "arrays and strings":
+            m["arr"], m["objs"] = [1, 2, i], [{"q": 3}]
+        msgs.append(json.dumps(m).encode())
+    fast = decode_json_template(msgs)
+    table, keep, bad = _decode_channel(msgs)
+    if kind in ("changing string", "reordered keys", "missing key"):
+        assert fast is None  # left to the general reader
+        return
+    assert fast is not None and bad == 0
+    np.testing.assert_array_equal(fast.keep, keep)
+    ref = {n: c.to_numpy(zero_copy_only=False).astype(float)
+           for n, c in zip(table.column_names, table.columns)
+           if str(c.type) in ("double", "int64", "bool")}
+    assert set(fast.values) == set(ref)
+    for n in ref:
+        np.testing.assert_array_equal(fast.values[n], ref[n], err_msg=n)
+    assert fast.flags == {"ok"}

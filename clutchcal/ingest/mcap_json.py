@@ -27,6 +27,7 @@ from typing import Any, Callable
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.json as pajson
 
 from clutchcal.errors import LogFormatError
@@ -55,6 +56,114 @@ def _flatten(table: pa.Table) -> pa.Table:
     while any(pa.types.is_struct(c.type) for c in table.columns):
         table = table.flatten()
     return table
+
+
+#: byte classes of JSON: 0 part of a value token (outside strings), 1 structure or
+#: whitespace, 2 a quote
+_CLASS = np.zeros(256, dtype=np.uint8)
+_CLASS[np.frombuffer(b'{}[],: \t\r\n', dtype=np.uint8)] = 1
+_CLASS[ord('"')] = 2
+
+
+def _json_leaves(obj: Any, prefix: str, out: list) -> None:
+    """For each scalar token of ``obj`` in document order: its field path, or None
+    (inside an array, or a string: not a source)."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if isinstance(v, dict):
+                _json_leaves(v, f"{prefix}{k}." if prefix is not None else None, out)
+            elif isinstance(v, list):
+                _json_leaves(v, None, out)
+            else:
+                _json_leaves(v, f"{prefix}{k}" if prefix is not None else None, out)
+    elif isinstance(obj, list):
+        for v in obj:
+            _json_leaves(v, None, out)
+    elif not isinstance(obj, str):
+        out.append(prefix)
+
+
+def decode_json_template(datas: list[bytes]) -> Columns | None:
+    """Columns of JSON messages that all share one template, vectorized; else None.
+
+    Machine-written JSON repeats one skeleton -- the same keys, strings, punctuation and
+    spacing -- with only the numbers and literals changing. The payloads are joined,
+    string bytes masked (no escapes allowed), and the remaining runs of non-structural
+    bytes are the value tokens; when every message has the first one's skeleton, token
+    ``j`` of every message is field ``j`` of the first message (parsed with
+    :func:`json.loads` for the names), and all numbers are parsed at once by Arrow's
+    string-to-float cast. Anything else (a changing string, a missing key, a damaged
+    message) returns None for the general reader.
+    """
+    n = len(datas)
+    joined = b"\n".join(datas)
+    if not n or b"\\" in joined:
+        return None
+    try:
+        first = json.loads(datas[0])
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(first, dict):
+        return None
+    paths: list[str | None] = []
+    _json_leaves(first, "", paths)
+    k = len(paths)
+    b = np.frombuffer(joined, dtype=np.uint8)
+    cls = _CLASS[b]  # 0 value byte, 1 structure, 2 quote
+    quote = cls == 2
+    tok = (cls == 0) & ((np.cumsum(quote, dtype=np.uint8) & 1) == 0)
+    skeleton = np.concatenate([b[~tok], np.array([10], dtype=np.uint8)])
+    if skeleton.shape[0] % n:
+        return None
+    skel = skeleton.reshape(n, skeleton.shape[0] // n)
+    if not (skel == skel[0]).all():
+        return None
+    edges = np.flatnonzero(np.diff(tok.view(np.int8))) + 1  # messages start and end
+    starts, ends = edges[0::2], edges[1::2]  # with structure, so edges alternate
+    if starts.shape[0] != n * k or ends.shape[0] != n * k:
+        return None
+    if k == 0:
+        return Columns({}, frozenset(), np.arange(n), 0)
+    lengths = np.fromiter(map(len, datas), dtype=np.int64, count=n)
+    msg_start = np.concatenate([[0], np.cumsum(lengths + 1)[:-1]])
+    owner = np.searchsorted(msg_start, starts[::k], side="right") - 1
+    if not np.array_equal(owner, np.arange(n)) or \
+            np.any(np.searchsorted(msg_start, ends[k - 1::k] - 1, side="right") - 1
+                   != owner):
+        return None
+    c0 = b[starts]
+    tlen = ends - starts
+    is_t, is_f, is_n = c0 == ord("t"), c0 == ord("f"), c0 == ord("n")
+    lit = is_t | is_f | is_n
+    if np.any(is_t & (tlen != 4)) or np.any(is_f & (tlen != 5)) or \
+            np.any(is_n & (tlen != 4)):
+        return None
+    vals = np.full(n * k, np.nan)
+    vals[is_t] = 1.0
+    vals[is_f] = 0.0
+    if tlen.sum() >= 2**31:
+        return None
+    offsets = np.concatenate([[0], np.cumsum(tlen)]).astype(np.int32)
+    arr = pa.StringArray.from_buffers(n * k, pa.py_buffer(offsets), pa.py_buffer(b[tok]))
+    num = np.flatnonzero(~lit)
+    try:
+        if num.shape[0] == n * k:
+            vals = pc.cast(arr, pa.float64()).to_numpy(zero_copy_only=False)
+        elif num.shape[0]:
+            vals[num] = pc.cast(arr.take(pa.array(num)), pa.float64()).to_numpy(
+                zero_copy_only=False)
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None
+    vals = vals.reshape(n, k)
+    kinds = (is_t | is_f).reshape(n, k)
+    values, flags = {}, set()
+    for j, pth in enumerate(paths):
+        if pth is None or is_n.reshape(n, k)[:, j].all():
+            continue
+        values[pth] = np.ascontiguousarray(vals[:, j])
+        if kinds[:, j].all():
+            flags.add(pth)
+    return Columns(values, frozenset(flags), np.arange(n), 0)
 
 
 def _decode_channel(datas: list[bytes]) -> tuple[pa.Table, np.ndarray, int]:
@@ -101,62 +210,187 @@ class _Truncated(Exception):
     """A record runs past the end of the data."""
 
 
-def _chunk_records(buf: bytes, pos: int, schemas: dict, channels: dict, datas: dict,
-                   times: dict, counter: list) -> None:
-    """Schemas, channels and messages of a run of records from ``buf[pos:]``.
+_OP_MESSAGE_INDEX = 0x07
 
-    A tight loop over the records, into chunks; ``counter[0]`` counts the messages
-    taken (those of channels in a read encoding). Raises :class:`_Truncated` at a
-    record cut short (what came before is kept).
+
+class _State:
+    """What a walk over MCAP records has found so far.
+
+    Attributes
+    ----------
+    schemas : schema id -> (name, encoding, data)
+    channels : channel id -> (topic, message encoding, schema id)
+    datas, times : channel id -> payloads and log times [ns] (channels of read
+        encodings only)
+    messages : messages taken
+    indexed_chunks, walked_chunks : chunks read through their message indexes
+        (vectorized) and record by record
     """
-    n = len(buf)
+
+    def __init__(self) -> None:
+        self.schemas: dict[int, tuple[str, str, bytes]] = {}
+        self.channels: dict[int, tuple[str, str, int]] = {}
+        self.datas: dict[int, list[bytes]] = {}
+        self.times: dict[int, list[int]] = {}
+        self.messages = 0
+        self.indexed_chunks = 0
+        self.walked_chunks = 0
+
+
+def _walk(st: _State, buf: bytes, pos: int, stop: int, *, top: bool = False) -> None:
+    """Schemas, channels and messages of the records in ``buf[pos:stop]``.
+
+    A tight loop over the records. At the top level (``top``) a chunk is read when its
+    message indexes have followed it: through them, vectorized (:func:`_indexed_chunk`),
+    else record by record. Raises :class:`_Truncated` at a record cut short (what came
+    before is kept, and the complete messages of a chunk cut short).
+    """
     unpack_head, unpack_msg = _U8_U64.unpack_from, _U16_U32_U64.unpack_from
-    while pos + 9 <= n:
-        op, ln = unpack_head(buf, pos)
-        start, end = pos + 9, pos + 9 + ln
-        if end > n:
-            if op == _OP_CHUNK:  # the messages of a chunk cut short, up to the cut
-                try:
-                    _chunk_records(_chunk_payload(buf, start, n, partial=True), 0,
-                                   schemas, channels, datas, times, counter)
-                except Exception:
-                    pass
-            raise _Truncated(f"record at byte {pos} is cut short")
-        if op == _OP_MESSAGE:
-            cid, _seq, log_time = unpack_msg(buf, start)
-            d = datas.get(cid)
-            if d is not None:
-                d.append(buf[start + 22:end])
-                times[cid].append(log_time)
-                counter[0] += 1
-        elif op == _OP_CHUNK:
-            _chunk_records(_chunk_payload(buf, start, end), 0, schemas, channels, datas,
-                           times, counter)
-        elif op == _OP_CHANNEL:
-            cid, sid, tl = _U16_U16_U32.unpack_from(buf, start)
-            topic = buf[start + 8:start + 8 + tl].decode("utf-8", "replace")
-            el = _U32.unpack_from(buf, start + 8 + tl)[0]
-            enc = buf[start + 12 + tl:start + 12 + tl + el].decode("utf-8", "replace")
-            _add_channel(cid, topic, enc, sid, channels, datas, times)
-        elif op == _OP_SCHEMA:
-            sid, nl = _U16_U32.unpack_from(buf, start)
-            name = buf[start + 6:start + 6 + nl].decode("utf-8", "replace")
-            p = start + 6 + nl
-            el = _U32.unpack_from(buf, p)[0]
-            enc = buf[p + 4:p + 4 + el].decode("utf-8", "replace")
-            p += 4 + el
-            dl = _U32.unpack_from(buf, p)[0]
-            if p + 4 + dl > end:
-                raise _Truncated(f"schema record at byte {pos} is inconsistent")
-            schemas[sid] = (name, enc, buf[p + 4:p + 4 + dl])
-        pos = end
+    datas, times = st.datas, st.times
+    pending = None  # a top-level chunk (start, end) and its message index records
+    taken = 0
+    try:
+        while pos + 9 <= stop:
+            op, ln = unpack_head(buf, pos)
+            start, end = pos + 9, pos + 9 + ln
+            if end > stop:
+                if pending is not None:
+                    _read_chunk(st, buf, pending, indexed=False)
+                    pending = None
+                if op == _OP_CHUNK:  # the messages of a chunk cut short, up to the cut
+                    try:
+                        recs = _chunk_payload(buf, start, stop, partial=True)
+                        _walk(st, recs, 0, len(recs))
+                    except Exception:
+                        pass
+                raise _Truncated(f"record at byte {pos} is cut short")
+            if pending is not None:
+                if op == _OP_MESSAGE_INDEX:
+                    pending[2].append((start, end))
+                    pos = end
+                    continue
+                _read_chunk(st, buf, pending, indexed=True)
+                pending = None
+            if op == _OP_MESSAGE:
+                cid, _seq, log_time = unpack_msg(buf, start)
+                d = datas.get(cid)
+                if d is not None:
+                    d.append(buf[start + 22:end])
+                    times[cid].append(log_time)
+                    taken += 1
+            elif op == _OP_CHUNK:
+                if top:
+                    pending = (start, end, [])
+                else:  # pragma: no cover - chunks do not nest
+                    recs = _chunk_payload(buf, start, end)
+                    _walk(st, recs, 0, len(recs))
+            elif op == _OP_CHANNEL:
+                cid, sid, tl = _U16_U16_U32.unpack_from(buf, start)
+                topic = buf[start + 8:start + 8 + tl].decode("utf-8", "replace")
+                el = _U32.unpack_from(buf, start + 8 + tl)[0]
+                enc = buf[start + 12 + tl:start + 12 + tl + el].decode("utf-8", "replace")
+                _add_channel(st, cid, topic, enc, sid)
+            elif op == _OP_SCHEMA:
+                sid, nl = _U16_U32.unpack_from(buf, start)
+                name = buf[start + 6:start + 6 + nl].decode("utf-8", "replace")
+                p = start + 6 + nl
+                el = _U32.unpack_from(buf, p)[0]
+                enc = buf[p + 4:p + 4 + el].decode("utf-8", "replace")
+                p += 4 + el
+                dl = _U32.unpack_from(buf, p)[0]
+                if p + 4 + dl > end:
+                    raise _Truncated(f"schema record at byte {pos} is inconsistent")
+                st.schemas[sid] = (name, enc, buf[p + 4:p + 4 + dl])
+            pos = end
+        if pending is not None:  # the file ends: its indexes may be cut, walk it
+            _read_chunk(st, buf, pending, indexed=False)
+    finally:
+        st.messages += taken
 
 
-def _add_channel(cid, topic, enc, sid, channels, datas, times) -> None:
-    channels[cid] = (topic, enc, sid)
+def _read_chunk(st: _State, buf: bytes, chunk: tuple, *, indexed: bool) -> None:
+    start, end, index = chunk
+    recs = _chunk_payload(buf, start, end)
+    if indexed and index and _indexed_chunk(st, buf, recs, index):
+        st.indexed_chunks += 1
+        return
+    st.walked_chunks += 1
+    _walk(st, recs, 0, len(recs))
+
+
+def _gather_u64(r: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Little-endian uint64 at the byte offsets ``at`` of ``r``."""
+    return np.ascontiguousarray(r[at[:, None] + np.arange(8)]).view("<u8")[:, 0]
+
+
+def _indexed_chunk(st: _State, buf: bytes, recs: bytes, index: list) -> bool:
+    """Read a chunk's messages through its MessageIndex records, vectorized.
+
+    Every index entry is checked against the record it points to (opcode, channel,
+    bounds, no overlap); the bytes between the indexed messages are walked record by
+    record and must hold no message of a read channel. False (nothing changed): the
+    indexes do not describe the chunk, walk it instead.
+    """
+    offs, cids = [], []
+    for a, b in index:
+        cid, rl = _U16_U32.unpack_from(buf, a)
+        if rl % 16 or a + 6 + rl > b:
+            return False
+        e = np.frombuffer(buf, dtype="<u8", count=rl // 8, offset=a + 6)
+        offs.append(e[1::2])
+        cids.append(np.full(rl // 16, cid, dtype=np.int64))
+    off = np.concatenate(offs).astype(np.int64)
+    cid = np.concatenate(cids)
+    n = len(recs)
+    if off.shape[0] == 0 or off.min() < 0 or off.max() + 31 > n:
+        return False
+    order = np.argsort(off, kind="stable")
+    off, cid = off[order], cid[order]
+    r = np.frombuffer(recs, dtype=np.uint8)
+    ln = _gather_u64(r, off + 1).astype(np.int64)
+    ends = off + 9 + ln
+    if (np.any(r[off] != _OP_MESSAGE) or np.any(ln < 22) or ends[-1] > n
+            or np.any(ends[:-1] > off[1:])
+            or np.any((r[off + 9].astype(np.int64) | (r[off + 10].astype(np.int64) << 8))
+                      != cid)):
+        return False
+    # the records between indexed messages (schemas, channels, other records)
+    gap_a = np.concatenate([[0], ends])
+    gap_b = np.concatenate([off, [n]])
+    tmp = _State()
+    tmp.schemas, tmp.channels = dict(st.schemas), dict(st.channels)
+    tmp.datas = {c: [] for c in st.datas}
+    tmp.times = {c: [] for c in st.datas}
+    try:
+        for a, b in zip(gap_a[gap_b > gap_a].tolist(), gap_b[gap_b > gap_a].tolist()):
+            _walk(tmp, recs, a, b)
+    except Exception:
+        return False
+    if tmp.messages:  # messages the indexes do not list
+        return False
+    st.schemas.update(tmp.schemas)
+    st.channels.update(tmp.channels)
+    for c in tmp.datas:
+        st.datas.setdefault(c, [])
+        st.times.setdefault(c, [])
+    t = _gather_u64(r, off + 15)
+    for c in np.unique(cid).tolist():
+        d = st.datas.get(c)
+        if d is None:
+            continue
+        sel = np.flatnonzero(cid == c)
+        a, b = (off[sel] + 31).tolist(), ends[sel].tolist()
+        d.extend([recs[i:j] for i, j in zip(a, b)])
+        st.times[c].extend(t[sel].tolist())
+        st.messages += sel.shape[0]
+    return True
+
+
+def _add_channel(st: _State, cid, topic, enc, sid) -> None:
+    st.channels[cid] = (topic, enc, sid)
     if enc in ENCODINGS:
-        datas.setdefault(cid, [])
-        times.setdefault(cid, [])
+        st.datas.setdefault(cid, [])
+        st.times.setdefault(cid, [])
 
 
 def _chunk_payload(buf: bytes, start: int, end: int, *, partial: bool = False) -> bytes:
@@ -190,6 +424,9 @@ def _chunk_payload(buf: bytes, start: int, end: int, *, partial: bool = False) -
 def _decode(enc: str, ds: list[bytes], schema) -> Columns:
     """Columns of one channel's payloads in message encoding ``enc``."""
     if enc == "json":
+        cols = decode_json_template(ds)
+        if cols is not None:
+            return cols
         table, keep, nbad = _decode_channel(ds)
         values, flags = {}, set()
         for name, col in zip(table.column_names, table.columns):
@@ -219,26 +456,24 @@ def parse_mcap(stream) -> tuple[dict[str, Series], dict[str, Any]]:
     """Sources of the JSON, protobuf and ROS 2 channels of an MCAP stream, and what
     was skipped.
 
-    The records are walked by :func:`_chunk_records` at the top level and inside each
-    chunk (``mcap``'s reader builds a Python object per message and per index entry,
-    ~15 µs a message); a record cut short ends the walk with everything before it kept.
+    The records are walked by :func:`_walk` at the top level; a chunk is read through
+    its message indexes, vectorized, where they describe it, else record by record
+    (``mcap``'s reader builds a Python object per message and per index entry, ~15 µs a
+    message); a record cut short ends the walk with everything before it kept.
     """
     buf = stream.read()
     if not buf.startswith(_MAGIC):
         raise ValueError("bad magic")
-    schemas: dict[int, tuple[str, str, bytes]] = {}
-    channels: dict[int, tuple[str, str, int]] = {}
-    datas: dict[int, list[bytes]] = {}
-    times: dict[int, list[int]] = {}
+    st = _State()
     damaged = ""
-    counter = [0]
     try:
-        _chunk_records(buf, len(_MAGIC), schemas, channels, datas, times, counter)
+        _walk(st, buf, len(_MAGIC), len(buf), top=True)
     except Exception as e:  # _Truncated, struct.error, zstd errors, ...
         damaged = (str(e).splitlines() or [""])[0][:100] or type(e).__name__
     if not damaged and (len(buf) < 2 * len(_MAGIC) or not buf.endswith(_MAGIC)):
         damaged = "the file ends without its closing magic"
-    n = counter[0]
+    n = st.messages
+    schemas, channels, datas, times = st.schemas, st.channels, st.datas, st.times
     series: dict[str, Series] = {}
     bad = 0
     schema_errors: dict[str, str] = {}
@@ -258,7 +493,8 @@ def parse_mcap(stream) -> tuple[dict[str, Series], dict[str, Any]]:
             series[f"{topic}.{name}"] = Series(v, t, flag=name in cols.flags)
     return series, {"messages": n, "damaged": damaged, "skipped_bad_messages": bad,
                     "other_encodings": other, "schema_errors": schema_errors,
-                    "encodings": sorted({channels[c][1] for c, d in datas.items() if d})}
+                    "encodings": sorted({channels[c][1] for c, d in datas.items() if d}),
+                    "chunks": {"indexed": st.indexed_chunks, "walked": st.walked_chunks}}
 
 
 def read_mcap_sources(path: str | Path) -> Sources:
