@@ -20,6 +20,24 @@ gain that switches; it is discretized exactly (ZOH) and its state is carried thr
 each switch, so only the dynamics change, never the value.
 
 The estimate starts on the forward estimate at the start of each segment.
+
+What the fast part is worth with production sensors (measured, simulated vehicle)
+--------------------------------------------------------------------------------
+The combination beats the forward observer only where the reverse estimate's content
+above ``L_fb`` is closer to the truth than the forward one's. With CAN wheel speeds
+(0.03125 km/h steps every 20 ms, 20 ms old) it is not: above the crossover the reverse
+path carries the quantization sawtooth (+-10 N m at the clutch in low gears), the 30 ms
+alignment delay plus the 60 ms derivative filter, and ``J_v``'s 10 % error times the
+high-passed acceleration; the forward observer's error above the crossover is the ECU
+torque's transient lead, which is smaller. On the paper scenario (seeds 1-3) the
+combination is 22 % better than the scaled nominal torque against the forward
+observer's 24.5 %, on proving-ground 20 % against 26 %, for every crossover 3-15 rad/s
+and derivative time constant 30-150 ms tried, with or without the shift degradation.
+Taking the vehicle acceleration from the input shafts instead (``shaft_acceleration``,
+see :mod:`.reverse`) is worse: the drive-shaft torsional mode. The defaults
+(``L_fb = 8`` rad/s, ``τ = 60`` ms = three wheel-speed updates, shifts degraded) are the
+physically placed ones: the crossover sits an octave below the derivative filter's
+corner (1/τ ≈ 17 rad/s), so the sawtooth the filter leaves is not passed at full gain.
 """
 
 from __future__ import annotations
