@@ -177,7 +177,9 @@ def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
     env = {}
     for s in spec.sources:
         se = series[s]
-        if held or se.flag:
+        if se.time is grid:  # the raster is the source's own time: its values, exact
+            env[s] = se.values
+        elif held or se.flag:
             env[s] = rs.hold_previous(se.time, se.values, grid, tol=1e-3 * dt)
         else:
             env[s] = rs.interp_linear(se.time, se.values, grid)
@@ -255,7 +257,12 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
         raise LogFormatError(f"source {empty[0]} has no valid samples", path=path)
     _warn_counts(counts, path)
 
-    steps = {s: median_step(clean[s].time) for s in used}
+    by_time: dict[int, float] = {}  # sources of one table share their time array
+    for s in used:
+        t = clean[s].time
+        if id(t) not in by_time:
+            by_time[id(t)] = median_step(t)
+    steps = {s: by_time[id(clean[s].time)] for s in used}
     finite_steps = [d for d in steps.values() if np.isfinite(d) and d > 0]
     if not finite_steps:
         raise LogFormatError("too few samples to make a time base", path=path)

@@ -77,10 +77,15 @@ def table_sources(table: pa.Table, *, path: str, fmt: str, sha256: str = "") -> 
 
 def read_table_sources(path: str | Path) -> Sources:
     """Read a CSV or Parquet file (by extension) as row-aligned sources."""
+    from concurrent.futures import ThreadPoolExecutor
+
     p = Path(path)
     fmt = "csv" if p.suffix.lower() in (".csv", ".txt", ".tsv") else "parquet"
-    table = _read_arrow(p, fmt)
+    with ThreadPoolExecutor(1) as pool:  # hashlib and Arrow both release the GIL
+        digest = pool.submit(file_sha256, p)
+        table = _read_arrow(p, fmt)
+        sha = digest.result()
     try:
-        return table_sources(table, path=str(p), fmt=fmt, sha256=file_sha256(p))
+        return table_sources(table, path=str(p), fmt=fmt, sha256=sha)
     except UnicodeDecodeError:
         raise LogFormatError("column names are not UTF-8 text", path=p) from None
