@@ -254,3 +254,17 @@ def test_only_the_report_imports_matplotlib():
             "print('matplotlib' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.stdout.strip() == "False", out.stderr
+
+
+def test_log_without_reference_still_reports():
+    from clutchcal.signals import Log
+
+    log = simulate("paper", seed=1)
+    bare = Log(log.time, {k: v for k, v in log.signals.items()
+                          if k not in ("clutch_torque_true", "flywheel_torque_raw")},
+               source="bare.csv")
+    data = analyse([bare], default_params())
+    d = rms_dict(data)
+    assert d["rms_nm"] == {} and d["reference"] == "none"
+    assert data.logs[0].events  # events are still detected
+    assert any("no reference torque" in n for n in data.notes)

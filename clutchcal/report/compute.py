@@ -252,8 +252,16 @@ def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None 
     """Estimates, metrics, events and event statistics of one log (``kalman``: see
     :func:`clutchcal.report._api.estimate`)."""
     est, notes = _api.estimate(log, params, calibration, kalman=kalman)
-    met = _api.evaluate(log, est)
     window, desc = _api.window(log)
+    if est.reference is None:
+        # nothing to compare with: the figures still show the estimates
+        from clutchcal.metrics import Metrics
+
+        met = Metrics("none", desc, 0, 0.0, {}, {}, log.source)
+        notes = [*notes, f"{log.source}: no reference torque (clutch_torque_true or "
+                 "flywheel_torque_raw): no RMS errors"]
+    else:
+        met = _api.evaluate(log, est)
     window = window & np.isfinite(est.reference) if est.reference is not None else window
     r_w = params.vehicle.wheel_radius if wheel_radius is None else wheel_radius
     events = detect_events(log, wheel_radius=r_w)

@@ -304,7 +304,7 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
 
 # -- error histograms ------------------------------------------------------------
 
-def error_histograms(data: ReportData) -> Figure:
+def error_histograms(data: ReportData) -> Figure | None:
     """Distribution of the error of each estimator over the evaluation window (all
     logs pooled), one small panel per estimator on a common axis."""
     errs: dict[str, list[np.ndarray]] = {}
@@ -317,6 +317,8 @@ def error_histograms(data: ReportData) -> Figure:
             errs.setdefault(k, []).append(r.estimates.columns[k][w] - ref[w])
     e = {k: np.concatenate(v) for k, v in errs.items()}
     e = {k: v[np.isfinite(v)] for k, v in e.items() if v.size}
+    if not e:
+        return None
     core = [v for k, v in e.items() if k not in ("reverse", "nominal_raw") and v.size]
     m = float(np.percentile(np.abs(np.concatenate(core)), 99.0)) if core else 50.0
     m = max(m, 5.0)
