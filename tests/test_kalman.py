@@ -172,3 +172,19 @@ def test_beats_combined_on_truth(scenario, params):
     m = evaluate(log, est).rms_nm
     assert m["smoother"] < m["combined"] and m["smoother"] < m["forward"]
     assert m["kalman"] < m["combined"]
+
+
+@pytest.mark.parametrize("transient_steps", [0, 3])
+def test_blocked_equals_modal(paper, params, transient_steps):
+    """The blocked fast path (kalman_block) equals the modal runner, filter and smoother."""
+    from clutchcal.estimators.kalman import (_Trace, filter_steady, filter_steady_modal,
+                                             smoother_steady, smoother_steady_modal)
+    md = prepare(paper, params)
+    y0, X = filter_steady_modal(md, full=True, transient_steps=transient_steps)
+    s0 = smoother_steady_modal(md, X)
+    tr = _Trace()
+    y1, _ = filter_steady(md, transient_steps=transient_steps, trace=tr, block=16)
+    s1 = smoother_steady(md, tr, block=16)
+    scale = np.abs(y0).max()
+    assert np.abs(y1 - y0).max() < 1e-6 * scale
+    assert np.abs(s1 - s0).max() < 1e-6 * scale

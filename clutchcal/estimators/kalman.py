@@ -36,7 +36,7 @@ from functools import lru_cache
 import numpy as np
 import scipy.linalg as sla
 
-from clutchcal.estimators import kalman_lti
+from clutchcal.estimators import kalman_block, kalman_lti
 from clutchcal.estimators.kalman_model import (
     IEC, N_STATE, STATES, KalmanTuning, Mode, ModelData, prepare)
 from clutchcal.params import Params
@@ -44,7 +44,8 @@ from clutchcal.signals import Log
 
 __all__ = ["kalman_filter", "rts_smoother", "kalman_estimate", "KalmanResult",
            "KalmanTuning", "filter_exact", "smoother_exact", "filter_steady",
-           "smoother_steady", "steady_gains"]
+           "smoother_steady", "steady_gains", "filter_steady_modal",
+           "smoother_steady_modal"]
 
 
 @dataclass(frozen=True)
@@ -229,7 +230,7 @@ def _runs(mode: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[:-1].tolist(), edges[1:].tolist()))
 
 
-def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 0):
+def filter_steady_modal(md: ModelData, *, full: bool = False, transient_steps: int = 0):
     """Mode-switched steady-state Kalman filter, exact LTI runs between switches.
 
     Parameters
@@ -290,7 +291,7 @@ def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 0
     return y, X
 
 
-def smoother_steady(md: ModelData, X: np.ndarray):
+def smoother_steady_modal(md: ModelData, X: np.ndarray):
     """Steady-state RTS smoother over :func:`filter_steady`'s states.
 
     Within a run of one mode, ``x̃_k = J x̃_{k+1} + (I − J F) x̂_k − J G u_k`` is an LTI
@@ -320,6 +321,169 @@ def smoother_steady(md: ModelData, X: np.ndarray):
         yy, xs_next, _ = kalman_lti.run(g.smooth, s, xs_next, out=mo.h)
         y[ks] = yy + md.u[ks] @ mo.d
     return y
+
+
+# -- blocked fast path ---------------------------------------------------------------
+
+_BLOCKS: dict[tuple, kalman_block.BlockForm] = {}
+
+
+def block_form(mo: Mode, B: int = kalman_block.BLOCK) -> kalman_block.BlockForm:
+    """Block maps of a mode's steady filter and smoother (cached)."""
+    key = _key(mo) + (mo.h.tobytes(), mo.d.tobytes(), B)
+    bf = _BLOCKS.get(key)
+    if bf is None:
+        g = steady_gains(mo)
+        S = np.hstack([g.Gam_u, g.K])
+        Mx = np.eye(N_STATE) - g.J @ mo.F
+        bf = kalman_block.block_form(g.Phi, S, mo.h, mo.d, g.J, Mx, g.J @ mo.G, B)
+        if len(_BLOCKS) > 512:
+            _BLOCKS.clear()
+        _BLOCKS[key] = bf
+    return bf
+
+
+@dataclass
+class _Trace:
+    """What the smoother needs of the filter: per run (a, b, head_end, nb), the
+    per-sample filtered states of the head and tail, the block boundary states."""
+
+    runs: list = field(default_factory=list)
+
+
+def _channels(md: ModelData):
+    """The six input channels by sample (u_{k−1}, y_k) and u by sample (3, n), as
+    row-contiguous arrays (views of :func:`.kalman_model.prepare`'s buffers)."""
+    n = md.u.shape[0]
+    ub = md.meta.get("ubuf")
+    if ub is None:
+        ub = np.zeros((3, n + 1))
+        ub[:, 1:] = md.u.T
+    yt = md.y.T
+    if not yt.flags.c_contiguous:
+        yt = np.ascontiguousarray(yt)
+    return [ub[0, :-1], ub[1, :-1], ub[2, :-1], yt[0], yt[1], yt[2]], ub[:, 1:]
+
+
+def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 0,
+                  trace: _Trace | None = None, block: int = kalman_block.BLOCK):
+    """Mode-switched steady-state Kalman filter, exact LTI runs between switches.
+
+    Each run of one mode: the first sample (and ``transient_steps`` samples) per sample,
+    the prediction from the previous mode; then blocks of ``block`` samples by
+    :mod:`.kalman_block`. ``full=True`` returns every state (the modal runner,
+    :func:`filter_steady_modal`).
+
+    Returns
+    -------
+    y : (n,) clutch torque [N m]; X : (n, 9) states or None
+    """
+    if full:
+        return filter_steady_modal(md, full=True, transient_steps=transient_steps)
+    n = md.u.shape[0]
+    y = np.empty(n)
+    chans, u = _channels(md)
+    x_prev = P_prev = None
+    eye = np.eye(N_STATE)
+    B = block
+    for a, b in _runs(md.mode):
+        mo = md.modes[md.mode[a]]
+        g = steady_gains(mo)
+        tail = 1 if (b == n and trace is not None) else 0
+        steps = max(1, transient_steps)
+        head = min(b - a, steps)
+        nb = (b - a - head - tail) // B
+        if nb < 1:
+            nb, head = 0, b - a - tail
+        else:
+            head = b - a - tail - nb * B
+        Xh = np.empty((head, N_STATE))
+        if a == 0:
+            x, P = md.x0.copy(), md.P0.copy()
+        else:
+            mp = md.modes[md.mode[a - 1]]
+            x = mp.F @ x_prev + mp.G @ md.u[a - 1]
+            P = mp.F @ P_prev @ mp.F.T + mp.Q
+        for i in range(head):
+            k = a + i
+            if i:
+                x = mo.F @ x + mo.G @ md.u[k - 1]
+                if transient_steps > 0:
+                    P = mo.F @ P @ mo.F.T + mo.Q
+            if i < transient_steps:
+                S = mo.H @ P @ mo.H.T + mo.R
+                K = P @ mo.H.T @ np.linalg.inv(S)
+                IKH = eye - K @ mo.H
+                P = IKH @ P @ IKH.T + K @ mo.R @ K.T
+            else:
+                K = g.K
+                P = g.Pf
+            x = x + K @ (md.y[k] - mo.H @ x)
+            Xh[i] = x
+        if head:
+            y[a:a + head] = Xh @ mo.h + md.u[a:a + head] @ mo.d
+        Xb = None
+        if nb:
+            bf = block_form(mo, B)
+            Xb = kalman_block.filter_blocks(bf, chans, a + head, nb, x, y, u)
+            x = Xb[-1].copy()
+            P = g.Pf
+        xt = None
+        if tail:
+            k = b - 1
+            x = mo.F @ x + mo.G @ md.u[k - 1]
+            x = x + g.K @ (md.y[k] - mo.H @ x)
+            y[k] = mo.h @ x + mo.d @ md.u[k]
+            xt = x.copy()
+            P = g.Pf
+        if trace is not None:
+            trace.runs.append((a, b, head, nb, Xh, Xb, xt))
+        x_prev, P_prev = x, P
+    return y, None
+
+
+def smoother_steady(md: ModelData, trace: _Trace, *, block: int = kalman_block.BLOCK):
+    """Steady-state RTS smoother over :func:`filter_steady`'s ``trace``.
+
+    Within a run of one mode, ``x̃_k = J x̃_{k+1} + (I − J F) x̂_k − J G u_k`` is an LTI
+    recursion backwards in time, run in blocks like the filter (two-sided block maps).
+
+    Returns
+    -------
+    (n,) smoothed clutch torque [N m]
+    """
+    n = md.u.shape[0]
+    ys = np.empty(n)
+    chans, u = _channels(md)
+    eye = np.eye(N_STATE)
+    xs_next = None
+    for a, b, head, nb, Xh, Xb, xt in reversed(trace.runs):
+        mo = md.modes[md.mode[a]]
+        g = steady_gains(mo)
+        if xt is not None:            # the last sample: smoothed = filtered
+            xs_next = xt
+            ys[b - 1] = mo.h @ xt + mo.d @ md.u[b - 1]
+        Mx = eye - g.J @ mo.F
+        JG = g.J @ mo.G
+        k_end = a + head + nb * B_of(nb, block)   # first sample after the blocks
+        v = g.J @ xs_next - JG @ md.u[k_end - 1]
+        if nb:
+            bf = block_form(mo, block)
+            v = kalman_block.smoother_blocks(bf, chans, a + head, nb, Xb, v, ys, u)
+        for i in range(head - 1, -1, -1):
+            k = a + i
+            xs = v + Mx @ Xh[i]
+            if k > 0:
+                v = g.J @ xs - JG @ md.u[k - 1]
+            ys[k] = mo.h @ xs + mo.d @ md.u[k]
+            xs_next = xs
+        if head == 0:
+            raise AssertionError("every run has a per-sample head")
+    return ys
+
+
+def B_of(nb: int, block: int) -> int:
+    return block if nb else 0
 
 
 # -- public API --------------------------------------------------------------------
@@ -373,11 +537,13 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
                 ys[a:b] = clutch_output(md, xs)
             X = xf
         else:
-            need = smooth or keep_states
-            y1, X = filter_steady(md, full=need, transient_steps=transient_steps)
+            tr = _Trace() if smooth else None
+            if keep_states:
+                _, X = filter_steady_modal(md, full=True, transient_steps=transient_steps)
+            y1, _ = filter_steady(md, transient_steps=transient_steps, trace=tr)
             yf[a:b] = y1
             if smooth:
-                ys[a:b] = smoother_steady(md, X)
+                ys[a:b] = smoother_steady(md, tr)
         if states is not None:
             states[a:b] = X
     return KalmanResult(log.time, yf, ys, states, ci, method, nmodes, switches, noise)

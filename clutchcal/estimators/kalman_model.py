@@ -186,7 +186,11 @@ class ModelData:
 
 def quantum(x: np.ndarray) -> float:
     """The quantisation step of a signal [its unit]: the most common smallest step."""
-    d = np.abs(np.diff(np.asarray(x, dtype=np.float64)))
+    return _quantum_of_steps(np.diff(np.asarray(x, dtype=np.float64)))
+
+
+def _quantum_of_steps(d: np.ndarray) -> float:
+    d = np.abs(d)
     d = d[d > 1e-12]
     if d.size < 10:
         return 0.0
@@ -199,21 +203,33 @@ def quantum(x: np.ndarray) -> float:
     return q
 
 
-def measurement_noise(x: np.ndarray) -> float:
+def measurement_noise(x: np.ndarray, *, max_samples: int = 1 << 18) -> float:
     """Measurement-noise σ of a speed signal estimated from the log [its unit].
 
     ``sqrt(q²/12 + σ_w²)`` with q the quantisation step (:func:`quantum`) and σ_w the
     white noise seen in the second differences (robust: 1.4826 MAD / √6), measured
-    over the samples where the signal changes (held bus values repeat).
+    over the samples where the signal changes (held bus values repeat). Logs longer
+    than ``max_samples`` are estimated on 64 evenly spaced contiguous stretches of
+    ``max_samples / 64`` samples (noise statistics do not need the whole hour).
     """
     x = np.asarray(x, dtype=np.float64)
-    q = quantum(x)
-    d = np.diff(x)
-    moving = np.flatnonzero(d != 0)
+    if x.size > max_samples:
+        m = max_samples // 64
+        starts = np.linspace(0, x.size - m, 64).astype(np.int64)
+        parts = [x[s0:s0 + m] for s0 in starts]
+    else:
+        parts = [x]
+    d_all, dd_all = [], []
+    for xp in parts:
+        d = np.diff(xp)
+        d_all.append(d)
+        moving = np.flatnonzero(d != 0)
+        if moving.size > 2:
+            dd_all.append(np.diff(xp[np.r_[moving, moving[-1] + 1]], 2))
+    q = _quantum_of_steps(np.concatenate(d_all))
     white = 0.0
-    if moving.size > 20:
-        xs = x[np.r_[moving, moving[-1] + 1]]
-        dd = np.diff(xs, 2)
+    dd = np.concatenate(dd_all) if dd_all else np.zeros(0)
+    if dd.size > 19:
         white = 1.4826 * float(np.median(np.abs(dd - np.median(dd)))) / np.sqrt(6)
     return float(np.sqrt(q * q / 12 + white * white)) or 1e-3
 
@@ -232,26 +248,43 @@ def estimate_torque_constant(log: Log, params: Params, *, min_samples: int = 50)
     if any(n not in log for n in need) or len(log) < 10:
         return 1.0
     dt = log.dt
-    w = 0.5 * (log["engine_speed"] + log["motor_speed"])
+    n = len(log)
     k = max(1, int(round(0.02 / dt)))
-    ker = np.ones(2 * k + 1) / (2 * k + 1)
-    ws = np.convolve(w, ker, mode="same")
-    acc = np.gradient(ws, log.time)
     gear = log.get("gear", 0.0)
     c1, c2 = log.get("clutch1_engaged", 0.0), log.get("clutch2_engaged", 0.0)
     neutral = (gear == 0) | ((c1 == 0) & (c2 == 0))
     state = log.get("engine_clutch_state", np.nan)
-    locked = state == CLUTCH_LOCKED
-    sel = neutral & locked
-    # keep away from the edges of the windows (the derivative straddles them)
-    sel = np.convolve(sel.astype(float), np.ones(4 * k + 1), mode="same") >= 4 * k + 1
-    te = log["engine_torque_nominal"]
-    sel &= np.abs(te) > 5.0
-    if sel.sum() < min_samples:
+    raw = neutral & (state == CLUTCH_LOCKED)
+    # keep away from the edges of the windows (the derivative straddles them): a
+    # sample counts when its ±2k neighbourhood is inside one window (run erosion)
+    edges = np.flatnonzero(np.diff(np.r_[False, raw, False].astype(np.int8)))
+    starts, stops = edges[0::2] + 2 * k, edges[1::2] - 2 * k
+    keep = stops > starts
+    starts, stops = starts[keep], stops[keep]
+    if int(np.sum(stops - starts)) < min_samples:
+        return 1.0
+    te_all = log["engine_torque_nominal"]
+    idx_l, acc_l = [], []
+    ker = np.ones(2 * k + 1) / (2 * k + 1)
+    for s0, s1 in zip(starts.tolist(), stops.tolist()):
+        # the smoothed speed and its gradient, computed on a margin wide enough
+        # that the values at s0..s1-1 equal those over the whole log
+        lo, hi = max(0, s0 - k - 2), min(n, s1 + k + 2)
+        w = 0.5 * (log["engine_speed"][lo:hi] + log["motor_speed"][lo:hi])
+        ws = np.convolve(w, ker, mode="same")
+        acc = np.gradient(ws, log.time[lo:hi])
+        idx_l.append(np.arange(s0, s1))
+        acc_l.append(acc[s0 - lo:s1 - lo])
+    idx = np.concatenate(idx_l)
+    acc_sel = np.concatenate(acc_l)
+    te_sel = te_all[idx]
+    big = np.abs(te_sel) > 5.0
+    idx, acc_sel, te_sel = idx[big], acc_sel[big], te_sel[big]
+    if idx.size < min_samples:
         return 1.0
     jt = params.driveline.engine_inertia + params.driveline.motor_inertia
-    rhs = jt * acc[sel] - log["motor_torque"][sel]
-    c = float(np.dot(te[sel], rhs) / np.dot(te[sel], te[sel]))
+    rhs = jt * acc_sel - log["motor_torque"][idx]
+    c = float(np.dot(te_sel, rhs) / np.dot(te_sel, te_sel))
     return c if 0.5 <= c <= 2.0 else 1.0
 
 
@@ -323,11 +356,22 @@ def road_load_model(log: Log, params: Params, sl: slice = slice(None)) -> np.nda
     through zero speed)."""
     v = params.vehicle
     ww = log["wheel_speed"][sl]
-    speed = v.wheel_radius * ww
-    grade = log.get("road_grade", 0.0)[sl]
-    roll = v.rolling_resistance * v.mass * G * np.cos(grade) * np.tanh(speed / 0.3)
-    aero = 0.5 * v.air_density * v.drag_area * speed * np.abs(speed)
-    return v.wheel_radius * (v.mass * G * np.sin(grade) + roll + aero)
+    r = v.wheel_radius
+    if "road_grade" in log:
+        speed = r * ww
+        grade = log["road_grade"][sl]
+        roll = v.rolling_resistance * v.mass * G * np.cos(grade) * np.tanh(speed / 0.3)
+        aero = 0.5 * v.air_density * v.drag_area * speed * np.abs(speed)
+        return r * (v.mass * G * np.sin(grade) + roll + aero)
+    # no grade: r (K_rr m g tanh(r ω / 0.3) + ½ ρ C_d A r² ω |ω|), in place
+    out = np.multiply(ww, r / 0.3)
+    np.tanh(out, out=out)
+    out *= r * v.rolling_resistance * v.mass * G
+    tmp = np.abs(ww)
+    tmp *= ww
+    tmp *= r * 0.5 * v.air_density * v.drag_area * r * r
+    out += tmp
+    return out
 
 
 def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTuning,
@@ -462,9 +506,19 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     lens = np.diff(np.r_[starts, code.size])
     idx = np.repeat(run_idx, lens)
     modes = [build_mode(tuple(keys[starts[f]]), params, tu, dt, sigma) for f in first]
-    u = np.stack([ci * log["engine_torque_nominal"][sl], log["motor_torque"][sl],
-                  road_load_model(log, params, sl)], axis=1)
-    y = np.stack([log[k][sl] for k in MEASUREMENTS], axis=1)
+    # channels as rows of (3, n) buffers (u with a leading zero column so that
+    # u_{k-1} is a row view too); u and y are their (n, 3) transposed views
+    m = b - a
+    ubuf = np.empty((3, m + 1))
+    ubuf[:, 0] = 0.0
+    np.multiply(log["engine_torque_nominal"][sl], ci, out=ubuf[0, 1:])
+    ubuf[1, 1:] = log["motor_torque"][sl]
+    ubuf[2, 1:] = road_load_model(log, params, sl)
+    u = ubuf[:, 1:].T
+    ybuf = np.empty((3, m))
+    for i, k in enumerate(MEASUREMENTS):
+        ybuf[i] = log[k][sl]
+    y = ybuf.T
     x0 = np.zeros(N_STATE)
     x0[IWE], x0[IWM], x0[IWW], x0[IWS] = y[0, 0], y[0, 1], y[0, 2], y[0, 2]
     p0 = np.zeros(N_STATE)
@@ -475,7 +529,7 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     p0[ITL] = tu.road_load_std ** 2
     p0[ITC] = 1.0
     return ModelData(modes, idx.astype(np.int64).ravel(), u, y, x0, np.diag(p0), ci,
-                     dict(noise), dt)
+                     dict(noise), dt, {"ubuf": ubuf})
 
 
 def noise_levels(log: Log, tuning: KalmanTuning) -> dict[str, float]:
