@@ -1,10 +1,12 @@
-"""Ingest throughput: CAN decode, MCAP JSON, CSV. A script, not a test.
+"""Ingest throughput: CAN decode, candump text, MCAP JSON/protobuf/ROS 2, CSV. A script,
+not a test.
 
     /work/venv/bin/python benchmarks/bench_ingest.py [--frames 1000000] [--repeat 5]
 
 Reports medians over ``--repeat`` runs, with references measured in the same run:
 cantools' per-frame ``decode`` (the naive baseline), pyarrow's bare CSV reader and a
-numpy ``a*b+c`` pass over the same number of samples (the floor).
+numpy ``a*b+c`` pass over the same number of samples (the floor), pyarrow's JSON
+reader over the bare MCAP payloads, the per-line candump parser.
 """
 
 from __future__ import annotations
@@ -70,8 +72,14 @@ def bench_can(n: int, repeat: int) -> None:
     text = format_candump(Frames(sub.time, sub.ids, sub.extended, sub.length[:m_txt],
                                  sub.data[:m_txt], sub.fd))
     import io
+    from clutchcal.ingest.can import _candump_line
+
+    lines = text.splitlines()
     t_parse = median_time(lambda: parse_candump(io.StringIO(text)), repeat)
-    print(f"candump text parse, {m_txt} lines: {m_txt / t_parse / 1e3:.0f} k lines/s")
+    t_line = median_time(lambda: [_candump_line(x) for x in lines], max(1, repeat // 2))
+    print(f"candump text parse, {m_txt} lines: {m_txt / t_parse / 1e3:.0f} k lines/s "
+          f"({t_parse * 1e3:.0f} ms); per-line Python parser (reference, same run) "
+          f"{m_txt / t_line / 1e3:.0f} k lines/s; ratio {t_line / t_parse:.1f}x")
 
 
 def bench_mcap(n: int, repeat: int, tmp: Path) -> None:
@@ -95,8 +103,33 @@ def bench_mcap(n: int, repeat: int, tmp: Path) -> None:
                  "brake": i % 7 == 0}).encode())
         w.finish()
     t = median_time(lambda: read_mcap_sources(p), repeat)
+    import pyarrow as pa
+    import pyarrow.json as pajson
+    payloads = b"\n".join(json.dumps(
+        {"engine": {"speed": a, "torque": b}, "motor": {"speed": c, "torque": d},
+         "brake": i % 7 == 0}).encode() for i, (a, b, c, d) in enumerate(vals))
+    t_pa = median_time(lambda: pajson.read_json(pa.py_buffer(payloads)), repeat)
+    x, y, z = (rng.normal(size=n * 5) for _ in range(3))
+    t_floor = median_time(lambda: x * y + z, repeat)
     print(f"MCAP JSON, {n} messages ({p.stat().st_size / 1e6:.0f} MB): "
-          f"{n / t / 1e3:.0f} k msg/s ({t * 1e3:.0f} ms)")
+          f"{n / t / 1e3:.0f} k msg/s ({t * 1e3:.0f} ms); same run: pyarrow read_json "
+          f"of the bare payloads {n / t_pa / 1e3:.0f} k msg/s ({t_pa / t:.2f}x our "
+          f"time), numpy a*b+c over the {n * 5} values {t_floor * 1e3:.1f} ms")
+    from clutchcal.ingest.mcap_json import write_mcap
+    from clutchcal.signals import Log
+
+    m = min(n, 100_000)
+    tt = np.arange(m) * 1e-3
+    log = Log(tt, {"engine_speed": rng.normal(size=m), "motor_speed": rng.normal(size=m),
+                   "engine_torque_nominal": rng.normal(size=m),
+                   "motor_torque": rng.normal(size=m), "gear": np.full(m, 3.0),
+                   "brake_active": (rng.random(m) < 0.5).astype(float)}, source="b")
+    for enc in ("protobuf", "ros2"):
+        q = write_mcap(log, tmp / f"b_{enc}.mcap", encoding=enc)
+        msgs = 2 * m  # two topics
+        t_e = median_time(lambda: read_mcap_sources(q), repeat)
+        print(f"MCAP {enc}, {msgs} messages ({q.stat().st_size / 1e6:.0f} MB): "
+              f"{msgs / t_e / 1e3:.0f} k msg/s ({t_e * 1e3:.0f} ms)")
 
 
 def bench_csv(rows: int, repeat: int, tmp: Path) -> None:
@@ -125,8 +158,8 @@ def bench_csv(rows: int, repeat: int, tmp: Path) -> None:
     t_floor = median_time(lambda: a * b + c, repeat)
     print(f"CSV, {rows} rows x {len(cols)} columns ({size / 1e6:.0f} MB): read_log with a map "
           f"{size / t_log / 1e6:.0f} MB/s ({t_log * 1e3:.0f} ms); bare pyarrow read_csv "
-          f"{size / t_pa / 1e6:.0f} MB/s; numpy a*b+c over the same samples "
-          f"{t_floor * 1e3:.1f} ms")
+          f"{size / t_pa / 1e6:.0f} MB/s (read_log at {t_pa / t_log:.2f}x of it); numpy "
+          f"a*b+c over the same samples {t_floor * 1e3:.1f} ms")
 
 
 def main() -> None:

@@ -312,3 +312,48 @@ def test_hyundai_style_map_with_multiplexed_torque_reference(tmp_path):
     np.testing.assert_allclose(log["wheel_speed"], 10 / 0.33, rtol=1e-3)
     assert log["abs_active"][0] == 0 and log["abs_active"][-1] == 1
     assert set(log["tcs_active"]) == {0.0}
+
+
+def test_candump_parser_counts_and_keeps_with_garbage():
+    import io
+
+    from clutchcal.ingest.can import _candump_line, parse_candump
+
+    rng = np.random.default_rng(5)
+    lines = []
+    for i in range(3000):
+        r = rng.random()
+        ident = f"{int(rng.integers(0, 0x800)):03X}" if r < 0.6 else \
+            f"{int(rng.integers(0, 0x40000000)):08x}"
+        data = rng.integers(0, 256, int(rng.integers(0, 9)), dtype=np.uint8).tobytes().hex()
+        line = f"({1e9 + i * 1e-3:.6f}) can0 {ident}#{data}"
+        k = rng.random()
+        if k < 0.05:
+            line = line[:int(rng.integers(0, len(line)))]  # cut short
+        elif k < 0.08:
+            line = f"({1e9 + i * 1e-3:.6f}) can1 {ident}##1{data}00"  # FD
+        elif k < 0.10:
+            line = f"({1e9 + i * 1e-3:.6f}) can0 {ident}#R"  # remote
+        elif k < 0.12:
+            line = "  " + line + " \t"
+        elif k < 0.14:
+            line = "\x00garbage " + line[::-1]
+        elif k < 0.15:
+            line = ""
+        lines.append(line)
+    text = "\n".join(lines) + "\n"
+    frames, counts = parse_candump(io.StringIO(text))
+    ref = [(i + 1, r) for i, l in enumerate(lines) for r in [_candump_line(l)]]
+    good = [(i, r) for i, r in ref if isinstance(r, tuple)]
+    bad = [i for i, r in ref if r is None]
+    assert counts["skipped_lines"] == len(bad) > 50
+    assert counts["first_bad_line"] == bad[0]
+    assert counts["ignored_frames"] == sum(r == "ignored" for _, r in ref)
+    assert len(frames) == len(good)
+    np.testing.assert_array_equal(frames.time, [r[0] for _, r in good])
+    np.testing.assert_array_equal(frames.ids, [r[1] for _, r in good])
+    np.testing.assert_array_equal(frames.extended, [r[2] for _, r in good])
+    np.testing.assert_array_equal(frames.fd, [r[4] for _, r in good])
+    for j, (_, r) in enumerate(good):
+        assert frames.data[j, :frames.length[j]].tobytes() == r[3]
+        assert not frames.data[j, frames.length[j]:].any()

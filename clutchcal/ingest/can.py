@@ -104,6 +104,34 @@ def _new_acc() -> _Acc:
     return _Acc([], [], [], [], [])
 
 
+def _candump_line(line: str):
+    """One candump line: (ts, id, ext, payload, fd), "ignored", "empty" or None (bad)."""
+    parts = line.split()
+    if not parts:
+        return "empty"
+    try:
+        if len(parts) < 3 or parts[0][0] != "(" or parts[0][-1] != ")":
+            raise ValueError
+        ts = float(parts[0][1:-1])
+        ident, sep, rest = parts[2].partition("#")
+        if not sep or not 1 <= len(ident) <= 8:
+            raise ValueError
+        cid = int(ident, 16)
+        ext = len(ident) > 3
+        if cid & 0x20000000 or rest[:1] in ("R", "r"):  # error or remote frame
+            return "ignored"
+        fd = rest[:1] == "#"
+        if fd:
+            int(rest[1], 16)
+            rest = rest[2:]
+        payload = bytes.fromhex(rest.replace(".", ""))
+        if len(payload) > (64 if fd else 8) or ts != ts:
+            raise ValueError
+    except (ValueError, IndexError):
+        return None
+    return ts, cid & 0x1FFFFFFF, ext, payload, fd
+
+
 def parse_candump(stream: TextIO) -> tuple[Frames, dict]:
     """Frames of a candump ``-L`` log (``(ts) iface ID#DATA``, ``ID##F DATA`` for FD).
 
@@ -111,36 +139,17 @@ def parse_candump(stream: TextIO) -> tuple[Frames, dict]:
     """
     acc = _new_acc()
     for lineno, line in enumerate(stream, 1):
-        parts = line.split()
-        if not parts:
-            continue
-        try:
-            if len(parts) < 3 or parts[0][0] != "(" or parts[0][-1] != ")":
-                raise ValueError
-            ts = float(parts[0][1:-1])
-            ident, sep, rest = parts[2].partition("#")
-            if not sep or not 1 <= len(ident) <= 8:
-                raise ValueError
-            cid = int(ident, 16)
-            ext = len(ident) > 3
-            if cid & 0x20000000 or rest[:1] in ("R", "r"):  # error or remote frame
-                acc.ignored += 1
-                continue
-            fd = rest[:1] == "#"
-            if fd:
-                int(rest[1], 16)
-                rest = rest[2:]
-            payload = bytes.fromhex(rest.replace(".", ""))
-            if len(payload) > (64 if fd else 8) or ts != ts:
-                raise ValueError
-        except (ValueError, IndexError):
+        r = _candump_line(line)
+        if r is None:
             acc.bad(lineno)
-            continue
-        acc.time.append(ts)
-        acc.ids.append(cid & 0x1FFFFFFF)
-        acc.ext.append(ext)
-        acc.data.append(payload)
-        acc.fd.append(fd)
+        elif r == "ignored":
+            acc.ignored += 1
+        elif r != "empty":
+            acc.time.append(r[0])
+            acc.ids.append(r[1])
+            acc.ext.append(r[2])
+            acc.data.append(r[3])
+            acc.fd.append(r[4])
     return acc.frames(), {"skipped_lines": acc.skipped, "first_bad_line": acc.first_bad,
                           "ignored_frames": acc.ignored}
 
