@@ -29,7 +29,7 @@ from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_pa
               help="Vector format written beside each PNG (repeatable).")
 @click.option("--kalman/--no-kalman", default=None,
               help="Include the Kalman filter and RTS smoother rows (default: for logs "
-              "of up to 1 M samples; they are slow on long logs).")
+              "of up to 20 M samples).")
 @force_option
 def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str | None,
            map_path: str | None, dbc_paths: tuple[str, ...], output: str,

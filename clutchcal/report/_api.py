@@ -15,8 +15,8 @@ from clutchcal.signals import Log
 
 
 #: Logs longer than this (samples) leave out the Kalman filter and the smoother unless
-#: asked for: they take ~15-20 s per 1 M samples, the paper's rows ~2 s.
-KALMAN_AUTO_LIMIT = 1_000_000
+#: asked for (all estimators together take ~7 s for 3.6 M samples, 1 h at 1 kHz).
+KALMAN_AUTO_LIMIT = 20_000_000
 
 
 def estimate(log: Log, params: Params, calibration=None, *, kalman: bool | None = None):
