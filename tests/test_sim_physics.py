@@ -49,18 +49,18 @@ def _road_load(trace):
 
 
 def test_wheel_torque_balance_eq6_and_road_load_eq13(trace):
-    """J_v ω̇_w = T_o − T_v (eq. 6) wherever the tyre grips and no brake acts."""
-    acc = np.gradient(trace["ww"], H)
-    t_v = _road_load(trace)
-    free = ((trace["Tbf"] == 0) & (trace["Tbr"] == 0) & (trace["wv"] > 3.0)
-            & (np.abs(trace["ww"] - trace["wv"]) < 1e-9))
-    free[:5] = free[-5:] = False
+    """J_v ω̇_w = T_o − T_v (eq. 6, 13) over every step where the tyre grips and no
+    brake acts: exact for the integrator's step (forward difference of the speeds)."""
+    acc = np.diff(trace["ww"]) / H
+    t_v = _road_load(trace)[:-1]
+    grip = np.abs(trace["ww"] - trace["wv"]) < 1e-9
+    free = ((trace["Tbf"][:-1] == 0) & (trace["Tbr"][:-1] == 0) & (trace["wv"][:-1] > 3.0)
+            & grip[:-1] & grip[1:])
     idx = np.flatnonzero(free)
     assert idx.size > 5000
     resid = trace["To"][idx] - TV.equivalent_inertia * acc[idx] - t_v[idx]
-    # the shaft's oscillation is seen by the wheel a step later: 2 % of the shaft torque
     scale = np.sqrt(np.mean(trace["To"][idx] ** 2))
-    assert np.sqrt(np.mean(resid**2)) < 0.03 * scale
+    assert np.sqrt(np.mean(resid**2)) < 1e-6 * scale
 
 
 def test_steady_cruise_drive_torque_equals_road_load(proving_trace):

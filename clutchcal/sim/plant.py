@@ -128,6 +128,7 @@ def integrate(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors) -> Tr
     we = wd = wm = wt = ww = wv = 0.0
     th_d = th_o = x = 0.0
     ti1 = ti2 = tecu = 0.0      # indicated torque lag states; ECU's torque model
+    film = 0.0                  # low-passed load: the fuel film's memory
     tm = 0.0                    # motor torque
     xa = 0.0                    # engine clutch actuator position
     cap1 = cap2 = 0.0           # DCT clutch capacities (pressure-limited)
@@ -188,7 +189,11 @@ def integrate(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors) -> Tr
 
         # engine: indicated torque with manifold and combustion lag; the ECU's model
         t_cmd = cmd.load * eng.indicated_max(we) if cmd.fuel else 0.0
-        ti1 += H / tau1 * (t_cmd - ti1)
+        # wall wetting: after a load step the mixture runs lean (rich after a drop)
+        # until the fuel film settles; the ECU's torque model does not know it
+        film += H / errors.fuel_film_time * (cmd.load - film)
+        t_true = t_cmd * (1.0 - errors.fuel_film_gain * (cmd.load - film))
+        ti1 += H / tau1 * (t_true - ti1)
         ti2 += H / tau2 * (ti1 - ti2)
         tecu += H / tau_ecu * (t_cmd - tecu)
         t_e_smooth = ti2 - c2f * we * abs(we)

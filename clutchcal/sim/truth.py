@@ -120,12 +120,18 @@ class ModelErrors:
         lags more (``TrueVehicle.engine_lag``), so the report leads in transients
     clutch_map_scale : the nominal clutch map's capacity over the true one
     motor_torque_scale : reported over true motor torque
+    fuel_film_gain, fuel_film_time : transient fuelling error (wall wetting): after a
+        load step Δα the true torque is short by ``fuel_film_gain · Δα`` of itself,
+        decaying with ``fuel_film_time`` [s]; the ECU's torque model ignores it, so its
+        torque is worse in transients than in steady state (DESIGN.md, paper notes)
     """
 
     engine_torque_scale: float = 0.8
     engine_torque_lag: float = 0.03
     clutch_map_scale: float = 1.2
     motor_torque_scale: float = 1.0
+    fuel_film_gain: float = 0.4
+    fuel_film_time: float = 0.4
 
     @property
     def torque_constant(self) -> float:
@@ -158,7 +164,9 @@ _KPH = 1 / 3.6
 def _default_sensors() -> dict[str, Sensor]:
     r = 0.33
     return {
-        "engine_speed": Sensor(0.01, 0.005, 0.25 * _RPM, 0.5 * _RPM),
+        # crank speed from segment times: combustion variability leaves ~2 rpm of
+        # noise after the firing-synchronous averaging, which also delays it
+        "engine_speed": Sensor(0.01, 0.008, 0.25 * _RPM, 2.0 * _RPM),
         "motor_speed": Sensor(0.01, 0.002, 0.5 * _RPM, 0.3 * _RPM),
         # Hyundai/Kia WHL_SPD: 0.03125 km/h steps every 20 ms
         "wheel_speed": Sensor(0.02, 0.02, 0.03125 * _KPH / r, 0.0),
