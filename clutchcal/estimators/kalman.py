@@ -30,11 +30,14 @@ filter.
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 import scipy.linalg as sla
+from threadpoolctl import threadpool_limits
 
 from clutchcal.estimators import kalman_block, kalman_lti
 from clutchcal.estimators.kalman_model import (
@@ -488,6 +491,17 @@ def B_of(nb: int, block: int) -> int:
 
 # -- public API --------------------------------------------------------------------
 
+def _one_blas_thread(fn):
+    """Run ``fn`` with BLAS limited to one thread: the filter's matrices are tiny, and
+    OpenBLAS's threads cost 2-3x the work itself on them (benchmarks/bench_kalman.py)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+    return wrapper
+
+
+@_one_blas_thread
 def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None = None,
                     tuning: KalmanTuning | None = None, method: str = "steady",
                     smooth: bool = True, transient_steps: int = 0,
