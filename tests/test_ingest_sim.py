@@ -62,3 +62,67 @@ def test_sample_logs_with_their_maps(name, cmap):
     np.testing.assert_array_equal(mapped.time, plain.time)
     for n in plain.names:
         np.testing.assert_array_equal(mapped[n], plain[n], err_msg=n)
+
+
+RMS_FORMATS = [".csv", ".parquet", ".log", ".blf", ".mcap", ".mcap:protobuf",
+               ".mcap:ros2", ".mf4"]
+
+
+@pytest.fixture(scope="module")
+def paper_rms(paper):
+    from clutchcal.estimators import run_estimators
+    from clutchcal.metrics import evaluate
+    from clutchcal.params import default_params
+
+    return evaluate(paper, run_estimators(paper, default_params()))
+
+
+@pytest.mark.parametrize("ext", RMS_FORMATS)
+def test_rms_table_survives_every_format(tmp_path, paper, paper_rms, ext):
+    """simulate -> format -> ingest -> estimators -> metrics: the same RMS rows, within
+    the format's quantization (CAN: the DBC's steps; the others are exact to 1e-6)."""
+    from clutchcal.estimators import run_estimators
+    from clutchcal.metrics import evaluate
+    from clutchcal.params import default_params
+
+    if ext == ".mf4":
+        pytest.importorskip("asammdf")
+    suffix, _, encoding = ext.partition(":")
+    got = read_log(write_log(paper, tmp_path / f"p{suffix}", encoding=encoding or None))
+    m = evaluate(got, run_estimators(got, default_params()))
+    assert m.samples == paper_rms.samples
+    assert m.window_description == paper_rms.window_description
+    assert set(m.rms_nm) == set(paper_rms.rms_nm)
+    can = suffix in (".log", ".blf")
+    for row, ref in paper_rms.rms_nm.items():
+        # the §3 rows move by ~0.02 N m through CAN's steps; the Kalman smoother, which
+        # sees wheel-speed steps and BLF's rounded timestamps, by up to ~0.3 N m
+        tol = (0.6 if row in ("kalman", "smoother") else 0.1) if can else 1e-6 * ref
+        assert abs(m.rms_nm[row] - ref) <= tol, (row, m.rms_nm[row], ref)
+    assert paper_rms.rms_nm["combined"] < paper_rms.rms_nm["nominal_scaled"]
+
+
+@pytest.mark.parametrize("ext", [".log", ".blf", ".mcap", ".mcap:ros2", ".mf4"])
+def test_gaps_are_found_again_in_formats_that_do_not_store_segments(tmp_path, ext):
+    """CAN and MCAP store no segments: a gap in the data is found again from the time
+    stamps (a step longer than 5 raster steps), at the same place."""
+    from clutchcal.signals import Log
+
+    from test_ingest_can import can_log
+
+    if ext == ".mf4":
+        pytest.importorskip("asammdf")
+    base = can_log(600)
+    keep = (base.time < 2.0) | (base.time >= 3.5)  # 1.5 s without data
+    cut = int(np.count_nonzero(base.time < 2.0))
+    log = Log(base.time[keep], {n: v[keep] for n, v in base.signals.items()},
+              source="gap", segments=((0, cut), (cut, int(keep.sum()))))
+    suffix, _, encoding = ext.partition(":")
+    with pytest.warns(UserWarning, match="1 gap"):
+        got = read_log(write_log(log, tmp_path / f"g{suffix}", encoding=encoding or None))
+    assert len(got.segments) == 2
+    (a0, b0), (a1, b1) = got.segments
+    assert got.time[b0 - 1] == pytest.approx(log.time[cut - 1], abs=0.011)
+    assert got.time[a1] == pytest.approx(log.time[cut], abs=0.011)
+    assert got.meta["gaps"] == 1
+    assert not np.any((got.time > 2.0) & (got.time < 3.5 - 0.011))

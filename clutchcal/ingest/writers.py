@@ -3,6 +3,13 @@
 ``.csv`` ``.parquet``: canonical tables; ``.log`` (candump) ``.asc`` ``.blf`` ``.trc``:
 CAN dumps encoded with the project DBC; ``.mcap``: JSON, protobuf or ROS 2 messages; ``.mf4``: MDF4
 (needs ``clutchcal[mdf]``).
+
+A log's ``segments`` are stored only implicitly: CAN dumps, MCAP and MDF4 carry no
+segment list, and the canonical tables none either. Samples are written only inside the
+segments, so a gap is a jump in the timestamps, and reading finds it again
+(:func:`clutchcal.ingest.build.build_log`: a step longer than ``GAP_FACTOR`` = 5 raster
+steps, and than the source's own median step, starts a new segment). Gaps shorter than
+that are interpolated over.
 """
 
 from __future__ import annotations
