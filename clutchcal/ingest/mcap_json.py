@@ -7,8 +7,9 @@ Booleans are flags; integers and enums are numbers (a map can still use them as 
 nonzero is 1). Reading walks the file record by record (chunks decompressed one at a
 time), so a truncated file gives every complete message before the damage -- inside a
 chunk cut short too -- with a warning. The messages of one JSON channel are decoded
-together by pyarrow's JSON reader (per-message :mod:`json` only as a fallback for
-damaged or multi-line messages); protobuf and ROS 2 messages by
+together by pyarrow's JSON reader; where it fails (fields that change type, damage),
+by a vectorized reader of messages that share one template, and last message by
+message with :mod:`json`; protobuf and ROS 2 messages by
 :mod:`clutchcal.ingest.mcap_typed`. A message that does not decode is skipped and
 counted; a channel whose schema cannot be used is named in a warning.
 
@@ -164,6 +165,19 @@ def decode_json_template(datas: list[bytes]) -> Columns | None:
         if kinds[:, j].all():
             flags.add(pth)
     return Columns(values, frozenset(flags), np.arange(n), 0)
+
+
+def _read_json_bulk(datas: list[bytes]) -> pa.Table | None:
+    """A flat table of one-line JSON messages by Arrow's reader, or None."""
+    try:
+        joined = b"\n".join(datas)
+        if joined.count(b"\n") != len(datas) - 1:
+            return None
+        table = pajson.read_json(pa.py_buffer(joined),
+                                 read_options=pajson.ReadOptions(block_size=1 << 24))
+        return _flatten(table) if table.num_rows == len(datas) else None
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError, pa.ArrowTypeError):
+        return None
 
 
 def _decode_channel(datas: list[bytes]) -> tuple[pa.Table, np.ndarray, int]:
@@ -424,10 +438,14 @@ def _chunk_payload(buf: bytes, start: int, end: int, *, partial: bool = False) -
 def _decode(enc: str, ds: list[bytes], schema) -> Columns:
     """Columns of one channel's payloads in message encoding ``enc``."""
     if enc == "json":
-        cols = decode_json_template(ds)
-        if cols is not None:
-            return cols
-        table, keep, nbad = _decode_channel(ds)
+        table = _read_json_bulk(ds)  # Arrow's multithreaded reader first
+        if table is None:  # then one template, vectorized; then message by message
+            cols = decode_json_template(ds)
+            if cols is not None:
+                return cols
+            table, keep, nbad = _decode_channel(ds)
+        else:
+            keep, nbad = np.arange(len(ds)), 0
         values, flags = {}, set()
         for name, col in zip(table.column_names, table.columns):
             typ = col.type
