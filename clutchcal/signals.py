@@ -136,6 +136,11 @@ class Log:
         object.__setattr__(self, "segments", segs)
         object.__setattr__(self, "meta", MappingProxyType(dict(self.meta)))
 
+    def __reduce__(self):
+        # read-only mapping views do not pickle: rebuild from plain dicts (for workers)
+        return (Log, (self.time, dict(self.signals), dict(self.units), self.source,
+                      self.segments, dict(self.meta)))
+
     # -- access -------------------------------------------------------------------
     def __getitem__(self, name: str) -> np.ndarray:
         if name == "time":

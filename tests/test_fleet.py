@@ -59,3 +59,19 @@ def test_unreachable_scheduler_is_one_error():
     pytest.importorskip("distributed")
     with pytest.raises(ClutchcalError, match="cannot reach the dask scheduler"):
         map_logs(_scaled, [1], scheduler="tcp://127.0.0.1:9", connect_timeout=1.0)
+
+
+def test_estimate_cli_on_workers_equals_serial(logs, tmp_path):
+    from click.testing import CliRunner
+
+    from clutchcal.cli import main
+
+    outs = []
+    for extra in ([], ["--workers", "2"]):
+        out = tmp_path / f"e{len(extra)}.csv"
+        m = tmp_path / f"m{len(extra)}.json"
+        r = CliRunner().invoke(main, ["estimate", *logs[:2], "-o", str(out), "--metrics",
+                                      str(m), "--only", "forward,combined", *extra])
+        assert r.exit_code == 0, r.output
+        outs.append((out.read_bytes(), m.read_bytes()))
+    assert outs[0] == outs[1]

@@ -58,3 +58,13 @@ def test_canonical_names_are_the_design_table():
     assert list(SIGNALS)[:3] == ["time", "engine_speed", "motor_speed"]
     assert SIGNALS["gear"].kind == "enum" and SIGNALS["brake_active"].kind == "flag"
     assert SIGNALS["clutch_torque_true"].unit == "N*m"
+
+
+def test_log_pickles_for_worker_processes(paper_log):
+    import pickle
+
+    back = pickle.loads(pickle.dumps(paper_log))
+    assert back.source == paper_log.source and back.segments == paper_log.segments
+    assert back.meta["truth"] == paper_log.meta["truth"]
+    for k in paper_log.names:
+        np.testing.assert_array_equal(back[k], paper_log[k])

@@ -5,7 +5,8 @@ from __future__ import annotations
 import click
 
 from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_params_option,
-                                  logs_argument, map_option, note, params_option)
+                                  logs_argument, map_option, note, params_option,
+                                  rate_option, scheduler_option, workers_option)
 
 REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
 
@@ -51,9 +52,12 @@ def _command(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refere
               "calibrated flywheel sensor), clutch_torque_true, flywheel, smoother.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Calibration file to write (TOML).")
+@rate_option
+@workers_option
+@scheduler_option
 @force_option
 def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, reference,
-              output, force) -> None:
+              output, rate, workers, scheduler, force) -> None:
     """Calibrate the torque-sensor inertia (§5.2), the engine torque constant C_i
     (§3.3) and, with --tune-gains, the observer gains, and write CAL.toml."""
     from clutchcal.calibration.file import write_calibration
@@ -64,7 +68,7 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
     check_writable(output, force=force)
     params = load_params_option(params_path)
     inputs = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
-                         command="calibrate")
+                         command="calibrate", rate=rate, workers=workers, scheduler=scheduler)
     result = run(inputs, params, tune_gains=tune_gains, holdout=holdout, reference=reference)
     for what, why in result.skipped:
         note(f"Warning: {what}: {why}")

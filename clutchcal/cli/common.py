@@ -18,6 +18,13 @@ map_option = click.option("--map", "map_path", type=click.Path(dir_okay=False),
 dbc_option = click.option("--dbc", "dbc_paths", multiple=True, type=click.Path(dir_okay=False),
                           help="DBC file for CAN logs (repeatable).")
 logs_argument = click.argument("logs", nargs=-1, type=click.Path())
+workers_option = click.option(
+    "--workers", type=click.IntRange(min=1), default=None,
+    help="Process the logs on N local worker processes (default: one after the other).")
+scheduler_option = click.option(
+    "--scheduler", default=None, metavar="ADDRESS",
+    help="Process the logs on a dask.distributed cluster (tcp://host:8786), or 'local' "
+    "for a local one with --workers processes; needs clutchcal[cluster].")
 rate_option = click.option("--rate", type=float, default=None,
                            help="Resample logs onto this raster [Hz]; default: the fastest "
                            "signal the map uses.")
@@ -38,20 +45,26 @@ def progress_enabled() -> bool:
     return sys.stderr.isatty()
 
 
+def builtin_log(command: str):
+    """The built-in paper scenario, simulated (said on stderr)."""
+    from clutchcal.sim import simulate
+
+    note(f"{command}: no LOG given, running on the built-in paper scenario "
+         "(simulated, seed 1)")
+    return simulate("paper", seed=1)
+
+
 def load_inputs(logs: tuple[str, ...], *, map_path: str | None, dbc_paths: tuple[str, ...],
-                params: Params, command: str, rate: float | None = None) -> list:
+                params: Params, command: str, rate: float | None = None,
+                workers: int | None = None, scheduler: str | None = None) -> list:
     """The logs named on the command line, read through the map; with none, the
     built-in paper scenario, simulated on the fly (said on stderr).
 
     Returns a list of :class:`~clutchcal.signals.Log`.
     """
     if not logs:
-        from clutchcal.sim import simulate
+        return [builtin_log(command)]
+    from clutchcal.batch import read_logs
 
-        note(f"{command}: no LOG given, running on the built-in paper scenario "
-             "(simulated, seed 1)")
-        return [simulate("paper", seed=1)]
-    from clutchcal.ingest import load_logs
-
-    return load_logs(list(logs), channel_map=map_path, dbc=dbc_paths, params=params,
-                     rate=rate)
+    return read_logs(list(logs), channel_map=map_path, dbc=dbc_paths, params=params,
+                     rate=rate, workers=workers, scheduler=scheduler)

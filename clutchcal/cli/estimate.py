@@ -6,8 +6,9 @@ from pathlib import Path
 
 import click
 
-from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_params_option,
-                                  logs_argument, map_option, note, params_option)
+from clutchcal.cli.common import (builtin_log, dbc_option, force_option, load_params_option,
+                                  logs_argument, map_option, note, params_option, rate_option,
+                                  scheduler_option, workers_option)
 from clutchcal.errors import ClutchcalError
 
 
@@ -37,9 +38,12 @@ def _write_frame(df, path: Path, force: bool) -> None:
 @click.option("--only", help="Comma-separated estimators to run, e.g. forward,combined.")
 @click.option("--offline", is_flag=True,
               help="Zero-phase (non-causal) derivatives in the reverse path.")
+@rate_option
+@workers_option
+@scheduler_option
 @force_option
 def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, metrics_path,
-             only, offline, force):
+             only, offline, rate, workers, scheduler, force):
     """Estimate the engine clutch torque of LOG(s) with the paper's estimators.
 
     With no LOG, runs on the built-in paper scenario. With several LOGs, their
@@ -47,9 +51,8 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
     """
     import pandas as pd
 
+    from clutchcal.batch import estimate_logs
     from clutchcal.calibration import load_calibration
-    from clutchcal.estimators import run_estimators
-    from clutchcal.metrics import evaluate
     from clutchcal.outputs import check_writable, write_text_atomic
 
     out = Path(output)
@@ -59,24 +62,23 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
     params = load_params_option(params_path)
     calibration = load_calibration(calibration_path)
     names = [s.strip() for s in only.split(",") if s.strip()] if only else None
-    inputs = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
-                         command="estimate")
+    items = list(logs) or [builtin_log("estimate")]
+    results = estimate_logs(items, params=params, calibration=calibration, only=names,
+                            offline=offline, channel_map=map_path, dbc=dbc_paths, rate=rate,
+                            workers=workers, scheduler=scheduler)
     frames, metrics = [], []
-    for log in inputs:
-        est = run_estimators(log, params, calibration=calibration, only=names,
-                             offline=offline)
-        for line in est.notes:
-            note(f"estimate: {log.source}: {line}")
-        df = est.to_dataframe()
-        if len(inputs) > 1:
-            df.insert(0, "log", log.source)
+    for res in results:
+        for line in res.notes:
+            note(f"estimate: {res.source}: {line}")
+        df = res.frame
+        if len(results) > 1:
+            df.insert(0, "log", res.source)
         frames.append(df)
-        if est.reference_name is not None:
-            m = evaluate(log, est)
-            metrics.append(m)
-            click.echo(f"{log.source} (C_i = {est.torque_constant:.4f}: "
-                       f"{est.torque_constant_source}; derivatives {est.derivative})")
-            click.echo(m.table())
+        if res.metrics is not None:
+            metrics.append(res.metrics)
+            click.echo(f"{res.source} (C_i = {res.torque_constant:.4f}: "
+                       f"{res.torque_constant_source}; derivatives {res.derivative})")
+            click.echo(res.metrics.table())
     _write_frame(pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0],
                  out, force)
     note(f"wrote {out}")

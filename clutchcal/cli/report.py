@@ -9,6 +9,7 @@ import click
 
 from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_params_option,
                                   logs_argument, map_option, note, params_option,
+                                  rate_option, scheduler_option, workers_option,
                                   progress_enabled)
 
 
@@ -30,10 +31,14 @@ from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_pa
 @click.option("--kalman/--no-kalman", default=None,
               help="Include the Kalman filter and RTS smoother rows (default: for logs "
               "of up to 20 M samples).")
+@rate_option
+@workers_option
+@scheduler_option
 @force_option
 def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str | None,
            map_path: str | None, dbc_paths: tuple[str, ...], output: str,
            max_event_figures: int, formats: tuple[str, ...], kalman: bool | None,
+           rate: float | None, workers: int | None, scheduler: str | None,
            force: bool) -> None:
     """Write DIR/index.html (one self-contained page), rms.json (the --metrics keys),
     rms.csv, rms.md, events.csv and every figure as PNG and SVG.
@@ -49,7 +54,7 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
     params = load_params_option(params_path)
     calibration = load_calibration(calibration_path)
     logs = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
-                       command="report")
+                       command="report", rate=rate, workers=workers, scheduler=scheduler)
     inputs: dict[str, str | None] = {}
     for key, path in (("params", params_path), ("calibration", calibration_path),
                       ("map", map_path)):

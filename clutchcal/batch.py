@@ -1,0 +1,112 @@
+"""Whole-log jobs for fleets: read a log, run the estimators, evaluate them.
+
+Each job takes one log (a path, read here, or a :class:`~clutchcal.signals.Log`) and
+returns a small :class:`LogEstimate`, so :func:`clutchcal.fleet.map_logs` can run it on
+local processes or a dask cluster with only tables crossing process boundaries.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+
+import pandas as pd
+
+from clutchcal.calibration.file import Calibration
+from clutchcal.fleet import map_logs
+from clutchcal.params import Params
+from clutchcal.signals import Log
+
+
+@dataclass(frozen=True)
+class LogEstimate:
+    """What :func:`estimate_log` found for one log.
+
+    Attributes
+    ----------
+    source : the log
+    frame : time and one column per estimate (``Estimates.to_dataframe``)
+    metrics : RMS table against the log's reference, or None without one
+    torque_constant, torque_constant_source : C_i used, and where it came from
+    derivative : how the reverse path differentiated ("causal" or offline)
+    notes : what the estimators said about this log
+    """
+
+    source: str
+    frame: pd.DataFrame
+    metrics: object | None
+    torque_constant: float
+    torque_constant_source: str
+    derivative: str
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+def _parsed(channel_map, dbc) -> tuple:
+    """The channel map and DBC files parsed once, for every job."""
+    from clutchcal.ingest import as_channel_map
+
+    dbc = tuple(dbc)
+    if dbc:
+        from clutchcal.ingest.dbc import load_dbc
+
+        dbc = (load_dbc(dbc),)
+    return as_channel_map(channel_map), dbc
+
+
+def read_input(item: str | Path | Log, *, channel_map=None, dbc=(), params=None,
+               rate: float | None = None) -> Log:
+    """A log from a path (through the map) or as it is; errors name the file."""
+    if isinstance(item, Log):
+        return item
+    from clutchcal.errors import ClutchcalError
+    from clutchcal.ingest import read_log
+
+    try:
+        return read_log(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
+    except ClutchcalError as e:
+        if e.path is None:
+            e.path = str(item)
+            e.args = (e.line(),)
+        raise
+
+
+def estimate_log(item: str | Path | Log, *, params: Params,
+                 calibration: Calibration | None = None, only: Sequence[str] | None = None,
+                 offline: bool = False, channel_map=None, dbc=(),
+                 rate: float | None = None) -> LogEstimate:
+    """Read one log, run :func:`~clutchcal.estimators.run_estimators`, evaluate."""
+    from clutchcal.estimators import run_estimators
+    from clutchcal.metrics import evaluate
+
+    log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
+    est = run_estimators(log, params, calibration=calibration, only=only, offline=offline)
+    metrics = evaluate(log, est) if est.reference_name is not None else None
+    return LogEstimate(log.source, est.to_dataframe(), metrics, float(est.torque_constant),
+                       str(est.torque_constant_source), str(est.derivative),
+                       tuple(est.notes))
+
+
+def estimate_logs(items: Sequence[str | Path | Log], *, params: Params,
+                  calibration: Calibration | None = None, only: Sequence[str] | None = None,
+                  offline: bool = False, channel_map=None, dbc=(), rate: float | None = None,
+                  workers: int | None = None, scheduler: str | None = None
+                  ) -> list[LogEstimate]:
+    """:func:`estimate_log` over many logs, in input order (see :mod:`clutchcal.fleet`).
+
+    The channel map and DBC files are parsed once here, not once per log.
+    """
+    cmap, dbc = _parsed(channel_map, dbc)
+    job = partial(estimate_log, params=params, calibration=calibration, only=only,
+                  offline=offline, channel_map=cmap, dbc=dbc, rate=rate)
+    return map_logs(job, list(items), workers=workers, scheduler=scheduler)
+
+
+def read_logs(items: Sequence[str | Path], *, channel_map=None, dbc=(), params=None,
+              rate: float | None = None, workers: int | None = None,
+              scheduler: str | None = None) -> list[Log]:
+    """Read many logs, in parallel where asked (the logs themselves come back)."""
+    cmap, dbc = _parsed(channel_map, dbc)
+    job = partial(read_input, channel_map=cmap, dbc=dbc, params=params, rate=rate)
+    return map_logs(job, list(items), workers=workers, scheduler=scheduler)
