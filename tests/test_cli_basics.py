@@ -62,3 +62,18 @@ def test_simulate_with_plant_variations(tmp_path):
     plant.write_text("[plant]\nsensor_inertia = -1\n")
     r = CliRunner().invoke(main, ["simulate", "--plant", str(plant), "-o", str(out), "--force"])
     assert r.exit_code == 2 and "[plant] sensor_inertia must be a positive number" in r.output
+
+
+def test_simulate_writes_typed_mcap_that_reads_back(tmp_path):
+    import numpy as np
+
+    from clutchcal.ingest import read_log
+    from clutchcal.sim import simulate
+
+    out = tmp_path / "p.mcap"
+    r = CliRunner().invoke(main, ["simulate", "--mcap-encoding", "protobuf", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    here = __import__("pathlib").Path(__file__).resolve().parents[1]
+    log = read_log(out, channel_map=here / "sample_logs" / "paper_mcap_map.toml")
+    want = simulate("paper", seed=1)
+    np.testing.assert_allclose(log["engine_speed"], want["engine_speed"], rtol=1e-6, atol=1e-6)
