@@ -17,17 +17,9 @@ from typing import Any
 import numpy as np
 
 from clutchcal import __version__
+from clutchcal.ingest.canonical import file_sha256
 from clutchcal.params import Params
 from clutchcal.signals import Log
-
-
-def file_sha256(path: str | Path) -> str:
-    """SHA-256 of a file's bytes, hex."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def signals_sha256(log: Log) -> str:
