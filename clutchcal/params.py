@@ -290,20 +290,25 @@ def params_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Para
     return Params(driveline, vehicle, observer, source)
 
 
-def load_params(path: str | Path | None) -> Params:
-    """Read a parameter file; ``None`` gives :func:`default_params`."""
-    if path is None:
-        return default_params()
+def read_toml(path: str | Path, *, what: str) -> dict[str, Any]:
+    """The tables of a TOML file; unreadable or invalid files are one
+    :class:`ParameterError` naming the file (``what`` says which kind of file)."""
     p = Path(path)
     try:
         text = p.read_bytes()
     except OSError as e:
-        raise ParameterError(f"cannot read parameter file: {e.strerror}", path=p) from None
+        raise ParameterError(f"cannot read {what}: {e.strerror}", path=p) from None
     try:
-        data = tomllib.loads(text.decode("utf-8"))
+        return tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ParameterError(f"not valid TOML: {e}", path=p) from None
-    return params_from_dict(data, source=str(p))
+
+
+def load_params(path: str | Path | None) -> Params:
+    """Read a parameter file; ``None`` gives :func:`default_params`."""
+    if path is None:
+        return default_params()
+    return params_from_dict(read_toml(path, what="parameter file"), source=str(path))
 
 
 def dumps_toml(tables: Mapping[str, Mapping[str, Any]]) -> str:

@@ -14,14 +14,13 @@ writes such nested tables, which :func:`clutchcal.params.dumps_toml` does not.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from clutchcal.errors import ParameterError
 from clutchcal.outputs import write_text_atomic
-from clutchcal.params import Observer, Params
+from clutchcal.params import Observer, Params, read_toml
 
 _OBSERVER_KEYS = tuple(Observer.__dataclass_fields__)
 
@@ -169,12 +168,7 @@ def load_calibration(path: str | Path | None) -> Calibration | None:
     if path is None:
         return None
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise ParameterError(f"cannot read calibration file: {e.strerror}", path=p) from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ParameterError(f"not valid TOML: {e}", path=p) from None
+    data = read_toml(p, what="calibration file")
     sensor, engine = data.get("sensor", {}), data.get("engine", {})
     obs_table = data.get("observer", {})
     unknown = [k for k in obs_table if k.removesuffix("_stderr") not in _OBSERVER_KEYS]

@@ -211,18 +211,12 @@ def load_plant(path) -> tuple[TrueVehicle, ModelErrors]:
     wrong type or a non-positive number.
     """
     import dataclasses
-    import tomllib
-    from pathlib import Path
 
     from clutchcal.errors import ParameterError
+    from clutchcal.params import read_toml
 
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise ParameterError(f"cannot read plant file: {e.strerror}", path=p) from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ParameterError(f"not valid TOML: {e}", path=p) from None
+    p = path
+    data = read_toml(p, what="plant file")
     unknown = sorted(set(data) - {"plant", "errors"})
     if unknown:
         raise ParameterError(f"unknown table [{unknown[0]}]", path=p,
