@@ -188,3 +188,21 @@ def test_blocked_equals_modal(paper, params, transient_steps):
     scale = np.abs(y0).max()
     assert np.abs(y1 - y0).max() < 1e-6 * scale
     assert np.abs(s1 - s0).max() < 1e-6 * scale
+
+
+@pytest.mark.parametrize("drop", [(), ("input_shaft1_speed", "input_shaft2_speed"),
+                                  ("engine_clutch_state",), ("brake_active", "gear")])
+def test_mode_runs_equal_sample_modes(paper, params, drop):
+    """The run-level mode keys equal the per-sample keys, run-length encoded."""
+    from clutchcal.estimators import kalman_model as km
+    log = Log(paper.time, {k: v for k, v in paper.signals.items() if k not in drop})
+    n = len(log)
+    for sl in (slice(None), slice(n // 3, n - 17)):
+        keys = km.sample_modes(log, params, sl)
+        e1, k1 = km._dense_runs(keys)
+        e2, k2 = km.mode_runs(log, params, sl)
+        assert np.array_equal(e1, e2) and np.array_equal(k1, k2)
+        assert len(e1) > 3
+    assert km.median_step(log.time) == float(np.median(np.diff(log.time)))
+    t = np.cumsum(np.random.default_rng(3).uniform(0.5, 1.5, 5000))
+    assert km.median_step(t) == float(np.median(np.diff(t)))

@@ -227,10 +227,16 @@ def steady_gains(mo: Mode) -> SteadyGains:
     return g
 
 
-def _runs(mode: np.ndarray) -> list[tuple[int, int]]:
-    cut = np.flatnonzero(np.diff(mode) != 0) + 1
-    edges = np.r_[0, cut, mode.size]
+def _runs(mode: np.ndarray, edges: np.ndarray | None = None) -> list[tuple[int, int]]:
+    if edges is None:
+        cut = np.flatnonzero(np.diff(mode) != 0) + 1
+        edges = np.r_[0, cut, mode.size]
     return list(zip(edges[:-1].tolist(), edges[1:].tolist()))
+
+
+def _md_runs(md: ModelData) -> list[tuple[int, int]]:
+    """The runs of one mode (from :func:`.kalman_model.prepare`'s edges when present)."""
+    return _runs(md.mode, md.meta.get("runs") if md.meta else None)
 
 
 def filter_steady_modal(md: ModelData, *, full: bool = False, transient_steps: int = 0):
@@ -253,7 +259,7 @@ def filter_steady_modal(md: ModelData, *, full: bool = False, transient_steps: i
     x_prev = None
     P_prev = None
     eye = np.eye(N_STATE)
-    for a, b in _runs(md.mode):
+    for a, b in _md_runs(md):
         mo = md.modes[md.mode[a]]
         g = steady_gains(mo)
         # first sample: predict with the previous sample's mode, update with this one
@@ -309,7 +315,7 @@ def smoother_steady_modal(md: ModelData, X: np.ndarray):
     xs_next = X[-1].copy()
     y[-1] = md.modes[md.mode[-1]].h @ xs_next + md.modes[md.mode[-1]].d @ md.u[-1]
     eye = np.eye(N_STATE)
-    runs = _runs(md.mode)
+    runs = _md_runs(md)
     for a, b in reversed(runs):
         mo = md.modes[md.mode[a]]
         g = steady_gains(mo)
@@ -389,7 +395,7 @@ def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 0
     x_prev = P_prev = None
     eye = np.eye(N_STATE)
     B = block
-    for a, b in _runs(md.mode):
+    for a, b in _md_runs(md):
         mo = md.modes[md.mode[a]]
         g = steady_gains(mo)
         tail = 1 if (b == n and trace is not None) else 0
@@ -528,9 +534,12 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
     states = np.zeros((n, N_STATE)) if keep_states else None
     ci = None
     nmodes, switches, noise = 0, 0, {}
-    from clutchcal.estimators.kalman_model import estimate_torque_constant, noise_levels
+    from clutchcal.estimators.kalman_model import (change_starts, estimate_torque_constant,
+                                                   noise_levels)
     tu = tuning or KalmanTuning()
-    ci = estimate_torque_constant(log, params) if torque_constant is None \
+    # change points of the discrete signals, shared by C_i and the mode runs
+    cs = change_starts(log)
+    ci = estimate_torque_constant(log, params, _starts=cs) if torque_constant is None \
         else float(torque_constant)
     noise = noise_levels(log, tu)
     for a, b in log.segments:
@@ -539,10 +548,11 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
             if ys is not None:
                 ys[a:b] = 0.0
             continue
+        seg_cs = cs[np.searchsorted(cs, a, "right"):np.searchsorted(cs, b, "left")] - a
         md = prepare(log, params, torque_constant=ci, tuning=tu, segment=(a, b),
-                     noise=noise)
+                     noise=noise, _starts=seg_cs)
         nmodes = max(nmodes, len(md.modes))
-        switches += int(np.count_nonzero(np.diff(md.mode)))
+        switches += len(md.meta["runs"]) - 2
         if method == "exact":
             xf, Pf = filter_exact(md)
             yf[a:b] = clutch_output(md, xf)

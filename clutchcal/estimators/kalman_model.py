@@ -236,7 +236,8 @@ def measurement_noise(x: np.ndarray, *, max_samples: int = 1 << 18) -> float:
 
 # -- torque constant ----------------------------------------------------------------
 
-def estimate_torque_constant(log: Log, params: Params, *, min_samples: int = 50) -> float:
+def estimate_torque_constant(log: Log, params: Params, *, min_samples: int = 50,
+                             _starts: np.ndarray | None = None) -> float:
     """C_i of eq. (26) by least squares over neutral idle charging (eq. 25).
 
     With the engine clutch locked and the transmission in neutral, ``(J_d + J_m) ω̇ =
@@ -247,18 +248,25 @@ def estimate_torque_constant(log: Log, params: Params, *, min_samples: int = 50)
     need = ("engine_speed", "motor_speed", "engine_torque_nominal", "motor_torque")
     if any(n not in log for n in need) or len(log) < 10:
         return 1.0
-    dt = log.dt
+    dt = median_step(log.time)
     n = len(log)
     k = max(1, int(round(0.02 / dt)))
     gear = log.get("gear", 0.0)
     c1, c2 = log.get("clutch1_engaged", 0.0), log.get("clutch2_engaged", 0.0)
-    neutral = (gear == 0) | ((c1 == 0) & (c2 == 0))
     state = log.get("engine_clutch_state", np.nan)
-    raw = neutral & (state == CLUTCH_LOCKED)
+    # the window mask is a function of the discrete signals: evaluated once per
+    # stretch between their change points
+    if _starts is None:
+        _starts = change_starts(log)
+    e = np.r_[0, _starts, n].astype(np.int64)
+    at = e[:-1]
+    raw = ((gear[at] == 0) | ((c1[at] == 0) & (c2[at] == 0))) & (state[at] == CLUTCH_LOCKED)
+    rp = np.r_[False, raw, False]
+    w0 = np.flatnonzero(rp[1:-1] & ~rp[:-2])
+    w1 = np.flatnonzero(rp[1:-1] & ~rp[2:])
     # keep away from the edges of the windows (the derivative straddles them): a
     # sample counts when its ±2k neighbourhood is inside one window (run erosion)
-    edges = np.flatnonzero(np.diff(np.r_[False, raw, False].astype(np.int8)))
-    starts, stops = edges[0::2] + 2 * k, edges[1::2] - 2 * k
+    starts, stops = e[w0] + 2 * k, e[w1 + 1] - 2 * k
     keep = stops > starts
     starts, stops = starts[keep], stops[keep]
     if int(np.sum(stops - starts)) < min_samples:
@@ -349,6 +357,127 @@ def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
             deg |= log[f][sl] > 0.5
     gear = np.where(kind == NEUTRAL, 0, gear)
     return np.stack([ec, gear, kind, deg.astype(np.int64)], axis=1)
+
+
+DISCRETE = ("gear", "clutch1_engaged", "clutch2_engaged", "engine_clutch_state",
+            "brake_active", "abs_active", "tcs_active")
+
+
+def median_step(t: np.ndarray) -> float:
+    """``np.median(np.diff(t))``, exactly, without the sort on (nearly) uniform time:
+    the median of a subsample is checked to be both middle order statistics by two
+    counts; otherwise the full median."""
+    d = np.diff(np.asarray(t, dtype=np.float64))
+    m = d.size
+    if m < 256:
+        return float(np.median(d))
+    c = np.median(d[::max(1, m // 4096)])
+    below = int(np.count_nonzero(d < c))
+    upto = int(np.count_nonzero(d <= c))
+    if below <= (m - 1) // 2 and m // 2 < upto:
+        return float(c)
+    return float(np.median(d))
+
+
+def change_starts(log: Log, sl: slice = slice(None), names=DISCRETE) -> np.ndarray:
+    """Indices (into ``sl``, > 0) where any of the signals ``names`` the log has
+    changes value (NaN counts as a change)."""
+    present = [k for k in names if k in log]
+    n = len(log.time[sl])
+    if n < 2 or not present:
+        return np.zeros(0, np.int64)
+    ne = np.zeros(n - 1, dtype=bool)
+    tmp = np.empty(n - 1, dtype=bool)
+    for k in present:
+        x = log[k][sl]
+        np.not_equal(x[1:], x[:-1], out=tmp)
+        ne |= tmp
+    return np.flatnonzero(ne) + 1
+
+
+def _code(keys: np.ndarray) -> np.ndarray:
+    return ((keys[..., 0] * 64 + keys[..., 1]) * 4 + keys[..., 2]) * 2 + keys[..., 3]
+
+
+def _dense_runs(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    code = _code(keys)
+    starts = np.r_[0, np.flatnonzero(np.diff(code)) + 1] if code.size else np.zeros(0, int)
+    return np.r_[starts, code.size].astype(np.int64), keys[starts]
+
+
+def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
+              slip_threshold: float = 2.0, starts: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The runs of equal :func:`sample_modes` keys: ``edges`` (r+1,) and ``keys``
+    (r, 4), without the per-sample keys.
+
+    The discrete signals (:data:`DISCRETE`) are constant between their change points
+    (``starts``, :func:`change_starts` when None); within such a stretch only the DCT
+    slip test (in gear, own clutch engaged) and a shift's preselected gear depend on
+    the sample, and only those are evaluated per sample. Equal to
+    ``sample_modes`` run-length encoded (tests/test_kalman.py).
+    """
+    n = len(log.time[sl])
+    s0 = sl.start or 0
+    if "engine_clutch_state" not in log or n < 2:
+        return _dense_runs(sample_modes(log, params, sl, slip_threshold=slip_threshold))
+    if starts is None:
+        starts = change_starts(log, sl)
+    if starts.size > n // 64:
+        return _dense_runs(sample_modes(log, params, sl, slip_threshold=slip_threshold))
+    e = np.r_[0, starts, n].astype(np.int64)
+    at = e[:-1] + s0
+    gear = np.rint(log.get("gear", 0.0)[at]).astype(np.int64)
+    c1 = log.get("clutch1_engaged", 0.0)[at] > 0.5
+    c2 = log.get("clutch2_engaged", 0.0)[at] > 0.5
+    ec = np.clip(np.rint(log["engine_clutch_state"][at]).astype(np.int64),
+                 CLUTCH_OPEN, CLUTCH_LOCKED)
+    deg = np.zeros(at.size, dtype=bool)
+    for f in ("brake_active", "abs_active", "tcs_active"):
+        if f in log:
+            deg |= log[f][at] > 0.5
+    odd = gear % 2 == 1
+    neutral = (gear <= 0) | (~c1 & ~c2)
+    own = np.where(odd, c1 & ~c2, c2 & ~c1)
+    other = np.where(odd, c2 & ~c1, c1 & ~c2)
+    shafts = "input_shaft1_speed" in log and "input_shaft2_speed" in log
+    if not shafts:
+        ratios = np.array((1.0,) + tuple(params.driveline.total_ratio(g)
+                                         for g in range(1, len(params.driveline.gear_ratios) + 1)))
+    wm_all = log["motor_speed"]
+    out_s: list[int] = []
+    out_k: list[tuple] = []
+
+    def put(st: int, key: tuple) -> None:
+        if not out_k or out_k[-1] != key:
+            out_s.append(st)
+            out_k.append(key)
+
+    for j in range(at.size):
+        a, b = int(e[j]), int(e[j + 1])
+        ecj, dj = int(ec[j]), int(deg[j])
+        if neutral[j]:
+            put(a, (ecj, 0, NEUTRAL, dj))
+            continue
+        g = int(gear[j])
+        if own[j]:
+            lo, hi = s0 + a, s0 + b
+            if shafts:
+                wc = log["input_shaft1_speed" if odd[j] else "input_shaft2_speed"][lo:hi]
+            else:
+                wc = ratios[min(max(g, 0), ratios.size - 1)] * log["wheel_speed"][lo:hi]
+            ok = np.abs(wm_all[lo:hi] - wc) < slip_threshold
+            cut = np.flatnonzero(ok[1:] != ok[:-1]) + 1
+            for i in np.r_[0, cut].tolist():
+                put(a + i, (ecj, g, COUPLED if ok[i] else SHIFT, dj))
+        elif other[j]:
+            ed, ks = _dense_runs(sample_modes(log, params, slice(s0 + a, s0 + b),
+                                              slip_threshold=slip_threshold))
+            for i, kk in zip(ed[:-1].tolist(), ks.tolist()):
+                put(a + i, tuple(kk))
+        else:
+            put(a, (ecj, g, SHIFT, dj))
+    return np.array(out_s + [n], dtype=np.int64), np.array(out_k, dtype=np.int64)
 
 
 def road_load_model(log: Log, params: Params, sl: slice = slice(None)) -> np.ndarray:
@@ -479,7 +608,8 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
 
 def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
             tuning: KalmanTuning | None = None, segment: tuple[int, int] | None = None,
-            noise: dict[str, float] | None = None) -> ModelData:
+            noise: dict[str, float] | None = None,
+            _starts: np.ndarray | None = None) -> ModelData:
     """The model data of one segment of ``log`` (the whole log by default).
 
     ``torque_constant`` None: :func:`estimate_torque_constant` over the whole log
@@ -493,19 +623,18 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     ci = estimate_torque_constant(log, params) if torque_constant is None \
         else float(torque_constant)
     t = log.time[sl]
-    dt = float(np.median(np.diff(t))) if t.size > 1 else log.dt
+    dt = median_step(t) if t.size > 1 else log.dt
     if noise is None:
         noise = noise_levels(log, tu)
     sigma = np.array([noise[k] for k in MEASUREMENTS])
-    keys = sample_modes(log, params, sl, slip_threshold=tu.dct_slip_threshold)
-    # one integer per key; unique over the run starts only (modes switch rarely)
-    code = ((keys[:, 0] * 64 + keys[:, 1]) * 4 + keys[:, 2]) * 2 + keys[:, 3]
-    starts = np.r_[0, np.flatnonzero(np.diff(code)) + 1] if code.size else np.zeros(0, int)
-    ucode, first = np.unique(code[starts], return_index=True)
-    run_idx = np.searchsorted(ucode, code[starts])
-    lens = np.diff(np.r_[starts, code.size])
-    idx = np.repeat(run_idx, lens)
-    modes = [build_mode(tuple(keys[starts[f]]), params, tu, dt, sigma) for f in first]
+    # the runs of equal mode keys (the keys are evaluated per run, not per sample)
+    edges, rkeys = mode_runs(log, params, sl, slip_threshold=tu.dct_slip_threshold,
+                             starts=_starts)
+    rcode = _code(rkeys)
+    ucode, first = np.unique(rcode, return_index=True)
+    run_idx = np.searchsorted(ucode, rcode)
+    idx = np.repeat(run_idx.astype(np.int64), np.diff(edges))
+    modes = [build_mode(tuple(rkeys[f]), params, tu, dt, sigma) for f in first]
     # channels as rows of (3, n) buffers (u with a leading zero column so that
     # u_{k-1} is a row view too); u and y are their (n, 3) transposed views
     m = b - a
@@ -528,8 +657,8 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     p0[IDE] = tu.engine_error_std ** 2
     p0[ITL] = tu.road_load_std ** 2
     p0[ITC] = 1.0
-    return ModelData(modes, idx.astype(np.int64).ravel(), u, y, x0, np.diag(p0), ci,
-                     dict(noise), dt, {"ubuf": ubuf})
+    return ModelData(modes, idx, u, y, x0, np.diag(p0), ci,
+                     dict(noise), dt, {"ubuf": ubuf, "runs": edges})
 
 
 def noise_levels(log: Log, tuning: KalmanTuning) -> dict[str, float]:
