@@ -47,7 +47,7 @@ from clutchcal.estimators.scaling import (batch_torque_constant, scaling_inputs,
 from clutchcal.params import Params
 from clutchcal.signals import Log
 
-__all__ = ["Estimates", "run_estimators", "ESTIMATORS", "REQUIRES", "COMBINATION_FORWARD"]
+__all__ = ["Estimates", "run_estimators", "degraded_mask", "ESTIMATORS", "REQUIRES", "COMBINATION_FORWARD"]
 
 #: Estimator columns in table order.
 ESTIMATORS = ("nominal_raw", "nominal_scaled", "forward", "forward_feedforward", "reverse",
@@ -152,6 +152,56 @@ def _initial_torque_constant(calibration, batch) -> tuple[float, str]:
     return 1.0, "none available (no calibration, no idle-charging window): C_i = 1"
 
 
+#: Samples per chunk of the per-sample mode functions (cache-sized temporaries).
+_CHUNK = 1 << 16
+
+
+def _reverse_mode(log: Log) -> np.ndarray:
+    """:func:`.modes.reverse_mode` over the whole log, computed in cache-sized chunks."""
+    n = len(log)
+    mode = np.empty(n, dtype=np.int8)
+    g, c1, c2 = log["gear"], log["clutch1_engaged"], log["clutch2_engaged"]
+    for s in range(0, n, _CHUNK):
+        sl = slice(s, min(s + _CHUNK, n))
+        mode[sl] = modes.reverse_mode(g[sl], c1[sl], c2[sl])
+    return mode
+
+
+def _degraded(log: Log, obs, mode: np.ndarray | None) -> np.ndarray:
+    n = len(log)
+    flags = [log[f] for f in _DEGRADING_FLAGS if f in log]
+    shifts = bool(obs.degrade_in_shifts)
+    if shifts and mode is None:
+        mode = _reverse_mode(log)
+    degraded = np.zeros(n, dtype=bool)
+    for s in range(0, n, _CHUNK):
+        sl = slice(s, min(s + _CHUNK, n))
+        d = degraded[sl]
+        for f in flags:
+            d |= f[sl] > 0.5
+        if shifts:
+            d |= modes.shifting(mode[sl], log["gear"][sl], log["clutch1_engaged"][sl],
+                                log["clutch2_engaged"][sl])
+    return modes.hold(degraded, log.time, obs.degraded_hold)
+
+
+def degraded_mask(log: Log, params: Params) -> np.ndarray:
+    """Where eq. (28) runs with the degraded gains (``L_ff = 0``, ``L_fb`` degraded).
+
+    True where ``brake_active``, ``abs_active`` or ``tcs_active`` is set (flags the log
+    lacks count as inactive), or, with ``[observer] degrade_in_shifts``, during a DCT
+    shift (:func:`.modes.shifting`); extended by ``[observer] degraded_hold`` seconds
+    after each time it clears (:func:`.modes.hold`). This is exactly the mask
+    :func:`run_estimators` uses for the ``combined`` column. Needs ``gear``,
+    ``clutch1_engaged`` and ``clutch2_engaged`` when shifts degrade.
+
+    Returns
+    -------
+    (n,) bool
+    """
+    return _degraded(log, params.observer, None)
+
+
 def run_estimators(log: Log, params: Params, *, calibration=None,
                    only: Iterable[str] | None = None, offline: bool = False,
                    reference: bool = False) -> Estimates:
@@ -227,41 +277,36 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
         ci = np.full(n, c0)
 
     cols: dict[str, np.ndarray] = {}
-    if "nominal_raw" in wanted:
-        cols["nominal_raw"] = nominal_torque(ten_raw, 1.0)
+    if "nominal_raw" in wanted:   # C_i = 1: the log's own (read-only) array, not a copy
+        cols["nominal_raw"] = ten_raw.view()
     if "nominal_scaled" in wanted:
         cols["nominal_scaled"] = nominal_torque(ten_raw, c0)
 
     # -- per segment: forward, reverse, combined ----------------------------------------
+    # Everything below runs segment by segment on segment-sized arrays (cache-sized in a
+    # gappy log), writing straight into the output columns: the only log-sized arrays
+    # are the outputs and the small integer/boolean modes.
     out = {k: np.empty(n) for k in ("forward", "forward_feedforward", "reverse",
                                     "combined") if k in wanted}
     need_rev = {"reverse", "combined"} & set(wanted)
-    ten = ten_raw * ci if need_fwd else None
-    g_ff = None
+    st = None
     if "forward_feedforward" in wanted:
         st = state if state is not None else np.full(n, 1, dtype=np.int8)
         if state is None:
             notes.append("engine clutch state unknown: the map feedforward is used throughout")
+    mode = None
     if need_rev:
-        mode = modes.reverse_mode(log["gear"], log["clutch1_engaged"], log["clutch2_engaged"])
+        mode = _reverse_mode(log)
         s1, s2 = get("input_shaft1_speed"), get("input_shaft2_speed")
-        ratio = modes.engaged_ratio(mode, log["gear"], log["wheel_speed"], s1, s2,
-                                    dl.gear_ratios, dl.final_drive)
         grade = get("road_grade")
     if "combined" in wanted:
-        flags = [f for f in _DEGRADING_FLAGS if f in log]
-        if len(flags) < len(_DEGRADING_FLAGS):
-            notes.append("combination: no " + ", ".join(
-                f for f in _DEGRADING_FLAGS if f not in log) + " in the log, taken as inactive")
-        degraded = np.zeros(n, dtype=bool)
-        for f in flags:
-            degraded |= log[f] > 0.5
-        if obs.degrade_in_shifts:
-            degraded |= modes.shifting(mode, log["gear"], log["clutch1_engaged"],
-                                       log["clutch2_engaged"])
-        degraded = modes.hold(degraded, t, obs.degraded_hold)
-        lff, lfb = combination_gains(degraded, obs.feedforward_gain, obs.feedback_gain,
-                                     obs.feedback_gain_degraded)
+        missing = [f for f in _DEGRADING_FLAGS if f not in log]
+        if missing:
+            notes.append("combination: no " + ", ".join(missing)
+                         + " in the log, taken as inactive")
+        degraded = _degraded(log, obs, mode)
+    fkw = dict(engine_inertia=dl.engine_inertia, bandwidth=obs.forward_bandwidth,
+               damping=obs.forward_damping)
     for s, e in log.segments:
         if e - s < 2:
             for v in out.values():
@@ -271,23 +316,27 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
         sl = slice(s, e)
         fwd = None
         if need_fwd:
-            fwd = forward_observer(ten[sl], we[sl], dt, engine_inertia=dl.engine_inertia,
-                                   bandwidth=obs.forward_bandwidth,
-                                   damping=obs.forward_damping, reference=reference)
+            ten = np.multiply(ten_raw[sl], ci[sl])
+            fwd = forward_observer(ten, we[sl], dt, reference=reference, **fkw)
             if "forward" in out:
                 out["forward"][sl] = fwd
         if "forward_feedforward" in out:
             g_ff = feedforward_signal(log["clutch_torque_nominal"][sl], st[sl])
-            kw = dict(engine_inertia=dl.engine_inertia, bandwidth=obs.forward_bandwidth,
-                      damping=obs.forward_damping)
             if reference or fwd is None:
+                if fwd is None:
+                    ten = np.multiply(ten_raw[sl], ci[sl])
                 out["forward_feedforward"][sl] = forward_observer(
-                    ten[sl], we[sl], dt, feedforward=g_ff, reference=reference, **kw)
+                    ten, we[sl], dt, feedforward=g_ff, reference=reference, **fkw)
             else:   # linear: the plain observer plus the feedforward's part
-                out["forward_feedforward"][sl] = fwd + feedforward_correction(g_ff, dt, **kw)
+                np.add(fwd, feedforward_correction(g_ff, dt, **fkw),
+                       out=out["forward_feedforward"][sl])
         if need_rev:
+            ratio = modes.engaged_ratio(mode[sl], log["gear"][sl], log["wheel_speed"][sl],
+                                        None if s1 is None else s1[sl],
+                                        None if s2 is None else s2[sl],
+                                        dl.gear_ratios, dl.final_drive)
             rev = reverse_torque(log["motor_torque"][sl], wm[sl], log["wheel_speed"][sl],
-                                 mode[sl], ratio[sl], dt, params,
+                                 mode[sl], ratio, dt, params,
                                  shaft1=None if s1 is None else s1[sl],
                                  shaft2=None if s2 is None else s2[sl],
                                  road_grade=None if grade is None else grade[sl],
@@ -296,7 +345,9 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
                 out["reverse"][sl] = rev
         if "combined" in out:
             slow = fwd if COMBINATION_FORWARD == "forward" else out["forward_feedforward"][sl]
-            out["combined"][sl] = combined_estimate(slow, rev, lff[sl], lfb[sl], dt,
+            lff, lfb = combination_gains(degraded[sl], obs.feedforward_gain,
+                                         obs.feedback_gain, obs.feedback_gain_degraded)
+            out["combined"][sl] = combined_estimate(slow, rev, lff, lfb, dt,
                                                     reference=reference)
     cols.update(out)
     cols = {k: cols[k] for k in ESTIMATORS if k in cols}
