@@ -217,3 +217,28 @@ def test_shaft_acceleration_equals_wheel_form_when_shafts_are_geared_wheels():
     shaft = reverse_torque(*args, p.with_observer(shaft_acceleration=1.0), **kw)
     close(shaft, wheel)
     assert PARAMS.observer.shaft_acceleration == 0.0     # the paper's form by default
+
+
+def test_degraded_mask_is_what_the_combination_uses(paper):
+    from clutchcal.estimators import degraded_mask
+    from clutchcal.estimators.combined import combination_gains
+    from clutchcal.estimators.modes import shifting
+
+    mask = degraded_mask(paper, PARAMS)
+    mode = reverse_mode(paper["gear"], paper["clutch1_engaged"], paper["clutch2_engaged"])
+    flags = (paper["brake_active"] > 0.5) | (paper["abs_active"] > 0.5) \
+        | (paper["tcs_active"] > 0.5)
+    expect = flags | shifting(mode, paper["gear"], paper["clutch1_engaged"],
+                              paper["clutch2_engaged"])
+    np.testing.assert_array_equal(mask, expect)
+    assert mask.any() and not mask.all()
+    # the combined column is eq. (28) with these gains, segment by segment
+    est = run_estimators(paper, PARAMS, only=["forward", "reverse", "combined"])
+    lff, lfb = combination_gains(mask, 1.0, PARAMS.observer.feedback_gain,
+                                 PARAMS.observer.feedback_gain_degraded)
+    (s, e), = paper.segments
+    dt = float((paper.time[e - 1] - paper.time[s]) / (e - s - 1))
+    close(est.columns["combined"], combined_estimate(est.columns["forward"],
+                                                     est.columns["reverse"], lff, lfb, dt))
+    held = degraded_mask(paper, PARAMS.with_observer(degraded_hold=0.5))
+    assert held.sum() > mask.sum() and np.all(held[mask])

@@ -358,31 +358,11 @@ class _Problem:
 
 
 def _degraded_mask(log: Log, params: Params) -> np.ndarray:
-    """Where eq. (28) runs with the degraded gains (L_ff = 0, L_fb degraded).
+    """Where eq. (28) runs with the degraded gains (L_ff = 0, L_fb degraded):
+    :func:`clutchcal.estimators.degraded_mask`, the mask ``run_estimators`` uses."""
+    from clutchcal.estimators import degraded_mask
 
-    Uses ``clutchcal.estimators.degraded_mask`` when the estimators provide it;
-    otherwise mirrors ``run_estimators`` (brake/ABS/TCS flags, optionally DCT shifts,
-    held for ``degraded_hold``). Either way the result is checked against
-    ``run_estimators`` before it is used.
-    """
-    from clutchcal import estimators as E
-    from clutchcal.estimators import modes
-
-    public = getattr(E, "degraded_mask", None)
-    if public is not None:
-        return np.asarray(public(log, params), dtype=bool)
-    obs = params.observer
-    degraded = np.zeros(len(log), dtype=bool)
-    for f in E._DEGRADING_FLAGS:
-        if f in log:
-            degraded |= log[f] > 0.5
-    if getattr(obs, "degrade_in_shifts", False) and hasattr(modes, "shifting"):
-        mode = modes.reverse_mode(log["gear"], log["clutch1_engaged"], log["clutch2_engaged"])
-        degraded |= modes.shifting(mode, log["gear"], log["clutch1_engaged"],
-                                   log["clutch2_engaged"])
-    if hasattr(modes, "hold"):
-        degraded = modes.hold(degraded, log.time, getattr(obs, "degraded_hold", 0.0))
-    return degraded
+    return np.asarray(degraded_mask(log, params), dtype=bool)
 
 
 def _coarse_logs(logs: Sequence[Log], budget: int, *, chunk: int = 60_000
