@@ -4,7 +4,8 @@ A synthetic one-hour log at 1 kHz (3.6 M samples) whose engine clutch, gear, DCT
 brake states switch every 2–20 s. Measured in the same run, medians of repeats:
 
 - the numpy floor: one ``a*b+c`` pass over the same number of samples;
-- ``kalman_filter`` (steady-state gains, exact modal LTI runs) and ``rts_smoother``
+- ``kalman_filter`` (steady-state gains, exact LTI runs in blocks of 32 samples with
+  BLAS products, :mod:`clutchcal.estimators.kalman_block`) and ``rts_smoother``
   (filter + backward pass) over the whole log;
 - filterpy's ``KalmanFilter`` predict/update and ``rts_smoother`` and this module's
   exact per-sample path on a short slice, extrapolated to the hour.
@@ -137,7 +138,7 @@ def main() -> None:
               f"  {sec / t_floor:9.1f}x floor")
     print(f"samples {n}, medians of {a.repeat}")
     row("numpy a*b+c (floor)", t_floor)
-    row("kalman_filter (steady, modal lfilter)", t_f)
+    row("kalman_filter (steady, blocked BLAS)", t_f)
     row("rts_smoother (filter + backward pass)", t_s)
     row(f"filterpy KalmanFilter (x{n / a.slice:.0f} of {a.slice})", fp_f * n)
     row(f"filterpy KF + rts_smoother (x{n / a.slice:.0f})", (fp_f + fp_s) * n)
