@@ -480,9 +480,10 @@ def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
     return np.array(out_s + [n], dtype=np.int64), np.array(out_k, dtype=np.int64)
 
 
-def road_load_model(log: Log, params: Params, sl: slice = slice(None)) -> np.ndarray:
+def road_load_model(log: Log, params: Params, sl: slice = slice(None), *,
+                    out: np.ndarray | None = None) -> np.ndarray:
     """T_v of eq. (13) at the measured wheel speed [N m] (rolling resistance smoothed
-    through zero speed)."""
+    through zero speed); written into ``out`` when given."""
     v = params.vehicle
     ww = log["wheel_speed"][sl]
     r = v.wheel_radius
@@ -491,15 +492,29 @@ def road_load_model(log: Log, params: Params, sl: slice = slice(None)) -> np.nda
         grade = log["road_grade"][sl]
         roll = v.rolling_resistance * v.mass * G * np.cos(grade) * np.tanh(speed / 0.3)
         aero = 0.5 * v.air_density * v.drag_area * speed * np.abs(speed)
-        return r * (v.mass * G * np.sin(grade) + roll + aero)
-    # no grade: r (K_rr m g tanh(r ω / 0.3) + ½ ρ C_d A r² ω |ω|), in place
-    out = np.multiply(ww, r / 0.3)
-    np.tanh(out, out=out)
-    out *= r * v.rolling_resistance * v.mass * G
-    tmp = np.abs(ww)
-    tmp *= ww
-    tmp *= r * 0.5 * v.air_density * v.drag_area * r * r
-    out += tmp
+        res = r * (v.mass * G * np.sin(grade) + roll + aero)
+        if out is None:
+            return res
+        out[...] = res
+        return out
+    # no grade: r (K_rr m g tanh(r ω / 0.3) + ½ ρ C_d A r² ω |ω|), in place, in
+    # cache-sized chunks
+    if out is None:
+        out = np.empty(ww.shape)
+    c_roll = r * v.rolling_resistance * v.mass * G
+    c_aero = r * 0.5 * v.air_density * v.drag_area * r * r
+    ch = 1 << 14
+    tmp = np.empty(min(ww.size, ch))
+    for i in range(0, ww.size, ch):
+        w, o = ww[i:i + ch], out[i:i + ch]
+        t = tmp[:w.size]
+        np.multiply(w, r / 0.3, out=o)
+        np.tanh(o, out=o)
+        o *= c_roll
+        np.abs(w, out=t)
+        t *= w
+        t *= c_aero
+        o += t
     return out
 
 
@@ -642,7 +657,7 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     ubuf[:, 0] = 0.0
     np.multiply(log["engine_torque_nominal"][sl], ci, out=ubuf[0, 1:])
     ubuf[1, 1:] = log["motor_torque"][sl]
-    ubuf[2, 1:] = road_load_model(log, params, sl)
+    road_load_model(log, params, sl, out=ubuf[2, 1:])
     u = ubuf[:, 1:].T
     ybuf = np.empty((3, m))
     for i, k in enumerate(MEASUREMENTS):
