@@ -121,9 +121,32 @@ def forward_observer(engine_torque: np.ndarray, engine_speed: np.ndarray, dt: fl
         y = simulate_ss_reference(ad, bd, c, np.vstack([u1, engine_speed]), x0)
         return y if feedforward is None else y + feedforward
     (n1, n2), den, z = forward_filter(*key)
-    y = lfilter(n1, den, u1, zi=z @ x0)[0]
-    y += lfilter(n2, den, engine_speed)
+    y = lfilter(_ONE, den, numerator_sum(((n1, u1), (n2, engine_speed))), zi=z @ x0)[0]
     return y if feedforward is None else y + feedforward
+
+
+_ONE = np.ones(1)
+
+
+def numerator_sum(pairs) -> np.ndarray:
+    """``sum_j N_j(z^-1) u_j``: the FIR (numerator) part of inputs that share a
+    denominator, with zero prehistory.
+
+    ``lfilter(N_1, A, u_1, zi) + lfilter(N_2, A, u_2)`` equals ``lfilter([1], A,
+    numerator_sum(...), zi)``: the free response of the transposed direct form depends
+    on ``A`` and ``zi`` only. One recursive pass for any number of inputs; the
+    numerator taps are elementwise passes, several times cheaper than a recursion.
+    """
+    n = pairs[0][1].shape[0]
+    w = np.zeros(n)
+    tmp = np.empty(n)
+    for num, u in pairs:
+        for i, c in enumerate(num):
+            if c == 0.0 or i >= n:
+                continue
+            np.multiply(u[:n - i], c, out=tmp[i:])
+            w[i:] += tmp[i:]
+    return w
 
 
 def feedforward_correction(feedforward: np.ndarray, dt: float, *, engine_inertia: float,
@@ -136,5 +159,6 @@ def feedforward_correction(feedforward: np.ndarray, dt: float, *, engine_inertia
     """
     l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
     (n1, _), den, z = forward_filter(float(engine_inertia), float(l1), float(l2), float(dt))
-    resp = lfilter(n1, den, feedforward, zi=z[:, 1] * feedforward[0])[0]
-    return feedforward - resp
+    resp = lfilter(_ONE, den, numerator_sum(((n1, feedforward),)),
+                   zi=z[:, 1] * feedforward[0])[0]
+    return np.subtract(feedforward, resp, out=resp)

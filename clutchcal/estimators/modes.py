@@ -143,10 +143,15 @@ def shifting(mode: np.ndarray, gear: np.ndarray, clutch1: np.ndarray,
     Eq. (22)/(23) assume one transmission clutch carries the torque (§3.2: the engine
     clutch is not actuated during shifts, so the paper leaves them out).
     """
-    g = np.rint(gear).astype(np.int64)
+    g = _gear_int(gear)
     both = (clutch1 > 0.5) & (clutch2 > 0.5)
-    wrong = ((mode == SHAFT1) & (g % 2 == 0)) | ((mode == SHAFT2) & (g % 2 == 1))
-    return (both | wrong) & (g > 0)
+    # wrong: shaft 1 (mode 1) with an even gear or shaft 2 (mode 2) with an odd one,
+    # i.e. mode == SHAFT1 + (g odd)
+    par = (g & 1).astype(np.int8)
+    par += np.int8(SHAFT1)
+    both |= mode == par
+    both &= g > 0
+    return both
 
 
 def hold(flag: np.ndarray, time: np.ndarray, seconds: float) -> np.ndarray:
