@@ -124,6 +124,10 @@ def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
     use_shaft = shafts and params.observer.shaft_acceleration > 0.5
     if use_shaft:
         d = 0
+    elif motor_speed.shape[0] > d + 1:
+        return _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio,
+                                      params, m_avg, d, shaft1 if shafts else None,
+                                      shaft2 if shafts else None, road_grade)
     motor_torque, motor_speed, mode, ratio, shaft1, shaft2, road_grade = (
         delayed(x, d) for x in (motor_torque, motor_speed, mode, ratio, shaft1, shaft2,
                                 road_grade))
@@ -153,6 +157,66 @@ def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
     q = np.cumsum(dq)
     ww_avg = wheel_speed[0] + np.concatenate(([0.0], np.cumsum(dww))) if n > 1 else wheel_speed
     v = road_load(ww_avg, params, road_grade) * inv_r - motor_torque
+    return q, v
+
+
+def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, params,
+                           m_avg, d, shaft1, shaft2, road_grade):
+    """:func:`balance_terms` (wheel-speed form, ``n > d + 1``) without delayed copies.
+
+    The motor-side increments ``J_m Δω_m + J_ec Δω_c`` of the delayed inputs are the
+    undelayed increments ``d`` samples later (zero over the first ``d`` samples, where
+    the delayed inputs hold their first value), so they are computed once on the
+    undelayed arrays and added at an offset; only ``1 / (i_t i_f)`` is delayed.
+    """
+    dl, veh = params.driveline, params.vehicle
+    je1, je2 = dl.input_inertia
+    n = motor_speed.shape[0]
+    m = n - d                                 # undelayed samples that reach the output
+    geared = mode != NEUTRAL
+    inv = np.zeros(n)
+    np.divide(1.0, ratio, out=inv, where=geared)
+    inv_r = delayed(inv, d)
+    # wheel: increments of the M-sample average, k = 1..n-1
+    dww = np.empty(n - 1)
+    k0 = min(m_avg, n) - 1
+    np.subtract(wheel_speed[1:k0 + 1], wheel_speed[0], out=dww[:k0])
+    if m_avg < n:
+        np.subtract(wheel_speed[m_avg:], wheel_speed[:-m_avg], out=dww[k0:])
+    dww /= m_avg
+    dq = np.empty(n)
+    dq[0] = 0.0
+    np.multiply(dww, veh.equivalent_inertia, out=dq[1:])
+    dq[1:] *= inv_r[1:]
+    # motor side, undelayed, j = 1..m-1, added at k = j + d
+    tmp = np.empty(m - 1)
+    np.subtract(motor_speed[1:m], motor_speed[:m - 1], out=tmp)
+    tmp *= dl.motor_inertia
+    dq[d + 1:] += tmp
+    if shaft1 is not None:
+        md = mode[1:m]
+        dsh = np.where(md == SHAFT1, shaft1[1:m], shaft2[1:m])
+        dsh -= np.where(md == SHAFT1, shaft1[:m - 1], shaft2[:m - 1])
+        dsh *= np.take(np.array([0.0, je1, je2]), md)
+        dq[d + 1:] += dsh
+    else:
+        # J_ec (i_t i_f) Δω_w with the delayed mode and ratio, the wheel undelayed
+        je = np.take(np.array([0.0, je1, je2]), mode[:m]) * ratio[:m]
+        jd = je
+        if d:
+            jd = np.empty(n)
+            jd[:d] = je[0]
+            jd[d:] = je
+        dq[1:] += jd[1:] * dww
+    q = np.cumsum(dq, out=dq)
+    ww_avg = np.empty(n)
+    ww_avg[0] = 0.0
+    np.cumsum(dww, out=ww_avg[1:])
+    ww_avg += wheel_speed[0]
+    v = road_load(ww_avg, params, delayed(road_grade, d))
+    v *= inv_r
+    v[d:] -= motor_torque[:m]
+    v[:d] -= motor_torque[0]
     return q, v
 
 
