@@ -346,7 +346,7 @@ def block_form(mo: Mode, B: int = kalman_block.BLOCK) -> kalman_block.BlockForm:
         S = np.hstack([g.Gam_u, g.K])
         Mx = np.eye(N_STATE) - g.J @ mo.F
         bf = kalman_block.block_form(g.Phi, S, mo.h, mo.d, g.J, Mx, g.J @ mo.G, B)
-        if len(_BLOCKS) > 512:
+        if len(_BLOCKS) > 128:       # ~1.5 MB each with the head maps (B = 32)
             _BLOCKS.clear()
         _BLOCKS[key] = bf
     return bf
@@ -413,7 +413,19 @@ def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 0
             mp = md.modes[md.mode[a - 1]]
             x = mp.F @ x_prev + mp.G @ md.u[a - 1]
             P = mp.F @ P_prev @ mp.F.T + mp.Q
-        for i in range(head):
+        fast_head = transient_steps <= 0 and 1 < head <= B + 1
+        if fast_head:   # the first sample here, the others by the partial-block map
+            bf = block_form(mo, B)
+            x = x + g.K @ (md.y[a] - mo.H @ x)
+            r = head - 1
+            sin = np.empty((r, 6))
+            sin[:, :3] = md.u[a:a + r]
+            sin[:, 3:] = md.y[a + 1:a + 1 + r]
+            Xh[0] = x
+            Xh[1:] = kalman_block.filter_head(bf, x, sin)
+            x = Xh[-1].copy()
+            P = g.Pf
+        for i in range(0 if not fast_head else head, head):
             k = a + i
             if i:
                 x = mo.F @ x + mo.G @ md.u[k - 1]
@@ -479,6 +491,15 @@ def smoother_steady(md: ModelData, trace: _Trace, *, block: int = kalman_block.B
         if nb:
             bf = block_form(mo, block)
             v = kalman_block.smoother_blocks(bf, chans, a + head, nb, Xb, v, ys, u)
+        bf = block_form(mo, block) if head > 1 else None
+        if bf is not None and head <= bf.B:
+            e = Xh @ Mx.T
+            e[:-1] -= md.u[a:a + head - 1] @ JG.T
+            e[-1] += v
+            XS = kalman_block.smoother_head(bf, e)
+            ys[a:a + head] = XS @ mo.h + md.u[a:a + head] @ mo.d
+            xs_next = XS[0]
+            continue
         for i in range(head - 1, -1, -1):
             k = a + i
             xs = v + Mx @ Xh[i]

@@ -53,6 +53,12 @@ class BlockForm:
     Fx: np.ndarray | None
     Et: np.ndarray | None
     d: np.ndarray      # (3,) direct term of the output on u_k
+    # partial blocks (a run's head, up to B samples), per sample:
+    Lf: np.ndarray | None = None   # (9B, 6B): filter states of positions 0..B-1 from
+    #                                the inputs (block lower-triangular Toeplitz)
+    Pp: np.ndarray | None = None   # (B, 9, 9): Φ^(j+1), the states from the boundary
+    Ls: np.ndarray | None = None   # (9B, 9B): smoother states from their inputs
+    #                                (block upper-triangular Toeplitz of J^(m-i))
 
 
 def block_form(Phi, S, h, d, J=None, Mx=None, JG=None, B: int = BLOCK) -> BlockForm:
@@ -78,8 +84,21 @@ def block_form(Phi, S, h, d, J=None, Mx=None, JG=None, B: int = BLOCK) -> BlockF
     Wf = tuple(np.asfortranarray(np.vstack([out[:, col(c, 0):col(c, B)],
                                             Xh[B - 1][:, col(c, 0):col(c, B)]]))
                for c in range(N_CH))
+    # head maps: position j's state = Φ^(j+1) x̄ + Σ_{i≤j} Φ^(j−i) S s_i
+    Pp = np.empty((B, n, n))
+    Mk = np.empty((B, n, S.shape[1]))
+    P = np.eye(n)
+    for j in range(B):
+        Mk[j] = P @ S
+        P = Phi @ P
+        Pp[j] = P
+    jj, ii = np.meshgrid(np.arange(B), np.arange(B), indexing="ij")
+    low = jj >= ii
+    Lf = np.where(low[:, :, None, None], Mk[np.where(low, jj - ii, 0)], 0.0)
+    Lf = np.ascontiguousarray(Lf.transpose(0, 2, 1, 3).reshape(B * n, B * S.shape[1]))
     if J is None:
-        return BlockForm(B, Wf, Of, Ef, None, None, None, None, None, np.asarray(d))
+        return BlockForm(B, Wf, Of, Ef, None, None, None, None, None, np.asarray(d),
+                         Lf, Pp, None)
     Xt = np.zeros((B, n, nz))
     xt = np.zeros((n, nz))
     xt[:, n:2 * n] = np.eye(n)                # ṽ
@@ -100,8 +119,32 @@ def block_form(Phi, S, h, d, J=None, Mx=None, JG=None, B: int = BLOCK) -> BlockF
     Ws = tuple(np.asfortranarray(np.vstack([sout[:, col(c, 0):col(c, B)],
                                             vb[:, col(c, 0):col(c, B)]]))
                for c in range(N_CH))
+    Jk = np.empty((B, n, n))
+    P = np.eye(n)
+    for j in range(B):
+        Jk[j] = P
+        P = J @ P
+    up = jj <= ii                             # rows i = jj, columns m = ii ≥ i
+    Ls = np.where(up[:, :, None, None], Jk[np.where(up, ii - jj, 0)], 0.0)
+    Ls = np.ascontiguousarray(Ls.transpose(0, 2, 1, 3).reshape(B * n, B * n))
     return BlockForm(B, Wf, Of, Ef, Ws, sout[:, :n].copy(), sout[:, n:2 * n].copy(),
-                     vb[:, :n].copy(), vb[:, n:2 * n].copy(), np.asarray(d))
+                     vb[:, :n].copy(), vb[:, n:2 * n].copy(), np.asarray(d), Lf, Pp, Ls)
+
+
+def filter_head(bf: BlockForm, x1: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """States of the ``r = len(s)`` samples after ``x1`` (the LTI recursion with inputs
+    ``s`` (r, 6)), (r, 9), by the partial-block map."""
+    r = s.shape[0]
+    X = (bf.Lf[:9 * r, :6 * r] @ s.ravel()).reshape(r, 9)
+    X += bf.Pp[:r] @ x1
+    return X
+
+
+def smoother_head(bf: BlockForm, e: np.ndarray) -> np.ndarray:
+    """``x̃_i = J x̃_{i+1} + e_i`` backwards from ``x̃_h = 0`` over ``h = len(e)``
+    samples, (h, 9), by the partial-block map."""
+    h = e.shape[0]
+    return (bf.Ls[:9 * h, :9 * h] @ e.ravel()).reshape(h, 9)
 
 
 def scan(E: np.ndarray, Y: np.ndarray) -> np.ndarray:
