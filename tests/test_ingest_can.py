@@ -9,6 +9,8 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from cantools.database.can import Message, Signal
 from cantools.database.conversion import BaseConversion
 
@@ -357,3 +359,115 @@ def test_candump_parser_counts_and_keeps_with_garbage():
     for j, (_, r) in enumerate(good):
         assert frames.data[j, :frames.length[j]].tobytes() == r[3]
         assert not frames.data[j, frames.length[j]:].any()
+
+
+# -- the vectorized candump parser equals the line parser ---------------------------
+
+def _same_frames(a, b):
+    for k in ("time", "ids", "extended", "length", "data", "fd"):
+        x, y = getattr(a, k), getattr(b, k)
+        assert x.dtype == y.dtype and x.shape == y.shape, k
+        np.testing.assert_array_equal(x, y, err_msg=k)
+
+
+def _both(text: str):
+    import io
+
+    from clutchcal.ingest.can import parse_candump, parse_candump_lines
+
+    fast = parse_candump(io.StringIO(text, newline="\n"))
+    ref = parse_candump_lines(io.StringIO(text, newline="\n"))
+    assert fast[1] == ref[1]
+    _same_frames(fast[0], ref[0])
+    return fast
+
+
+def test_vectorized_candump_equals_line_parser_on_sample_logs(tmp_path):
+    from clutchcal.ingest.can import parse_candump_lines, read_frames
+
+    p = write_log(can_log(300), tmp_path / "x.log")
+    frames, counts = _both(p.read_text())
+    assert len(frames) > 1000 and counts["skipped_lines"] == 0
+    with open(p, encoding="latin-1") as f:
+        ref = parse_candump_lines(f)
+    got = read_frames(p, "candump")
+    assert got[1] == ref[1]
+    _same_frames(got[0], ref[0])
+    # CR LF and lone CR line ends read as text mode reads them
+    q = tmp_path / "crlf.log"
+    raw = p.read_bytes()
+    q.write_bytes(raw[:len(raw) // 2].replace(b"\n", b"\r\n")
+                  + raw[len(raw) // 2:].replace(b"\n", b"\r"))
+    with open(q, encoding="latin-1", newline=None) as f:
+        ref = parse_candump_lines(f)
+    got = read_frames(q, "candump")
+    assert got[1] == ref[1]
+    _same_frames(got[0], ref[0])
+    _same_frames(got[0], frames)
+
+
+def test_vectorized_candump_layouts():
+    text = "\n".join([
+        "(1700000000.123456) can0 1A2#DEADBEEF",
+        "(1700000000.123457) can0 1a2#deadbeef00112233",
+        "(1700000000.123458) vcan10 1ABCDEF0#",
+        "(1700000000.123459) can0 00000123##1" + "ab" * 64,
+        "(1700000000.123460) can0 123##0",
+        "(1700000000.123461) can0 123#R",
+        "(1700000000.123462) can0 123#r4",
+        "(1700000000.123463) can0 3FFFFFFF#0011",  # error frame flag
+        "(0.5) can0 7FF#01",
+        "(12.25) can0 7FF#0102",
+        "(99999999999.999999) can0 1#00",  # 17 digits: beyond 2**53, line parser
+        "(1.) can0 1#00",
+        "(1700000000.123464) can0 123#001",  # odd
+        "(1700000000.123465) can0 123#" + "00" * 9,  # too long
+        "(1700000000.123466) can0 123##" + "00" * 3,  # flags not hex? '0' is hex
+        "(1700000000.123467) can0 123##G00",
+        "(1700000000.123468)  can0 123#00",
+        "(1700000000.123469) can0 123#00 trailing",
+        "(1700000000.12346A) can0 123#00",
+        "(1700000000.123470) can0 0x12#00",
+        "(1700000000.123471) can0 123#00.11",
+        "(1700000000.123472) can#0 123#0011",
+        "(1700000000.123473) can0 123456789#00",
+        "",
+        "   ",
+        "(1700000000.123474) can0 123#0011",
+    ]) + "\n"
+    frames, counts = _both(text)
+    assert counts["skipped_lines"] >= 5 and counts["ignored_frames"] == 3
+    assert frames.time[0] == 1700000000.123456 and frames.ids[0] == 0x1A2
+    assert frames.fd[3] and frames.length[3] == 64
+    _both(text.rstrip("\n"))  # no newline at the end
+    _both(text.replace("\n", "\r\n"))  # CR in the line: the line parser's whitespace
+
+
+_hexs = st.text("0123456789abcdefABCDEF", min_size=0, max_size=20)
+_good = st.builds(
+    lambda ts, frac, iface, ident, sep, data, r: (
+        f"({ts}.{frac}) {iface} {ident}{sep}{'R' if r and sep == '#' else data}"),
+    st.integers(0, 2 ** 34).map(str), st.text("0123456789", min_size=0, max_size=7),
+    st.sampled_from(["can0", "vcan1", "can10"]),
+    st.one_of(_hexs.filter(lambda s: 1 <= len(s) <= 9), st.sampled_from(["123", "1ABCDEF0"])),
+    st.sampled_from(["#", "#", "##1", "##F", "##"]),
+    st.one_of(st.sampled_from(["", "00", "DEADBEEF", "0011223344556677"]), _hexs),
+    st.booleans())
+_garbage = st.one_of(
+    st.binary(max_size=40).map(lambda b: b.replace(b"\n", b"").decode("latin-1")),
+    st.text(max_size=40).map(lambda s: s.replace("\n", "").replace("\r", "")),
+    st.sampled_from(["garbage", "(1.0) can0 12G#00", "(abc) can0 100#00", "(1.0)",
+                     "(1.0) can0 100#0", "  (1.0) can0 100#00"]))
+_mutated = st.tuples(_good, st.integers(0, 60), st.text(max_size=3)).map(
+    lambda x: (x[0][:x[1]] + x[2] + x[0][x[1] + 1:]).replace("\n", ""))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(lines=st.lists(st.one_of(_good, _good, _good, _garbage, _mutated), max_size=40),
+       end=st.sampled_from(["\n", ""]))
+def test_vectorized_candump_equals_line_parser_on_mixtures(lines, end):
+    try:
+        "\n".join(lines).encode("latin-1")
+    except UnicodeEncodeError:
+        lines = [x.encode("latin-1", "replace").decode("latin-1") for x in lines]
+    _both("\n".join(lines) + end)

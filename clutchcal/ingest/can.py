@@ -132,11 +132,8 @@ def _candump_line(line: str):
     return ts, cid & 0x1FFFFFFF, ext, payload, fd
 
 
-def parse_candump(stream: TextIO) -> tuple[Frames, dict]:
-    """Frames of a candump ``-L`` log (``(ts) iface ID#DATA``, ``ID##F DATA`` for FD).
-
-    Damaged lines are skipped and counted; remote and error frames are ignored.
-    """
+def parse_candump_lines(stream: TextIO) -> tuple[Frames, dict]:
+    """:func:`parse_candump` line by line in Python (the reference of the fast parser)."""
     acc = _new_acc()
     for lineno, line in enumerate(stream, 1):
         r = _candump_line(line)
@@ -152,6 +149,243 @@ def parse_candump(stream: TextIO) -> tuple[Frames, dict]:
             acc.fd.append(r[4])
     return acc.frames(), {"skipped_lines": acc.skipped, "first_bad_line": acc.first_bad,
                           "ignored_frames": acc.ignored}
+
+
+def parse_candump(stream: TextIO) -> tuple[Frames, dict]:
+    """Frames of a candump ``-L`` log (``(ts) iface ID#DATA``, ``ID##F DATA`` for FD).
+
+    Damaged lines are skipped and counted; remote and error frames are ignored. The
+    text is parsed vectorized (:func:`parse_candump_bytes`).
+    """
+    text = stream.read()
+    try:
+        data = text.encode("latin-1")
+    except UnicodeEncodeError:  # not a file's text: line by line
+        return parse_candump_lines(io.StringIO(text, newline="\n"))
+    return parse_candump_bytes(data)
+
+
+# -- vectorized candump parser --------------------------------------------------------
+
+_GOOD, _IGNORED, _BADLINE = 1, 2, 3
+_O, _C, _SP, _H, _D, _R, _r = (ord(c) for c in "() #.Rr")
+
+
+def _pair_luts() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Byte value of hex digits; value of two-byte (little-endian) decimal and hex pairs
+    (-1: not digits)."""
+    hexd = np.full(256, -1, dtype=np.int16)
+    for i, c in enumerate(b"0123456789abcdef"):
+        hexd[c] = i
+    for i, c in enumerate(b"ABCDEF", 10):
+        hexd[c] = i
+    dec = np.where((hexd >= 0) & (hexd < 10) & (np.arange(256) < 0x3A), hexd, -1)
+    u = np.arange(65536)
+    a, b = u & 0xFF, u >> 8  # first byte, second byte
+    hex2 = np.where((hexd[a] >= 0) & (hexd[b] >= 0), hexd[a] * 16 + hexd[b], -1)
+    dec2 = np.where((dec[a] >= 0) & (dec[b] >= 0), dec[a] * 10 + dec[b], -1)
+    return hexd, dec2.astype(np.int16), hex2.astype(np.int16)
+
+
+_HEX1, _DEC2, _HEX2 = _pair_luts()
+
+
+def _number(block: np.ndarray, base: int, ok: np.ndarray) -> np.ndarray:
+    """(m, k) digit bytes as int64 numbers in ``base`` (10 or 16); clears ``ok`` where a
+    byte is not a digit."""
+    m, k = block.shape
+    num = np.zeros(m, dtype=np.int64)
+    j0 = k % 2
+    if j0:
+        d = _HEX1[block[:, 0]]
+        ok &= (d >= 0) & (d < base)
+        num += d
+    if k > j0:
+        v = (_DEC2 if base == 10 else _HEX2)[block[:, j0:].view("<u2")]
+        for j in range(v.shape[1]):
+            col = v[:, j]
+            ok &= col >= 0
+            num *= base * base
+            num += col
+    return num
+
+
+def _layout(line: bytes):
+    """Field offsets ``(dot, close, sp2, ph, fd)`` of a line of the fast layout."""
+    dot, close = line.find(b"."), line.find(b")")
+    sp2 = line.find(b" ", close + 2)
+    ph = line.find(b"#", sp2 + 1)
+    if not (line[:1] == b"(" and 1 < dot < close and line[close + 1:close + 2] == b" "
+            and sp2 > close + 2 and 1 <= ph - sp2 - 1 <= 8 and close - 1 <= 17):
+        return None
+    return dot, close, sp2, ph, line[ph + 1:ph + 2] == b"#"
+
+
+def _fast_group(M, lens, dot, close, sp2, ph, fd):
+    """Lines of one layout: rows of ``M`` (each line's bytes from its start) with the
+    field offsets the same for every row. Good and ignored rows and the fields."""
+    m = M.shape[0]
+    ok = np.ones(m, dtype=bool)
+    k, L = close - dot - 1, ph - sp2 - 1
+    num = _number(M[:, 1:dot], 10, ok) * 10 ** k + _number(M[:, dot + 1:close], 10, ok)
+    ok &= num <= (1 << 53)
+    # N and 10**k are exact doubles: N / 10**k is one correctly rounded division, the
+    # double that float() gives for the text
+    t = num.astype(np.float64) / float(10 ** k)
+    for j in range(close + 2, sp2):  # the interface: one printable word
+        ok &= (M[:, j] - np.uint8(0x21)) < 0x5E
+    cid = _number(M[:, sp2 + 1:ph], 16, ok)
+    nxt = M[:, ph + 1]
+    ignored = ok & (((cid & 0x20000000) != 0)
+                    | (not fd) & (ph + 1 < lens) & ((nxt == _R) | (nxt == _r)))
+    p0 = ph + 3 if fd else ph + 1
+    nchar = lens - p0
+    ok &= (nchar >= 0) & (nchar % 2 == 0) & (nchar <= (128 if fd else 16))
+    if fd:
+        ok &= _HEX1[M[:, ph + 2]] >= 0
+    ok &= ~ignored
+    nb = np.where(ok, nchar // 2, 0)
+    w = int(nb.max()) if m else 0
+    pay = np.zeros((m, w), dtype=np.uint8)
+    if w:
+        v = _HEX2[M[:, p0:p0 + 2 * w].view("<u2")]
+        for j in range(w):
+            inr = nb > j
+            ok &= ~inr | (v[:, j] >= 0)
+            pay[:, j] = np.where(inr, v[:, j], 0)
+    return ok, ignored, (t, (cid & 0x1FFFFFFF).astype(np.uint32), L > 3,
+                         nb.astype(np.int16), pay, fd)
+
+
+def _windows(buf: np.ndarray, width: int) -> np.ndarray:
+    """(len(buf) - width, width) view: row i is ``buf[i:i + width]``."""
+    return np.lib.stride_tricks.as_strided(buf, shape=(buf.shape[0] - width, width),
+                                           strides=(1, 1), writeable=False)
+
+
+def _fast_lines(data, bufp, starts, lens, cand, width):
+    """Fast-parse lines ``cand`` (no longer than ``width``): kind codes and frames.
+
+    Layouts are taken from the first line not yet parsed; the lines with its literal
+    characters at its offsets are parsed as a group (a few groups: standard, extended
+    IDs, FD); what is left after 16 layouts goes to the line parser.
+    """
+    M = _windows(bufp, width)[starts[cand]]
+    ln = lens[cand]
+    kinds = np.full(cand.shape[0], 255, dtype=np.uint8)
+    out = []
+    rem = np.arange(cand.shape[0])
+    tries = 0
+    while rem.shape[0] and tries < 16:
+        i = int(cand[rem[0]])
+        lay = _layout(data[starts[i]:starts[i] + lens[i]])
+        if lay is None:
+            rem = rem[1:]
+            continue
+        tries += 1
+        dot, close, sp2, ph, fd = lay
+        whole = rem.shape[0] == M.shape[0]
+        col = (lambda c: M[:, c]) if whole else (lambda c: M[rem, c])
+        match = ln[rem] > ph
+        for c, ch in ((0, _O), (dot, _D), (close, _C), (close + 1, _SP), (sp2, _SP),
+                      (ph, _H)):
+            match &= col(c) == ch
+        nx = col(min(ph + 1, width - 1)) == _H
+        match &= nx if fd else ~nx
+        g = rem if match.all() else rem[match]
+        rem = rem[:0] if match.all() else rem[~match]
+        Mg = M if g.shape[0] == M.shape[0] else M[g]
+        good, ign, fields = _fast_group(Mg, ln[g], dot, close, sp2, ph, fd)
+        kinds[g[ign]] = _IGNORED
+        kinds[g[good]] = _GOOD
+        if good.any():
+            sel = slice(None) if good.all() else np.flatnonzero(good)
+            out.append((cand[g[sel]],) + tuple(
+                f[sel] if isinstance(f, np.ndarray) and f.ndim else f for f in fields))
+    return kinds, out
+
+
+def parse_candump_bytes(data: bytes) -> tuple[Frames, dict]:
+    """:func:`parse_candump` of a candump log's bytes (lines end in ``\\n``).
+
+    Lines of the common layouts (``(1700000000.123456) can0 1A2#DEADBEEF``, ``ID##F``
+    CAN FD, ``ID#R`` remote) are parsed with numpy on the byte array, a group of lines
+    with the same field offsets at a time: timestamps as exact decimal integers, IDs
+    and data as hex pairs. Every other line (other spacing, damage) goes to the line
+    parser, so the frames and counts are those of :func:`parse_candump_lines`.
+    """
+    buf = np.frombuffer(data, dtype=np.uint8)
+    ends = np.flatnonzero(buf == 10)
+    if buf.shape[0] and buf[-1] != 10:  # a last line without newline
+        ends = np.append(ends, buf.shape[0])
+    starts = np.empty_like(ends)
+    if ends.shape[0]:
+        starts[0] = 0
+        starts[1:] = ends[:-1] + 1
+    lens = ends - starts
+    kind = np.where(lens > 0, np.uint8(255), np.uint8(0))
+    fast = []
+    if buf.shape[0]:
+        first = buf[np.minimum(starts, buf.shape[0] - 1)] == _O
+        top = 256
+        bufp = np.concatenate([buf, np.zeros(top + 2, dtype=np.uint8)])
+        for lo, hi in ((8, 64), (65, top)):
+            cand = np.flatnonzero(first & (lens >= lo) & (lens <= hi))
+            if cand.shape[0]:
+                width = int(lens[cand].max()) + 2
+                kinds, out = _fast_lines(data, bufp, starts, lens, cand, width)
+                kind[cand] = kinds
+                fast += out
+    slow = []
+    for i in np.flatnonzero(kind == 255).tolist():
+        r = _candump_line(data[starts[i]:ends[i]].decode("latin-1"))
+        if r is None:
+            kind[i] = _BADLINE
+        elif r == "ignored":
+            kind[i] = _IGNORED
+        elif r == "empty":
+            kind[i] = 0
+        else:
+            kind[i] = _GOOD
+            slow.append((i, r))
+    return _assemble(kind, fast, slow)
+
+
+def _assemble(kind, fast, slow) -> tuple[Frames, dict]:
+    """Frames in file order from the fast-parsed groups and the slow lines' tuples."""
+    isgood = kind == _GOOD
+    row_of = np.cumsum(isgood) - 1  # line -> frame row
+    n = int(row_of[-1]) + 1 if kind.shape[0] else 0
+    bad = np.flatnonzero(kind == _BADLINE)
+    counts = {"skipped_lines": int(bad.shape[0]),
+              "first_bad_line": int(bad[0]) + 1 if bad.shape[0] else 0,
+              "ignored_frames": int(np.count_nonzero(kind == _IGNORED))}
+    if len(fast) == 1 and not slow and fast[0][0].shape[0] == n:
+        lines, ft, fid, fext, flen, pay, ffd = fast[0]  # one layout, every line: as is
+        width = (int(flen.max()) if n else 8) + 8
+        data = np.zeros((n, width), dtype=np.uint8)
+        data[:, :pay.shape[1]] = pay
+        return Frames(ft, fid, np.full(n, fext), flen, data, np.full(n, ffd)), counts
+    lengths = np.zeros(n, dtype=np.int16)
+    time = np.zeros(n, dtype=np.float64)
+    ids = np.zeros(n, dtype=np.uint32)
+    ext = np.zeros(n, dtype=bool)
+    fd = np.zeros(n, dtype=bool)
+    rows = []
+    for lines, ft, fid, fext, flen, _, ffd in fast:
+        row = row_of[lines]
+        time[row], ids[row], ext[row], lengths[row], fd[row] = ft, fid, fext, flen, ffd
+        rows.append(row)
+    srow = row_of[[i for i, _ in slow]].tolist() if slow else []
+    for j, (_, r) in zip(srow, slow):
+        time[j], ids[j], ext[j], lengths[j], fd[j] = r[0], r[1], r[2], len(r[3]), r[4]
+    width = (int(lengths.max()) if n else 8) + 8
+    data = np.zeros((n, width), dtype=np.uint8)
+    for row, f in zip(rows, fast):
+        data[row, :f[5].shape[1]] = f[5]
+    for j, (_, r) in zip(srow, slow):
+        data[j, :len(r[3])] = np.frombuffer(r[3], dtype=np.uint8)
+    return Frames(time, ids, ext, lengths, data, fd), counts
 
 
 _ASC_HEADER = ("date", "base", "internal", "no", "//", "begin", "end", "start",
@@ -255,9 +489,14 @@ def _read_python_can(path: Path, fmt: str) -> tuple[Frames, dict]:
 def read_frames(path: str | Path, fmt: str) -> tuple[Frames, dict]:
     """All readable frames of a CAN log file and what was skipped."""
     p = Path(path)
-    if fmt in ("candump", "asc"):
+    if fmt == "candump":
+        data = p.read_bytes()
+        if b"\r" in data:  # universal newlines, as text mode reads them
+            data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+        return parse_candump_bytes(data)
+    if fmt == "asc":
         with open(p, encoding="latin-1", newline=None) as f:
-            return (parse_candump if fmt == "candump" else parse_asc)(f)
+            return parse_asc(f)
     return _read_python_can(p, fmt)
 
 
