@@ -51,11 +51,15 @@ is on the heavy side and measures ``T_o`` through eq. (6) as the paper intends.
 from __future__ import annotations
 
 import numpy as np
+from scipy.signal import lfilter
 
 from clutchcal.estimators.derivative import (derivative_plus_lowpass,
                                              derivative_plus_lowpass_reference)
+from clutchcal.estimators.lti import lowpass_pole
 from clutchcal.estimators.modes import NEUTRAL, SHAFT1, SHAFT2
 from clutchcal.params import G, Params
+
+_ONE = np.ones(1)
 
 #: Speed below which rolling resistance fades linearly to zero [m/s] (static friction
 #: at standstill carries no rolling-resistance torque).
@@ -161,7 +165,7 @@ def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
 
 
 def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, params,
-                           m_avg, d, shaft1, shaft2, road_grade):
+                           m_avg, d, shaft1, shaft2, road_grade, increments=False):
     """:func:`balance_terms` (wheel-speed form, ``n > d + 1``) without delayed copies.
 
     The motor-side increments ``J_m Δω_m + J_ec Δω_c`` of the delayed inputs are the
@@ -208,7 +212,6 @@ def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, 
             jd[:d] = je[0]
             jd[d:] = je
         dq[1:] += jd[1:] * dww
-    q = np.cumsum(dq, out=dq)
     ww_avg = np.empty(n)
     ww_avg[0] = 0.0
     np.cumsum(dww, out=ww_avg[1:])
@@ -217,7 +220,7 @@ def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, 
     v *= inv_r
     v[d:] -= motor_torque[:m]
     v[:d] -= motor_torque[0]
-    return q, v
+    return (dq if increments else np.cumsum(dq, out=dq)), v
 
 
 def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
@@ -241,9 +244,27 @@ def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
     offline : zero-phase derivative (non-causal)
     reference : per-sample reference loop for the filter (same ``q``, ``v``)
     """
+    tau = params.observer.derivative_time_constant
+    m_avg, d = alignment(dt, params)
+    if (not reference and not offline and tau > 0 and motor_speed.shape[0] > d + 1
+            and not (shaft1 is not None and shaft2 is not None
+                     and params.observer.shaft_acceleration > 0.5)):
+        # D q + P v with q = cumsum(dq): y[k] = a y[k-1] + dq[k]/tau + (1-a) v[k-1],
+        # y[0] = v[0] (D = (1 - P)/tau and (1 - P) = (1 - z^-1)/(1 - a z^-1)): one
+        # first-order recursion on the increments, no running sum
+        shafts = shaft1 is not None and shaft2 is not None
+        dq, v = _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio,
+                                       params, m_avg, d, shaft1 if shafts else None,
+                                       shaft2 if shafts else None, road_grade,
+                                       increments=True)
+        a = lowpass_pole(tau, dt)
+        dq *= 1.0 / tau
+        v0 = float(v[0])
+        v *= 1.0 - a
+        dq[1:] += v[:-1]
+        return lfilter(_ONE, np.array([1.0, -a]), dq, zi=np.array([v0]))[0]
     q, v = balance_terms(motor_torque, motor_speed, wheel_speed, mode, ratio, dt, params,
                          shaft1=shaft1, shaft2=shaft2, road_grade=road_grade)
-    tau = params.observer.derivative_time_constant
     if reference:
         return derivative_plus_lowpass_reference(q, v, dt, tau)
     return derivative_plus_lowpass(q, v, dt, tau, offline=offline)
