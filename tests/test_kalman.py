@@ -206,3 +206,39 @@ def test_mode_runs_equal_sample_modes(paper, params, drop):
     assert km.median_step(log.time) == float(np.median(np.diff(log.time)))
     t = np.cumsum(np.random.default_rng(3).uniform(0.5, 1.5, 5000))
     assert km.median_step(t) == float(np.median(np.diff(t)))
+
+
+@pytest.mark.parametrize("nan_at", [None, 40, 95])
+def test_zero_output_blocks(paper, params, nan_at):
+    """Modes without a clutch-torque output (clutch open) skip the output products;
+    the boundary states are those of the full products, and non-finite data still
+    gives NaN outputs."""
+    import dataclasses
+
+    from clutchcal.estimators import kalman_block as kb
+    from clutchcal.estimators.kalman import block_form, steady_gains
+    md = prepare(paper, params)
+    mo = next(m for m in md.modes if not np.any(m.h) and not np.any(m.d))
+    bf = block_form(mo, 16)
+    assert bf.Wfx is not None and bf.Wsx is not None
+    full = dataclasses.replace(bf, Wfx=None, Wsx=None)
+    rng = np.random.default_rng(5)
+    n = 16 * 8 + 1
+    chans = [rng.standard_normal(n) for _ in range(6)]
+    if nan_at is not None:
+        chans[4][nan_at] = np.nan
+    u = np.vstack(chans[:3])[:, 1:]
+    u = np.hstack([u, np.zeros((3, 1))])
+    x0 = rng.standard_normal(N_STATE)
+    g = steady_gains(mo)
+    out = []
+    for f in (bf, full):
+        y = np.full(n, 7.0)
+        Xb = kb.filter_blocks(f, chans, 1, 8, x0, y, u)
+        ys = np.full(n, 7.0)
+        v = kb.smoother_blocks(f, chans, 1, 8, Xb, g.J @ x0, ys, u)
+        out.append((y, Xb, ys, v))
+    for p, q in zip(*out):
+        np.testing.assert_allclose(p, q, rtol=1e-12, atol=1e-9)
+    if nan_at is not None:
+        assert np.isnan(out[0][0][1:]).any()

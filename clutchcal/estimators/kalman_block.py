@@ -59,6 +59,9 @@ class BlockForm:
     Pp: np.ndarray | None = None   # (B, 9, 9): Φ^(j+1), the states from the boundary
     Ls: np.ndarray | None = None   # (9B, 9B): smoother states from their inputs
     #                                (block upper-triangular Toeplitz of J^(m-i))
+    # output identically zero (h = 0, d = 0: clutch open): the state rows alone
+    Wfx: tuple | None = None       # N_CH × (9, B) Fortran
+    Wsx: tuple | None = None
 
 
 def block_form(Phi, S, h, d, J=None, Mx=None, JG=None, B: int = BLOCK) -> BlockForm:
@@ -96,9 +99,11 @@ def block_form(Phi, S, h, d, J=None, Mx=None, JG=None, B: int = BLOCK) -> BlockF
     low = jj >= ii
     Lf = np.where(low[:, :, None, None], Mk[np.where(low, jj - ii, 0)], 0.0)
     Lf = np.ascontiguousarray(Lf.transpose(0, 2, 1, 3).reshape(B * n, B * S.shape[1]))
+    zero = not np.any(h) and not np.any(d)
+    Wfx = tuple(np.asfortranarray(w[B:]) for w in Wf) if zero else None
     if J is None:
         return BlockForm(B, Wf, Of, Ef, None, None, None, None, None, np.asarray(d),
-                         Lf, Pp, None)
+                         Lf, Pp, None, Wfx)
     Xt = np.zeros((B, n, nz))
     xt = np.zeros((n, nz))
     xt[:, n:2 * n] = np.eye(n)                # ṽ
@@ -127,8 +132,10 @@ def block_form(Phi, S, h, d, J=None, Mx=None, JG=None, B: int = BLOCK) -> BlockF
     up = jj <= ii                             # rows i = jj, columns m = ii ≥ i
     Ls = np.where(up[:, :, None, None], Jk[np.where(up, ii - jj, 0)], 0.0)
     Ls = np.ascontiguousarray(Ls.transpose(0, 2, 1, 3).reshape(B * n, B * n))
+    Wsx = tuple(np.asfortranarray(w[B:]) for w in Ws) if zero else None
     return BlockForm(B, Wf, Of, Ef, Ws, sout[:, :n].copy(), sout[:, n:2 * n].copy(),
-                     vb[:, :n].copy(), vb[:, n:2 * n].copy(), np.asarray(d), Lf, Pp, Ls)
+                     vb[:, :n].copy(), vb[:, n:2 * n].copy(), np.asarray(d), Lf, Pp, Ls,
+                     Wfx, Wsx)
 
 
 def filter_head(bf: BlockForm, x1: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -182,6 +189,18 @@ def filter_blocks(bf: BlockForm, chans, a: int, nb: int, x_prev: np.ndarray,
     the last.
     """
     B = bf.B
+    last = slice(a + B - 1, a + nb * B, B)
+    if bf.Wfx is not None:    # zero output: the boundary states only
+        R = _gemm_sum(bf.Wfx, chans, a, nb, B)
+        Y = R.copy()
+        Y[0] += bf.Ef @ x_prev
+        Xb = np.empty((nb + 1, 9))
+        Xb[0] = x_prev
+        Xb[1:] = scan(bf.Ef, Y)
+        # (non-finite data: the full products, which give NaN where they do)
+        if np.isfinite(Xb).all() and np.isfinite(u_next[:, last]).all():
+            y_out[a:a + nb * B] = 0.0
+            return Xb
     R = _gemm_sum(bf.Wf, chans, a, nb, B)
     Y = np.empty((nb, 9))
     Y[0] = bf.Ef @ x_prev + R[0, B:]
@@ -192,7 +211,6 @@ def filter_blocks(bf: BlockForm, chans, a: int, nb: int, x_prev: np.ndarray,
     o = y_out[a:a + nb * B].reshape(nb, B)
     np.matmul(Xb[:nb], bf.Of.T, out=o)
     o += R[:, :B]
-    last = slice(a + B - 1, a + nb * B, B)
     o[:, B - 1] += bf.d @ u_next[:, last]
     return Xb
 
@@ -203,6 +221,15 @@ def smoother_blocks(bf: BlockForm, chans, a: int, nb: int, Xb: np.ndarray,
     ``v_next = J x̃_{a+nb B} − J G u_{a+nb B−1}``; writes the smoothed outputs into
     ``y_out``. Returns ṽ of the first block (``J x̃_a − J G u_{a−1}``)."""
     B = bf.B
+    last = slice(a + B - 1, a + nb * B, B)
+    if bf.Wsx is not None:    # zero output: the boundaries only (see filter_blocks)
+        R = _gemm_sum(bf.Wsx, chans, a, nb, B)
+        Yv = R + Xb[:nb] @ bf.Fx.T
+        Yv[-1] += bf.Et @ v_next
+        V = scan(bf.Et, Yv[::-1].copy())[::-1]
+        if np.isfinite(V).all() and np.isfinite(u_next[:, last]).all():
+            y_out[a:a + nb * B] = 0.0
+            return V[0]
     R = _gemm_sum(bf.Ws, chans, a, nb, B)
     Yv = R[:, B:] + Xb[:nb] @ bf.Fx.T
     Yv[-1] += bf.Et @ v_next
@@ -214,6 +241,5 @@ def smoother_blocks(bf: BlockForm, chans, a: int, nb: int, Xb: np.ndarray,
     np.matmul(Xb[:nb], bf.Ax.T, out=o)
     o += Vn @ bf.At.T
     o += R[:, :B]
-    last = slice(a + B - 1, a + nb * B, B)
     o[:, B - 1] += bf.d @ u_next[:, last]
     return V[0]
