@@ -1,6 +1,6 @@
 """Throughput of the estimate chain on a synthetic 1 h log at 1 kHz (3.6 M samples).
 
-    /work/venv/bin/python benchmarks/bench_estimate.py [--hours 1] [--repeat 5]
+    python benchmarks/bench_estimate.py [--hours 1] [--repeat 5]
 
 The log is the paper scenario simulated at 1 kHz, tiled end to end (each copy is a
 segment: the estimators restart at every copy). Reports medians, and in the same run

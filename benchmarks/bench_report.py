@@ -1,7 +1,7 @@
 """Benchmark of ``clutchcal report``: the paper scenario, the proving ground and a
 1 h log at 1 kHz (the proving-ground drive at 1 kHz, repeated 20 times end to end).
 
-    /work/venv/bin/python benchmarks/bench_report.py [--repeat N] [--skip-long]
+    python benchmarks/bench_report.py [--repeat N] [--skip-long]
 
 Prints the median wall time of each stage, and as references the numpy floor
 (``a*b+c`` over the same number of samples) measured in the same run. Not part of the
