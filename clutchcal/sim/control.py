@@ -76,6 +76,8 @@ class Commands:
 class Supervisor:
     """The hybrid control unit, TCU, TCS and ABS of the simulated vehicle."""
 
+    #: engine clutch capacity [N m] at which the engine's slip target reaches zero
+    ENGAGED_CAPACITY = 80.0
     # engine clutch phases
     OPEN, STARTING, SYNCING, ENGAGING, LOCKED, RELEASING = (
         "open", "starting", "syncing", "engaging", "locked", "releasing")
@@ -218,7 +220,7 @@ class Supervisor:
                 self.speed_i = 0.0
             elif self.ec_phase in (self.SYNCING, self.ENGAGING):
                 slip_target = 60.0 * RPM if self.ec_phase == self.SYNCING else max(
-                    0.0, 60.0 * RPM * (1.0 - self.ec_cap / max(self._ec_target, 1.0)))
+                    0.0, 60.0 * RPM * (1.0 - self.ec_cap / self.ENGAGED_CAPACITY))
                 ff = self.ec_cap / self.err.clutch_map_scale
                 c.load = eng.load_for(
                     self._engine_speed_control(m.wm + slip_target, m.we, ff), m.we)
@@ -248,8 +250,6 @@ class Supervisor:
         return c
 
     # -- engine clutch sequence --------------------------------------------------------------------
-    _ec_target = 1.0
-
     def _engine_clutch(self, m: Measurements, want: bool, shifting: bool) -> None:
         tv = self.tv
         ph = self.ec_phase
@@ -276,7 +276,6 @@ class Supervisor:
                         self.ec_cap = 0.0
                         self.lock_timer = 0.0
             elif ph == self.ENGAGING:
-                self._ec_target = 80.0
                 self.ec_cap = min(self.ec_cap + 250.0 * DT_CONTROL, tv.clutch_max_capacity)
                 if m.ec_locked:
                     self.lock_timer += DT_CONTROL
