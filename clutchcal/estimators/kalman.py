@@ -375,7 +375,8 @@ def _channels(md: ModelData):
 
 
 def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 0,
-                  trace: _Trace | None = None, block: int = kalman_block.BLOCK):
+                  trace: _Trace | None = None, block: int = kalman_block.BLOCK,
+                  out: np.ndarray | None = None):
     """Mode-switched steady-state Kalman filter, exact LTI runs between switches.
 
     Each run of one mode: the first sample (and ``transient_steps`` samples) per sample,
@@ -390,7 +391,7 @@ def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 0
     if full:
         return filter_steady_modal(md, full=True, transient_steps=transient_steps)
     n = md.u.shape[0]
-    y = np.empty(n)
+    y = np.empty(n) if out is None else out
     chans, u = _channels(md)
     x_prev = P_prev = None
     eye = np.eye(N_STATE)
@@ -463,7 +464,8 @@ def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 0
     return y, None
 
 
-def smoother_steady(md: ModelData, trace: _Trace, *, block: int = kalman_block.BLOCK):
+def smoother_steady(md: ModelData, trace: _Trace, *, block: int = kalman_block.BLOCK,
+                    out: np.ndarray | None = None):
     """Steady-state RTS smoother over :func:`filter_steady`'s ``trace``.
 
     Within a run of one mode, ``x̃_k = J x̃_{k+1} + (I − J F) x̂_k − J G u_k`` is an LTI
@@ -474,7 +476,7 @@ def smoother_steady(md: ModelData, trace: _Trace, *, block: int = kalman_block.B
     (n,) smoothed clutch torque [N m]
     """
     n = md.u.shape[0]
-    ys = np.empty(n)
+    ys = np.empty(n) if out is None else out
     chans, u = _channels(md)
     eye = np.eye(N_STATE)
     xs_next = None
@@ -550,8 +552,10 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
     if method not in ("steady", "exact"):
         raise ValueError(f"method must be 'steady' or 'exact', got {method!r}")
     n = len(log)
-    yf = np.zeros(n)
-    ys = np.zeros(n) if smooth else None
+    # one segment over the whole log: every sample is written below
+    alloc = np.empty if log.segments == ((0, n),) else np.zeros
+    yf = alloc(n)
+    ys = alloc(n) if smooth else None
     states = np.zeros((n, N_STATE)) if keep_states else None
     ci = None
     nmodes, switches, noise = 0, 0, {}
@@ -585,10 +589,10 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
             tr = _Trace() if smooth else None
             if keep_states:
                 _, X = filter_steady_modal(md, full=True, transient_steps=transient_steps)
-            y1, _ = filter_steady(md, transient_steps=transient_steps, trace=tr)
-            yf[a:b] = y1
+            # (written straight into the result's arrays)
+            filter_steady(md, transient_steps=transient_steps, trace=tr, out=yf[a:b])
             if smooth:
-                ys[a:b] = smoother_steady(md, tr)
+                smoother_steady(md, tr, out=ys[a:b])
         if states is not None:
             states[a:b] = X
     return KalmanResult(log.time, yf, ys, states, ci, method, nmodes, switches, noise)

@@ -154,16 +154,35 @@ def smoother_head(bf: BlockForm, e: np.ndarray) -> np.ndarray:
     return (bf.Ls[:9 * h, :9 * h] @ e.ravel()).reshape(h, 9)
 
 
+_POW: dict[bytes, list] = {}
+
+
+def _powers_t(E: np.ndarray) -> list:
+    """``(E^(2^k))ᵀ`` for k = 0, 1, … (cached by E; extended on demand)."""
+    key = E.tobytes()
+    p = _POW.get(key)
+    if p is None:
+        if len(_POW) > 1024:
+            _POW.clear()
+        p = _POW[key] = [np.ascontiguousarray(E.T)]
+    return p
+
+
 def scan(E: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """Inclusive scan ``A_0 = Y_0, A_b = E A_{b−1} + Y_b`` (rows of Y) by doubling."""
     A = Y.copy()
-    P = E
-    s = 1
+    pw = _powers_t(E)
+    tmp = np.empty_like(A)
+    s, lvl = 1, 0
     nb = A.shape[0]
     while s < nb:
-        A[s:] += A[:-s] @ P.T
-        P = P @ P
+        if lvl == len(pw):
+            pw.append(pw[-1] @ pw[-1])      # (Eᵀ)² = (E²)ᵀ
+        t = tmp[:nb - s]
+        np.matmul(A[:-s], pw[lvl], out=t)
+        A[s:] += t
         s *= 2
+        lvl += 1
     return A
 
 
