@@ -16,8 +16,9 @@ Two implementations of the same filter:
   samples/s.
 - ``method="steady"`` (default): per mode the steady-state gains (``solve_discrete_are``),
   so the filter between switches is the LTI system ``x̂_k = (I−KH)F x̂_{k−1} +
-  (I−KH)G u_{k−1} + K y_k``, run exactly by :mod:`.kalman_lti` (modal form +
-  ``scipy.signal.lfilter``), the state carried across switches; the smoother's backward
+  (I−KH)G u_{k−1} + K y_k``, run exactly in blocks of 32 samples with BLAS products
+  (:mod:`.kalman_block`; the modal ``lfilter`` runner of :mod:`.kalman_lti` when every
+  state is kept), the state carried across switches; the smoother's backward
   pass likewise with the steady-state smoother gain. It differs from the exact filter
   only while the covariance settles after a switch (a few tens of ms;
   ``transient_steps`` runs that stretch with the exact recursion instead).
@@ -380,9 +381,10 @@ def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 0
     """Mode-switched steady-state Kalman filter, exact LTI runs between switches.
 
     Each run of one mode: the first sample (and ``transient_steps`` samples) per sample,
-    the prediction from the previous mode; then blocks of ``block`` samples by
+    the prediction from the previous mode; the rest of the head (fewer than ``block``
+    samples) by one partial-block map; then blocks of ``block`` samples by
     :mod:`.kalman_block`. ``full=True`` returns every state (the modal runner,
-    :func:`filter_steady_modal`).
+    :func:`filter_steady_modal`); ``out`` receives the output when given.
 
     Returns
     -------

@@ -17,6 +17,11 @@ per-sample recursion to rounding (tests/test_kalman.py).
 
 The smoother's block map is two-sided: a block's smoothed outputs depend on its own
 inputs, the filter state at its start and the smoother state after its end.
+
+A run's head (the samples before its whole blocks, fewer than ``B``) is one product
+with the leading part of a block-Toeplitz map of the per-sample states (filter: of
+``Φ^j S``; smoother: of ``J^j``). Modes whose clutch-torque output is identically zero
+(clutch open) compute the block boundaries only.
 """
 
 from __future__ import annotations
