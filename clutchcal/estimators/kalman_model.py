@@ -464,9 +464,12 @@ def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
             lo, hi = s0 + a, s0 + b
             if shafts:
                 wc = log["input_shaft1_speed" if odd[j] else "input_shaft2_speed"][lo:hi]
+                t = np.subtract(wm_all[lo:hi], wc)
             else:
-                wc = ratios[min(max(g, 0), ratios.size - 1)] * log["wheel_speed"][lo:hi]
-            ok = np.abs(wm_all[lo:hi] - wc) < slip_threshold
+                t = np.multiply(log["wheel_speed"][lo:hi], ratios[min(max(g, 0), ratios.size - 1)])
+                np.subtract(wm_all[lo:hi], t, out=t)
+            np.abs(t, out=t)
+            ok = t < slip_threshold
             cut = np.flatnonzero(ok[1:] != ok[:-1]) + 1
             for i in np.r_[0, cut].tolist():
                 put(a + i, (ecj, g, COUPLED if ok[i] else SHIFT, dj))
