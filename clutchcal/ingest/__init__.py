@@ -56,8 +56,13 @@ def sniff(path: Path) -> str | None:
     return None
 
 
-def read_sources(path: str | Path, *, dbc: Sequence[str | Path] = ()) -> Sources:
+def read_sources(path: str | Path, *, dbc: Sequence[str | Path] = (),
+                 channel_map: ChannelMap | None = None, _lazy_hash: bool = False
+                 ) -> Sources:
     """The raw named sources of one log file, before mapping.
+
+    With a ``channel_map``, a CSV's columns that the map cannot use (neither its
+    sources nor same-named or time columns) are not converted.
 
     Raises
     ------
@@ -74,7 +79,10 @@ def read_sources(path: str | Path, *, dbc: Sequence[str | Path] = ()) -> Sources
     fmt = sniff(p)
     if fmt in ("csv", "parquet"):
         from clutchcal.ingest.csv_parquet import read_table_sources
-        return read_table_sources(p)
+        from clutchcal.ingest.build import table_columns
+        return read_table_sources(p, columns=None if channel_map is None else
+                                  (lambda names: table_columns(names, channel_map)),
+                                  lazy_hash=_lazy_hash)
     if fmt in ("candump", "asc", "blf", "trc"):
         from clutchcal.ingest.can import read_can_sources
         return read_can_sources(p, dbc=dbc, fmt=fmt)
@@ -114,8 +122,8 @@ def read_log(path: str | Path, *, channel_map=None, dbc: Sequence[str | Path] = 
         ``meta`` with at least ``format`` and ``sha256``.
     """
     cmap = as_channel_map(channel_map)
-    sources = read_sources(path, dbc=dbc)
-    return build_log(sources, cmap, params=params, rate=rate)
+    sources = read_sources(path, dbc=dbc, channel_map=cmap, _lazy_hash=True)
+    return build_log(sources, cmap, params=params, rate=rate)  # resolves the hash
 
 
 def load_logs(paths: Iterable[str | Path], *, channel_map=None,

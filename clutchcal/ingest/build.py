@@ -13,6 +13,7 @@ import difflib
 import re
 import warnings
 from collections.abc import Mapping
+from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,7 +23,7 @@ from clutchcal.errors import ChannelMapError, LogFormatError
 from clutchcal.ingest import resample as rs
 from clutchcal.ingest import units as un
 from clutchcal.ingest.channel_map import ChannelMap, SignalSpec
-from clutchcal.ingest.sources import Series, Sources, leaf_name, median_step
+from clutchcal.ingest.sources import Series, Sources, leaf_name
 from clutchcal.signals import ENUM, FLAG, SIGNALS, Log, is_held
 
 
@@ -71,6 +72,22 @@ def resolve(sources: Sources, cmap: ChannelMap | None) -> Resolution:
     return Resolution(dict(sorted(specs.items(), key=lambda kv: order[kv[0]])), missing)
 
 
+def table_columns(names: list[str], cmap: ChannelMap | None) -> list[str] | None:
+    """The columns of a table that :func:`build_log` can use with ``cmap``: the map's
+    sources, same-named and time-like columns; None (all) when the map names a column
+    the table lacks (the error lists similar names from all of them)."""
+    if cmap is None:
+        return None
+    want = {s for spec in cmap.signals.values() for s in spec.sources}
+    if not want <= set(names):
+        return None
+    for n in names:
+        if n in SIGNALS or leaf_name(n) in SIGNALS or n == "time" \
+                or guess_time_column({n: None}) is not None:
+            want.add(n)
+    return [n for n in names if n in want]
+
+
 def _missing_error(sources: Sources, cmap: ChannelMap | None, canon: str,
                    absent: tuple[str, ...]) -> ChannelMapError:
     src = absent[0]
@@ -117,7 +134,7 @@ def _table_time(sources: Sources, cmap: ChannelMap | None) -> np.ndarray:
             raise _missing_error(sources, cmap, "time", (s,))
     env = {s: sources.series[s].values for s in spec.sources}
     v = spec.expr.evaluate(env) if spec.expr is not None else env[spec.source]
-    v = v * spec.scale + spec.offset
+    v = v * spec.scale + spec.offset if spec.scale != 1.0 else v + spec.offset
     unit = spec.unit or (sources.series[spec.source].unit if spec.source else None)
     return un.to_si(v, unit, "s", signal="time", path=sources.path)
 
@@ -152,8 +169,8 @@ def _clean(series: Mapping[str, Series], used: set[str]) -> tuple[dict[str, Seri
         fix, t, same = fixes[key]
         v = np.asarray(s.values, dtype=np.float64)
         v = v if same else v[fix.order]
-        ok = np.isfinite(v)
-        if not ok.all():
+        if not np.isfinite(v.sum()):  # a finite sum: every value finite
+            ok = np.isfinite(v)
             t, v = t[ok], v[ok]
         out[name] = Series(v, t, s.unit, s.flag)
     return out, counts
@@ -257,11 +274,13 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
         raise LogFormatError(f"source {empty[0]} has no valid samples", path=path)
     _warn_counts(counts, path)
 
-    by_time: dict[int, float] = {}  # sources of one table share their time array
+    diffs: dict[int, np.ndarray] = {}  # sources of one table share their time array
+    by_time: dict[int, float] = {}
     for s in used:
         t = clean[s].time
         if id(t) not in by_time:
-            by_time[id(t)] = median_step(t)
+            diffs[id(t)] = d = np.diff(t)
+            by_time[id(t)] = float(np.median(d)) if d.shape[0] else float("nan")
     steps = {s: by_time[id(clean[s].time)] for s in used}
     finite_steps = [d for d in steps.values() if np.isfinite(d) and d > 0]
     if not finite_steps:
@@ -271,21 +290,22 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     stop = min(clean[s].time[-1] for s in used)
     if stop < start:
         raise LogFormatError("the signals do not overlap in time", path=path)
-    gaps = [rs.gap_intervals(clean[s].time, gap_factor * max(dt, steps[s]
-                                                            if np.isfinite(steps[s]) else dt))
-            for s in used]
-    gaps = np.concatenate(gaps) if gaps else np.empty((0, 2))
 
     times = {id(clean[s].time): clean[s].time for s in used}
     shared = next(iter(times.values())) if len(times) == 1 else None
     if (shared is not None and not rate
-            and rs.is_uniform(shared, dt, gap=gap_factor * dt)):
+            and rs.is_uniform(shared, dt, gap=gap_factor * dt, d=diffs[id(shared)])):
         grid = shared  # a uniform table keeps its own timestamps, values exact
+        segs = rs.segments(grid, dt, d=diffs[id(shared)])
     else:
+        gaps = [rs.gap_intervals(
+            clean[s].time, gap_factor * max(dt, steps[s] if np.isfinite(steps[s]) else dt),
+            d=diffs[id(clean[s].time)]) for s in sorted(used)]
+        gaps = np.concatenate(gaps) if gaps else np.empty((0, 2))
         grid = rs.raster(start, stop, dt, gaps)
+        segs = rs.segments(grid, dt)
     if grid.shape[0] < 2:
         raise LogFormatError("fewer than two samples on the common time base", path=path)
-    segs = rs.segments(grid, dt)
 
     out, notes = {}, []
     for canon, spec in specs.items():
@@ -298,6 +318,8 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
         warnings.warn(f"{path}: {len(segs) - 1} gap(s) in the data; estimators restart "
                       f"after each", stacklevel=3)
     meta = dict(sources.meta)
+    if isinstance(meta.get("sha256"), Future):  # hashed while the log was built
+        meta["sha256"] = meta["sha256"].result()
     meta.update({"raster_s": dt, "gaps": len(segs) - 1,
                  "timestamps_repaired": counts,
                  "mapping": {k: (v.expr.text if v.expr else v.source)

@@ -8,6 +8,9 @@ Text columns are left out (listed in ``meta["dropped_columns"]``).
 from __future__ import annotations
 
 import hashlib
+import threading
+from concurrent.futures import Future
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -34,18 +37,37 @@ def _first_line(e: Exception) -> str:
     return s.splitlines()[0] if s else type(e).__name__
 
 
-def _read_arrow(p: Path, fmt: str) -> pa.Table:
+def _read_arrow(p: Path, fmt: str, source=None,
+                columns: Callable[[list[str]], list[str] | None] | None = None
+                ) -> tuple[pa.Table, bool]:
+    """The file as an Arrow table; ``columns(names)`` may name the only columns to
+    convert (CSV; None: all). True when columns were left out."""
     try:
         if fmt == "csv":
-            return pacsv.read_csv(p, convert_options=pacsv.ConvertOptions(
-                strings_can_be_null=True))
-        return pq.read_table(p)
+            include = []
+            if columns is not None:
+                try:  # the header (and the first block)
+                    with pacsv.open_csv(source if source is not None else p) as r:
+                        names = r.schema.names
+                    if len(set(names)) == len(names):
+                        want = set(columns(names) or names)
+                        include = [c for c in names if c in want]
+                        include = [] if len(include) == len(names) else include
+                except (pa.ArrowException, ValueError):  # read_csv says what is wrong
+                    include = []
+                if source is not None:
+                    source.seek(0)
+            return pacsv.read_csv(source if source is not None else p,
+                                  convert_options=pacsv.ConvertOptions(
+                                      strings_can_be_null=True, include_columns=include)
+                                  ), bool(include)
+        return pq.read_table(source if source is not None else p), False
     except (pa.ArrowException, OSError, ValueError, TypeError, IndexError) as e:
         raise LogFormatError(f"cannot read {fmt.upper()}: {_first_line(e)}",
                              path=p) from None
 
 
-def table_sources(table: pa.Table, *, path: str, fmt: str, sha256: str = "") -> Sources:
+def table_sources(table: pa.Table, *, path: str, fmt: str, sha256="") -> Sources:
     """Row-aligned sources from an Arrow table (numeric and boolean columns)."""
     if table.num_columns == 0:
         raise LogFormatError("log is empty (no columns)", path=path)
@@ -75,17 +97,70 @@ def table_sources(table: pa.Table, *, path: str, fmt: str, sha256: str = "") -> 
     return Sources(series, path, meta)
 
 
-def read_table_sources(path: str | Path) -> Sources:
-    """Read a CSV or Parquet file (by extension) as row-aligned sources."""
-    from concurrent.futures import ThreadPoolExecutor
+def _hash_later(mm) -> Future:
+    """SHA-256 of a memory map's bytes in a thread, which then closes the map."""
+    fut: Future = Future()
 
+    def run() -> None:
+        try:
+            with mm:
+                view = memoryview(mm.read_buffer(mm.size()))
+                try:
+                    fut.set_result(hashlib.sha256(view).hexdigest())
+                finally:
+                    view.release()
+        except BaseException as e:  # pragma: no cover - reading mapped pages
+            fut.set_exception(e)
+
+    threading.Thread(target=run, daemon=True).start()
+    return fut
+
+
+def read_table_sources(path: str | Path, *,
+                       columns: Callable[[list[str]], list[str] | None] | None = None,
+                       lazy_hash: bool = False) -> Sources:
+    """Read a CSV or Parquet file (by extension) as row-aligned sources.
+
+    ``columns(names)`` may name the only CSV columns to convert (the others are not in
+    the sources; None: all). A CSV is memory-mapped once: Arrow's multithreaded
+    reader parses it, then a thread hashes the same pages while the columns become
+    arrays (and, with ``lazy_hash``, while :func:`~clutchcal.ingest.build.build_log`
+    runs: ``meta["sha256"]`` is then a :class:`~concurrent.futures.Future`).
+    """
     p = Path(path)
     fmt = "csv" if p.suffix.lower() in (".csv", ".txt", ".tsv") else "parquet"
-    with ThreadPoolExecutor(1) as pool:  # hashlib and Arrow both release the GIL
-        digest = pool.submit(file_sha256, p)
-        table = _read_arrow(p, fmt)
-        sha = digest.result()
+    if fmt == "parquet":
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(1) as pool:  # hashlib and Arrow both release the GIL
+            digest = pool.submit(file_sha256, p)
+            table, _ = _read_arrow(p, fmt)
+            sha = digest.result()
+    else:
+        try:
+            mm = pa.memory_map(str(p))
+        except (pa.ArrowException, OSError) as e:
+            raise LogFormatError(f"cannot read CSV: {_first_line(e)}", path=p) from None
+        try:
+            table, pruned = _read_arrow(p, fmt, mm, columns)
+        except BaseException:
+            mm.close()
+            raise
+        if pruned and not all(_numeric(c.type) for c in table.columns):
+            mm.close()
+            return read_table_sources(p, lazy_hash=lazy_hash)  # a text column: read
+        digest = _hash_later(mm)                                # everything
+        sha = digest if lazy_hash else None
     try:
-        return table_sources(table, path=str(p), fmt=fmt, sha256=sha)
+        src = table_sources(table, path=str(p), fmt=fmt, sha256=sha)
     except UnicodeDecodeError:
         raise LogFormatError("column names are not UTF-8 text", path=p) from None
+    if fmt == "csv" and not lazy_hash:
+        src.meta["sha256"] = digest.result()
+    return src
+
+
+def _numeric(typ) -> bool:
+    return (pa.types.is_boolean(typ) or pa.types.is_integer(typ)
+            or pa.types.is_floating(typ) or pa.types.is_decimal(typ)
+            or pa.types.is_null(typ))

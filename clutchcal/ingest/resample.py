@@ -38,6 +38,9 @@ class TimeFix:
 def fix_time(t: np.ndarray) -> TimeFix:
     """Indices that make ``t`` strictly increasing: sort (stable), drop repeats and nan."""
     t = np.asarray(t, dtype=np.float64)
+    n = t.shape[0]
+    if n and np.isfinite(t[0]) and np.isfinite(t[-1]) and bool((np.diff(t) > 0).all()):
+        return TimeFix(np.arange(n), 0, 0, 0)  # already clean (finite: increasing)
     finite = np.isfinite(t)
     idx = np.flatnonzero(finite)
     tf = t[idx]
@@ -53,11 +56,13 @@ def fix_time(t: np.ndarray) -> TimeFix:
     return TimeFix(idx, backward, dup, int(t.shape[0] - finite.sum()))
 
 
-def gap_intervals(t: np.ndarray, threshold: float) -> np.ndarray:
-    """(k, 2) array of ``(t_before, t_after)`` around steps longer than ``threshold``."""
+def gap_intervals(t: np.ndarray, threshold: float, *,
+                  d: np.ndarray | None = None) -> np.ndarray:
+    """(k, 2) array of ``(t_before, t_after)`` around steps longer than ``threshold``
+    (``d``: ``np.diff(t)`` if known)."""
     if t.shape[0] < 2:
         return np.empty((0, 2))
-    d = np.diff(t)
+    d = np.diff(t) if d is None else d
     i = np.flatnonzero(d > threshold)
     return np.column_stack([t[i], t[i + 1]])
 
@@ -85,12 +90,16 @@ def inside(t: np.ndarray, gaps: np.ndarray) -> np.ndarray:
     return out
 
 
-def segments(grid: np.ndarray, dt: float, *, factor: float = 1.5) -> tuple[tuple[int, int], ...]:
-    """Index ranges of ``grid`` between steps longer than ``factor * dt``."""
+def segments(grid: np.ndarray, dt: float, *, factor: float = 1.5,
+             d: np.ndarray | None = None) -> tuple[tuple[int, int], ...]:
+    """Index ranges of ``grid`` between steps longer than ``factor * dt`` (``d``:
+    ``np.diff(grid)`` if known)."""
     n = grid.shape[0]
     if n == 0:
         return ()
-    cut = np.flatnonzero(np.diff(grid) > factor * dt) + 1
+    d = np.diff(grid) if d is None else d
+    cut = np.flatnonzero(d > factor * dt) + 1 if n > 1 and d.max() > factor * dt \
+        else np.zeros(0, dtype=np.intp)
     edges = np.concatenate([[0], cut, [n]])
     return tuple((int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]))
 
@@ -111,7 +120,14 @@ def hold_previous(t: np.ndarray, v: np.ndarray, grid: np.ndarray, *,
     return v[np.clip(i, 0, v.shape[0] - 1)]
 
 
-def is_uniform(t: np.ndarray, dt: float, *, gap: float, tol: float = 0.01) -> bool:
-    """True when every step of ``t`` is ``dt`` within ``tol * dt`` or a gap (> ``gap``)."""
-    d = np.diff(t)
+def is_uniform(t: np.ndarray, dt: float, *, gap: float, tol: float = 0.01,
+               d: np.ndarray | None = None) -> bool:
+    """True when every step of ``t`` is ``dt`` within ``tol * dt`` or a gap (> ``gap``)
+    (``d``: ``np.diff(t)`` if known)."""
+    d = np.diff(t) if d is None else d
+    if d.shape[0] == 0:
+        return True
+    lo, hi = d.min(), d.max()  # |fl(x - dt)| is monotone on each side of dt: the
+    if abs(lo - dt) <= tol * dt and abs(hi - dt) <= tol * dt:  # extremes decide
+        return True
     return bool(np.all((np.abs(d - dt) <= tol * dt) | (d > gap)))
