@@ -6,7 +6,8 @@ not a test.
 Reports medians over ``--repeat`` runs, with references measured in the same run:
 cantools' per-frame ``decode`` (the naive baseline), pyarrow's bare CSV reader and a
 numpy ``a*b+c`` pass over the same number of samples (the floor), pyarrow's JSON
-reader over the bare MCAP payloads, the per-line candump parser.
+reader over the bare MCAP payloads, the per-line candump parser (the vectorized one's
+reference).
 """
 
 from __future__ import annotations
@@ -72,14 +73,22 @@ def bench_can(n: int, repeat: int) -> None:
     text = format_candump(Frames(sub.time, sub.ids, sub.extended, sub.length[:m_txt],
                                  sub.data[:m_txt], sub.fd))
     import io
-    from clutchcal.ingest.can import _candump_line
+    from clutchcal.ingest.can import _candump_line, parse_candump_lines, read_frames
 
     lines = text.splitlines()
     t_parse = median_time(lambda: parse_candump(io.StringIO(text)), repeat)
+    with tempfile.TemporaryDirectory() as d:
+        q = Path(d) / "bench.log"
+        q.write_text(text)
+        t_file = median_time(lambda: read_frames(q, "candump"), repeat)
+    t_old = median_time(lambda: parse_candump_lines(io.StringIO(text)), max(1, repeat // 2))
     t_line = median_time(lambda: [_candump_line(x) for x in lines], max(1, repeat // 2))
-    print(f"candump text parse, {m_txt} lines: {m_txt / t_parse / 1e3:.0f} k lines/s "
-          f"({t_parse * 1e3:.0f} ms); per-line Python parser (reference, same run) "
-          f"{m_txt / t_line / 1e3:.0f} k lines/s; ratio {t_line / t_parse:.1f}x")
+    print(f"candump text parse, {m_txt} lines: vectorized {m_txt / t_parse / 1e6:.2f} M lines/s "
+          f"({t_parse * 1e3:.0f} ms, from a str), {m_txt / t_file / 1e6:.2f} M lines/s "
+          f"({t_file * 1e3:.0f} ms, from the file); same run: per-line parser "
+          f"(parse_candump_lines) {m_txt / t_old / 1e3:.0f} k lines/s, ratio "
+          f"{t_old / t_parse:.1f}x (file {t_old / t_file:.1f}x); bare _candump_line calls "
+          f"{m_txt / t_line / 1e3:.0f} k lines/s")
 
 
 def bench_mcap(n: int, repeat: int, tmp: Path) -> None:

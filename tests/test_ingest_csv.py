@@ -252,3 +252,61 @@ def test_channels_command(tmp_path):
     assert "motor_torque" in r.output and "MISSING: EmTrq" in r.output
     r = CliRunner().invoke(main, ["channels", str(tmp_path / "nope.csv")])
     assert r.exit_code == 2 and "Error:" in r.output and "no such file" in r.output
+
+
+def _logs_equal(a: Log, b: Log) -> None:
+    np.testing.assert_array_equal(a.time, b.time)
+    assert a.names == b.names and a.segments == b.segments
+    for k in a.names:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert {k: v for k, v in a.meta.items() if k != "dropped_columns"} == \
+        {k: v for k, v in b.meta.items() if k != "dropped_columns"}
+
+
+@pytest.mark.parametrize("case", ["plain", "text_unused", "text_used", "gap", "backward",
+                                  "guessed_time", "leaf_named"])
+def test_map_reads_only_used_columns_same_log(tmp_path, case):
+    """read_log with a map converts only the columns it can use: the same Log as
+    building from every column, whatever the other columns hold."""
+    from clutchcal.ingest import read_sources
+    from clutchcal.ingest.channel_map import as_channel_map
+
+    n = 400
+    t = np.arange(n) * 0.01
+    rng = np.random.default_rng(3)
+    df = pd.DataFrame({"t [s]": t, "EngSpd": 1000 + rng.normal(size=n),
+                       "EmSpd": 900 + rng.normal(size=n), "unused": rng.normal(size=n),
+                       "gear": np.where(t < 2, 2, 3), "note": ["x"] * n,
+                       "bus.brake_active": (t > 1).astype(int)})
+    cmap = {"signals": {"time": {"source": "t [s]", "unit": "s"},
+                        "engine_speed": {"source": "EngSpd", "unit": "rpm"},
+                        "motor_speed": {"expr": "EmSpd * 1", "unit": "rpm"}}}
+    if case == "text_unused":
+        df["unused"] = ["a"] * n
+    if case == "text_used":
+        df["EmSpd"] = ["a"] * n
+    if case == "gap":
+        df = df[(t < 1.5) | (t > 2.5)]
+    if case == "backward":
+        df = df.iloc[np.r_[0:100, 120:110:-1, 100:110, 121:n]]
+    if case == "guessed_time":
+        del cmap["signals"]["time"]
+    if case == "leaf_named":
+        df = df.rename(columns={"gear": "tcu.gear"})
+    p = tmp_path / "x.csv"
+    df.to_csv(p, index=False)
+    cm = as_channel_map(cmap)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            ref = build_log(read_sources(p), cm)
+        except ChannelMapError as e:
+            with pytest.raises(ChannelMapError) as got:
+                read_log(p, channel_map=cm)
+            assert str(got.value) == str(e)
+            return
+        got = read_log(p, channel_map=cm)
+    _logs_equal(got, ref)
+    assert isinstance(got.meta["sha256"], str) and len(got.meta["sha256"]) == 64
+    src = read_sources(p, channel_map=cm)
+    assert "unused" not in src.series and "EngSpd" in src.series
