@@ -35,7 +35,12 @@ def median_time(fn, repeat: int) -> float:
 def bench_can(n: int, repeat: int) -> None:
     import cantools
 
-    from clutchcal.ingest.can import decode_frames, format_candump, frames_from_lists, parse_candump
+    from clutchcal.ingest.can import (
+        decode_frames,
+        format_candump,
+        frames_from_lists,
+        parse_candump,
+    )
     from clutchcal.ingest.dbc import load_dbc, project_dbc_path
 
     rng = np.random.default_rng(0)
@@ -73,6 +78,7 @@ def bench_can(n: int, repeat: int) -> None:
     text = format_candump(Frames(sub.time, sub.ids, sub.extended, sub.length[:m_txt],
                                  sub.data[:m_txt], sub.fd))
     import io
+
     from clutchcal.ingest.can import _candump_line, parse_candump_lines, read_frames
 
     lines = text.splitlines()
@@ -80,7 +86,7 @@ def bench_can(n: int, repeat: int) -> None:
     with tempfile.TemporaryDirectory() as d:
         q = Path(d) / "bench.log"
         q.write_text(text)
-        t_file = median_time(lambda: read_frames(q, "candump"), repeat)
+        t_file = median_time(lambda q=q: read_frames(q, "candump"), repeat)
     t_old = median_time(lambda: parse_candump_lines(io.StringIO(text)), max(1, repeat // 2))
     t_line = median_time(lambda: [_candump_line(x) for x in lines], max(1, repeat // 2))
     print(f"candump text parse, {m_txt} lines: vectorized {m_txt / t_parse / 1e6:.2f} M lines/s "

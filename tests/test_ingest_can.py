@@ -9,16 +9,23 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 from cantools.database.can import Message, Signal
 from cantools.database.conversion import BaseConversion
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from clutchcal.errors import LogFormatError
 from clutchcal.ingest import read_log, read_sources
 from clutchcal.ingest.can import format_candump, frames_from_lists, parse_asc
-from clutchcal.ingest.dbc import (DbcError, _layout, decode_message, encode_message,
-                                  load_dbc, parse_dbc, project_dbc_path)
+from clutchcal.ingest.dbc import (
+    DbcError,
+    _layout,
+    decode_message,
+    encode_message,
+    load_dbc,
+    parse_dbc,
+    project_dbc_path,
+)
 from clutchcal.ingest.writers import write_log
 from clutchcal.signals import Log
 

@@ -78,8 +78,8 @@ def read_sources(path: str | Path, *, dbc: Sequence[str | Path] = (),
         raise LogFormatError("log is empty (0 bytes)", path=p)
     fmt = sniff(p)
     if fmt in ("csv", "parquet"):
-        from clutchcal.ingest.csv_parquet import read_table_sources
         from clutchcal.ingest.build import table_columns
+        from clutchcal.ingest.csv_parquet import read_table_sources
         return read_table_sources(p, columns=None if channel_map is None else
                                   (lambda names: table_columns(names, channel_map)),
                                   lazy_hash=_lazy_hash)

@@ -284,13 +284,12 @@ def _fast_lines(data, bufp, starts, lens, cand, width):
             continue
         tries += 1
         dot, close, sp2, ph, fd = lay
-        whole = rem.shape[0] == M.shape[0]
-        col = (lambda c: M[:, c]) if whole else (lambda c: M[rem, c])
+        rows = slice(None) if rem.shape[0] == M.shape[0] else rem
         match = ln[rem] > ph
         for c, ch in ((0, _O), (dot, _D), (close, _C), (close + 1, _SP), (sp2, _SP),
                       (ph, _H)):
-            match &= col(c) == ch
-        nx = col(min(ph + 1, width - 1)) == _H
+            match &= M[rows, c] == ch
+        nx = M[rows, min(ph + 1, width - 1)] == _H
         match &= nx if fd else ~nx
         g = rem if match.all() else rem[match]
         rem = rem[:0] if match.all() else rem[~match]

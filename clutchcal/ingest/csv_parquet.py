@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import hashlib
 import threading
-from concurrent.futures import Future
 from collections.abc import Callable
+from concurrent.futures import Future
 from pathlib import Path
 
 import numpy as np
