@@ -347,7 +347,7 @@ def block_form(mo: Mode, B: int = kalman_block.BLOCK) -> kalman_block.BlockForm:
         S = np.hstack([g.Gam_u, g.K])
         Mx = np.eye(N_STATE) - g.J @ mo.F
         bf = kalman_block.block_form(g.Phi, S, mo.h, mo.d, g.J, Mx, g.J @ mo.G, B)
-        if len(_BLOCKS) > 128:       # ~1.5 MB each with the head maps (B = 32)
+        if len(_BLOCKS) > 96:        # ~1.3 MB each with the head maps (B = 32)
             _BLOCKS.clear()
         _BLOCKS[key] = bf
     return bf
