@@ -281,7 +281,6 @@ class _Problem:
     def _prepare(self) -> None:
         from clutchcal import estimators as E
         from clutchcal.estimators import modes
-        from clutchcal.estimators.reverse import reverse_torque
         from clutchcal.estimators.scaling import (batch_torque_constant,
                                                   scaling_inputs)
 

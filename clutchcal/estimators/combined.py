@@ -44,8 +44,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from clutchcal.estimators.lti import (first_order_runs, first_order_runs_reference,
-                                      run_starts)
+from clutchcal.estimators.lti import (first_order_runs, run_starts)
 
 
 def combination_gains(degraded: np.ndarray, feedforward_gain: float, feedback_gain: float,
