@@ -17,7 +17,7 @@ from filterpy.kalman import KalmanFilter
 from filterpy.kalman import rts_smoother as fp_rts
 
 from clutchcal.estimators import kalman_lti
-from clutchcal.estimators.kalman import (clutch_output, dare, filter_exact, kalman_estimate,
+from clutchcal.estimators.kalman import (dare, filter_exact, kalman_estimate,
                                          kalman_filter, rts_smoother, smoother_exact,
                                          steady_gains)
 from clutchcal.estimators.kalman_model import N_STATE, KalmanTuning, prepare
