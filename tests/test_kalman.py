@@ -174,7 +174,7 @@ def test_beats_combined_on_truth(scenario, params):
     assert m["kalman"] < m["combined"]
 
 
-@pytest.mark.parametrize("transient_steps", [0, 3])
+@pytest.mark.parametrize("transient_steps", [0, 1, 3])
 def test_blocked_equals_modal(paper, params, transient_steps):
     """The blocked fast path (kalman_block) equals the modal runner, filter and smoother."""
     from clutchcal.estimators.kalman import (_Trace, filter_steady, filter_steady_modal,
@@ -242,3 +242,32 @@ def test_zero_output_blocks(paper, params, nan_at):
         np.testing.assert_allclose(p, q, rtol=1e-12, atol=1e-9)
     if nan_at is not None:
         assert np.isnan(out[0][0][1:]).any()
+
+
+@pytest.mark.parametrize("source", ["sim", "sample_log"])
+def test_no_spike_at_shift_start(paper, params, source):
+    """A DCT shift starts with the torque the motor was transmitting (T_c = T_s / R
+    carried across the switch, kalman_model.build_mode), not 0: at every switch from
+    coupled into a shift, the filter's one-sample jump exceeds the truth's own jump by
+    less than 25 N m (was 70–145 N m, single-sample spikes of about −100 N m; now at
+    most 15 N m), and the smoother's too."""
+    from pathlib import Path
+
+    from clutchcal.batch import read_input
+    from clutchcal.estimators import kalman_model as km
+    if source == "sim":
+        log = paper
+    else:
+        log = read_input(Path(__file__).parent.parent / "sample_logs" / "paper.csv")
+        log = log[0] if isinstance(log, tuple) else log
+    md = prepare(log, params)
+    e = md.meta["runs"]
+    starts = [a for a in e[1:-1].tolist()
+              if md.modes[md.mode[a]].key[2] == km.SHIFT
+              and md.modes[md.mode[a - 1]].key[2] == km.COUPLED]
+    assert len(starts) >= 3
+    r = kalman_estimate(log, params)
+    tr = log["clutch_torque_true"]
+    for y in (r.clutch_torque, r.clutch_torque_smoothed):
+        excess = [abs(y[a] - y[a - 1]) - abs(tr[a] - tr[a - 1]) for a in starts]
+        assert max(excess) < 25.0, excess

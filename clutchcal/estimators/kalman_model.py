@@ -18,7 +18,8 @@ States (``STATES``; SI units)
  6    T_L          road-load disturbance at the wheel [N m] beyond eq. (13): first-order
                    Gauss–Markov, slow (grade, wind, J_v error); fast while braking
  7    T_c          transmission torque on the motor during a DCT shift [N m] (random
-                   walk while a shift runs, 0 otherwise)
+                   walk while a shift runs; while coupled the algebraic shaft torque at
+                   the motor T_s / R, so that a shift starts from it; 0 in neutral)
  8    ω_w,s        the wheel-speed sensor's view of ω_w [rad/s]: a first-order lag of
                    ``wheel_lag`` standing for the bus latency and the 50 Hz hold
 ====  ===========  =========================================================================
@@ -91,6 +92,8 @@ class KalmanTuning:
         of ΔT_e
     road_load_std, road_load_time : stationary σ [N m] and correlation time [s] of T_L
     shift_torque_rate : [N m / √s] random-walk intensity of T_c during a shift
+    shift_start_std : [N m] σ of T_c about T_s / R while coupled (the value a shift
+        starts from)
     shaft_stiffness, shaft_damping : k_o [N m/rad], b_o [N m s/rad] of eq. (12), both
         drive shafts at the wheel (not in the parameter file; the defaults are the
         built-in vehicle's nominal values)
@@ -120,6 +123,7 @@ class KalmanTuning:
     road_load_std: float = 200.0
     road_load_time: float = 5.0
     shift_torque_rate: float = 2000.0
+    shift_start_std: float = 0.5
     shaft_stiffness: float = 12000.0
     shaft_damping: float = 250.0
     wheel_lag: float = 0.025
@@ -593,7 +597,9 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
     elif kind == SHIFT:  # the twist that carries the slipping clutch's torque
         F[ITH], Gm[ITH] = 0.0, 0.0
         F[ITH, ITC] = ratio / k
-    if kind != SHIFT:
+    if kind == COUPLED:  # T_c shadows the shaft torque at the motor (see below)
+        F[ITC], Gm[ITC] = ts @ F / ratio, ts @ Gm / ratio
+    elif kind != SHIFT:
         F[ITC], Gm[ITC] = 0.0, 0.0
     # process noise (intensity × step)
     q = np.zeros(n)
@@ -616,6 +622,16 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
     if ec == CLUTCH_LOCKED:  # ω_e and ω_m are one body: one noise, plus the damper's
         Q[IWE, IWM] = Q[IWM, IWE] = Q[IWM, IWM]
         Q[IWE, IWE] = Q[IWM, IWM] + tu.damper_speed_noise ** 2
+    if kind == COUPLED:
+        # consistent state at a switch into a shift: while coupled, T_c is the
+        # algebraic T_s / R of the predicted state (F and G rows above, and its noise
+        # ts w / R here, plus the 0.5 N m reset), so that a shift starts with the
+        # torque the motor was transmitting instead of 0; nothing in a coupled mode
+        # depends on T_c, so its other states and its output are unchanged
+        c = ts / ratio
+        qc = Q @ c
+        Q[ITC], Q[:, ITC] = qc, qc
+        Q[ITC, ITC] = c @ qc + tu.shift_start_std ** 2
     H = np.zeros((N_MEAS, n))
     H[0, IWE], H[1, IWM], H[2, IWS] = 1.0, 1.0, 1.0
     r = np.asarray(sigma, dtype=np.float64) ** 2
