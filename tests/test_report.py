@@ -268,3 +268,125 @@ def test_log_without_reference_still_reports():
     assert d["rms_nm"] == {} and d["reference"] == "none"
     assert data.logs[0].events  # events are still detected
     assert any("no reference torque" in n for n in data.notes)
+
+
+# -- logs without a reference, TCS/ABS marks, --force clean-up, several logs -------------
+
+def _bare(log, source="bare.csv"):
+    from clutchcal.signals import Log
+
+    return Log(log.time, {k: v for k, v in log.signals.items()
+                          if k not in ("clutch_torque_true", "flywheel_torque_raw")},
+               source=source)
+
+
+def test_log_without_reference_gets_event_comparisons():
+    from clutchcal.report import build_report
+
+    data = analyse([_bare(simulate("paper", seed=1))], default_params())
+    r = data.logs[0]
+    assert r.proxy == "smoother"
+    assert not any(s.evaluated for s in r.event_stats)  # no errors without a reference
+    ev = [s for s in r.proxy_stats if s.evaluated]
+    assert ev and all(s.reference == "smoother" and "smoother" not in s.rms_nm for s in ev)
+    st = ev[0]
+    sl = slice(st.event.i_start, st.event.i_stop)
+    w = r.window[sl]
+    e = r.estimates.columns["combined"][sl][w] - r.estimates.columns["smoother"][sl][w]
+    assert st.rms_nm["combined"] == pytest.approx(np.sqrt(np.mean(e * e)))
+    assert all(s.reference == "smoother" for _, s in select_events(data, 1))
+    # the deviations never reach an RMS table
+    d = rms_dict(data)
+    assert d["rms_nm"] == {} and all(not v["rms_nm"] for v in d["event_types"].values())
+    rep = build_report([_bare(simulate("paper", seed=1))], default_params(),
+                       max_event_figures=1, formats=("png",))
+    figs = [f for f in rep.files if f.startswith("figures/event-")]
+    assert figs and all(f.endswith("-noref.png") for f in figs)
+    page = rep.files["index.html"].decode()
+    assert "No measured reference" in page and "RTS smoother (offline)" in page
+    assert "No event could be evaluated" not in page
+
+
+def test_event_figure_without_reference_is_labelled():
+    from clutchcal.report import plots
+
+    data = analyse([_bare(simulate("paper", seed=1))], default_params())
+    r = data.logs[0]
+    st = next(s for s in r.proxy_stats if s.evaluated)
+    fig = plots.event_figure(r, st)
+    texts = [fig._suptitle.get_text()] + [t.get_text() for ax in fig.axes
+                                          for t in ax.texts]
+    labels = [t.get_text() for ax in fig.axes if ax.get_legend()
+              for t in ax.get_legend().get_texts()]
+    assert "no measured reference" in fig._suptitle.get_text()
+    assert any("NO MEASURED REFERENCE" in t for t in texts)
+    assert any("stand-in reference" in lab for lab in labels)
+    assert not any(re.search(r"\(RMS \d", lab) for lab in labels)  # not errors
+    assert any("(RMS dev. " in lab for lab in labels)
+    assert "deviation" in fig.axes[1].get_ylabel()
+
+
+def test_overview_marks_brake_abs_tcs(fleet):
+    from clutchcal.events import runs
+    from clutchcal.report import plots
+
+    r = fleet.logs[1]  # proving ground: TCS and ABS
+    fig = plots.overview(r)
+    strip = next(ax for ax in fig.axes if "ABS" in ax.get_title(loc="left"))
+    assert [t.get_text() for t in strip.get_yticklabels()] == ["brake", "ABS", "TCS"]
+    bars = {round(c.get_paths()[0].vertices[:, 1].min()): len(c.get_paths())
+            for c in strip.collections}
+    for y, f in ((2, "brake_active"), (1, "abs_active"), (0, "tcs_active")):
+        n = len(runs(r.log[f] > 0.5))
+        assert n > 0 and bars[y] == n, f
+
+
+def test_several_logs_per_log_and_pooled_event_tables(fleet):
+    d = rms_dict(fleet)
+    for p, r in zip(d["logs"], fleet.logs):
+        assert set(p["event_types"]) == set(r.by_kind)
+        for kind, v in p["event_types"].items():
+            assert v["count"] == sum(1 for e in r.events if e.kind == kind)
+    # pooled = exact pool of the per-log ones
+    k = "launch"
+    parts = [(p["event_types"][k]["samples"], p["event_types"][k]["rms_nm"]["combined"])
+             for p in d["logs"] if k in p["event_types"]]
+    assert d["event_types"][k]["rms_nm"]["combined"] == pytest.approx(pool_rms(parts))
+    rows = list(csv.DictReader(io.StringIO(rms_csv(fleet))))
+    assert {r["log"] for r in rows if r["scope"] == "log event type"} == \
+        {r.name for r in fleet.logs}
+    md = rms_md(fleet)
+    assert all(f"Log {r.name}: RMS error per event type" in md for r in fleet.logs)
+
+
+def test_mixed_logs_pool_only_the_ones_with_a_reference(two_logs):
+    data = analyse([two_logs[0], _bare(two_logs[1])], default_params())
+    d = rms_dict(data)
+    assert d["reference"] == "clutch_torque_true"
+    assert d["rms_nm"] == d["logs"][0]["rms_nm"]
+    assert d["logs"][1]["rms_nm"] == {}
+    sel = select_events(data, 1)
+    assert {s.reference for _, s in sel} == {None, "smoother"}
+
+
+def test_force_deletes_only_files_of_an_earlier_report(tmp_path, monkeypatch):
+    import clutchcal.report as rep
+
+    monkeypatch.setattr(rep, "build_report", lambda *a, **k: rep.Report(
+        {"index.html": b"new", "rms.json": b"{}", "figures/x.png": PNG}, None))
+    d = tmp_path / "d"
+    (d / "figures" / "sub").mkdir(parents=True)
+    old = ["rms.csv", "rms.md", "events.csv", "figures/old.png", "figures/old.svg",
+           "figures/old.pdf", "index.html"]
+    mine = ["notes.txt", "rms.json.bak", "rms.txt", "figures/readme.txt",
+            "figures/sub/a.png", "other.png", "figures/x.png.tmp"]
+    for n in old + mine:
+        (d / n).write_text("old")
+    code, text = _run(["report", "-o", str(d), "--force"])
+    assert code == 0, text
+    for n in old[:-1]:
+        assert not (d / n).exists(), n
+    for n in mine:
+        assert (d / n).read_text() == "old", n
+    assert (d / "index.html").read_bytes() == b"new"
+    assert (d / "figures" / "x.png").read_bytes() == PNG

@@ -26,6 +26,7 @@ from clutchcal.outputs import write_bytes_atomic
 from clutchcal.params import Params
 from clutchcal.report import compute, html as H, tables
 from clutchcal.report.compute import ReportData
+from clutchcal.report.style import label
 from clutchcal.signals import Log
 
 #: Event figures per event type (the worst by RMS of the combined estimator).
@@ -56,13 +57,19 @@ def _rank_key(st) -> float:
 
 def select_events(data: ReportData, per_kind: int = MAX_EVENT_FIGURES) -> list[tuple[Any, Any]]:
     """``(log result, event stats)`` to draw: per kind the worst ``per_kind`` evaluated
-    events over all logs, by RMS of the combined estimator; in kind order, then time."""
+    events over the logs with a reference torque, by RMS error of the combined
+    estimator, and as many again over the logs without one, by the combined
+    estimator's deviation from the stand-in reference (:attr:`LogResult.proxy`);
+    in kind order, then log and time."""
     out = []
     for kind in EVENT_KINDS:
-        cands = [(r, s) for r in data.logs for s in r.event_stats
-                 if s.event.kind == kind and s.evaluated]
-        cands.sort(key=lambda rs: -_rank_key(rs[1]))
-        chosen = cands[:per_kind]
+        chosen = []
+        for proxy in (False, True):
+            cands = [(r, s) for r in data.logs
+                     for s in (r.proxy_stats if proxy else r.event_stats)
+                     if s.event.kind == kind and s.evaluated]
+            cands.sort(key=lambda rs: -_rank_key(rs[1]))
+            chosen += cands[:per_kind]
         chosen.sort(key=lambda rs: (data.logs.index(rs[0]), rs[1].event.t_start))
         out += chosen
     return out
@@ -162,9 +169,19 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
         counts[kind] = counts.get(kind, 0) + 1
         stem = f"event-{kind.replace('_', '-')}-{counts[kind]}" + \
             (f"-{data.logs.index(r) + 1:02d}" if multi else "")
-        cap = (f"{st.event.label} in {r.name}, {st.event.t_start:.2f}–{st.event.t_end:.2f} s: "
-               "estimated clutch torques (top) and their errors (bottom); legend gives "
-               "the RMS error and lag of each estimator over the event.")
+        if st.reference is None:
+            cap = (f"{st.event.label} in {r.name}, {st.event.t_start:.2f}–"
+                   f"{st.event.t_end:.2f} s: estimated clutch torques (top) and their "
+                   "errors (bottom); legend gives the RMS error and lag of each estimator "
+                   "over the event.")
+        else:
+            stem += "-noref"
+            cap = (f"No measured reference: {st.event.label} in {r.name}, "
+                   f"{st.event.t_start:.2f}–{st.event.t_end:.2f} s. This log has no "
+                   "reference torque, so the estimators are compared with the "
+                   f"{label(st.reference)} estimate, the best reconstruction available: "
+                   "estimates (top), their deviation from it (bottom); legend gives the "
+                   "RMS deviation and lag over the event. Deviations are not errors.")
         figs.append((f"ev:{kind}", stem, cap, lambda r=r, st=st: plots.event_figure(r, st)))
     figs.append(("errors", "error-histograms",
                  "Distribution of the estimation error over the evaluation window, one panel "
@@ -267,9 +284,25 @@ def _page(data: ReportData, rendered, records, inputs, command, notes, formats) 
 
     # summary
     total = sum(r.log.duration for r in data.logs)
-    s = [f"<p>{len(data.logs)} log{'s' if multi else ''}, {_fmt_dur(total)} in all. "
-         f"Table in the layout of the paper's Tables 4 and 5"
-         f"{', over all logs' if multi else ''}:</p>", H.paper_table(ov)]
+    noref = [r for r in data.logs if not r.metrics.rms_nm]
+    if ov["rms_nm"]:
+        s = [f"<p>{len(data.logs)} log{'s' if multi else ''}, {_fmt_dur(total)} in all. "
+             f"Table in the layout of the paper's Tables 4 and 5"
+             f"{', over all logs' if multi else ''}"
+             f"{' with a reference torque' if noref else ''}:</p>", H.paper_table(ov)]
+    else:
+        s = [f"<p>{len(data.logs)} log{'s' if multi else ''}, {_fmt_dur(total)} in all.</p>"]
+    if noref:
+        proxies = sorted({label(r.proxy) for r in noref if r.proxy})
+        s.append('<div class="note"><b>No measured reference</b> in '
+                 + E(", ".join(r.name for r in noref))
+                 + ": neither a flywheel torque sensor (<code>flywheel_torque_raw</code>) "
+                 "nor ground truth (<code>clutch_torque_true</code>), so there are no RMS "
+                 "errors for " + ("these logs" if len(noref) > 1 else "this log") + "."
+                 + (" Their event figures compare the estimators with the "
+                    + E(" / ".join(proxies)) + " estimate instead, the best reconstruction "
+                    "available: deviations from it, not errors." if proxies else "")
+                 + "</div>")
     for n in notes:
         s.append(f'<div class="note">{E(n)}</div>')
     sections.append(("summary", "Summary", "\n".join(s)))
@@ -332,10 +365,22 @@ def _page(data: ReportData, rendered, records, inputs, command, notes, formats) 
     s = []
     if multi:
         for r in data.logs:
-            s.append(f"<h3>{E(r.name)}</h3>" + H.paper_table(r.metrics.to_dict()))
+            s.append(f"<h3>{E(r.name)}</h3>")
+            if not r.metrics.rms_nm:
+                s.append('<p class="sub">No reference torque in this log: no RMS '
+                         "errors.</p>")
+                continue
+            s.append(H.paper_table(r.metrics.to_dict()))
+            if any(d["evaluated"] for d in r.by_kind.values()):
+                s.append(f"<h4>{E(r.name)}: RMS error per event type (N·m)</h4>"
+                         + H.kind_table(data, "rms_nm", ".2f", by_kind=r.by_kind))
         sections.append(("per-log", "RMS per log", "\n".join(s)))
         s = []
-    if data.by_kind:
+    if data.by_kind and not any(d["evaluated"] for d in data.by_kind.values()):
+        s.append("<p>Events were detected (listed below), but no log has a reference "
+                 "torque, so there is no RMS error per event type. See the estimator "
+                 "comparisons per event further down (against a stand-in reference).</p>")
+    elif data.by_kind:
         s.append("<p>Events are detected from the signals (no scenario script). Each is "
                  "evaluated on the samples of the overall window that fall inside it "
                  "(events with the clutch open throughout are counted but not evaluated: "
@@ -347,8 +392,13 @@ def _page(data: ReportData, rendered, records, inputs, command, notes, formats) 
         never = [EVENT_KINDS[k] for k, d in data.by_kind.items() if not d["evaluated"]]
         if never:
             s.append(f"<p class=\"sub\">Detected but never evaluated (clutch open "
-                     f"throughout): {E(', '.join(never))}.</p>")
-        s.append("<h3>RMS error (N·m)</h3>" + H.kind_table(data, "rms_nm", ".2f"))
+                     f"throughout{', or only in logs without a reference' if noref else ''}): "
+                     f"{E(', '.join(never))}.</p>")
+        per = " per log in “RMS per log” above" if multi else ""
+        s.append(f"<h3>RMS error (N·m){', all logs' if multi else ''}</h3>"
+                 + (f'<p class="sub">Pooled over all logs; the same table{per}.</p>'
+                    if multi else "")
+                 + H.kind_table(data, "rms_nm", ".2f"))
         s.append("<h3>% improved relative to the scaled nominal torque</h3>"
                  + H.kind_table(data, "improvement_pct", ".1f").replace("<b>", "")
                  .replace("</b>", ""))
@@ -356,6 +406,7 @@ def _page(data: ReportData, rendered, records, inputs, command, notes, formats) 
         s.append("<h3>Lag (ms)</h3>" + H.kind_table(data, "lag_s", ".0f", 1e3))
         for sec, stem, cap, png in figs_in("events"):
             s.append(H.figure_html(png, cap, fig_files(stem)))
+    if data.by_kind:
         ev_rows = []
         for r in data.logs:
             for st in r.event_stats:
@@ -386,15 +437,26 @@ def _page(data: ReportData, rendered, records, inputs, command, notes, formats) 
         fs = figs_in(f"ev:{kind}")
         if not fs:
             continue
-        n_all = data.by_kind.get(kind, {}).get("evaluated", len(fs))
-        s.append(f"<h3>{E(lab)}</h3><p class=\"sub\">{len(fs)} of {n_all} evaluated "
-                 f"event{'s' if n_all != 1 else ''} shown (the worst by RMS of the "
-                 "combined estimator).</p>")
+        n_ref = sum(1 for _, stem, _, _ in fs if not stem.endswith("-noref"))
+        parts = []
+        if n_ref:
+            n_all = data.by_kind.get(kind, {}).get("evaluated", n_ref)
+            parts.append(f"{n_ref} of {n_all} evaluated event{'s' if n_all != 1 else ''} "
+                         "shown, the worst by RMS error of the combined estimator")
+        if len(fs) > n_ref:
+            n_all = sum(1 for r in data.logs for st in r.proxy_stats
+                        if st.event.kind == kind and st.evaluated)
+            parts.append(f"{len(fs) - n_ref} of {n_all} event{'s' if n_all != 1 else ''} "
+                         "of logs <b>without a measured reference</b>, the largest "
+                         "deviation of the combined estimator from the stand-in")
+        s.append(f"<h3>{E(lab)}</h3><p class=\"sub\">" + "; ".join(parts) + ".</p>")
         s += [H.figure_html(png, cap, fig_files(stem)) for _, stem, cap, png in fs]
     if not s:
         s.append("<p>No event could be evaluated.</p>")
     sections.append(("comparisons", "Estimator comparisons per event", "\n".join(s)))
     s = [H.figure_html(png, cap, fig_files(stem)) for _, stem, cap, png in figs_in("errors")]
+    if not s:
+        s.append("<p>No log has a reference torque: no error distribution.</p>")
     sections.append(("errors", "Error distribution", "\n".join(s)))
 
     # calibration
@@ -442,7 +504,8 @@ def _page(data: ReportData, rendered, records, inputs, command, notes, formats) 
 
     title = "Engine clutch torque estimation report"
     sub = (", ".join(r.name for r in data.logs[:4]) + (" …" if len(data.logs) > 4 else "")
-           + f" · reference {REF(ov['reference'])}")
+           + (f" · reference {REF(ov['reference'])}" if ov["rms_nm"]
+              else " · no measured reference"))
     return H.page(title, sections, sub)
 
 
@@ -469,13 +532,44 @@ def prepare_dir(path: str | Path, *, force: bool) -> Path:
     return p
 
 
+#: What ``clutchcal report`` writes, and so what ``--force`` may delete when a new
+#: report leaves it out: these names at the top, and figures/ files of these types.
+OWN_FILES = ("index.html", "rms.json", "rms.csv", "rms.md", "events.csv")
+OWN_FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+def stale_files(path: str | Path, keep) -> list[Path]:
+    """Files of an earlier report under ``path`` that a report writing ``keep`` (names
+    relative to ``path``) would leave behind: only names of :data:`OWN_FILES` and
+    ``figures/*`` of :data:`OWN_FIGURE_SUFFIXES`, never anything else (no other file,
+    no directory, nothing below ``figures/``'s own subdirectories)."""
+    p = Path(path)
+    keep = set(keep)
+    out = [p / n for n in OWN_FILES if n not in keep]
+    fig = p / "figures"
+    if fig.is_dir() and not fig.is_symlink():
+        out += sorted(f for f in fig.iterdir() if f.suffix.lower() in OWN_FIGURE_SUFFIXES
+                      and f"figures/{f.name}" not in keep)
+    return [f for f in out if f.is_symlink() or f.is_file()]
+
+
 def write_report(report: Report, path: str | Path, *, force: bool = False) -> Path:
     """Write the report's files under ``path`` (see :func:`prepare_dir`); each file is
-    written atomically, ``index.html`` last."""
+    written atomically, ``index.html`` last. Then the files of an earlier report that
+    this one does not have (:func:`stale_files`) are deleted, so the directory holds
+    one report; nothing else in it is touched."""
     p = prepare_dir(path, force=force)
     names = sorted(report.files, key=lambda n: (n == "index.html", n))
     for name in names:
         target = p / name
         target.parent.mkdir(parents=True, exist_ok=True)
         write_bytes_atomic(target, report.files[name], force=True)
+    for f in stale_files(p, report.files):
+        try:
+            f.unlink()
+        except FileNotFoundError:  # pragma: no cover - raced away
+            pass
+        except OSError as e:
+            raise ClutchcalError(f"cannot delete a file of the earlier report: "
+                                 f"{e.strerror}", path=f) from None
     return p

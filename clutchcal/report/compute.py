@@ -13,6 +13,7 @@ Pooling over logs and events is exact: an RMS over several spans is
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,13 +24,17 @@ from scipy.signal import correlate
 from clutchcal.events import EVENT_KINDS, Event, detect_events
 from clutchcal.params import Params
 from clutchcal.report import _api
-from clutchcal.report.style import BASELINE
+from clutchcal.report.style import BASELINE, short
 from clutchcal.signals import Log
 
 #: Largest lag searched by the cross-correlation [s].
 MAX_LAG = 0.5
 #: An event is evaluated when at least this share of it lies in the window.
 MIN_WINDOW_SHARE = 0.2
+#: On a log without a reference torque, the event figures compare the estimators with
+#: the first of these that was run: the RTS smoother is the best reconstruction
+#: (offline, both directions), then the Kalman filter, then the combined estimator.
+PROXY_REFERENCES = ("smoother", "kalman", "combined")
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,6 +49,10 @@ class EventStats:
         (empty when too little of the event is in the window)
     lag_s : estimator -> lag [s] of the estimate behind the reference, from the
         peak of their cross-correlation over the event (positive: the estimate is late)
+    reference : None when compared with the log's measured (or simulated true)
+        reference torque; else the estimator used as a stand-in on a log without one
+        (see :data:`PROXY_REFERENCES`): the numbers are then deviations from it, not
+        errors, and are kept out of every RMS table
     """
 
     event: Event
@@ -51,6 +60,7 @@ class EventStats:
     rms_nm: dict[str, float]
     peak_error_nm: dict[str, float]
     lag_s: dict[str, float]
+    reference: str | None = None
 
     @property
     def evaluated(self) -> bool:
@@ -71,6 +81,18 @@ class LogResult:
     events: tuple[Event, ...]
     event_stats: tuple[EventStats, ...]
     notes: tuple[str, ...] = ()
+    proxy_stats: tuple[EventStats, ...] = ()
+
+    @cached_property
+    def by_kind(self) -> dict[str, dict[str, Any]]:
+        """This log's events pooled per kind (see :func:`pool_events`)."""
+        return pool_events([self])
+
+    @property
+    def proxy(self) -> str | None:
+        """The stand-in reference of the event figures on a log without a reference
+        torque (None when the log has one)."""
+        return self.proxy_stats[0].reference if self.proxy_stats else None
 
     @property
     def estimators(self) -> tuple[str, ...]:
@@ -145,17 +167,18 @@ def lag_seconds(estimate: np.ndarray, reference: np.ndarray, dt: float, *,
 
 
 def event_stats(ev: Event, estimates, window: np.ndarray, dt: float,
-                estimators: Sequence[str]) -> EventStats:
-    """RMS, peak error and lag of each estimator over one event."""
-    ref = estimates.reference
+                estimators: Sequence[str], *, proxy: str | None = None) -> EventStats:
+    """RMS, peak error and lag of each estimator over one event, against the log's
+    reference torque or (``proxy``) against that estimator's estimate."""
+    ref = estimates.reference if proxy is None else estimates.columns[proxy]
     if ref is None:
-        return EventStats(ev, 0, {}, {}, {})
+        return EventStats(ev, 0, {}, {}, {}, proxy)
     sl = slice(ev.i_start, ev.i_stop)
     r = ref[sl]
     win = window[sl] & np.isfinite(r)
     n = int(win.sum())
     if n < 2 or n < MIN_WINDOW_SHARE * (ev.i_stop - ev.i_start):
-        return EventStats(ev, n, {}, {}, {})
+        return EventStats(ev, n, {}, {}, {}, proxy)
     rms, peak, lag = {}, {}, {}
     for k in estimators:
         x = estimates.columns[k][sl]
@@ -166,7 +189,7 @@ def event_stats(ev: Event, estimates, window: np.ndarray, dt: float,
         rms[k] = float(np.sqrt(np.mean(e * e)))
         peak[k] = float(np.max(np.abs(e)))
         lag[k] = lag_seconds(x, np.where(win, r, np.nan), dt)
-    return EventStats(ev, n, rms, peak, lag)
+    return EventStats(ev, n, rms, peak, lag, proxy)
 
 
 def pool_rms(parts: Sequence[tuple[int, float]]) -> float:
@@ -187,6 +210,8 @@ def improvement(rms: dict[str, float], base: str = BASELINE) -> dict[str, float]
 def pool_metrics(results: Sequence[LogResult]) -> dict[str, Any]:
     """The ``--metrics`` dictionary over all logs (identical to it for one log)."""
     dicts = [r.metrics.to_dict() for r in results]
+    # logs without a reference torque have no errors: pool the others (if any)
+    dicts = [d for d in dicts if d["rms_nm"]] or dicts[:1]
     if len(dicts) == 1:
         return dicts[0]
     refs = sorted({d["reference"] for d in dicts})
@@ -268,8 +293,21 @@ def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None 
     names = tuple(met.rms_nm)
     dt = log.dt
     stats = tuple(event_stats(e, est, window, dt, names) for e in events)
+    proxy_stats: tuple[EventStats, ...] = ()
+    if est.reference is None:
+        proxy = next((k for k in PROXY_REFERENCES if k in est.columns), None)
+        if proxy is not None:
+            from clutchcal.report.style import ESTIMATOR_LABELS
+
+            others = [k for k in ESTIMATOR_LABELS if k in est.columns and k != proxy]
+            pwin = window & np.isfinite(est.columns[proxy])
+            proxy_stats = tuple(event_stats(e, est, pwin, dt, others, proxy=proxy)
+                                for e in events)
+            notes = [*notes, f"{log.source}: event figures compare the estimators with "
+                     f"the {short(proxy)} estimate (no measured reference): deviations, "
+                     "not errors"]
     return LogResult(log, name or log_name(log, 0, 1), est, met, window, desc, events,
-                     stats, tuple(notes) + tuple(est.notes))
+                     stats, tuple(notes) + tuple(est.notes), proxy_stats)
 
 
 def analyse(logs: Sequence[Log], params: Params, calibration=None, *,

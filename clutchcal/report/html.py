@@ -83,20 +83,27 @@ def paper_table(m: dict[str, Any]) -> str:
     return "\n".join(out)
 
 
-def kind_table(data: ReportData, what: str, fmt: str, scale: float = 1.0) -> str:
-    """Estimators × event types (types with no evaluated event left out)."""
-    kinds, rows = kind_matrix(data, what, fmt, scale)
-    keep = [j for j, k in enumerate(kinds) if data.by_kind[k]["evaluated"]]
+def kind_table(data: ReportData, what: str, fmt: str, scale: float = 1.0,
+               by_kind: dict[str, dict[str, Any]] | None = None) -> str:
+    """Estimators × event types (types with no evaluated event left out; ``by_kind``:
+    one log's, default pooled over all logs)."""
+    by_kind = data.by_kind if by_kind is None else by_kind
+    kinds, rows = kind_matrix(data, what, fmt, scale, by_kind)
+    keep = [j for j, k in enumerate(kinds) if by_kind[k]["evaluated"]]
+    if not keep:
+        return '<p class="sub">No event could be evaluated.</p>'
+    rows = [(k, c) for k, c in rows
+            if any(by_kind[kinds[j]][what].get(k) is not None for j in keep)]
     kinds = [kinds[j] for j in keep]
     rows = [(k, [c[j] for j in keep]) for k, c in rows]
     head = "".join(f'<th class="n">{esc(EVENT_KINDS[k])}<br><span style="font-weight:400;'
-                   f'color:#777">{data.by_kind[k]["evaluated"]}/{data.by_kind[k]["count"]}'
+                   f'color:#777">{by_kind[k]["evaluated"]}/{by_kind[k]["count"]}'
                    f'</span></th>' for k in kinds)
     out = [f"<table><tr><th>Estimator</th>{head}</tr>"]
     # bold the best per column
     best = {}
     for j, kind in enumerate(kinds):
-        vals = {k: data.by_kind[kind][what].get(k) for k, _ in rows}
+        vals = {k: by_kind[kind][what].get(k) for k, _ in rows}
         vals = {k: abs(v) for k, v in vals.items() if v is not None and math.isfinite(v)}
         if vals:
             best[j] = min(vals, key=vals.get)

@@ -106,25 +106,57 @@ def _line(ax, t, x, **kw):
 
 # -- overview (Figs 3 and 7) ------------------------------------------------------
 
+#: The intervention flags of the overview's strip: (signal, label, colour), top down.
+_FLAG_ROWS = (("brake_active", "brake", "#8c2d04"), ("abs_active", "ABS", "#d62728"),
+              ("tcs_active", "TCS", "#9467bd"))
+
+
+def _flag_strip(ax, t: np.ndarray, log, flags) -> None:
+    """One row per flag, a bar wherever it is set (every span, however short: runs
+    are taken at full resolution, then drawn at least 0.15 % of the axis wide)."""
+    from clutchcal.events import runs
+
+    n = len(flags)
+    span = float(t[-1] - t[0]) if t.size > 1 else 1.0
+    for i, (f, lab, col) in enumerate(flags):
+        y = n - 1 - i
+        rr = runs(np.asarray(log[f]) > 0.5)
+        bars = [(t[a], max(t[min(b, t.size - 1)] - t[a], 0.0015 * span)) for a, b in rr]
+        if bars:
+            ax.broken_barh(bars, (y + 0.15, 0.7), facecolors=col, edgecolors=col, lw=0.4)
+        ax.axhline(y + 0.5, color="#dddddd", lw=0.5, zorder=0)
+    ax.set_yticks([n - 1 - i + 0.5 for i in range(n)], [lab for _, lab, _ in flags])
+    ax.set_ylim(0, n)
+    ax.grid(axis="y", visible=False)
+    ax.tick_params(axis="y", length=0)
+    ax.set_title("Brake / ABS / TCS active (degraded gains, $L_{ff}=0$)", fontsize=8)
+
+
 def overview(r: LogResult) -> Figure:
     """Driver input, SOC, torques, speeds and gear over the whole log, with the
     torque-flow mode shaded (after the paper's Figs 3 and 7)."""
     log = r.log
     t = log.time
     modes = hybrid_modes(log)
-    panels = ["pedal", "soc", "torque", "speed", "gear"]
+    panels = ["pedal", "flags", "soc", "torque", "speed", "gear"]
+    flags = [(f, lab, col) for f, lab, col in _FLAG_ROWS if f in log]
     have = {"pedal": "throttle" in log or "brake_pedal" in log, "soc": "soc" in log,
-            "gear": "gear" in log, "torque": True, "speed": True}
+            "gear": "gear" in log, "torque": True, "speed": True, "flags": bool(flags)}
     panels = [p for p in panels if have[p]]
-    ratios = {"pedal": 1.0, "soc": 0.8, "torque": 1.6, "speed": 1.6, "gear": 0.7}
+    ratios = {"pedal": 1.0, "flags": 0.18 * max(len(flags), 1), "soc": 0.8, "torque": 1.6,
+              "speed": 1.6, "gear": 0.7}
     fig = _figure(1.0 + 1.45 * sum(ratios[p] for p in panels))
     with matplotlib.rc_context(_RC):
         axes = fig.subplots(len(panels), 1, sharex=True,
                             gridspec_kw={"height_ratios": [ratios[p] for p in panels]})
         axes = np.atleast_1d(axes)
-        for ax in axes:
-            _bands(ax, t, modes, MODE_COLORS)
         for p, ax in zip(panels, axes):
+            if p != "flags":
+                _bands(ax, t, modes, MODE_COLORS)
+        for p, ax in zip(panels, axes):
+            if p == "flags":
+                _flag_strip(ax, t, log, flags)
+                continue
             if p == "pedal":
                 if "throttle" in log:
                     _line(ax, t, 100 * log["throttle"], color="#2b6a2b", label="accelerator")
@@ -148,6 +180,10 @@ def overview(r: LogResult) -> Figure:
                     _line(ax, t, ref, color="black", lw=0.9,
                           label="clutch $T_{ec}$, "
                           + REFERENCE_LABELS.get(r.estimates.reference_name, "reference"))
+                elif r.proxy is not None:
+                    _line(ax, t, r.estimates.columns[r.proxy], color=color(r.proxy), lw=0.9,
+                          label=f"clutch $T_{{ec}}$, {short(r.proxy)} estimate "
+                          "(no measured reference)")
                 ax.set_ylabel("torque [N·m]")
                 ax.set_title("Torques", fontsize=8)
             elif p == "speed":
@@ -228,14 +264,21 @@ def _robust_limits(series: Sequence[np.ndarray]) -> tuple[float, float]:
 
 
 def event_figure(r: LogResult, st: EventStats) -> Figure:
-    """Estimated clutch torques around one event, and their errors."""
+    """Estimated clutch torques around one event, and their errors.
+
+    On a log without a reference torque (``st.reference`` names a stand-in estimator,
+    see :data:`clutchcal.report.compute.PROXY_REFERENCES`) the estimators are drawn
+    against that estimate instead, and the figure says so: the lower panel is then
+    the deviation from it, not an error.
+    """
     ev = st.event
     log, est = r.log, r.estimates
     sl = event_window(ev, log.time)
     t = log.time[sl]
-    ref = est.reference
+    proxy = st.reference
+    ref = est.reference if proxy is None else est.columns[proxy]
     chosen = EVENT_ESTIMATORS.get(ev.kind, EVENT_ESTIMATORS["default"])
-    names = [k for k in chosen if k in est.columns]
+    names = [k for k in chosen if k in est.columns and k != proxy]
     fig = _figure(4.4)
     with matplotlib.rc_context(_RC):
         ax, axe = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1.3]})
@@ -262,15 +305,21 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
                 inset_series.append(x)
         lo, hi = _robust_limits(inset_series)
         if ref is not None:
-            _line(ax, t, ref[sl], color="black", lw=1.6,
-                  label=REFERENCE_LABELS.get(est.reference_name, "reference"), zorder=5)
+            if proxy is None:
+                ref_label = REFERENCE_LABELS.get(est.reference_name, "reference")
+                ref_kw = {"color": "black", "lw": 1.6}
+            else:
+                ref_label = f"{short(proxy)}: stand-in reference (no measured reference)"
+                ref_kw = {"color": color(proxy), "lw": 2.4, "alpha": 0.75}
+            _line(ax, t, ref[sl], label=ref_label, zorder=5, **ref_kw)
+        what = "RMS" if proxy is None else "RMS dev."
         for k in names:
             x = est.columns[k][sl]
             lab = short(k)
             if k in st.rms_nm:
                 lag = st.lag_s.get(k, math.nan)
                 lag_txt = f", lag {1e3 * lag:.0f} ms" if np.isfinite(lag) else ""
-                lab += f" (RMS {st.rms_nm[k]:.1f} N·m{lag_txt})"
+                lab += f" ({what} {st.rms_nm[k]:.1f} N·m{lag_txt})"
             fin = x[np.isfinite(x)]
             if fin.size and (fin.max() > hi or fin.min() < lo):
                 off_scale.append(short(k))
@@ -280,8 +329,9 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
                 _line(axe, t, x - ref[sl], color=color(k), ls=LINESTYLES.get(k, "-"), lw=0.9)
         ax.set_ylim(lo, hi)
         ax.set_ylabel("engine clutch torque [N·m]")
-        axe.axhline(0, color="black", lw=0.6)
-        axe.set_ylabel("error [N·m]")
+        axe.axhline(0, color="black" if proxy is None else color(proxy), lw=0.6)
+        axe.set_ylabel("error [N·m]" if proxy is None
+                       else f"deviation from\n{short(proxy)} [N·m]")
         axe.set_xlabel("time [s]")
         axe.set_xlim(t[0], t[-1])
         if ref is not None:
@@ -290,6 +340,13 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
             elo, ehi = _robust_limits(errs)
             m = max(abs(elo), abs(ehi))
             axe.set_ylim(-m, m)
+        if proxy is not None:
+            ax.text(0.005, 0.98, f"NO MEASURED REFERENCE: compared with the {short(proxy)}"
+                    " estimate;\nRMS and lag are deviations from it, not errors",
+                    transform=ax.transAxes, ha="left", va="top", fontsize=6.8,
+                    color="#8a4b00", zorder=6,
+                    bbox={"boxstyle": "round,pad=0.3", "facecolor": "#fff8e1",
+                          "edgecolor": "#f0c040", "lw": 0.6})
         h, l_ = ax.get_legend_handles_labels()
         ax.legend(h + extra_handles, l_ + [p.get_label() for p in extra_handles],
                   loc="lower left", bbox_to_anchor=(0, 1.0), ncol=2, fontsize=6.8)
@@ -297,7 +354,8 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
             ax.text(0.995, 0.02, "off scale: " + ", ".join(off_scale), transform=ax.transAxes,
                     ha="right", va="bottom", fontsize=6.5, color="#555555")
         where = f"{ev.t_start:.1f}–{ev.t_end:.1f} s (dashed box)"
-        fig.suptitle(f"{ev.label}: {r.name}, {where}", x=0.01, ha="left", fontsize=9,
+        tail = "" if proxy is None else f" · no measured reference (vs {short(proxy)})"
+        fig.suptitle(f"{ev.label}: {r.name}, {where}{tail}", x=0.01, ha="left", fontsize=9,
                      fontweight="bold")
     return fig
 

@@ -41,6 +41,7 @@ def rms_dict(data: ReportData, inputs: list[dict[str, Any]] | None = None) -> di
         if inputs and i < len(inputs) and "sha256" in inputs[i]:
             d["sha256"] = inputs[i]["sha256"]
         d.update(r.metrics.to_dict())
+        d["event_types"] = {k: dict(v, label=EVENT_KINDS[k]) for k, v in r.by_kind.items()}
         logs.append(d)
     out["logs"] = logs
     out["event_types"] = {k: dict(v, label=EVENT_KINDS[k]) for k, v in data.by_kind.items()}
@@ -71,7 +72,9 @@ def _num(v: float | None, fmt: str) -> str:
 def rms_csv(data: ReportData) -> str:
     """rms.csv: one row per (scope, estimator).
 
-    Scopes: ``all logs``, each log, and each event kind (pooled over logs). Columns:
+    Scopes: ``all logs``, each log (``log``), each event kind pooled over logs
+    (``event type``) and, for several logs, each event kind in each log
+    (``log event type``). Columns:
     scope, log, event_kind, estimator, rms_nm, improvement_pct, peak_error_nm,
     lag_ms, samples, seconds.
     """
@@ -90,13 +93,17 @@ def rms_csv(data: ReportData) -> str:
             w.writerow(["log", r.name, "", k, _num(v, ".4f"),
                         _num(m.improvement_pct.get(k), ".2f"), "", "", m.samples,
                         _num(m.seconds, ".3f")])
-    for kind, d in data.by_kind.items():
-        for k, v in d["rms_nm"].items():
-            w.writerow(["event type", "", kind, k, _num(v, ".4f"),
-                        _num(d["improvement_pct"].get(k), ".2f"),
-                        _num(d["peak_error_nm"].get(k), ".3f"),
-                        _num(1e3 * d["lag_s"].get(k, math.nan), ".1f"), d["samples"],
-                        _num(d["seconds"], ".3f")])
+    scopes = [("event type", "", data.by_kind)]
+    if len(data.logs) > 1:
+        scopes += [("log event type", r.name, r.by_kind) for r in data.logs]
+    for scope, name, by_kind in scopes:
+        for kind, d in by_kind.items():
+            for k, v in d["rms_nm"].items():
+                w.writerow([scope, name, kind, k, _num(v, ".4f"),
+                            _num(d["improvement_pct"].get(k), ".2f"),
+                            _num(d["peak_error_nm"].get(k), ".3f"),
+                            _num(1e3 * d["lag_s"].get(k, math.nan), ".1f"), d["samples"],
+                            _num(d["seconds"], ".3f")])
     return buf.getvalue()
 
 
@@ -137,15 +144,18 @@ def baseline_number(m: dict[str, Any]) -> str:
     return str(names.index(BASELINE) + 1) if BASELINE in names else "baseline"
 
 
-def kind_matrix(data: ReportData, what: str, fmt: str, scale: float = 1.0
+def kind_matrix(data: ReportData, what: str, fmt: str, scale: float = 1.0,
+                by_kind: dict[str, dict[str, Any]] | None = None
                 ) -> tuple[list[str], list[tuple[str, list[str]]]]:
-    """Event kinds as columns, estimators as rows: ``(kinds, [(estimator, cells)])``."""
-    kinds = list(data.by_kind)
+    """Event kinds as columns, estimators as rows: ``(kinds, [(estimator, cells)])``
+    (``by_kind``: one log's, default the pooled ``data.by_kind``)."""
+    by_kind = data.by_kind if by_kind is None else by_kind
+    kinds = list(by_kind)
     rows = []
     for k in data.estimators:
         cells = []
         for kind in kinds:
-            v = data.by_kind[kind][what].get(k)
+            v = by_kind[kind][what].get(k)
             cells.append(_num(None if v is None else v * scale, fmt))
         rows.append((k, cells))
     return kinds, rows
@@ -172,11 +182,32 @@ def rms_md(data: ReportData) -> str:
                                [list(r) for r in paper_rows(m)], "lrr"))
         parts.append("")
 
-    paper(data.overall, "All logs" if len(data.logs) > 1 else f"Log {data.logs[0].name}")
+    def kinds_rms(by_kind: dict[str, dict[str, Any]], title: str) -> None:
+        kinds = [k for k, d in by_kind.items() if d["evaluated"]]
+        if not kinds:
+            return
+        _, rows = kind_matrix(data, "rms_nm", ".2f", 1.0, {k: by_kind[k] for k in kinds})
+        parts.extend([f"### {title}", "",
+                      _md_table(["Estimator"] + [f"{EVENT_KINDS[k]} "
+                                                 f"({by_kind[k]['evaluated']})"
+                                                 for k in kinds],
+                                [[label(k), *c] for k, c in rows],
+                                "l" + "r" * len(kinds)), ""])
+
+    if data.overall["rms_nm"]:
+        paper(data.overall, "All logs" if len(data.logs) > 1 else f"Log {data.logs[0].name}")
+    else:
+        parts.extend(["No log has a reference torque (clutch_torque_true or "
+                      "flywheel_torque_raw): no RMS errors.", ""])
     if len(data.logs) > 1:
         for r in data.logs:
-            paper(r.metrics.to_dict(), f"Log {r.name}")
-    if data.by_kind:
+            if r.metrics.rms_nm:
+                paper(r.metrics.to_dict(), f"Log {r.name}")
+                kinds_rms(r.by_kind, f"Log {r.name}: RMS error per event type (N·m)")
+            else:
+                parts.extend([f"## Log {r.name}", "", "No reference torque: no RMS "
+                              "errors.", ""])
+    if any(d["evaluated"] for d in data.by_kind.values()):
         kinds = list(data.by_kind)
         head = ["Estimator"] + [EVENT_KINDS[k] for k in kinds]
         parts.extend(["## Per event type", "",
