@@ -305,6 +305,7 @@ def test_log_without_reference_gets_event_comparisons():
     page = rep.files["index.html"].decode()
     assert "No measured reference" in page and "RTS smoother (offline)" in page
     assert "No event could be evaluated" not in page
+    assert page.count("no reference torque (clutch_torque_true") == 0  # said once only
 
 
 def test_event_figure_without_reference_is_labelled():

@@ -304,6 +304,10 @@ def _page(data: ReportData, rendered, records, inputs, command, notes, formats) 
                     "available: deviations from it, not errors." if proxies else "")
                  + "</div>")
     for n in notes:
+        if noref and any(n in r.notes and ("no reference torque" in n or
+                                                           "event figures compare" in n)
+                         for r in noref):
+            continue  # said once, above
         s.append(f'<div class="note">{E(n)}</div>')
     sections.append(("summary", "Summary", "\n".join(s)))
 
