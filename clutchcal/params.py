@@ -87,7 +87,10 @@ class Observer:
 
     Default tuning (clutchcal.estimators): ω_o = 20 rad/s (3 Hz) keeps the observer
     below the driveline's first torsional modes and the engine torque report's transient
-    lead; τ = 60 ms filters the quantized 50 Hz wheel speed to a few N m at the clutch;
+    lead; τ = 60 ms filters the motor acceleration of the scaling law; the reverse path's
+    balance filter, two critically damped stages with τ_r = 40 ms of total lag (two
+    wheel-speed bus periods), filters the quantized 50 Hz wheel speed to a few N m at the
+    clutch;
     L_fb = 8 rad/s puts the complementary crossover between the reverse path's offset
     (slow) and the forward path's lag (fast); while degraded L_fb = 100 rad/s so the
     estimate follows the forward one within a few samples; γ_s = 0.02 gives a 1.2 s
@@ -103,7 +106,12 @@ class Observer:
     feedback_gain : L_fb [1/s] of eq. (28), the crossover of the complementary filter
     feedback_gain_degraded : L_fb [1/s] while brake, ABS or TCS is active (L_ff = 0)
     scaling_gain : γ_s [1/(N m s)] of eq. (27), torque-constant update gain
-    derivative_time_constant : τ [s] of the causal filtered derivative s/(τs+1)
+    derivative_time_constant : τ [s] of the causal filtered derivative s/(τs+1) (the
+        motor acceleration of the scaling law, eq. 25-27)
+    reverse_filter_time_constant : τ_r [s], the total lag of the reverse path's causal
+        balance filter P^n (n stages of τ_r/n) on Δq/dt + v (eq. 22-25); default two
+        wheel-speed bus periods
+    reverse_filter_order : n [-], stages of that filter (rounded; 2: critically damped)
     wheel_speed_period : update period [s] of the wheel speed on the bus; the reverse
         path averages the wheel speed over one period, which removes the sample-and-hold
         staircase of a slower message (0: no averaging)
@@ -133,6 +141,8 @@ class Observer:
     degrade_in_shifts: float = 1.0
     degraded_hold: float = 0.0
     shaft_acceleration: float = 0.0
+    reverse_filter_time_constant: float = 0.04
+    reverse_filter_order: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -191,6 +201,7 @@ def default_params() -> Params:
 _POSITIVE = {
     "engine_inertia", "motor_inertia", "mass", "wheel_radius", "equivalent_inertia",
     "air_density", "forward_bandwidth", "forward_damping", "derivative_time_constant",
+    "reverse_filter_time_constant", "reverse_filter_order",
 }
 _NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
                 "feedback_gain_degraded", "scaling_gain", "wheel_speed_period",

@@ -17,34 +17,33 @@ path held it and takes the reverse path's increments from there on, not its leve
 running sum ``r[k] = Σ_{j<=k} L_ff[j] (T̂_ec,r[j] - T̂_ec,r[j-1])``, and
 ``w = T̂_ec - r`` obeys ``dw/dt = L_fb (T̂_ec,f - r - w)``, a first-order system with a
 gain that switches; it is discretized exactly (ZOH) and its state is carried through
-each switch, so only the dynamics change, never the value.
+each switch, so only the dynamics change, never the value. The input is held over
+``(t_{k-1}, t_k]`` — the sample just received — so ``T̂_ec[k]`` uses ``T̂_ec,f[k]``
+and ``T̂_ec,r[k]`` (an ECU has both at step k): ``w[k] = a w[k-1] + (1 - a) (T̂_ec,f[k]
+- r[k])``, ``a = exp(-L_fb dt)``. (Holding over ``[t_k, t_k+1)`` instead puts the
+forward estimate one sample late in the output: 10 ms of lag on a path that changes
+fast in a shift, which alone cost more than the reverse path's fast part gained.)
 
 The estimate starts on the forward estimate at the start of each segment.
 
 What the fast part is worth with production sensors (measured, simulated vehicle)
 --------------------------------------------------------------------------------
-The combination beats the forward observer only where the reverse estimate's content
-above ``L_fb`` is closer to the truth than the forward one's. With CAN wheel speeds
-(0.03125 km/h steps every 20 ms, 20 ms old) it is not: above the crossover the reverse
-path carries the quantization sawtooth (+-10 N m at the clutch in low gears), the 30 ms
-alignment delay plus the 60 ms derivative filter, and ``J_v``'s 10 % error times the
-high-passed acceleration; the forward observer's error above the crossover is the ECU
-torque's transient lead, which is smaller. On the paper scenario (seeds 1-3) the
-combination is 22 % better than the scaled nominal torque against the forward
-observer's 24.5 %, on proving-ground 20 % against 26 %, for every crossover 3-15 rad/s
-and derivative time constant 30-150 ms tried, with or without the shift degradation.
-Taking the vehicle acceleration from the input shafts instead (``shaft_acceleration``,
-see :mod:`.reverse`) is worse: the drive-shaft torsional mode. The defaults
-(``L_fb = 8`` rad/s, ``τ = 60`` ms = three wheel-speed updates, shifts degraded) are the
-physically placed ones: the crossover sits an octave below the derivative filter's
-corner (1/τ ≈ 17 rad/s), so the sawtooth the filter leaves is not passed at full gain.
+The combination beats the forward observer where the reverse estimate's content above
+``L_fb`` is closer to the truth than the forward one's; with the CAN wheel speed
+(0.03125 km/h, every 20 ms, 20 ms old) that takes a reverse path with little lag (see
+:mod:`.reverse`: the balance filter ``P^2``, 40 ms). Paper scenario, seeds 1-3: 15.6 N m,
+32.5 % better than the scaled nominal torque against the forward observer's 16.6 N m,
+27.9 %; proving ground 14.3 against 14.6 N m. With ``L_fb = 8`` rad/s the crossover sits
+below the balance filter's 50 rad/s corner, so the quantization noise it leaves is not
+passed at full gain; L_fb 4-16 rad/s changes the result by less than 0.3 N m.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.signal import lfilter
 
-from clutchcal.estimators.lti import (first_order_runs, run_starts)
+from clutchcal.estimators.lti import run_starts
 
 
 def combination_gains(degraded: np.ndarray, feedforward_gain: float, feedback_gain: float,
@@ -69,16 +68,21 @@ def combined_estimate(forward: np.ndarray, reverse: np.ndarray, lff: np.ndarray,
     """
     if reference:
         return _combined_reference(forward, reverse, lff, lfb, dt)
-    inc = np.empty(reverse.shape[0], dtype=np.float64)
+    n = reverse.shape[0]
+    inc = np.empty(n, dtype=np.float64)
     inc[0] = 0.0
     np.subtract(reverse[1:], reverse[:-1], out=inc[1:])
     inc *= lff
     r = np.cumsum(inc, out=inc)
-    starts = run_starts(lfb)
-    a = np.zeros(reverse.shape[0])          # read only at the run starts
-    a[starts] = np.exp(-lfb[starts] * dt)
     u = np.subtract(forward, r)
-    w = first_order_runs(a, u, forward[0], starts)
+    w = np.empty(n)
+    prev = float(forward[0])                 # w[-1]: at rest on the forward estimate
+    bounds = list(run_starts(lfb)) + [n]
+    for s, e in zip(bounds[:-1], bounds[1:]):
+        # w[k] = a w[k-1] + (1 - a) u[k]; lfilter's state before sample s is a w[s-1]
+        ak = float(np.exp(-lfb[s] * dt))
+        w[s:e] = lfilter([1.0 - ak], [1.0, -ak], u[s:e], zi=[ak * prev])[0]
+        prev = float(w[e - 1])
     w += r
     return w
 
@@ -92,7 +96,7 @@ def _combined_reference(forward, reverse, lff, lfb, dt):
     for k in range(len(tf)):
         if k > 0:
             r += gf[k] * (tr[k] - tr[k - 1])   # feedforward of the reverse increment
-        out[k] = w + r
         a = float(np.exp(-gb[k] * dt))
-        w = a * w + (1.0 - a) * (tf[k] - r)    # feedback over [t_k, t_k+1), ZOH
+        w = a * w + (1.0 - a) * (tf[k] - r)    # feedback over (t_k-1, t_k], sample k held
+        out[k] = w + r
     return np.asarray(out)

@@ -24,7 +24,7 @@ but non-causal, so an ECU cannot run it; outputs computed so are labelled as suc
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import filtfilt, lfilter
+from scipy.signal import filtfilt, lfilter, lfilter_zi
 
 from clutchcal.estimators.lti import lowpass_pole
 
@@ -106,3 +106,58 @@ def _zero_phase(q: np.ndarray, v: np.ndarray | None, dt: float, tau: float) -> n
     if v is None:
         return d
     return d + (_filtfilt(v, a) if tau > 0 else v)
+
+
+# -- the reverse path's balance filter ------------------------------------------------
+
+def balance_poles(dt: float, tau: float, order: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(a, b, den)`` of ``P^n``: ``n = order`` equal first-order stages of ``tau / n``.
+
+    Each stage is ``x[k] = a x[k-1] + (1 - a) w[k]`` with ``a = exp(-n dt / tau)``
+    (exact for an input held over ``(t_{k-1}, t_k]``, the sample just received);
+    ``b = [(1 - a)^n]``, ``den = (1 - a z^-1)^n``, unit gain at DC.
+    """
+    n = max(1, int(round(order)))
+    a = float(np.exp(-dt * n / tau)) if tau > 0 else 0.0
+    den = np.ones(1)
+    for _ in range(n):
+        den = np.convolve(den, [1.0, -a])
+    return a, np.array([(1.0 - a) ** n]), den
+
+
+def balance_filter(dq: np.ndarray, v: np.ndarray, dt: float, tau: float, order: int = 2,
+                   *, scratch: bool = False) -> np.ndarray:
+    """``P^n (Δq / dt + v)``: the reverse path's causal balance filter [N m].
+
+    ``dq`` are the momentum increments ``q[k] - q[k-1]`` (``dq[0] = 0``), ``v`` the
+    torque terms at the *same* sample: the backward difference and the torques enter
+    one filter, so no term of the balance is a sample late against another. ``P^n``
+    (:func:`balance_poles`) is ``n`` critically damped stages whose lags add up to
+    ``tau``; the filter starts at rest on ``v[0]``. ``tau = 0``: no filter.
+    ``scratch=True`` lets the function overwrite ``dq``.
+    """
+    u = dq if scratch else np.array(dq, dtype=np.float64)
+    u *= 1.0 / dt
+    u += v
+    if tau <= 0:
+        return u
+    _, b, den = balance_poles(dt, tau, order)
+    zi = lfilter_zi(b, den) * float(v[0])
+    return lfilter(b, den, u, zi=zi)[0]
+
+
+def balance_filter_reference(dq: np.ndarray, v: np.ndarray, dt: float, tau: float,
+                             order: int = 2) -> np.ndarray:
+    """Reference path of :func:`balance_filter`: per-sample loop over the stages."""
+    n = max(1, int(round(order)))
+    a = float(np.exp(-dt * n / tau)) if tau > 0 else 0.0
+    dq_, v_ = dq.tolist(), v.tolist()
+    x = [v_[0]] * n               # every stage at rest on the first torque
+    out = [0.0] * len(v_)
+    for k in range(len(v_)):
+        w = dq_[k] / dt + v_[k]
+        for i in range(n):
+            x[i] = a * x[i] + (1.0 - a) * w
+            w = x[i]
+        out[k] = w
+    return np.asarray(out)

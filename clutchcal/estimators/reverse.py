@@ -21,16 +21,36 @@ engaged shaft changes::
 
 (``Δ`` between samples k-1 and k, terms of the equation in force at k; ``J_ec Δω_c`` is
 ``J_e1 Δω_c1`` or ``J_e2 Δω_c2``, or ``J_e (i_t i_f) Δω_w`` without shaft speeds). Then
-``T̂_ec,r = D q + P v`` with ``v = -T_m + T_v / (i_t i_f)`` (``-T_m`` in neutral), ``D``
-the causal filtered derivative ``s/(τs+1)`` and ``P = 1/(τs+1)`` its matching low-pass
-(:mod:`~clutchcal.estimators.derivative`): every term of the balance goes through the
-same filter, so a fast motor torque step is not compared with a lagging acceleration.
-``offline=True`` uses the zero-phase pair instead.
 
+    T̂_ec,r[k] = P^n (Δq / dt + v) [k]
+
+with ``v = -T_m + T_v / (i_t i_f)`` (``-T_m`` in neutral) *at the same sample* as the
+backward difference, and ``P^n`` ``n = reverse_filter_order`` equal first-order stages
+whose lags add up to ``τ_r = reverse_filter_time_constant``
+(:func:`~clutchcal.estimators.derivative.balance_filter`): every term of the balance
+goes through the one filter, so a fast motor torque step is not compared with a
+lagging acceleration, and none is a sample late against another. ``offline=True``
+uses the zero-phase pair of :mod:`.derivative` (``derivative_time_constant``) instead.
+
+Why this filter (measured on the simulated vehicle, production sensors)
+-----------------------------------------------------------------------
 The wheel speed on CAN is quantized (0.03125 km/h on Hyundai/Kia) and updated every
-20 ms; one step differentiated is tens of N m at the clutch, through ``J_v / (i_t
-i_f)``. ``derivative_time_constant`` sets the trade between that noise and the lag. The
-remaining errors are the ones §3.2 names: the offset from ``J_v`` (10 % high in the
+20 ms; its ``M``-sample average (one bus period) turns the sample-and-hold staircase
+into a ramp between updates, and the backward difference of that ramp carries the
+quantization as a blue (high-frequency) noise: one step is ~0.026 rad/s / 20 ms of
+wheel acceleration, ~7 N m at the clutch in first gear through ``J_v / (i_t i_f)``.
+Against that noise the lag is what costs: with the zero-phase filter the reverse RMS
+is half the causal first-order one. For a given lag, two critically damped stages
+attenuate the noise above their corner as 1/ω² instead of 1/ω, so the same lag
+buys more smoothing, or the same smoothing less lag: ``n = 2``, ``τ_r = 40 ms`` (two
+bus periods, a corner of 50 rad/s, the quantization's half-sample-rate content at
+157 rad/s down ~10x). Paper scenario, seeds 1-3 (RMS, N m): first order with the old
+one-sample torque lag τ = 60 ms: reverse 25.8, combined 16.6 = forward; torque aligned,
+first order τ = 40 ms: 18.7 / 15.7 (with the current-sample combination of
+:mod:`.combined`); ``n = 2``, τ_r = 40 ms: 18.8 / 15.6 (32.5 % better than the scaled
+nominal, forward 27.9 %); proving ground 101 / 14.3 against forward 14.6. τ_r 30-50 ms
+and ``n`` 1-3 all beat the forward observer; 30 ms is one update too short for ``n = 2``.
+The remaining errors are the ones §3.2 names: the offset from ``J_v`` (10 % high in the
 nominal model) times the acceleration, and unmodelled loads (brakes, wind, grade, wheel
 slip) — which the combination of eq. (28) removes.
 
@@ -51,15 +71,14 @@ is on the heavy side and measures ``T_o`` through eq. (6) as the paper intends.
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import lfilter
 
-from clutchcal.estimators.derivative import (derivative_plus_lowpass,
-                                             derivative_plus_lowpass_reference)
-from clutchcal.estimators.lti import lowpass_pole
+from clutchcal.estimators.derivative import (
+    balance_filter,
+    balance_filter_reference,
+    derivative_plus_lowpass,
+)
 from clutchcal.estimators.modes import NEUTRAL, SHAFT1, SHAFT2
 from clutchcal.params import G, Params
-
-_ONE = np.ones(1)
 
 #: Speed below which rolling resistance fades linearly to zero [m/s] (static friction
 #: at standstill carries no rolling-resistance torque).
@@ -70,11 +89,14 @@ def alignment(dt: float, params: Params) -> tuple[int, int]:
     """``(M, D)``: wheel-speed averaging length and the delay of the other inputs [samples].
 
     ``M = round(wheel_speed_period / dt)`` (at least 1); ``D = round(wheel_speed_latency
-    / dt + (M - 1) / 2)``: the wheel speed's age plus the averaging's group delay.
+    / dt + (M - 1) / 2)``: the wheel speed's age plus the averaging's group delay. A half
+    sample (20 ms latency + 5 ms averaging at 100 Hz) is rounded *up*, by an explicit
+    rule with a tolerance: Python's round-half-to-even would flip between 2 and 3 with
+    the last bit of the logged sample interval.
     """
     obs = params.observer
     m = max(1, int(round(obs.wheel_speed_period / dt)))
-    d = max(0, int(round(obs.wheel_speed_latency / dt + (m - 1) / 2)))
+    d = max(0, int(np.floor(obs.wheel_speed_latency / dt + (m - 1) / 2 + 0.5 + 1e-9)))
     return m, d
 
 
@@ -244,41 +266,37 @@ def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
     offline : zero-phase derivative (non-causal)
     reference : per-sample reference loop for the filter (same ``q``, ``v``)
     """
-    tau = params.observer.derivative_time_constant
+    obs = params.observer
+    tau, order = obs.reverse_filter_time_constant, obs.reverse_filter_order
     m_avg, d = alignment(dt, params)
-    if (not reference and not offline and tau > 0 and motor_speed.shape[0] > d + 1
-            and not (shaft1 is not None and shaft2 is not None
-                     and params.observer.shaft_acceleration > 0.5)):
-        # D q + P v with q = cumsum(dq): y[k] = a y[k-1] + dq[k]/tau + (1-a) v[k-1],
-        # y[0] = v[0] (D = (1 - P)/tau and (1 - P) = (1 - z^-1)/(1 - a z^-1)): one
-        # first-order recursion on the increments, no running sum
-        shafts = shaft1 is not None and shaft2 is not None
+    if offline:
+        q, v = balance_terms(motor_torque, motor_speed, wheel_speed, mode, ratio, dt, params,
+                             shaft1=shaft1, shaft2=shaft2, road_grade=road_grade)
+        return derivative_plus_lowpass(q, v, dt, obs.derivative_time_constant, offline=True)
+    shafts = shaft1 is not None and shaft2 is not None
+    if (not reference and motor_speed.shape[0] > d + 1
+            and not (shafts and obs.shaft_acceleration > 0.5)):
+        # P^n (dq/dt + v) straight from the increments: no running sum
         dq, v = _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio,
                                        params, m_avg, d, shaft1 if shafts else None,
                                        shaft2 if shafts else None, road_grade,
                                        increments=True)
-        a = lowpass_pole(tau, dt)
-        dq *= 1.0 / tau
-        v0 = float(v[0])
-        v *= 1.0 - a
-        dq[1:] += v[:-1]
-        return lfilter(_ONE, np.array([1.0, -a]), dq, zi=np.array([v0]))[0]
+        return balance_filter(dq, v, dt, tau, order, scratch=True)
     q, v = balance_terms(motor_torque, motor_speed, wheel_speed, mode, ratio, dt, params,
                          shaft1=shaft1, shaft2=shaft2, road_grade=road_grade)
+    dq = np.zeros_like(q)
+    dq[1:] = np.diff(q)
     if reference:
-        return derivative_plus_lowpass_reference(q, v, dt, tau)
-    return derivative_plus_lowpass(q, v, dt, tau, offline=offline)
+        return balance_filter_reference(dq, v, dt, tau, order)
+    return balance_filter(dq, v, dt, tau, order, scratch=True)
 
 
 def reverse_torque_reference(motor_torque, motor_speed, wheel_speed, mode, ratio, dt,
                              params, *, shaft1=None, shaft2=None, road_grade=None):
     """Plain per-sample loop of eq. (22)–(25): one derivative filter per speed, one
     low-pass per torque, equation chosen per sample; for tests of the fast path."""
-    from clutchcal.estimators.lti import lowpass_pole
-
     dl, veh = params.driveline, params.vehicle
-    tau = params.observer.derivative_time_constant
-    a = lowpass_pole(tau, dt)
+    tau = params.observer.reverse_filter_time_constant
     m_avg, d = alignment(dt, params)
     raw_w = wheel_speed.tolist()
     n = len(raw_w)
@@ -296,10 +314,8 @@ def reverse_torque_reference(motor_torque, motor_speed, wheel_speed, mode, ratio
     md, rt = late(mode.tolist()), late(ratio.tolist())
     s1 = late(shaft1.tolist()) if shaft1 is not None else None
     s2 = late(shaft2.tolist()) if shaft2 is not None else None
-    out = [0.0] * n
-    q = 0.0
-    xq = 0.0                      # P state of the momentum
-    xv = 0.0                      # P state of the torque terms
+    dqs = [0.0] * n
+    vs = [0.0] * n
     for k in range(n):
         m = md[k]
         if k > 0:
@@ -312,11 +328,17 @@ def reverse_torque_reference(motor_torque, motor_speed, wheel_speed, mode, ratio
                     dq += je * (sh[k] - sh[k - 1])
                 else:
                     dq += je * rt[k] * (ww[k] - ww[k - 1])
-            q += dq
-        v = -tm[k] + (tv[k] / rt[k] if m != NEUTRAL else 0.0)
-        if k == 0:
-            xq, xv = q, v
-        out[k] = (q - xq) / tau + xv
-        xq = a * xq + (1.0 - a) * q
-        xv = a * xv + (1.0 - a) * v
+            dqs[k] = dq
+        vs[k] = -tm[k] + (tv[k] / rt[k] if m != NEUTRAL else 0.0)
+    # the filter: n stages of tau/n on dq/dt + v, at rest on v[0]
+    order = max(1, int(round(params.observer.reverse_filter_order)))
+    a = float(np.exp(-dt * order / tau)) if tau > 0 else 0.0
+    x = [vs[0]] * order
+    out = [0.0] * n
+    for k in range(n):
+        w = dqs[k] / dt + vs[k]
+        for i in range(order):
+            x[i] = a * x[i] + (1.0 - a) * w
+            w = x[i]
+        out[k] = w
     return np.asarray(out)
