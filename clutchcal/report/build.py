@@ -304,8 +304,8 @@ def _page(data: ReportData, rendered, records, inputs, command, notes, formats) 
                     "available: deviations from it, not errors." if proxies else "")
                  + "</div>")
     for n in notes:
-        if noref and any(n in r.notes and ("no reference torque" in n or
-                                                           "event figures compare" in n)
+        if noref and any(n in r.notes and ("no reference torque" in n
+                                           or "event figures compare" in n)
                          for r in noref):
             continue  # said once, above
         s.append(f'<div class="note">{E(n)}</div>')

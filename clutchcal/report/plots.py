@@ -354,9 +354,11 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
             ax.text(0.995, 0.02, "off scale: " + ", ".join(off_scale), transform=ax.transAxes,
                     ha="right", va="bottom", fontsize=6.5, color="#555555")
         where = f"{ev.t_start:.1f}–{ev.t_end:.1f} s (dashed box)"
-        tail = "" if proxy is None else f" · no measured reference (vs {short(proxy)})"
-        fig.suptitle(f"{ev.label}: {r.name}, {where}{tail}", x=0.01, ha="left", fontsize=9,
-                     fontweight="bold")
+        title = f"{ev.label}: {r.name}, {where}"
+        if proxy is not None:
+            tail = f"no measured reference (vs {short(proxy)})"
+            title += ("\n" if len(title) + len(tail) > 88 else " · ") + tail
+        fig.suptitle(title, x=0.01, ha="left", fontsize=9, fontweight="bold")
     return fig
 
 
