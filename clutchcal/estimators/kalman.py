@@ -23,8 +23,9 @@ Two implementations of the same filter:
   only while the covariance settles after a switch (a few tens of ms;
   ``transient_steps`` runs that stretch with the exact recursion instead; default 1:
   each run's first update takes the exact gain of the covariance predicted from the
-  previous mode, which on the sample logs brings the smoother to within 0.3–0.7 N m
-  RMS of the exact one, at ~5 % of the filter's time).
+  previous mode: a few 9×9 products per switch, no measurable cost; on the paper
+  sample log it takes the smoother's RMS error from 14.5 N m with none to 8.1, the
+  exact smoother's being 7.8).
 
 The torque constant C_i (eq. 26) scales the nominal engine torque; ``None`` estimates it
 from the log's neutral idle charging (eq. 25, :func:`.kalman_model.estimate_torque_constant`)
