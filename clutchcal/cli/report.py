@@ -41,7 +41,8 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
            rate: float | None, workers: int | None, scheduler: str | None,
            force: bool) -> None:
     """Write DIR/index.html (one self-contained page), rms.json (the --metrics keys),
-    rms.csv, rms.md, events.csv and every figure as PNG and SVG.
+    rms.csv, rms.md, events.csv and every figure as PNG and, by --format, SVG
+    (default) or PDF.
 
     With no LOG, reports on the built-in paper scenario (simulated).
     """
