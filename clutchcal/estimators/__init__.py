@@ -38,7 +38,9 @@ import pandas as pd
 from clutchcal.errors import ClutchcalError, MissingSignalsError
 from clutchcal.estimators import modes
 from clutchcal.estimators.combined import combination_gains, combined_estimate
-from clutchcal.estimators.forward import (feedforward_correction, feedforward_signal,
+from clutchcal.estimators.forward import (feedforward_correction,
+                                          feedforward_correction_increments,
+                                          feedforward_increments, feedforward_signal,
                                           forward_observer)
 from clutchcal.estimators.nominal import nominal_torque
 from clutchcal.estimators.reverse import reverse_torque
@@ -320,7 +322,12 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
             fwd = forward_observer(ten, we[sl], dt, reference=reference, **fkw)
             if "forward" in out:
                 out["forward"][sl] = fwd
-        if "forward_feedforward" in out:
+        if "forward_feedforward" in out and not (reference or fwd is None):
+            # linear: the plain observer plus the feedforward's part, from increments
+            d_ff = feedforward_increments(log["clutch_torque_nominal"][sl], st[sl])
+            np.add(fwd, feedforward_correction_increments(d_ff, dt, **fkw),
+                   out=out["forward_feedforward"][sl])
+        elif "forward_feedforward" in out:
             g_ff = feedforward_signal(log["clutch_torque_nominal"][sl], st[sl])
             if reference or fwd is None:
                 if fwd is None:

@@ -69,22 +69,30 @@ def combined_estimate(forward: np.ndarray, reverse: np.ndarray, lff: np.ndarray,
     if reference:
         return _combined_reference(forward, reverse, lff, lfb, dt)
     n = reverse.shape[0]
+    # T = w + r obeys T[k] = a T[k-1] + (1 - a) T_f[k] + a (r[k] - r[k-1]) (the w-form
+    # of the module docstring with w = T - r substituted): no running sum of r, and
+    # T[-1] = T_f[0] (r[0] = 0), so the segment starts on the forward estimate.
     inc = np.empty(n, dtype=np.float64)
     inc[0] = 0.0
     np.subtract(reverse[1:], reverse[:-1], out=inc[1:])
     inc *= lff
-    r = np.cumsum(inc, out=inc)
-    u = np.subtract(forward, r)
-    w = np.empty(n)
-    prev = float(forward[0])                 # w[-1]: at rest on the forward estimate
-    bounds = list(run_starts(lfb)) + [n]
+    x = np.empty(n)
+    tmp = np.empty(n)
+    out = np.empty(n)
+    prev = float(forward[0])
+    bounds = run_starts(lfb).tolist() + [n]
     for s, e in zip(bounds[:-1], bounds[1:]):
-        # w[k] = a w[k-1] + (1 - a) u[k]; lfilter's state before sample s is a w[s-1]
         ak = float(np.exp(-lfb[s] * dt))
-        w[s:e] = lfilter([1.0 - ak], [1.0, -ak], u[s:e], zi=[ak * prev])[0]
-        prev = float(w[e - 1])
-    w += r
-    return w
+        xs, ts = x[s:e], tmp[s:e]
+        np.multiply(forward[s:e], 1.0 - ak, out=xs)
+        np.multiply(inc[s:e], ak, out=ts)
+        xs += ts
+        out[s:e] = lfilter(_ONE, [1.0, -ak], xs, zi=[ak * prev])[0]
+        prev = float(out[e - 1])
+    return out
+
+
+_ONE = np.ones(1)
 
 
 def _combined_reference(forward, reverse, lff, lfb, dt):

@@ -23,6 +23,8 @@ but non-causal, so an ECU cannot run it; outputs computed so are labelled as suc
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.signal import filtfilt, lfilter, lfilter_zi
 
@@ -141,9 +143,17 @@ def balance_filter(dq: np.ndarray, v: np.ndarray, dt: float, tau: float, order: 
     u += v
     if tau <= 0:
         return u
-    _, b, den = balance_poles(dt, tau, order)
-    zi = lfilter_zi(b, den) * float(v[0])
+    b, den, zi1 = _balance_coefficients(float(dt), float(tau), int(round(order)))
+    zi = zi1 * float(v[0])
     return lfilter(b, den, u, zi=zi)[0]
+
+
+@lru_cache(maxsize=64)
+def _balance_coefficients(dt: float, tau: float, order: int
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(b, den, zi)`` of :func:`balance_filter`, ``zi`` for a unit input at rest."""
+    _, b, den = balance_poles(dt, tau, order)
+    return b, den, lfilter_zi(b, den)
 
 
 def balance_filter_reference(dq: np.ndarray, v: np.ndarray, dt: float, tau: float,

@@ -72,12 +72,21 @@ def forward_matrices(engine_inertia: float, l1: float, l2: float, dt: float
 def feedforward_signal(clutch_torque_nominal: np.ndarray, clutch_state: np.ndarray
                        ) -> np.ndarray:
     """``g`` of the module docstring: increments of T_ec,n while not locked [N m]."""
-    d = np.zeros_like(clutch_torque_nominal, dtype=np.float64)
+    return np.cumsum(feedforward_increments(clutch_torque_nominal, clutch_state))
+
+
+def feedforward_increments(clutch_torque_nominal: np.ndarray, clutch_state: np.ndarray
+                           ) -> np.ndarray:
+    """The increments ``g[k] - g[k-1]`` of :func:`feedforward_signal` (``[0]`` = 0)."""
+    d = np.empty(clutch_torque_nominal.shape[0], dtype=np.float64)
+    d[:1] = 0.0
     if d.shape[0] > 1:
         free = clutch_state != CLUTCH_LOCKED
+        free2 = free[1:]
+        free2 &= free[:-1]
         np.subtract(clutch_torque_nominal[1:], clutch_torque_nominal[:-1], out=d[1:])
-        d[1:] *= free[1:] & free[:-1]
-    return np.cumsum(d)
+        d[1:] *= free2
+    return d
 
 
 @lru_cache(maxsize=64)
@@ -162,3 +171,26 @@ def feedforward_correction(feedforward: np.ndarray, dt: float, *, engine_inertia
     resp = lfilter(_ONE, den, numerator_sum(((n1, feedforward),)),
                    zi=z[:, 1] * feedforward[0])[0]
     return np.subtract(feedforward, resp, out=resp)
+
+
+@lru_cache(maxsize=64)
+def _correction_polynomial(engine_inertia: float, l1: float, l2: float, dt: float
+                           ) -> np.ndarray:
+    """``(A - N_1) / (1 - z^-1)``: a polynomial, the observer's DC gain being 1."""
+    (n1, _), den, _ = forward_filter(engine_inertia, l1, l2, dt)
+    c = np.zeros(max(den.shape[0], n1.shape[0]))
+    c[:den.shape[0]] += den
+    c[:n1.shape[0]] -= n1
+    return np.cumsum(c)[:-1]
+
+
+def feedforward_correction_increments(increments: np.ndarray, dt: float, *,
+                                      engine_inertia: float, bandwidth: float,
+                                      damping: float) -> np.ndarray:
+    """:func:`feedforward_correction` of ``g = cumsum(increments)`` (``increments[0]
+    = 0``, so ``g[0] = 0``), without the running sum: ``(1 - N_1/A) g = P/A Δg`` with
+    the polynomial ``P = (A - N_1)/(1 - z^-1)``, one ``lfilter`` at rest."""
+    l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
+    key = (float(engine_inertia), float(l1), float(l2), float(dt))
+    _, den, _ = forward_filter(*key)
+    return lfilter(_correction_polynomial(*key), den, increments)
