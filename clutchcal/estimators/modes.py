@@ -12,6 +12,8 @@ the odd gears, clutch 2 / input shaft 2 the even gears.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING
@@ -89,35 +91,61 @@ def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
     """
     ratios = np.asarray(gear_ratios, dtype=np.float64) * np.asarray(final_drive)
     ng = ratios.shape[0]
-    g = np.clip(_gear_int(gear), 1, ng) - 1
-    r = ratios[g]
+    g = np.clip(_gear_int(gear), 1, ng)
+    g -= 1
+    r = np.take(ratios, g)
     geared = mode != NEUTRAL
     if shaft1 is not None and shaft2 is not None:
         w = np.abs(wheel_speed)
-        ok = (w > RATIO_MIN_WHEEL_SPEED) & geared
+        ok = w > RATIO_MIN_WHEEL_SPEED
+        ok &= geared
         if np.any(ok):
             on2 = mode == SHAFT2
-            shaft = np.abs(np.where(on2, shaft2, shaft1))
-            # lookup code: 0..k-1 the rank on shaft 1's gears, k.. on shaft 2's
-            code = np.zeros(mode.shape[0], dtype=np.int8)
-            lut = []
-            for par, sel in ((0, ~on2), (1, on2)):   # gear index parity: 0 -> odd
-                cand = np.arange(ng)[np.arange(ng) % 2 == par]
-                order = cand[np.argsort(ratios[cand])]
-                base = len(lut)
-                lut += list(ratios[order]) if order.size else [1.0]
-                if order.size > 1:
-                    mids = np.sqrt(ratios[order][1:] * ratios[order][:-1])
-                    rank = np.zeros(mode.shape[0], dtype=np.int8)
-                    for mid in mids:
-                        rank += shaft > mid * w
-                    rank *= sel
-                    code += rank
-                if base:
-                    code += sel.view(np.int8) * np.int8(base)
-            r = np.where(ok, np.take(np.asarray(lut), code), r)
+            shaft = np.where(on2, shaft2, shaft1)
+            np.abs(shaft, out=shaft)
+            lut, mids = _ratio_tables(tuple(ratios.tolist()))
+            # lookup code: 0..k-1 the rank on shaft 1's gears, k.. on shaft 2's; the
+            # rank counts the midpoints below |ω_c| / |ω_w| of the engaged shaft's
+            # gears (padded with midpoints no speed reaches)
+            code = on2.astype(np.int8)
+            code *= np.int8(mids[2])
+            if mids[0].size:
+                above = np.empty(mode.shape[0], dtype=bool)
+                for m1, m2 in zip(mids[0].tolist(), mids[1].tolist()):
+                    thr = np.where(on2, m2, m1)
+                    thr *= w
+                    np.greater(shaft, thr, out=above)
+                    code += above.view(np.int8)
+            r = np.where(ok, np.take(lut, code, mode="clip"), r)
     r[~geared] = 1.0
     return r
+
+
+_NEVER = 1e300   # a midpoint ratio no shaft speed reaches (|ω_w| > 1 where used)
+
+
+@lru_cache(maxsize=16)
+def _ratio_tables(ratios: tuple[float, ...]
+                  ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, int]]:
+    """``(lut, (mids_1, mids_2, base))`` of :func:`engaged_ratio`: the ratios of each
+    shaft's gears in ascending order (``[1.0]`` for a shaft without gears), shaft 2's
+    from ``base`` on; the geometric midpoints per shaft, padded to a common length."""
+    ratios_ = np.asarray(ratios)
+    ng = ratios_.shape[0]
+    lut: list[float] = []
+    mids = []
+    base = 0
+    for par in (0, 1):                       # gear index parity: 0 -> odd
+        cand = np.arange(ng)[np.arange(ng) % 2 == par]
+        order = cand[np.argsort(ratios_[cand])]
+        if par == 1:
+            base = len(lut)
+        lut += list(ratios_[order]) if order.size else [1.0]
+        mids.append(np.sqrt(ratios_[order][1:] * ratios_[order][:-1]) if order.size > 1
+                    else np.empty(0))
+    k = max(m.size for m in mids)
+    mids = [np.concatenate((m, np.full(k - m.size, _NEVER))) for m in mids]
+    return np.asarray(lut), (mids[0], mids[1], base)
 
 
 def idle_charging(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray,
@@ -130,9 +158,19 @@ def idle_charging(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray,
     so eq. 25 holds, and no launch about to begin); running is ``ω_e`` above :data:`ENGINE_RUNNING_SPEED` with a raw
     nominal torque above ``min_torque`` [N m] (the law's gain is proportional to it).
     """
-    neutral = (np.rint(gear) <= 0) & (clutch1 < 0.5) & (clutch2 < 0.5)
-    return (neutral & (state == CLUTCH_LOCKED) & (engine_speed > ENGINE_RUNNING_SPEED)
-            & (engine_torque_nominal > min_torque))
+    n = np.shape(gear)[0]
+    out = np.empty(n, dtype=bool)
+    step = 1 << 16                           # cache-sized pieces, no log-sized temporaries
+    for s in range(0, n, step):
+        sl = slice(s, min(s + step, n))
+        o = out[sl]
+        np.less_equal(np.rint(gear[sl]), 0, out=o)
+        o &= clutch1[sl] < 0.5
+        o &= clutch2[sl] < 0.5
+        o &= state[sl] == CLUTCH_LOCKED
+        o &= engine_speed[sl] > ENGINE_RUNNING_SPEED
+        o &= engine_torque_nominal[sl] > min_torque
+    return out
 
 
 def shifting(mode: np.ndarray, gear: np.ndarray, clutch1: np.ndarray,
