@@ -193,4 +193,38 @@ def feedforward_correction_increments(increments: np.ndarray, dt: float, *,
     l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
     key = (float(engine_inertia), float(l1), float(l2), float(dt))
     _, den, _ = forward_filter(*key)
-    return lfilter(_correction_polynomial(*key), den, increments)
+    num = _correction_polynomial(*key)
+    tail = _decay_length(*key)
+    n = increments.shape[0]
+    nz = np.flatnonzero(increments)
+    if tail is None or nz.shape[0] > n // 64:
+        return lfilter(num, den, increments)
+    # ``g`` moves only while the clutch slips (a few samples of a log): the response is
+    # exactly 0 before the first increment, and once ``tail`` samples past the last one
+    # it has decayed below 1e-20 of an increment, so only windows around the
+    # increments are filtered (each from rest: the one before has decayed).
+    out = np.zeros(n)
+    if nz.shape[0] == 0:
+        return out
+    cut = np.flatnonzero(np.diff(nz) > tail) + 1
+    starts = nz[np.concatenate(([0], cut))].tolist()
+    lasts = nz[np.concatenate((cut - 1, [nz.shape[0] - 1]))].tolist()
+    for s, last in zip(starts, lasts):
+        e = min(n, last + tail)
+        out[s:e] = lfilter(num, den, increments[s:e])
+    return out
+
+
+@lru_cache(maxsize=64)
+def _decay_length(engine_inertia: float, l1: float, l2: float, dt: float) -> int | None:
+    """Samples after which the observer's free response is below 1e-20 of its start
+    (None if it does not decay: then every sample is filtered)."""
+    _, den, _ = forward_filter(engine_inertia, l1, l2, dt)
+    rho = float(np.max(np.abs(np.roots(den)))) if den.shape[0] > 1 else 0.0
+    if rho >= 1.0 - 1e-6:
+        return None
+    if rho <= 0.0:
+        return den.shape[0] + 1
+    k = np.log(1e-20) / np.log(rho)
+    # repeated poles: k^m rho^k; double the length (and a floor) covers the polynomial
+    return int(np.ceil(2.0 * k)) + 16
