@@ -87,12 +87,38 @@ def combined_estimate(forward: np.ndarray, reverse: np.ndarray, lff: np.ndarray,
         np.multiply(forward[s:e], 1.0 - ak, out=xs)
         np.multiply(inc[s:e], ak, out=ts)
         xs += ts
-        out[s:e] = lfilter(_ONE, [1.0, -ak], xs, zi=[ak * prev])[0]
+        out[s:e] = _first_order(ak, xs, ak * prev)
         prev = float(out[e - 1])
     return out
 
 
 _ONE = np.ones(1)
+
+
+def _first_order_lfilter(a: float, x: np.ndarray, zi: float) -> np.ndarray:
+    """``y[k] = a y[k-1] + x[k]`` with ``a y[-1] = zi``."""
+    return lfilter(_ONE, [1.0, -a], x, zi=[zi])[0]
+
+
+def _first_order_raw(a: float, x: np.ndarray, zi: float) -> np.ndarray:
+    """:func:`_first_order_lfilter` through ``lfilter``'s C core, without the Python
+    wrapper's argument handling (a dozen microseconds per call, per gain run)."""
+    return _linear_filter(_ONE, np.array([1.0, -a]), x, -1, np.array([zi]))[0]
+
+
+def _pick_first_order():
+    try:
+        from scipy.signal._sigtools import _linear_filter as lf
+        globals()["_linear_filter"] = lf
+        x = np.array([1.0, -2.0, 0.5, 3.0])
+        if np.array_equal(_first_order_raw(0.7, x, 0.3), _first_order_lfilter(0.7, x, 0.3)):
+            return _first_order_raw
+    except Exception:   # another scipy: the public function
+        pass
+    return _first_order_lfilter
+
+
+_first_order = _pick_first_order()
 
 
 def _combined_reference(forward, reverse, lff, lfb, dt):
