@@ -124,11 +124,56 @@ def road_load(wheel_speed: np.ndarray, params: Params,
     veh = params.vehicle
     v = veh.wheel_radius * wheel_speed
     mg = veh.mass * G
+    if road_grade is None:      # the same operations in place (no clip: min and max)
+        roll = np.divide(v, ROLLING_FADE_SPEED)
+        np.minimum(roll, 1.0, out=roll)
+        np.maximum(roll, -1.0, out=roll)
+        roll *= veh.rolling_resistance * mg
+        drag = np.abs(v)
+        v *= 0.5 * veh.air_density * veh.drag_area
+        v *= drag
+        v += roll
+        v *= veh.wheel_radius
+        return v
     roll = veh.rolling_resistance * mg * np.clip(v / ROLLING_FADE_SPEED, -1.0, 1.0)
     force = roll + 0.5 * veh.air_density * veh.drag_area * v * np.abs(v)
-    if road_grade is not None:
-        force = force + mg * np.sin(road_grade) + roll * (np.cos(road_grade) - 1.0)
+    force = force + mg * np.sin(road_grade) + roll * (np.cos(road_grade) - 1.0)
     return veh.wheel_radius * force
+
+
+def _held_average(x: np.ndarray, m: int) -> np.ndarray:
+    """Mean of ``x`` over the last ``m`` samples, ``x[0]`` held before the start.
+
+    The window sums are built by doubling (sums of 1, 2, 4, ... samples, ~log2 m
+    elementwise passes) rather than as a running sum: no sequential pass, and no
+    rounding drift along the segment.
+    """
+    n = x.shape[0]
+    if m <= 1:
+        return np.array(x, dtype=np.float64)
+    xp = np.empty(n + m - 1)
+    xp[:m - 1] = x[0]
+    xp[m - 1:] = x
+    # acc[k] = sum of xp over the window ending at k + m - 1 (k = 0..n-1)
+    acc = None
+    part = xp                    # part[k] = sum xp[k .. k + width - 1]
+    width, done = 1, 0           # ``done``: samples of the window already in acc
+    mm = m
+    while True:
+        if mm & 1:
+            # add the part covering xp[k + m - 1 - done - width + 1 ...]: the window's
+            # earliest not yet covered samples, from its end backwards
+            off = m - done - width
+            seg = part[off:off + n]
+            acc = seg.copy() if acc is None else np.add(acc, seg, out=acc)
+            done += width
+        mm >>= 1
+        if not mm:
+            break
+        part = part[:-width] + part[width:]
+        width *= 2
+    acc /= m
+    return acc
 
 
 def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
@@ -234,10 +279,7 @@ def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, 
             jd[:d] = je[0]
             jd[d:] = je
         dq[1:] += jd[1:] * dww
-    ww_avg = np.empty(n)
-    ww_avg[0] = 0.0
-    np.cumsum(dww, out=ww_avg[1:])
-    ww_avg += wheel_speed[0]
+    ww_avg = _held_average(wheel_speed, m_avg)     # = w[0] + cumsum(dww)
     v = road_load(ww_avg, params, delayed(road_grade, d))
     v *= inv_r
     v[d:] -= motor_torque[:m]
