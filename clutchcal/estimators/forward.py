@@ -217,14 +217,19 @@ def feedforward_correction_increments(increments: np.ndarray, dt: float, *,
 
 @lru_cache(maxsize=64)
 def _decay_length(engine_inertia: float, l1: float, l2: float, dt: float) -> int | None:
-    """Samples after which the observer's free response is below 1e-20 of its start
-    (None if it does not decay: then every sample is filtered)."""
+    """Samples after which the impulse response of the correction filter ``P/A`` stays
+    below 1e-16 of its peak (read off the response itself); None if it has not
+    decayed so within 10^5 samples (then every sample is filtered)."""
     _, den, _ = forward_filter(engine_inertia, l1, l2, dt)
+    num = _correction_polynomial(engine_inertia, l1, l2, dt)
     rho = float(np.max(np.abs(np.roots(den)))) if den.shape[0] > 1 else 0.0
-    if rho >= 1.0 - 1e-6:
+    if rho >= 1.0:
         return None
-    if rho <= 0.0:
-        return den.shape[0] + 1
-    k = np.log(1e-20) / np.log(rho)
-    # repeated poles: k^m rho^k; double the length (and a floor) covers the polynomial
-    return int(np.ceil(2.0 * k)) + 16
+    imp = np.zeros(100_000)
+    imp[0] = 1.0
+    h = np.abs(lfilter(num, den, imp))
+    big = np.flatnonzero(h > 1e-16 * h.max())
+    last = int(big[-1]) if big.size else 0
+    if last > imp.shape[0] // 2:
+        return None
+    return last + 2
