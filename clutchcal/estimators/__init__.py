@@ -38,8 +38,8 @@ import pandas as pd
 from clutchcal.errors import ClutchcalError, MissingSignalsError
 from clutchcal.estimators import modes
 from clutchcal.estimators.combined import combination_gains, combined_estimate
-from clutchcal.estimators.forward import (feedforward_correction,
-                                          feedforward_correction_increments,
+from clutchcal.estimators.forward import (add_feedforward_correction,
+                                          feedforward_correction,
                                           feedforward_increments, feedforward_signal,
                                           forward_observer)
 from clutchcal.estimators.nominal import nominal_torque
@@ -348,8 +348,9 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
         if "forward_feedforward" in out and not (reference or fwd is None):
             # linear: the plain observer plus the feedforward's part, from increments
             d_ff = feedforward_increments(log["clutch_torque_nominal"][sl], st[sl])
-            np.add(fwd, feedforward_correction_increments(d_ff, dt, **fkw),
-                   out=out["forward_feedforward"][sl])
+            o = out["forward_feedforward"][sl]
+            o[...] = fwd
+            add_feedforward_correction(d_ff, dt, o, **fkw)
         elif "forward_feedforward" in out:
             g_ff = feedforward_signal(log["clutch_torque_nominal"][sl], st[sl])
             if reference or fwd is None:

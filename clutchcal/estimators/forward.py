@@ -190,6 +190,17 @@ def feedforward_correction_increments(increments: np.ndarray, dt: float, *,
     """:func:`feedforward_correction` of ``g = cumsum(increments)`` (``increments[0]
     = 0``, so ``g[0] = 0``), without the running sum: ``(1 - N_1/A) g = P/A Δg`` with
     the polynomial ``P = (A - N_1)/(1 - z^-1)``, one ``lfilter`` at rest."""
+    out = np.zeros(increments.shape[0])
+    add_feedforward_correction(increments, dt, out, engine_inertia=engine_inertia,
+                               bandwidth=bandwidth, damping=damping)
+    return out
+
+
+def add_feedforward_correction(increments: np.ndarray, dt: float, target: np.ndarray, *,
+                               engine_inertia: float, bandwidth: float,
+                               damping: float) -> None:
+    """``target += feedforward_correction_increments(increments, ...)``, in place,
+    touching ``target`` only where the correction is not 0."""
     l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
     key = (float(engine_inertia), float(l1), float(l2), float(dt))
     _, den, _ = forward_filter(*key)
@@ -198,21 +209,20 @@ def feedforward_correction_increments(increments: np.ndarray, dt: float, *,
     n = increments.shape[0]
     nz = np.flatnonzero(increments)
     if tail is None or nz.shape[0] > n // 64:
-        return lfilter(num, den, increments)
+        target += lfilter(num, den, increments)
+        return
     # ``g`` moves only while the clutch slips (a few samples of a log): the response is
-    # exactly 0 before the first increment, and once ``tail`` samples past the last one
-    # it has decayed below 1e-20 of an increment, so only windows around the
-    # increments are filtered (each from rest: the one before has decayed).
-    out = np.zeros(n)
+    # exactly 0 before the first increment, and ``tail`` samples past the last one it
+    # has decayed below 1e-16 of an increment, so only windows around the increments
+    # are filtered (each from rest: the one before has decayed).
     if nz.shape[0] == 0:
-        return out
+        return
     cut = np.flatnonzero(np.diff(nz) > tail) + 1
     starts = nz[np.concatenate(([0], cut))].tolist()
     lasts = nz[np.concatenate((cut - 1, [nz.shape[0] - 1]))].tolist()
     for s, last in zip(starts, lasts):
         e = min(n, last + tail)
-        out[s:e] = lfilter(num, den, increments[s:e])
-    return out
+        target[s:e] += lfilter(num, den, increments[s:e])
 
 
 @lru_cache(maxsize=64)

@@ -244,10 +244,13 @@ def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, 
     je1, je2 = dl.input_inertia
     n = motor_speed.shape[0]
     m = n - d                                 # undelayed samples that reach the output
-    geared = mode != NEUTRAL
-    inv = np.zeros(n)
-    np.divide(1.0, ratio, out=inv, where=geared)
-    inv_r = delayed(inv, d)
+    # 1 / (i_t i_f) (0 in neutral), delayed by d: computed straight into place
+    geared = mode[:m] != NEUTRAL
+    inv_r = np.empty(n)
+    inv_d = inv_r[d:]
+    inv_d.fill(0.0)
+    np.divide(1.0, ratio[:m], out=inv_d, where=geared)
+    inv_r[:d] = inv_d[0]
     # wheel: increments of the M-sample average, k = 1..n-1
     dww = np.empty(n - 1)
     k0 = min(m_avg, n) - 1
@@ -266,8 +269,9 @@ def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, 
     dq[d + 1:] += tmp
     if shaft1 is not None:
         md = mode[1:m]
-        dsh = np.where(md == SHAFT1, shaft1[1:m], shaft2[1:m])
-        dsh -= np.where(md == SHAFT1, shaft1[:m - 1], shaft2[:m - 1])
+        on1 = md == SHAFT1
+        dsh = np.where(on1, shaft1[1:m], shaft2[1:m])
+        dsh -= np.where(on1, shaft1[:m - 1], shaft2[:m - 1])
         dsh *= np.take(np.array([0.0, je1, je2]), md)
         dq[d + 1:] += dsh
     else:
