@@ -207,7 +207,7 @@ def add_feedforward_correction(increments: np.ndarray, dt: float, target: np.nda
     num = _correction_polynomial(*key)
     tail = _decay_length(*key)
     n = increments.shape[0]
-    nz = np.flatnonzero(increments)
+    nz = np.flatnonzero(increments != 0.0)    # (on a bool mask: several times faster)
     if tail is None or nz.shape[0] > n // 64:
         target += lfilter(num, den, increments)
         return
