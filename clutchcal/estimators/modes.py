@@ -18,6 +18,9 @@ import numpy as np
 
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING
 
+#: Samples per piece of the mode functions that run over a whole log.
+_CHUNK = 1 << 16
+
 #: Reverse-path equation per sample.
 NEUTRAL, SHAFT1, SHAFT2 = 0, 1, 2
 
@@ -39,6 +42,15 @@ def clutch_state(engine_speed: np.ndarray, motor_speed: np.ndarray,
     ``|ω_e - ω_m|`` is below :data:`LOCK_SPEED_TOLERANCE` and the nominal capacity is
     positive (or unknown), open where the capacity is below 1 N m, slipping otherwise.
     """
+    args = (engine_speed, motor_speed, clutch_torque_nominal, reported)
+    n = max((np.shape(a)[0] for a in args if a is not None and np.ndim(a) > 0), default=0)
+    if n > _CHUNK:       # cache-sized pieces: no log-sized temporaries
+        out = np.empty(n, dtype=np.int8)
+        for s in range(0, n, _CHUNK):
+            sl = slice(s, min(s + _CHUNK, n))
+            out[sl] = clutch_state(*(a if a is None or np.ndim(a) == 0 else a[sl]
+                                     for a in args))
+        return out
     if reported is not None:
         return np.rint(reported).astype(np.int8)
     locked = np.abs(engine_speed - motor_speed) < LOCK_SPEED_TOLERANCE
