@@ -158,55 +158,53 @@ def _initial_torque_constant(calibration, batch) -> tuple[float, str]:
 _CHUNK = 1 << 16
 
 
-def _gear_ints(log: Log) -> np.ndarray:
-    """:func:`.modes._gear_int` of the log's gear, once, in cache-sized chunks."""
-    g = log["gear"]
-    if g.dtype.kind in "iu":
-        return g.astype(np.int16, copy=False)
-    n = len(log)
-    out = np.empty(n, dtype=np.int16)
-    tmp = np.empty(min(n, _CHUNK))
-    for s in range(0, n, _CHUNK):
-        e = min(s + _CHUNK, n)
-        t = tmp[:e - s]
-        np.rint(g[s:e], out=t)
-        out[s:e] = t                       # the same cast as astype(np.int16)
-    return out
-
-
-def _reverse_mode(log: Log, gear: np.ndarray | None = None) -> np.ndarray:
+def _reverse_mode(log: Log) -> np.ndarray:
     """:func:`.modes.reverse_mode` over the whole log, computed in cache-sized chunks."""
-    n = len(log)
-    mode = np.empty(n, dtype=np.int8)
-    g = log["gear"] if gear is None else gear
-    c1, c2 = log["clutch1_engaged"], log["clutch2_engaged"]
-    for s in range(0, n, _CHUNK):
-        sl = slice(s, min(s + _CHUNK, n))
-        mode[sl] = modes.reverse_mode(g[sl], c1[sl], c2[sl])
-    return mode
+    return _mode_and_degraded(log, None)[0]
 
 
-def _degraded(log: Log, obs, mode: np.ndarray | None,
-              gear: np.ndarray | None = None) -> np.ndarray:
+def _degraded(log: Log, obs, mode: np.ndarray | None) -> np.ndarray:
+    need_mode = mode is None and bool(obs.degrade_in_shifts)
+    return _mode_and_degraded(log, obs, mode, need_mode=need_mode)[1]
+
+
+def _mode_and_degraded(log: Log, obs, mode: np.ndarray | None = None, *,
+                       need_mode: bool = True
+                       ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``(mode, degraded)``: :func:`_reverse_mode` (computed when ``mode`` is None and
+    ``need_mode``), and the degraded mask of :func:`degraded_mask` (None without
+    ``obs``); one pass over the log in cache-sized chunks, the gear rounded to integers
+    once per chunk (no log-sized temporaries)."""
     n = len(log)
-    flags = [log[f] for f in _DEGRADING_FLAGS if f in log]
-    shifts = bool(obs.degrade_in_shifts)
-    g = log["gear"] if gear is None else gear
-    if shifts and mode is None:
-        mode = _reverse_mode(log, gear)
-    degraded = np.zeros(n, dtype=bool)
-    tmp = np.empty(min(n, _CHUNK), dtype=bool)
+    shifts = obs is not None and bool(obs.degrade_in_shifts)
+    make_mode = mode is None and need_mode
+    if make_mode or shifts:
+        g, c1, c2 = log["gear"], log["clutch1_engaged"], log["clutch2_engaged"]
+    if make_mode:
+        mode = np.empty(n, dtype=np.int8)
+    degraded = None
+    flags = []
+    if obs is not None:
+        flags = [log[f] for f in _DEGRADING_FLAGS if f in log]
+        degraded = np.zeros(n, dtype=bool)
+        tmp = np.empty(min(n, _CHUNK), dtype=bool)
     for s in range(0, n, _CHUNK):
         sl = slice(s, min(s + _CHUNK, n))
+        gi = modes._gear_int(g[sl]) if (shifts or make_mode) else None
+        if make_mode:
+            mode[sl] = modes.reverse_mode(gi, c1[sl], c2[sl])
+        if degraded is None:
+            continue
         d = degraded[sl]
         t = tmp[:d.shape[0]]
         for f in flags:
             np.greater(f[sl], 0.5, out=t)
             d |= t
         if shifts:
-            d |= modes.shifting(mode[sl], g[sl], log["clutch1_engaged"][sl],
-                                log["clutch2_engaged"][sl])
-    return modes.hold(degraded, log.time, obs.degraded_hold)
+            d |= modes.shifting(mode[sl], gi, c1[sl], c2[sl])
+    if degraded is not None:
+        degraded = modes.hold(degraded, log.time, obs.degraded_hold)
+    return mode, degraded
 
 
 def degraded_mask(log: Log, params: Params) -> np.ndarray:
@@ -320,8 +318,10 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
             notes.append("engine clutch state unknown: the map feedforward is used throughout")
     mode = None
     if need_rev:
-        gear_i = _gear_ints(log)
-        mode = _reverse_mode(log, gear_i)
+        if "combined" in wanted:
+            mode, degraded = _mode_and_degraded(log, obs)
+        else:
+            mode = _reverse_mode(log)
         s1, s2 = get("input_shaft1_speed"), get("input_shaft2_speed")
         grade = get("road_grade")
     if "combined" in wanted:
@@ -329,7 +329,6 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
         if missing:
             notes.append("combination: no " + ", ".join(missing)
                          + " in the log, taken as inactive")
-        degraded = _degraded(log, obs, mode, gear_i)
     fkw = dict(engine_inertia=dl.engine_inertia, bandwidth=obs.forward_bandwidth,
                damping=obs.forward_damping)
     for s, e in log.segments:
@@ -362,7 +361,7 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
                 np.add(fwd, feedforward_correction(g_ff, dt, **fkw),
                        out=out["forward_feedforward"][sl])
         if need_rev:
-            ratio = modes.engaged_ratio(mode[sl], gear_i[sl], log["wheel_speed"][sl],
+            ratio = modes.engaged_ratio(mode[sl], log["gear"][sl], log["wheel_speed"][sl],
                                         None if s1 is None else s1[sl],
                                         None if s2 is None else s2[sl],
                                         dl.gear_ratios, dl.final_drive)
