@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from clutchcal.errors import ClutchcalError, MissingSignalsError
-from clutchcal.estimators import modes
+from clutchcal.estimators import _buffers, modes
 from clutchcal.estimators.combined import combination_gains, combined_estimate
 from clutchcal.estimators.forward import (add_feedforward_correction,
                                           feedforward_correction,
@@ -296,20 +296,22 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
         ci = torque_constant_trajectory(inputs, n, dt_log, obs.scaling_gain, c0,
                                         reference=reference)
     else:
-        ci = np.full(n, c0)
+        ci = _buffers.empty(n)
+        ci.fill(c0)
 
     cols: dict[str, np.ndarray] = {}
     if "nominal_raw" in wanted:   # C_i = 1: the log's own (read-only) array, not a copy
         cols["nominal_raw"] = ten_raw.view()
     if "nominal_scaled" in wanted:
-        cols["nominal_scaled"] = nominal_torque(ten_raw, c0)
+        cols["nominal_scaled"] = nominal_torque(
+            ten_raw, c0, out=_buffers.empty(n) if ten_raw.dtype == np.float64 else None)
 
     # -- per segment: forward, reverse, combined ----------------------------------------
     # Everything below runs segment by segment on segment-sized arrays (cache-sized in a
     # gappy log), writing straight into the output columns: the only log-sized arrays
     # are the outputs and the small integer/boolean modes.
-    out = {k: np.empty(n) for k in ("forward", "forward_feedforward", "reverse",
-                                    "combined") if k in wanted}
+    out = {k: _buffers.empty(n) for k in ("forward", "forward_feedforward", "reverse",
+                                          "combined") if k in wanted}
     need_rev = {"reverse", "combined"} & set(wanted)
     st = None
     if "forward_feedforward" in wanted:

@@ -21,7 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 
-def nominal_torque(engine_torque_raw: np.ndarray, torque_constant: float | np.ndarray = 1.0
-                   ) -> np.ndarray:
-    """``C_i T'_e,n`` [N m] (eq. 26; eq. 14 without the inertia term)."""
-    return np.multiply(engine_torque_raw, torque_constant)
+def nominal_torque(engine_torque_raw: np.ndarray, torque_constant: float | np.ndarray = 1.0,
+                   *, out: np.ndarray | None = None) -> np.ndarray:
+    """``C_i T'_e,n`` [N m] (eq. 26; eq. 14 without the inertia term), into ``out`` if
+    given."""
+    return np.multiply(engine_torque_raw, torque_constant, out=out)

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from clutchcal.estimators import _buffers
 from clutchcal.estimators.derivative import (derivative_plus_lowpass,
                                              derivative_plus_lowpass_reference, lowpass,
                                              lowpass_reference)
@@ -144,5 +145,16 @@ def torque_constant_trajectory(inputs: ScalingInputs, n: int, dt: float, gain: f
     # C_i[k] = value after the last window sample before k: hold between updates
     values = np.concatenate(([float(c0)], after))
     starts = np.concatenate(([0], inputs.index + 1))
-    lengths = np.diff(np.concatenate((np.minimum(starts, n), [n])))
-    return np.repeat(values, lengths)
+    pos = np.concatenate((np.minimum(starts, n), [n]))   # value j over pos[j]:pos[j+1]
+    out = _buffers.empty(n)
+    # np.repeat(values, diff(pos)) written piecewise into the output (no log-sized
+    # temporary)
+    step = 1 << 16
+    for s in range(0, n, step):
+        e = min(s + step, n)
+        j0 = int(np.searchsorted(pos, s, side="right")) - 1
+        j1 = int(np.searchsorted(pos, e, side="left"))
+        lo = np.maximum(pos[j0:j1], s)
+        hi = np.minimum(pos[j0 + 1:j1 + 1], e)
+        out[s:e] = np.repeat(values[j0:j1], hi - lo)
+    return out
