@@ -259,6 +259,7 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
     if err is not None:
         raise err
     notes: list[str] = []
+    _buffers.begin()
     obs, dl = params.observer, params.driveline
     n = len(log)
     t = log.time

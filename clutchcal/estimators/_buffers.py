@@ -7,11 +7,17 @@ column (29 MB) on the benchmark machine, against ~12 ms with ordinary 4 KiB page
 :func:`empty` undoes that advice for the one array it returns (numpy's global setting
 is left alone) before anything is written to it. Elsewhere (no ``madvise``, other
 systems) it is ``np.empty``.
+
+Only when the memory is likely fresh: if every output of the previous call has been
+freed (a caller that drops its results, e.g. a benchmark loop), the allocator hands
+back those just-released huge pages, which costs no compaction, and the advice is
+skipped. :func:`begin` decides once per call.
 """
 
 from __future__ import annotations
 
 import sys
+import weakref
 
 import numpy as np
 
@@ -41,10 +47,23 @@ def _load_madvise():
 _madvise = _load_madvise()
 
 
+_handed: list[weakref.ref] = []     # the large arrays of the last call
+_small_pages = True
+
+
+def begin() -> None:
+    """Start a call: 4 KiB pages unless every large array of the last call is gone."""
+    global _small_pages
+    _small_pages = not _handed or any(r() is not None for r in _handed)
+    _handed.clear()
+
+
 def empty(n: int, dtype=np.float64) -> np.ndarray:
-    """``np.empty(n, dtype)``, on 4 KiB pages when large (see module docstring)."""
+    """``np.empty(n, dtype)``, on 4 KiB pages when large and fresh (module docstring)."""
     out = np.empty(n, dtype=dtype)
-    if _madvise is not None and out.nbytes >= _MIN_BYTES:
+    if out.nbytes >= _MIN_BYTES:
+        _handed.append(weakref.ref(out))
+    if _small_pages and _madvise is not None and out.nbytes >= _MIN_BYTES:
         start = out.ctypes.data
         lo = -(-start // _PAGE) * _PAGE
         hi = (start + out.nbytes) // _PAGE * _PAGE
