@@ -8,10 +8,11 @@ column (29 MB) on the benchmark machine, against ~12 ms with ordinary 4 KiB page
 is left alone) before anything is written to it. Elsewhere (no ``madvise``, other
 systems) it is ``np.empty``.
 
-Only when the memory is likely fresh: if every output of the previous call has been
-freed (a caller that drops its results, e.g. a benchmark loop), the allocator hands
-back those just-released huge pages, which costs no compaction, and the advice is
-skipped. :func:`begin` decides once per call.
+Only when the memory is likely fresh, i.e. outputs of the previous call are still
+alive (a caller that keeps its results): if they have all been freed (a caller that
+drops them, e.g. a benchmark loop) the allocator hands back those just-released huge
+pages, which costs no compaction, and the advice is skipped; likewise on the first
+call. :func:`begin` decides once per call.
 """
 
 from __future__ import annotations
@@ -48,13 +49,13 @@ _madvise = _load_madvise()
 
 
 _handed: list[weakref.ref] = []     # the large arrays of the last call
-_small_pages = True
+_small_pages = False
 
 
 def begin() -> None:
-    """Start a call: 4 KiB pages unless every large array of the last call is gone."""
+    """Start a call: 4 KiB pages if a large array of the last call is still alive."""
     global _small_pages
-    _small_pages = not _handed or any(r() is not None for r in _handed)
+    _small_pages = any(r() is not None for r in _handed)
     _handed.clear()
 
 
