@@ -30,7 +30,8 @@ SETTLE_TIME = 1.0
 #: Time constant of the zero-phase derivative of the flywheel reference [s].
 REFERENCE_DERIVATIVE_TAU = 0.005
 
-_ROW_LABELS = {
+#: Row labels of the RMS table, in the paper's wording (also the report's).
+ROW_LABELS = {
     "nominal_raw": "From nominal engine torque (raw)",
     "nominal_scaled": "From nominal engine torque (scaled)",
     "forward": "Forward-direction (unknown input observer)",
@@ -38,7 +39,7 @@ _ROW_LABELS = {
     "reverse": "Reverse-direction (wheel speed)",
     "combined": "Combined (forward and reverse)",
     "kalman": "Kalman filter",
-    "smoother": "RTS smoother",
+    "smoother": "RTS smoother (offline)",
 }
 _BASE = "nominal_scaled"
 
@@ -138,7 +139,7 @@ class Metrics:
 
     def table(self) -> str:
         """Text table in the layout of Tables 4–5: estimator, RMS [N m], % improved."""
-        rows = [(f"{i}. {_ROW_LABELS.get(k, k)}", f"{v:.2f}",
+        rows = [(f"{i}. {ROW_LABELS.get(k, k)}", f"{v:.2f}",
                  "-" if k == _BASE else (f"{self.improvement_pct[k]:.1f}"
                                          if k in self.improvement_pct else ""))
                 for i, (k, v) in enumerate(self.rms_nm.items(), 1)]

@@ -100,6 +100,12 @@ def _first_order_lfilter(a: float, x: np.ndarray, zi: float) -> np.ndarray:
     return lfilter(_ONE, [1.0, -a], x, zi=[zi])[0]
 
 
+try:  # lfilter's C core; private, so checked against the public function below
+    from scipy.signal._sigtools import _linear_filter
+except ImportError:  # another scipy: the public function only
+    _linear_filter = None
+
+
 def _first_order_raw(a: float, x: np.ndarray, zi: float) -> np.ndarray:
     """:func:`_first_order_lfilter` through ``lfilter``'s C core, without the Python
     wrapper's argument handling (a dozen microseconds per call, per gain run)."""
@@ -107,15 +113,15 @@ def _first_order_raw(a: float, x: np.ndarray, zi: float) -> np.ndarray:
 
 
 def _pick_first_order():
+    """The C core if it gives exactly lfilter's result here, else lfilter."""
+    if _linear_filter is None:
+        return _first_order_lfilter
+    x = np.array([1.0, -2.0, 0.5, 3.0])
     try:
-        from scipy.signal._sigtools import _linear_filter as lf
-        globals()["_linear_filter"] = lf
-        x = np.array([1.0, -2.0, 0.5, 3.0])
-        if np.array_equal(_first_order_raw(0.7, x, 0.3), _first_order_lfilter(0.7, x, 0.3)):
-            return _first_order_raw
-    except Exception:   # another scipy: the public function
-        pass
-    return _first_order_lfilter
+        same = np.array_equal(_first_order_raw(0.7, x, 0.3), _first_order_lfilter(0.7, x, 0.3))
+    except Exception:  # a changed private signature
+        same = False
+    return _first_order_raw if same else _first_order_lfilter
 
 
 _first_order = _pick_first_order()

@@ -20,16 +20,8 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from clutchcal.errors import LogFormatError
+from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.sources import Series, Sources
-
-
-def file_sha256(path: str | Path) -> str:
-    """SHA-256 of a file's bytes, hex."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _first_line(e: Exception) -> str:

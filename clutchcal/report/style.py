@@ -7,17 +7,10 @@ the default cycle order), the reference is black.
 
 from __future__ import annotations
 
-#: Estimator columns in table order, with the paper's wording.
-ESTIMATOR_LABELS: dict[str, str] = {
-    "nominal_raw": "From nominal engine torque (raw)",
-    "nominal_scaled": "From nominal engine torque (scaled)",
-    "forward": "Forward-direction (unknown input observer)",
-    "forward_feedforward": "Forward-direction with map feedforward",
-    "reverse": "Reverse-direction (wheel speed)",
-    "combined": "Combined (forward and reverse)",
-    "kalman": "Kalman filter",
-    "smoother": "RTS smoother (offline)",
-}
+from clutchcal.metrics import ROW_LABELS
+
+#: Estimator columns in table order, with the paper's wording (the RMS table's labels).
+ESTIMATOR_LABELS: dict[str, str] = dict(ROW_LABELS)
 
 #: Short legend labels for figures.
 SHORT_LABELS: dict[str, str] = {
