@@ -38,7 +38,6 @@ from __future__ import annotations
 import functools
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 import scipy.linalg as sla
@@ -46,14 +45,14 @@ from threadpoolctl import threadpool_limits
 
 from clutchcal.estimators import kalman_block, kalman_lti
 from clutchcal.estimators.kalman_model import (
-    IEC, N_STATE, STATES, KalmanTuning, Mode, ModelData, prepare)
+    N_STATE, STATES, KalmanTuning, Mode, ModelData, prepare)
 from clutchcal.params import Params
 from clutchcal.signals import Log
 
 __all__ = ["kalman_filter", "rts_smoother", "kalman_estimate", "KalmanResult",
            "KalmanTuning", "filter_exact", "smoother_exact", "filter_steady",
            "smoother_steady", "steady_gains", "filter_steady_modal",
-           "smoother_steady_modal"]
+           "smoother_steady_modal", "STATES"]
 
 
 @dataclass(frozen=True)
@@ -632,4 +631,3 @@ def rts_smoother(log: Log, params: Params, *, torque_constant: float | None = No
                            method=method, smooth=True).clutch_torque_smoothed
 
 
-_ = (lru_cache, IEC, STATES)  # re-exported names used by callers and tests
