@@ -16,6 +16,7 @@ import pandas as pd
 
 from clutchcal.calibration.file import Calibration
 from clutchcal.fleet import map_logs
+from clutchcal.ingest import prepare_inputs
 from clutchcal.params import Params
 from clutchcal.signals import Log
 
@@ -43,33 +44,14 @@ class LogEstimate:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
-def _parsed(channel_map, dbc) -> tuple:
-    """The channel map and DBC files parsed once, for every job."""
-    from clutchcal.ingest import as_channel_map
-
-    dbc = tuple(dbc)
-    if dbc:
-        from clutchcal.ingest.dbc import load_dbc
-
-        dbc = (load_dbc(dbc),)
-    return as_channel_map(channel_map), dbc
-
-
 def read_input(item: str | Path | Log, *, channel_map=None, dbc=(), params=None,
                rate: float | None = None) -> Log:
     """A log from a path (through the map) or as it is; errors name the file."""
     if isinstance(item, Log):
         return item
-    from clutchcal.errors import ClutchcalError
-    from clutchcal.ingest import read_log
+    from clutchcal.ingest import read_log_named
 
-    try:
-        return read_log(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
-    except ClutchcalError as e:
-        if e.path is None:
-            e.path = str(item)
-            e.args = (e.line(),)
-        raise
+    return read_log_named(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
 
 
 def estimate_log(item: str | Path | Log, *, params: Params,
@@ -97,7 +79,7 @@ def estimate_logs(items: Sequence[str | Path | Log], *, params: Params,
 
     The channel map and DBC files are parsed once here, not once per log.
     """
-    cmap, dbc = _parsed(channel_map, dbc)
+    cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(estimate_log, params=params, calibration=calibration, only=only,
                   offline=offline, channel_map=cmap, dbc=dbc, rate=rate)
     return map_logs(job, list(items), workers=workers, scheduler=scheduler)
@@ -107,6 +89,6 @@ def read_logs(items: Sequence[str | Path], *, channel_map=None, dbc=(), params=N
               rate: float | None = None, workers: int | None = None,
               scheduler: str | None = None) -> list[Log]:
     """Read many logs, in parallel where asked (the logs themselves come back)."""
-    cmap, dbc = _parsed(channel_map, dbc)
+    cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(read_input, channel_map=cmap, dbc=dbc, params=params, rate=rate)
     return map_logs(job, list(items), workers=workers, scheduler=scheduler)

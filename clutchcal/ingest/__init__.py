@@ -23,7 +23,8 @@ from clutchcal.ingest.channel_map import ChannelMap, as_channel_map, read_channe
 from clutchcal.ingest.sources import Series, Sources
 from clutchcal.signals import Log
 
-__all__ = ["read_log", "load_logs", "read_sources", "build_log", "resolve",
+__all__ = ["read_log", "load_logs", "prepare_inputs", "read_log_named", "read_sources",
+           "build_log", "resolve",
            "read_channel_map", "ChannelMap", "Sources", "Series", "FORMATS",
            "read_canonical", "write_canonical"]
 
@@ -126,22 +127,31 @@ def read_log(path: str | Path, *, channel_map=None, dbc: Sequence[str | Path] = 
     return build_log(sources, cmap, params=params, rate=rate)  # resolves the hash
 
 
-def load_logs(paths: Iterable[str | Path], *, channel_map=None,
-              dbc: Sequence[str | Path] = (), params=None,
-              rate: float | None = None) -> list[Log]:
-    """:func:`read_log` for each path (the map and DBC files are read once)."""
+def prepare_inputs(channel_map=None, dbc: Sequence[str | Path] = ()) -> tuple:
+    """``(channel_map, dbc)`` parsed once, to read many logs with (or hand to workers)."""
     cmap = as_channel_map(channel_map)
     dbc = tuple(dbc)
     if dbc:
         from clutchcal.ingest.dbc import load_dbc
         dbc = (load_dbc(dbc),)
-    out = []
-    for p in paths:
-        try:
-            out.append(read_log(p, channel_map=cmap, dbc=dbc, params=params, rate=rate))
-        except ClutchcalError as e:
-            if e.path is None:
-                e.path = str(p)
-                e.args = (e.line(),)
-            raise
-    return out
+    return cmap, dbc
+
+
+def read_log_named(path: str | Path, **kwargs) -> Log:
+    """:func:`read_log`, with every error naming ``path`` when it names no file itself."""
+    try:
+        return read_log(path, **kwargs)
+    except ClutchcalError as e:
+        if e.path is None:
+            e.path = str(path)
+            e.args = (e.line(),)
+        raise
+
+
+def load_logs(paths: Iterable[str | Path], *, channel_map=None,
+              dbc: Sequence[str | Path] = (), params=None,
+              rate: float | None = None) -> list[Log]:
+    """:func:`read_log` for each path (the map and DBC files are read once)."""
+    cmap, dbc = prepare_inputs(channel_map, dbc)
+    return [read_log_named(p, channel_map=cmap, dbc=dbc, params=params, rate=rate)
+            for p in paths]
