@@ -271,3 +271,25 @@ def test_no_spike_at_shift_start(paper, params, source):
     for y in (r.clutch_torque, r.clutch_torque_smoothed):
         excess = [abs(y[a] - y[a - 1]) - abs(tr[a] - tr[a - 1]) for a in starts]
         assert max(excess) < 25.0, excess
+
+
+def test_mode_change_on_the_last_sample():
+    """A one-sample last run (e.g. a flag that changes on the last sample) neither
+    breaks the smoother nor predicts twice in the filter: it equals the modal path."""
+    import dataclasses
+
+    from clutchcal.estimators.kalman import (_Trace, filter_steady, filter_steady_modal,
+                                             smoother_steady)
+
+    md = prepare(simulate("paper", seed=1), default_params())
+    n = md.u.shape[0]
+    mode = md.mode.copy()
+    mode[-1] = (mode[-1] + 1) % len(md.modes)
+    edges = np.r_[0, np.flatnonzero(np.diff(mode)) + 1, n]
+    md2 = dataclasses.replace(md, mode=mode, meta={**md.meta, "runs": edges})
+    y0, _ = filter_steady_modal(md2, full=True)
+    tr = _Trace()
+    y1, _ = filter_steady(md2, trace=tr)
+    np.testing.assert_allclose(y1, y0, rtol=0, atol=1e-6 * np.abs(y0).max())
+    ys = smoother_steady(md2, tr)
+    assert np.all(np.isfinite(ys))

@@ -462,8 +462,12 @@ def filter_steady(md: ModelData, *, full: bool = False, transient_steps: int = 1
         xt = None
         if tail:
             k = b - 1
-            x = mo.F @ x + mo.G @ md.u[k - 1]
-            x = x + g.K @ (md.y[k] - mo.H @ x)
+            K = g.K
+            if head or nb:   # else x, P were predicted into this one-sample run above
+                x = mo.F @ x + mo.G @ md.u[k - 1]
+            elif transient_steps > 0:   # the run's first update: its exact gain
+                K = P @ mo.H.T @ np.linalg.inv(mo.H @ P @ mo.H.T + mo.R)
+            x = x + K @ (md.y[k] - mo.H @ x)
             y[k] = mo.h @ x + mo.d @ md.u[k]
             xt = x.copy()
             P = g.Pf
@@ -495,6 +499,8 @@ def smoother_steady(md: ModelData, trace: _Trace, *, block: int = kalman_block.B
         if xt is not None:            # the last sample: smoothed = filtered
             xs_next = xt
             ys[b - 1] = mo.h @ xt + mo.d @ md.u[b - 1]
+            if head == 0 and nb == 0:  # a one-sample last run: nothing else to smooth
+                continue
         Mx = eye - g.J @ mo.F
         JG = g.J @ mo.G
         k_end = a + head + nb * B_of(nb, block)   # first sample after the blocks
