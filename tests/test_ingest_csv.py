@@ -310,3 +310,16 @@ def test_map_reads_only_used_columns_same_log(tmp_path, case):
     assert isinstance(got.meta["sha256"], str) and len(got.meta["sha256"]) == 64
     src = read_sources(p, channel_map=cm)
     assert "unused" not in src.series and "EngSpd" in src.series
+
+
+def test_sha256_is_the_file_s_own(tmp_path):
+    """meta["sha256"] is the hash of the file's bytes, with and without a map."""
+    from clutchcal.ingest.canonical import file_sha256
+
+    p = tmp_path / "h.csv"
+    p.write_text("time,engine_speed\n0,1\n0.01,2\n0.02,3\n")
+    want = file_sha256(p)
+    assert read_log(p).meta["sha256"] == want
+    assert read_log(p, channel_map={"signals": {"engine_speed": {"source": "engine_speed",
+                                                               "unit": "rad/s"}}}
+                    ).meta["sha256"] == want

@@ -96,7 +96,7 @@ def _hash_later(mm) -> Future:
     def run() -> None:
         try:
             with mm:
-                view = memoryview(mm.read_buffer(mm.size()))
+                view = memoryview(mm.read_at(mm.size(), 0))  # from byte 0, not the position
                 try:
                     fut.set_result(hashlib.sha256(view).hexdigest())
                 finally:
