@@ -111,7 +111,8 @@ class Log:
     meta: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        t = np.ascontiguousarray(self.time, dtype=np.float64)
+        # read-only views: no copy, and the caller's own arrays stay writeable
+        t = np.ascontiguousarray(self.time, dtype=np.float64).view()
         n = t.shape[0]
         if t.ndim != 1:
             raise LogFormatError("time must be one-dimensional", path=self.source)
@@ -119,7 +120,7 @@ class Log:
             raise LogFormatError("time is not strictly increasing", path=self.source)
         sigs = {}
         for k, v in self.signals.items():
-            a = np.ascontiguousarray(v, dtype=np.float64)
+            a = np.ascontiguousarray(v, dtype=np.float64).view()
             if a.shape != (n,):
                 raise LogFormatError(
                     f"signal {k} has {a.shape[0] if a.ndim else 0} samples, time has {n}",

@@ -68,3 +68,11 @@ def test_log_pickles_for_worker_processes(paper_log):
     assert back.meta["truth"] == paper_log.meta["truth"]
     for k in paper_log.names:
         np.testing.assert_array_equal(back[k], paper_log[k])
+
+
+def test_log_does_not_freeze_the_caller_s_arrays():
+    t, x = np.arange(4.0), np.zeros(4)
+    log = Log(t, {"engine_speed": x})
+    x[0] = 1.0  # still the caller's to write
+    t[0] = -1.0
+    assert not log["engine_speed"].flags.writeable and not log.time.flags.writeable
