@@ -9,7 +9,7 @@ non-physical values are :class:`~clutchcal.errors.ParameterError` naming the key
 the file.
 
 The built-in :func:`default_params` is the *nominal* model of the vehicle that the
-built-in simulator drives (``clutchcal.sim.vehicle.TRUE_VEHICLE``), including the
+built-in simulator drives (``clutchcal.sim.truth.TRUE_VEHICLE``), including the
 deliberate model error of the paper's §4.1: the equivalent vehicle inertia is 10 %
 high. Its numbers are those of a generic mid-size P2 hybrid with a 6-speed DCT, rounded
 from public specifications of that class (Hyundai Ioniq / Kia Niro hybrid: 1.6 L GDi
@@ -320,33 +320,3 @@ def load_params(path: str | Path | None) -> Params:
     if path is None:
         return default_params()
     return params_from_dict(read_toml(path, what="parameter file"), source=str(path))
-
-
-def dumps_toml(tables: Mapping[str, Mapping[str, Any]]) -> str:
-    """Write simple tables (numbers, strings, booleans, lists of those) as TOML.
-
-    Deterministic: keys in the given order, floats with ``repr`` (shortest round trip).
-    """
-    def value(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, int):
-            return str(v)
-        if isinstance(v, float):
-            return repr(v) if math.isfinite(v) else ("nan" if v != v else
-                                                     ("inf" if v > 0 else "-inf"))
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-        if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-    lines: list[str] = []
-    for name, table in tables.items():
-        if lines:
-            lines.append("")
-        lines.append(f"[{name}]")
-        for k, v in table.items():
-            key = k if k.replace("_", "").replace("-", "").isalnum() else value(k)
-            lines.append(f"{key} = {value(v)}")
-    return "\n".join(lines) + "\n"

@@ -8,7 +8,7 @@ give byte-identical files.
 Beside those, ``[fit.*]`` tables report each fit (success, message, evaluations,
 residual RMS, R², windows used) and ``[provenance]`` has sub-tables
 (``[[provenance.inputs]]``, ``[provenance.params.*]``); :func:`dumps_nested_toml`
-writes such nested tables, which :func:`clutchcal.params.dumps_toml` does not.
+writes such nested tables.
 """
 
 from __future__ import annotations

@@ -62,7 +62,7 @@ def simulate(scenario: str | Scenario = "paper", *, seed: int = 1, rate: float =
     if not 0 < rate <= 1000.0:
         from clutchcal.errors import ClutchcalError
         raise ClutchcalError(f"rate must be within (0, 1000] Hz, got {rate:g}")
-    trace = _cached_trace(sc, truth, errors)
+    trace = simulate_trace(sc, truth=truth, errors=errors)
     rng = np.random.default_rng(seed)
     sigs = sense(trace, truth, errors, sensors or SensorSet(), rate, rng)
     meta = {

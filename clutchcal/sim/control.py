@@ -77,13 +77,14 @@ class Supervisor:
     """The hybrid control unit, TCU, TCS and ABS of the simulated vehicle."""
 
     #: engine clutch capacity [N m] at which the engine's slip target reaches zero
-    ENGAGED_CAPACITY = 80.0
+    SLIP_ZERO_CAPACITY = 80.0
     # engine clutch phases
     OPEN, STARTING, SYNCING, ENGAGING, LOCKED, RELEASING = (
         "open", "starting", "syncing", "engaging", "locked", "releasing")
 
     def __init__(self, truth: TrueVehicle, errors: ModelErrors, soc0: float):
         self.tv = truth
+        self.engine_peak_torque = max(tq for _, tq in truth.engine_max_torque_rpm)
         self.err = errors
         self.engine = EngineMap(truth)
         self.mode = CHARGE if soc0 < 0.30 else (DISCHARGE if soc0 > 0.80 else NORMAL)
@@ -91,7 +92,6 @@ class Supervisor:
         self.ec_cap = 0.0
         self.engine_on = False
         self.fuel = False
-        self.want_engine_share = False
         self.gear = 1                 # engaged gear (1..6)
         self.gears = [1, 2]           # preselected on shaft 1, shaft 2
         self.neutral = False
@@ -103,7 +103,6 @@ class Supervisor:
         self.abs = 1.0
         self.off_timer = 0.0
         self.lock_timer = 0.0
-        self.c_hold = truth.dct_clutch_capacity
 
     # -- helpers ------------------------------------------------------------------
     def _ratio(self, gear: int) -> float:
@@ -157,7 +156,7 @@ class Supervisor:
         c.mode = self.mode
 
         # driver demand at the transmission input [N m]
-        demand = m.throttle * (tv.engine_max_torque_rpm[4][1] + tv.motor_max_torque)
+        demand = m.throttle * (self.engine_peak_torque + tv.motor_max_torque)
 
         # -- TCS and ABS (slip of the driven wheels against the body) ------------------
         slip = (m.ww * tv.wheel_radius - m.v) / max(m.v, 1.5)
@@ -220,7 +219,7 @@ class Supervisor:
                 self.speed_i = 0.0
             elif self.ec_phase in (self.SYNCING, self.ENGAGING):
                 slip_target = 60.0 * RPM if self.ec_phase == self.SYNCING else max(
-                    0.0, 60.0 * RPM * (1.0 - self.ec_cap / self.ENGAGED_CAPACITY))
+                    0.0, 60.0 * RPM * (1.0 - self.ec_cap / self.SLIP_ZERO_CAPACITY))
                 ff = self.ec_cap / self.err.clutch_map_scale
                 c.load = eng.load_for(
                     self._engine_speed_control(m.wm + slip_target, m.we, ff), m.we)

@@ -15,7 +15,7 @@ from clutchcal.sim.plant import H, Trace
 from clutchcal.sim.truth import ModelErrors, Sensor, SensorSet, TrueVehicle
 
 #: A DCT clutch counts as engaged above this capacity [N m].
-ENGAGED_CAPACITY = 20.0
+DCT_ENGAGED_CAPACITY = 20.0
 
 
 def physical_signals(trace: Trace, truth: TrueVehicle, errors: ModelErrors
@@ -35,8 +35,8 @@ def physical_signals(trace: Trace, truth: TrueVehicle, errors: ModelErrors
         "motor_torque": errors.motor_torque_scale * tr["Tm"],
         "clutch_torque_nominal": errors.clutch_map_scale * tr["cap_ec"],
         "gear": tr["gear"],
-        "clutch1_engaged": (tr["c1cap"] > ENGAGED_CAPACITY).astype(float),
-        "clutch2_engaged": (tr["c2cap"] > ENGAGED_CAPACITY).astype(float),
+        "clutch1_engaged": (tr["c1cap"] > DCT_ENGAGED_CAPACITY).astype(float),
+        "clutch2_engaged": (tr["c2cap"] > DCT_ENGAGED_CAPACITY).astype(float),
         "engine_clutch_state": ec_state.astype(float),
         "brake_active": tr["brake_active"],
         "abs_active": tr["abs"],
