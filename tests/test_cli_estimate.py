@@ -52,3 +52,24 @@ def test_missing_file_and_bad_params(tmp_path):
     bad.write_text("[driveline]\nengine_inertia = -1\n")
     r = run("estimate", "--params", str(bad), "-o", str(tmp_path / "e.csv"))
     assert r.exit_code == 2 and not (tmp_path / "e.csv").exists()
+
+
+def test_several_logs_give_named_metrics_and_bad_suffix_fails_first(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from clutchcal.cli import main
+    from clutchcal.ingest import write_canonical
+    from clutchcal.sim import simulate
+
+    logs = [str(write_canonical(simulate("paper", seed=s), tmp_path / f"p{s}.csv"))
+            for s in (1, 2)]
+    m = tmp_path / "m.json"
+    r = CliRunner().invoke(main, ["estimate", *logs, "-o", str(tmp_path / "e.csv"),
+                                  "--metrics", str(m), "--only", "forward,combined"])
+    assert r.exit_code == 0, r.output
+    assert [x["log"] for x in json.loads(m.read_text())] == logs
+    r = CliRunner().invoke(main, ["estimate", *logs, "-o", str(tmp_path / "e.txt")])
+    assert r.exit_code == 2 and "unsupported output format" in r.output
+    assert "RMS" not in r.output  # refused before estimating

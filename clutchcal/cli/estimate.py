@@ -12,16 +12,21 @@ from clutchcal.cli.common import (builtin_log, dbc_option, force_option, load_pa
 from clutchcal.errors import ClutchcalError
 
 
+_FRAME_SUFFIXES = (".csv", ".parquet", ".pq")
+
+
+def _check_frame_path(path: Path) -> None:
+    if path.suffix.lower() not in _FRAME_SUFFIXES:
+        raise ClutchcalError("unsupported output format", path=path, hint="use .csv or .parquet")
+
+
 def _write_frame(df, path: Path, force: bool) -> None:
     from clutchcal.outputs import write_atomic
 
-    suffix = path.suffix.lower()
-    if suffix == ".csv":
+    if path.suffix.lower() == ".csv":
         write_atomic(path, lambda t: df.to_csv(t, index=False, float_format="%.9g"), force=force)
-    elif suffix in (".parquet", ".pq"):
-        write_atomic(path, lambda t: df.to_parquet(t, index=False), force=force)
     else:
-        raise ClutchcalError("unsupported output format", path=path, hint="use .csv or .parquet")
+        write_atomic(path, lambda t: df.to_parquet(t, index=False), force=force)
 
 
 @click.command()
@@ -56,6 +61,7 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
     from clutchcal.outputs import check_writable, write_text_atomic
 
     out = Path(output)
+    _check_frame_path(out)  # before the work, not after
     check_writable(out, force=force)
     if metrics_path:
         check_writable(metrics_path, force=force)
@@ -86,7 +92,12 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
         if not metrics:
             raise ClutchcalError("no reference torque in the log, no metrics", path=metrics_path,
                                  hint="metrics need clutch_torque_true or flywheel_torque_raw")
-        text = metrics[0].to_json() if len(metrics) == 1 else \
-            "[\n" + ",\n".join(m.to_json().rstrip() for m in metrics) + "\n]\n"
+        if len(metrics) == 1:
+            text = metrics[0].to_json()
+        else:  # one entry per log, named
+            import json
+
+            text = json.dumps([{"log": r.source, **json.loads(r.metrics.to_json())}
+                               for r in results if r.metrics is not None], indent=2) + "\n"
         write_text_atomic(metrics_path, text, force=force)
         note(f"wrote {metrics_path}")
