@@ -58,10 +58,3 @@ def derivative(t: np.ndarray, x: np.ndarray, *, cutoff_hz: float = CUTOFF_HZ,
     return np.gradient(lowpass(x, fs, cutoff_hz=cutoff_hz, order=order), t)
 
 
-def span_derivative(t: np.ndarray, x: np.ndarray, spans: list[tuple[int, int]], *,
-                    cutoff_hz: float = CUTOFF_HZ) -> np.ndarray:
-    """:func:`derivative` computed span by span; NaN outside the spans."""
-    out = np.full(np.shape(x), np.nan)
-    for i0, i1 in spans:
-        out[i0:i1] = derivative(t[i0:i1], x[i0:i1], cutoff_hz=cutoff_hz)
-    return out

@@ -84,11 +84,6 @@ class FitResult:
     def __post_init__(self) -> None:
         object.__setattr__(self, "extra", _frozen(self.extra))
 
-    @property
-    def relative_stderr(self) -> float:
-        """``stderr / |value|`` [-]."""
-        return self.stderr / abs(self.value) if self.value else math.inf
-
     def report(self) -> dict[str, Any]:
         """TOML-ready table of the fit (deterministic, floats rounded sensibly)."""
         out: dict[str, Any] = {

@@ -184,23 +184,13 @@ def _correction_polynomial(engine_inertia: float, l1: float, l2: float, dt: floa
     return np.cumsum(c)[:-1]
 
 
-def feedforward_correction_increments(increments: np.ndarray, dt: float, *,
-                                      engine_inertia: float, bandwidth: float,
-                                      damping: float) -> np.ndarray:
-    """:func:`feedforward_correction` of ``g = cumsum(increments)`` (``increments[0]
-    = 0``, so ``g[0] = 0``), without the running sum: ``(1 - N_1/A) g = P/A Δg`` with
-    the polynomial ``P = (A - N_1)/(1 - z^-1)``, one ``lfilter`` at rest."""
-    out = np.zeros(increments.shape[0])
-    add_feedforward_correction(increments, dt, out, engine_inertia=engine_inertia,
-                               bandwidth=bandwidth, damping=damping)
-    return out
-
-
 def add_feedforward_correction(increments: np.ndarray, dt: float, target: np.ndarray, *,
                                engine_inertia: float, bandwidth: float,
                                damping: float) -> None:
-    """``target += feedforward_correction_increments(increments, ...)``, in place,
-    touching ``target`` only where the correction is not 0."""
+    """``target += `` the :func:`feedforward_correction` of ``g = cumsum(increments)``
+    (``increments[0] = 0``), in place, touching ``target`` only where the correction is
+    not 0. No running sum: ``(1 - N_1/A) g = P/A Δg`` with the polynomial
+    ``P = (A - N_1)/(1 - z^-1)``."""
     l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
     key = (float(engine_inertia), float(l1), float(l2), float(dt))
     _, den, _ = forward_filter(*key)

@@ -188,11 +188,6 @@ class ModelData:
 
 # -- noise --------------------------------------------------------------------------
 
-def quantum(x: np.ndarray) -> float:
-    """The quantisation step of a signal [its unit]: the most common smallest step."""
-    return _quantum_of_steps(np.diff(np.asarray(x, dtype=np.float64)))
-
-
 def _quantum_of_steps(d: np.ndarray) -> float:
     d = np.abs(d)
     d = d[d > 1e-12]
@@ -210,7 +205,7 @@ def _quantum_of_steps(d: np.ndarray) -> float:
 def measurement_noise(x: np.ndarray, *, max_samples: int = 1 << 18) -> float:
     """Measurement-noise σ of a speed signal estimated from the log [its unit].
 
-    ``sqrt(q²/12 + σ_w²)`` with q the quantisation step (:func:`quantum`) and σ_w the
+    ``sqrt(q²/12 + σ_w²)`` with q the quantisation step (``_quantum_of_steps``) and σ_w the
     white noise seen in the second differences (robust: 1.4826 MAD / √6), measured
     over the samples where the signal changes (held bus values repeat). Logs longer
     than ``max_samples`` are estimated on 64 evenly spaced contiguous stretches of

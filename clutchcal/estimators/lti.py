@@ -70,36 +70,10 @@ def initial_zi(ad: np.ndarray, c: np.ndarray, x0: np.ndarray) -> np.ndarray:
     return np.asarray(num[0][: ad.shape[0]], dtype=np.float64)
 
 
-def simulate_ss(ad: np.ndarray, bd: np.ndarray, c: np.ndarray, u: np.ndarray,
-                x0: np.ndarray) -> np.ndarray:
-    """Fast path: ``y[k] = C x[k]`` of ``x[k+1] = Ad x[k] + Bd u[k]``, ``x[0] = x0``.
-
-    Parameters
-    ----------
-    u : (m, n) inputs, one row per input.
-
-    Returns
-    -------
-    (n,) output, by one :func:`lfilter` pass per input plus the free response.
-    """
-    nums, den = transfer_functions(ad, bd, c)
-    zi = initial_zi(ad, c, x0)
-    y = None
-    for j, num in enumerate(nums):
-        if not np.any(num):
-            continue
-        if y is None:
-            y = lfilter(num, den, u[j], zi=zi)[0]
-        else:
-            y += lfilter(num, den, u[j])
-    if y is None:
-        y = lfilter([0.0], den, u[0], zi=zi)[0]
-    return y
-
-
 def simulate_ss_reference(ad: np.ndarray, bd: np.ndarray, c: np.ndarray, u: np.ndarray,
                           x0: np.ndarray) -> np.ndarray:
-    """Reference path of :func:`simulate_ss`: a plain per-sample loop."""
+    """``y = c x`` of ``x[k+1] = ad x[k] + bd u[k]`` from ``x0``: a plain per-sample loop
+    (the reference of the forward observer's lfilter path)."""
     x = np.asarray(x0, dtype=np.float64).ravel().tolist()
     a_ = ad.tolist()
     b_ = bd.tolist()

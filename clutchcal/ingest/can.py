@@ -713,10 +713,6 @@ def write_frames(frames: Frames, path: Path, fmt: str) -> None:
             writer.stop()
 
 
-#: BLF and TRC store wall-clock times; logs starting at 0 s are written from this epoch
-EPOCH = 0.0
-
-
 def write_can_log(log, path: str | Path, *, force: bool = False, fmt: str = "candump",
                   dbc: Sequence = ()) -> Path:
     """Write ``log`` as a CAN dump encoded with the project DBC (or ``dbc``)."""
@@ -725,7 +721,4 @@ def write_can_log(log, path: str | Path, *, force: bool = False, fmt: str = "can
 
     db = dbcmod.load_dbc(list(dbc) or [dbcmod.project_dbc_path()])
     frames = frames_from_log(log, db, wheel_radius=default_params().vehicle.wheel_radius)
-    if fmt in ("blf", "trc", "asc"):
-        frames = Frames(frames.time + EPOCH, frames.ids, frames.extended, frames.length,
-                        frames.data, frames.fd)
     return write_atomic(path, lambda tmp: write_frames(frames, tmp, fmt), force=force)

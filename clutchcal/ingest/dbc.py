@@ -16,7 +16,7 @@ stream read as one big-endian number (bit 0 its MSB) the MSB is at position
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -107,13 +107,6 @@ class Dbc:
     messages: Mapping[tuple[int, bool], MessageLayout]
     paths: tuple[str, ...] = ()
     databases: tuple = field(default=(), repr=False, compare=False)
-
-    def by_name(self, name: str) -> MessageLayout:
-        for m in self.messages.values():
-            if m.name == name:
-                return m
-        raise KeyError(name)
-
 
 def _layout(msg) -> MessageLayout:
     sigs = []
@@ -385,11 +378,6 @@ def _insert(data: np.ndarray, raw: np.ndarray, sig: SignalLayout, words: dict) -
         data[:, b0 + 8] |= ((raw << np.uint64(low)) & np.uint64(0xFF)).astype(np.uint8)
 
 
-def decodable(data_len: np.ndarray, msg: MessageLayout) -> np.ndarray:
-    """True for frames long enough for the message (shorter ones are skipped)."""
-    return data_len >= msg.length
-
-
 def frame_keys(ids: np.ndarray, extended: np.ndarray) -> np.ndarray:
     """One integer per frame identifying ``(id, extended)``."""
     return ids.astype(np.int64) | (extended.astype(np.int64) << 32)
@@ -400,11 +388,3 @@ def message_keys(dbc: Dbc) -> dict[int, MessageLayout]:
     return {m.frame_id | (int(m.extended) << 32): m for m in dbc.messages.values()}
 
 
-def signal_units(dbc: Dbc) -> dict[str, str | None]:
-    """``MESSAGE.SIGNAL`` -> unit."""
-    return {f"{m.name}.{s.name}": s.unit for m in dbc.messages.values() for s in m.signals}
-
-
-def names(dbc: Dbc) -> Sequence[str]:
-    """Every ``MESSAGE.SIGNAL`` of the DBC."""
-    return list(signal_units(dbc))

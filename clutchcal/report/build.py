@@ -83,15 +83,6 @@ def _input_records(logs: Sequence[Log]) -> list[dict[str, Any]]:
     return [input_record(lg) for lg in logs]
 
 
-def _file_record(path: str | None, what: str) -> dict[str, Any] | None:
-    if not path:
-        return None
-    from clutchcal.calibration.provenance import file_sha256
-
-    p = Path(path)
-    return {"what": what, "source": str(p), "sha256": file_sha256(p) if p.is_file() else ""}
-
-
 def _sensor_fit(data: ReportData, notes: list[str]):
     """The J_s fit over the logs with a flywheel sensor: ``(fit, inertia, origin)``."""
     logs = [r.log for r in data.logs if "flywheel_torque_raw" in r.log]
