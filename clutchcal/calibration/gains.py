@@ -167,14 +167,6 @@ class GainFit:
 
 # -- the reference -------------------------------------------------------------------
 
-def _smoother():
-    try:
-        from clutchcal.estimators import kalman
-    except ImportError:
-        return None
-    return getattr(kalman, "rts_smoother", None)
-
-
 def reference_for(log: Log, params: Params, calibration: Calibration | None,
                   reference: str = "auto") -> tuple[str, np.ndarray]:
     """The reference torque of one log: ``(name, array)``.
@@ -190,12 +182,10 @@ def reference_for(log: Log, params: Params, calibration: Calibration | None,
         raise CalibrationError(f"unknown reference {reference!r}",
                                hint=f"one of {', '.join(REFERENCES)}")
     if reference == "smoother":
-        fn = _smoother()
-        if fn is None:
-            raise CalibrationError("reference 'smoother' needs "
-                                   "clutchcal.estimators.kalman.rts_smoother, not available")
+        from clutchcal.estimators.kalman import rts_smoother
+
         c_i = calibration.torque_constant if calibration is not None else None
-        y = np.asarray(fn(log, params, torque_constant=c_i), dtype=np.float64)
+        y = np.asarray(rts_smoother(log, params, torque_constant=c_i), dtype=np.float64)
         return "smoother", y
     if reference == "clutch_torque_true":
         if "clutch_torque_true" not in log:
@@ -305,7 +295,8 @@ class _Problem:
         rev = E.run_estimators(log, params, calibration=self._cal_without_gains(),
                                only=["reverse"]).columns["reverse"]
         self.rev = np.asarray(rev)
-        self.degraded = _degraded_mask(log, params)
+        # where eq. (28) runs degraded: the mask run_estimators uses
+        self.degraded = np.asarray(E.degraded_mask(log, params), dtype=bool)
         self.segments = [(s, e, E._segment_dt(t[s:e])) for s, e in log.segments if e - s >= 2]
 
     def _forward(self, obs) -> np.ndarray:
@@ -354,14 +345,6 @@ class _Problem:
         """Combined minus reference over the evaluation window [N m]."""
         e = self.combined(obs)[self.window] - self.ref_w
         return np.where(np.isfinite(e), e, 1e4)
-
-
-def _degraded_mask(log: Log, params: Params) -> np.ndarray:
-    """Where eq. (28) runs with the degraded gains (L_ff = 0, L_fb degraded):
-    :func:`clutchcal.estimators.degraded_mask`, the mask ``run_estimators`` uses."""
-    from clutchcal.estimators import degraded_mask
-
-    return np.asarray(degraded_mask(log, params), dtype=bool)
 
 
 def _coarse_logs(logs: Sequence[Log], budget: int, *, chunk: int = 60_000
