@@ -377,14 +377,5 @@ def reverse_torque_reference(motor_torque, motor_speed, wheel_speed, mode, ratio
             dqs[k] = dq
         vs[k] = -tm[k] + (tv[k] / rt[k] if m != NEUTRAL else 0.0)
     # the filter: n stages of tau/n on dq/dt + v, at rest on v[0]
-    order = max(1, int(round(params.observer.reverse_filter_order)))
-    a = float(np.exp(-dt * order / tau)) if tau > 0 else 0.0
-    x = [vs[0]] * order
-    out = [0.0] * n
-    for k in range(n):
-        w = dqs[k] / dt + vs[k]
-        for i in range(order):
-            x[i] = a * x[i] + (1.0 - a) * w
-            w = x[i]
-        out[k] = w
-    return np.asarray(out)
+    return balance_filter_reference(np.asarray(dqs), np.asarray(vs), dt, tau,
+                                    params.observer.reverse_filter_order)
