@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +42,8 @@ ROW_LABELS = {
     "kalman": "Kalman filter",
     "smoother": "RTS smoother (offline)",
 }
-_BASE = "nominal_scaled"
+#: The baseline of "% improved" (Table 4).
+BASELINE = "nominal_scaled"
 
 
 def reference_torque(log: Log, calibration=None, *, warn: bool = True
@@ -140,11 +142,11 @@ class Metrics:
     def table(self) -> str:
         """Text table in the layout of Tables 4–5: estimator, RMS [N m], % improved."""
         rows = [(f"{i}. {ROW_LABELS.get(k, k)}", f"{v:.2f}",
-                 "-" if k == _BASE else (f"{self.improvement_pct[k]:.1f}"
+                 "-" if k == BASELINE else (f"{self.improvement_pct[k]:.1f}"
                                          if k in self.improvement_pct else ""))
                 for i, (k, v) in enumerate(self.rms_nm.items(), 1)]
         w0 = max(len("Estimator"), *(len(r[0]) for r in rows))
-        base = list(self.rms_nm).index(_BASE) + 1 if _BASE in self.rms_nm else None
+        base = list(self.rms_nm).index(BASELINE) + 1 if BASELINE in self.rms_nm else None
         h2 = f"% improved rel. to {base}" if base else "% improved"
         lines = [f"RMS error against {self.reference}",
                  f"window: {self.window_description}; {self.samples} samples, "
@@ -152,6 +154,15 @@ class Metrics:
                  f"{'Estimator':<{w0}}  {'RMS error (N.m)':>15}  {h2}"]
         lines += [f"{a:<{w0}}  {b:>15}  {c:>{len(h2)}}" for a, b, c in rows]
         return "\n".join(lines)
+
+
+def improvement(rms: Mapping[str, float], base: str = BASELINE) -> dict[str, float]:
+    """% lower RMS than ``base`` (the paper's Table 4), for every other row; empty when
+    ``base`` has no finite RMS."""
+    b = rms.get(base)
+    if not b or not np.isfinite(b):
+        return {}
+    return {k: float(100.0 * (1.0 - v / b)) for k, v in rms.items() if k != base}
 
 
 def evaluate(log: Log, estimates, *, window: np.ndarray | None = None,
@@ -186,9 +197,7 @@ def evaluate(log: Log, estimates, *, window: np.ndarray | None = None,
     for k in estimates.estimators:
         err = estimates.columns[k][window] - ref[window]
         rms[k] = float(np.sqrt(np.mean(err * err))) if err.size else float("nan")
-    base = rms.get(_BASE)
-    imp = {k: float(100.0 * (1.0 - v / base)) for k, v in rms.items()
-           if k != _BASE and base and np.isfinite(base)}
+    imp = improvement(rms)
     dt = np.diff(log.time, append=log.time[-1] + (log.dt if len(log) > 1 else 0.0))
     return Metrics(estimates.reference_name, desc, int(window.sum()),
                    float(dt[window].sum()), rms, imp, log.source)

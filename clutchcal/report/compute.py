@@ -24,7 +24,8 @@ from scipy.signal import correlate
 from clutchcal.events import EVENT_KINDS, Event, detect_events
 from clutchcal.params import Params
 from clutchcal.report import _api
-from clutchcal.report.style import BASELINE, short
+from clutchcal.metrics import improvement
+from clutchcal.report.style import short
 from clutchcal.signals import Log
 
 #: Largest lag searched by the cross-correlation [s].
@@ -197,14 +198,6 @@ def pool_rms(parts: Sequence[tuple[int, float]]) -> float:
     parts = [(n, v) for n, v in parts if n > 0 and np.isfinite(v)]
     tot = sum(n for n, _ in parts)
     return float(math.sqrt(sum(n * v * v for n, v in parts) / tot)) if tot else math.nan
-
-
-def improvement(rms: dict[str, float], base: str = BASELINE) -> dict[str, float]:
-    """% lower RMS than ``base`` (Table 4), for every other row."""
-    b = rms.get(base)
-    if not b or not np.isfinite(b):
-        return {}
-    return {k: float(100.0 * (1.0 - v / b)) for k, v in rms.items() if k != base}
 
 
 def pool_metrics(results: Sequence[LogResult]) -> dict[str, Any]:

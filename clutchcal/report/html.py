@@ -13,7 +13,8 @@ from typing import Any
 
 from clutchcal.events import EVENT_KINDS
 from clutchcal.report.compute import ReportData
-from clutchcal.report.style import BASELINE, REFERENCE_LABELS, color, label, short
+from clutchcal.metrics import BASELINE
+from clutchcal.report.style import REFERENCE_LABELS, color, label, short
 from clutchcal.report.tables import baseline_number, kind_matrix, paper_rows
 
 CSS = """

@@ -59,9 +59,6 @@ MODE_COLORS: tuple[str | None, ...] = (
     "#dfeaf5",   # regen / coast
 )
 
-#: The baseline of "% improved" (Table 4).
-BASELINE = "nominal_scaled"
-
 
 def color(name: str) -> str:
     """The colour of an estimator (grey for unknown ones)."""

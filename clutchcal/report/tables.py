@@ -17,7 +17,8 @@ from typing import Any
 
 from clutchcal.events import EVENT_KINDS
 from clutchcal.report.compute import ReportData
-from clutchcal.report.style import BASELINE, label
+from clutchcal.metrics import BASELINE
+from clutchcal.report.style import label
 
 
 def _clean(o: Any) -> Any:
