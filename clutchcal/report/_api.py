@@ -53,11 +53,12 @@ def estimate(log: Log, params: Params, calibration=None, *, kalman: bool | None 
             return run_estimators(log, params, calibration=calibration, only=ok), notes
 
 
-def evaluate(log: Log, estimates):
-    """The ``--metrics`` evaluation (:class:`clutchcal.metrics.Metrics`)."""
+def evaluate(log: Log, estimates, *, window=None, description=None):
+    """The ``--metrics`` evaluation (:class:`clutchcal.metrics.Metrics`), on the given
+    window (default: the metrics' own)."""
     from clutchcal.metrics import evaluate as _evaluate
 
-    return _evaluate(log, estimates)
+    return _evaluate(log, estimates, window=window, description=description)
 
 
 def window(log: Log) -> tuple[np.ndarray, str]:

@@ -279,7 +279,7 @@ def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None 
         notes = [*notes, f"{log.source}: no reference torque (clutch_torque_true or "
                  "flywheel_torque_raw): no RMS errors"]
     else:
-        met = _api.evaluate(log, est)
+        met = _api.evaluate(log, est, window=window, description=desc)
     window = window & np.isfinite(est.reference) if est.reference is not None else window
     r_w = params.vehicle.wheel_radius if wheel_radius is None else wheel_radius
     events = detect_events(log, wheel_radius=r_w)
