@@ -323,3 +323,9 @@ def test_sha256_is_the_file_s_own(tmp_path):
     assert read_log(p, channel_map={"signals": {"engine_speed": {"source": "engine_speed",
                                                                "unit": "rad/s"}}}
                     ).meta["sha256"] == want
+
+
+def test_tab_separated_tsv(tmp_path):
+    p = tmp_path / "t.tsv"
+    p.write_text("time\tengine_speed\n0\t1\n0.01\t2\n0.02\t3\n")
+    np.testing.assert_array_equal(read_log(p)["engine_speed"], [1.0, 2.0, 3.0])

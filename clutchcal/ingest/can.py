@@ -29,7 +29,7 @@ import numpy as np
 
 from clutchcal.errors import LogFormatError
 from clutchcal.ingest import dbc as dbcmod
-from clutchcal.ingest.csv_parquet import file_sha256
+from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.sources import Series, Sources
 
 #: CAN FD data lengths by DLC

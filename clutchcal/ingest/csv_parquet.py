@@ -29,6 +29,11 @@ def _first_line(e: Exception) -> str:
     return s.splitlines()[0] if s else type(e).__name__
 
 
+def _parse_options(p: Path) -> pacsv.ParseOptions:
+    """Tab-separated for ``.tsv``, else comma-separated."""
+    return pacsv.ParseOptions(delimiter="\t" if p.suffix.lower() == ".tsv" else ",")
+
+
 def _read_arrow(p: Path, fmt: str, source=None,
                 columns: Callable[[list[str]], list[str] | None] | None = None
                 ) -> tuple[pa.Table, bool]:
@@ -39,7 +44,8 @@ def _read_arrow(p: Path, fmt: str, source=None,
             include = []
             if columns is not None:
                 try:  # the header (and the first block)
-                    with pacsv.open_csv(source if source is not None else p) as r:
+                    with pacsv.open_csv(source if source is not None else p,
+                                        parse_options=_parse_options(p)) as r:
                         names = r.schema.names
                     if len(set(names)) == len(names):
                         want = set(columns(names) or names)
@@ -50,6 +56,7 @@ def _read_arrow(p: Path, fmt: str, source=None,
                 if source is not None:
                     source.seek(0)
             return pacsv.read_csv(source if source is not None else p,
+                                  parse_options=_parse_options(p),
                                   convert_options=pacsv.ConvertOptions(
                                       strings_can_be_null=True, include_columns=include)
                                   ), bool(include)

@@ -32,7 +32,7 @@ import pyarrow.compute as pc
 import pyarrow.json as pajson
 
 from clutchcal.errors import LogFormatError
-from clutchcal.ingest.csv_parquet import file_sha256
+from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.mcap_typed import (Columns, SchemaError, decode_protobuf,
                                          decode_ros2)
 from clutchcal.ingest.sources import Series, Sources

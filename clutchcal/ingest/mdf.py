@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from clutchcal.errors import LogFormatError
-from clutchcal.ingest.csv_parquet import file_sha256
+from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.sources import Series, Sources
 
 _HINT = "MDF4 support needs asammdf: pip install clutchcal[mdf]"
