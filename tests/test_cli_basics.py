@@ -77,3 +77,25 @@ def test_simulate_writes_typed_mcap_that_reads_back(tmp_path):
     log = read_log(out, channel_map=here / "sample_logs" / "paper_mcap_map.toml")
     want = simulate("paper", seed=1)
     np.testing.assert_allclose(log["engine_speed"], want["engine_speed"], rtol=1e-6, atol=1e-6)
+
+
+def test_plant_file_errors_name_the_key(tmp_path):
+    import pytest
+
+    from clutchcal.errors import ParameterError
+    from clutchcal.sim.truth import load_plant
+
+    p = tmp_path / "plant.toml"
+    for text, words in (("plant = 3\n", "[plant] must be a table"),
+                        ("[plant]\nshaft_inertia = [0.01, 0.01, 0.01]\n",
+                         "[plant] shaft_inertia must be a list of 2 numbers"),
+                        ("[plant]\nshaft_inertia = ['a', 0.01]\n", "must be a number"),
+                        ("[plant]\nengine_max_torque_rpm = [1, 2]\n", "[x, y] pairs"),
+                        ("[plant]\nmass = 0\n", "[plant] mass must be a positive number")):
+        p.write_text(text)
+        with pytest.raises(ParameterError, match=words.replace("[", r"\[").replace("]", r"\]")):
+            load_plant(p)
+    p.write_text("[errors]\nfuel_film_gain = 0\n[plant]\nengine_max_torque_rpm = "
+                 "[[0, 50], [3000, 140], [6000, 120]]\n")
+    truth, errors = load_plant(p)
+    assert errors.fuel_film_gain == 0.0 and truth.engine_max_torque_rpm[1] == (3000.0, 140.0)

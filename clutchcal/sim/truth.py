@@ -203,42 +203,57 @@ TRUE_VEHICLE = TrueVehicle()
 MODEL_ERRORS = ModelErrors()
 
 
+#: Plant and error keys that may be 0 (a gain that switches an effect off).
+_MAY_BE_ZERO = {"fuel_film_gain", "damper_damping", "shaft_damping", "rolling_resistance"}
+
+
 def load_plant(path) -> tuple[TrueVehicle, ModelErrors]:
     """Read plant variations from TOML: ``[plant]`` keys of :class:`TrueVehicle` and
     ``[errors]`` keys of :class:`ModelErrors`; what is not given keeps the built-in value.
 
-    Raises :class:`~clutchcal.errors.ParameterError` naming an unknown key, a value of the
-    wrong type or a non-positive number.
+    Raises :class:`~clutchcal.errors.ParameterError` naming an unknown table or key, a
+    value of the wrong type or shape, or a negative (or, where it must not be, zero)
+    number.
     """
     import dataclasses
+    from collections.abc import Mapping
 
     from clutchcal.errors import ParameterError
-    from clutchcal.params import read_toml
+    from clutchcal.params import _number, read_toml
 
-    p = path
+    p = str(path)
     data = read_toml(p, what="plant file")
     unknown = sorted(set(data) - {"plant", "errors"})
     if unknown:
         raise ParameterError(f"unknown table [{unknown[0]}]", path=p,
                              hint="tables are [plant] and [errors]")
+
+    def value(qual: str, key: str, v, current):
+        if isinstance(current, tuple):  # same shape as the built-in value
+            if not isinstance(v, list) or len(v) != len(current) and not isinstance(
+                    current[0], tuple):
+                raise ParameterError(f"{qual} must be a list of {len(current)} numbers",
+                                     path=p)
+            if isinstance(current[0], tuple):  # (x, y) breakpoints
+                if not all(isinstance(x, list) and len(x) == 2 for x in v) or not v:
+                    raise ParameterError(f"{qual} must be a list of [x, y] pairs", path=p)
+                return tuple((_number(x, qual, p), _number(y, qual, p)) for x, y in v)
+            return tuple(_number(x, qual, p) for x in v)
+        x = _number(v, qual, p)
+        if x < 0 or (x == 0 and key not in _MAY_BE_ZERO):
+            raise ParameterError(f"{qual} must be a positive number, got {v!r}", path=p)
+        return x
+
     out = []
     for section, base in (("plant", TRUE_VEHICLE), ("errors", MODEL_ERRORS)):
         table = data.get(section, {})
-        known = {f.name: f for f in dataclasses.fields(base)}
+        if not isinstance(table, Mapping):
+            raise ParameterError(f"[{section}] must be a table", path=p)
+        known = {f.name for f in dataclasses.fields(base)}
         changes = {}
         for k, v in table.items():
             if k not in known:
                 raise ParameterError(f"unknown key [{section}] {k}", path=p)
-            current = getattr(base, k)
-            if isinstance(current, tuple):
-                if not isinstance(v, list):
-                    raise ParameterError(f"[{section}] {k} must be a list", path=p)
-                v = tuple(tuple(x) if isinstance(x, list) else x for x in v)
-            elif isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
-                raise ParameterError(f"[{section}] {k} must be a positive number, got {v!r}",
-                                     path=p)
-            else:
-                v = float(v)
-            changes[k] = v
+            changes[k] = value(f"[{section}] {k}", k, v, getattr(base, k))
         out.append(dataclasses.replace(base, **changes))
     return out[0], out[1]
