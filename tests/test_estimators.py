@@ -10,12 +10,13 @@ from hypothesis import strategies as st
 from clutchcal.errors import MissingSignalsError
 from clutchcal.estimators import ESTIMATORS, run_estimators
 from clutchcal.estimators.combined import combined_estimate
-from clutchcal.estimators.derivative import (derivative_plus_lowpass,
-                                             derivative_plus_lowpass_reference, lowpass,
-                                             lowpass_reference)
+from clutchcal.estimators.derivative import (
+    derivative_plus_lowpass,
+    derivative_plus_lowpass_reference,
+    lowpass,
+    lowpass_reference,
+)
 from clutchcal.estimators.forward import feedforward_correction, forward_observer
-from clutchcal.estimators.lti import (affine_scan, affine_scan_reference, first_order_runs,
-                                      first_order_runs_reference, run_starts)
 from clutchcal.estimators.modes import reverse_mode
 from clutchcal.estimators.reverse import reverse_torque, reverse_torque_reference
 from clutchcal.params import default_params
@@ -123,20 +124,6 @@ def test_combined_fast_equals_reference(seed, n):
     r = np.cumsum(rng.standard_normal(n)) + 20
     close(combined_estimate(f, r, lff, lfb, 0.01),
           combined_estimate(f, r, lff, lfb, 0.01, reference=True))
-
-
-@settings(max_examples=15, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 400), drop=st.floats(1e-4, 0.5))
-def test_scans_fast_equal_reference(seed, n, drop):
-    rng = np.random.default_rng(seed)
-    a = np.exp(-rng.random(n) * drop)
-    b = rng.standard_normal(n)
-    close(affine_scan(a, b, 1.0, block_log=3.0), affine_scan_reference(a, b, 1.0))
-    runs = np.repeat(rng.random(max(1, n // 10)), 10)[:n]
-    if runs.shape[0] < n:
-        runs = np.concatenate([runs, np.full(n - runs.shape[0], 0.5)])
-    u = rng.standard_normal(n)
-    close(first_order_runs(runs, u, 0.3, run_starts(runs)), first_order_runs_reference(runs, u, 0.3))
 
 
 def test_combined_is_bumpless_when_feedforward_returns():

@@ -270,14 +270,14 @@ class _Problem:
     # the cached path: the steps of run_estimators for the combined column
     def _prepare(self) -> None:
         from clutchcal import estimators as E
-        from clutchcal.estimators import modes
+        from clutchcal.estimators import chain, modes
         from clutchcal.estimators.scaling import (batch_torque_constant,
                                                   scaling_inputs)
 
         log, params = self.log, self.params
         get = log.get
         t = log.time
-        self.dt_log = E._segment_dt(t)
+        self.dt_log = chain.segment_dt(t)
         we, wm = log["engine_speed"], log["motor_speed"]
         state = modes.clutch_state(we, wm, get("clutch_torque_nominal"),
                                    get("engine_clutch_state"))
@@ -291,13 +291,13 @@ class _Problem:
                                          we, log["motor_torque"], wm, self.dt_log, params,
                                          time=t)
             batch = batch_torque_constant(self.inputs)
-        self.c0, _ = E._initial_torque_constant(self._cal_without_gains(), batch)
+        self.c0, _ = chain.initial_torque_constant(self._cal_without_gains(), batch)
         rev = E.run_estimators(log, params, calibration=self._cal_without_gains(),
                                only=["reverse"]).columns["reverse"]
         self.rev = np.asarray(rev)
         # where eq. (28) runs degraded: the mask run_estimators uses
         self.degraded = np.asarray(E.degraded_mask(log, params), dtype=bool)
-        self.segments = [(s, e, E._segment_dt(t[s:e])) for s, e in log.segments if e - s >= 2]
+        self.segments = [(s, e, chain.segment_dt(t[s:e])) for s, e in log.segments if e - s >= 2]
 
     def _forward(self, obs) -> np.ndarray:
         from clutchcal.estimators.forward import forward_observer

@@ -41,9 +41,8 @@ passed at full gain; L_fb 4-16 rad/s changes the result by less than 0.3 N m.
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import lfilter
 
-from clutchcal.estimators.lti import run_starts
+from clutchcal.estimators import _kernels
 
 
 def combination_gains(degraded: np.ndarray, feedforward_gain: float, feedback_gain: float,
@@ -55,7 +54,8 @@ def combination_gains(degraded: np.ndarray, feedforward_gain: float, feedback_ga
 
 
 def combined_estimate(forward: np.ndarray, reverse: np.ndarray, lff: np.ndarray,
-                      lfb: np.ndarray, dt: float, *, reference: bool = False) -> np.ndarray:
+                      lfb: np.ndarray, dt: float, *, reference: bool = False,
+                      out: np.ndarray | None = None) -> np.ndarray:
     """T̂_ec of eq. (28) over one segment [N m].
 
     Parameters
@@ -65,66 +65,21 @@ def combined_estimate(forward: np.ndarray, reverse: np.ndarray, lff: np.ndarray,
     lff, lfb : L_ff [-], L_fb [1/s] per sample (:func:`combination_gains`)
     dt : sample interval [s]
     reference : per-sample reference loop
+    out : (n,) array the fast path writes into, or None
+
+    The fast path is one compiled pass (:func:`._kernels.switched_first_order`), the
+    exact ZOH pole recomputed only where the gain switches.
     """
     if reference:
         return _combined_reference(forward, reverse, lff, lfb, dt)
-    n = reverse.shape[0]
     # T = w + r obeys T[k] = a T[k-1] + (1 - a) T_f[k] + a (r[k] - r[k-1]) (the w-form
     # of the module docstring with w = T - r substituted): no running sum of r, and
     # T[-1] = T_f[0] (r[0] = 0), so the segment starts on the forward estimate.
-    inc = np.empty(n, dtype=np.float64)
-    inc[0] = 0.0
-    np.subtract(reverse[1:], reverse[:-1], out=inc[1:])
-    inc *= lff
-    x = np.empty(n)
-    tmp = np.empty(n)
-    out = np.empty(n)
-    prev = float(forward[0])
-    bounds = run_starts(lfb).tolist() + [n]
-    for s, e in zip(bounds[:-1], bounds[1:]):
-        ak = float(np.exp(-lfb[s] * dt))
-        xs, ts = x[s:e], tmp[s:e]
-        np.multiply(forward[s:e], 1.0 - ak, out=xs)
-        np.multiply(inc[s:e], ak, out=ts)
-        xs += ts
-        out[s:e] = _first_order(ak, xs, ak * prev)
-        prev = float(out[e - 1])
-    return out
-
-
-_ONE = np.ones(1)
-
-
-def _first_order_lfilter(a: float, x: np.ndarray, zi: float) -> np.ndarray:
-    """``y[k] = a y[k-1] + x[k]`` with ``a y[-1] = zi``."""
-    return lfilter(_ONE, [1.0, -a], x, zi=[zi])[0]
-
-
-try:  # lfilter's C core; private, so checked against the public function below
-    from scipy.signal._sigtools import _linear_filter
-except ImportError:  # another scipy: the public function only
-    _linear_filter = None
-
-
-def _first_order_raw(a: float, x: np.ndarray, zi: float) -> np.ndarray:
-    """:func:`_first_order_lfilter` through ``lfilter``'s C core, without the Python
-    wrapper's argument handling (a dozen microseconds per call, per gain run)."""
-    return _linear_filter(_ONE, np.array([1.0, -a]), x, -1, np.array([zi]))[0]
-
-
-def _pick_first_order():
-    """The C core if it gives exactly lfilter's result here, else lfilter."""
-    if _linear_filter is None:
-        return _first_order_lfilter
-    x = np.array([1.0, -2.0, 0.5, 3.0])
-    try:
-        same = np.array_equal(_first_order_raw(0.7, x, 0.3), _first_order_lfilter(0.7, x, 0.3))
-    except Exception:  # a changed private signature
-        same = False
-    return _first_order_raw if same else _first_order_lfilter
-
-
-_first_order = _pick_first_order()
+    f64 = np.ascontiguousarray
+    return _kernels.switched_first_order(
+        f64(forward, dtype=np.float64), f64(reverse, dtype=np.float64),
+        f64(lff, dtype=np.float64), f64(lfb, dtype=np.float64), float(dt),
+        np.empty(reverse.shape[0]) if out is None else out)
 
 
 def _combined_reference(forward, reverse, lff, lfb, dt):

@@ -41,11 +41,15 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-
 from scipy.signal import lfilter
 
-from clutchcal.estimators.lti import (initial_zi, simulate_ss_reference, transfer_functions,
-                                      zoh)
+from clutchcal.estimators import _kernels
+from clutchcal.estimators.lti import (
+    initial_zi,
+    simulate_ss_reference,
+    transfer_functions,
+    zoh,
+)
 from clutchcal.signals import CLUTCH_LOCKED
 
 
@@ -104,6 +108,7 @@ def forward_filter(engine_inertia: float, l1: float, l2: float, dt: float
 def forward_observer(engine_torque: np.ndarray, engine_speed: np.ndarray, dt: float, *,
                      engine_inertia: float, bandwidth: float, damping: float,
                      feedforward: np.ndarray | None = None,
+                     scale: np.ndarray | None = None, out: np.ndarray | None = None,
                      reference: bool = False) -> np.ndarray:
     """T̂_ec,f of eq. (15)–(16), or of eq. (17)–(20) with ``feedforward`` [N m].
 
@@ -116,22 +121,46 @@ def forward_observer(engine_torque: np.ndarray, engine_speed: np.ndarray, dt: fl
     engine_inertia : J_d [kg m²]
     bandwidth, damping : ω_o [rad/s], ζ [-]
     feedforward : (n,) g (see :func:`feedforward_signal`), or None for eq. (15)–(16)
-    reference : run the per-sample reference loop instead of ``lfilter``
+    scale : (n,) multiplies ``engine_torque`` sample by sample (the C_i trajectory of
+        eq. 26, so the caller need not form the product), or None
+    out : (n,) array to write the result into (the fast path without feedforward), or
+        None for a new one
+    reference : run the per-sample reference loop instead of the compiled one
 
-    One segment: the observer starts at rest on sample 0. The fast path is two
-    ``lfilter`` passes (one per input, common denominator, cached coefficients).
+    One segment: the observer starts at rest on sample 0. The fast path is one compiled
+    pass (:func:`._kernels.observer2`: both inputs' numerators and the common order-2
+    denominator, the coefficients of :func:`forward_filter`, cached).
     """
     l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
     key = (float(engine_inertia), float(l1), float(l2), float(dt))
+    if scale is not None and (reference or feedforward is not None):
+        engine_torque, scale = engine_torque * scale, None
     u1 = engine_torque if feedforward is None else engine_torque - feedforward
-    x0 = np.array([engine_speed[0], u1[0]])
+    x0 = np.array([engine_speed[0], u1[0] * (1.0 if scale is None else scale[0])])
     if reference:
         ad, bd, c = forward_matrices(*key)
         y = simulate_ss_reference(ad, bd, c, np.vstack([u1, engine_speed]), x0)
         return y if feedforward is None else y + feedforward
     (n1, n2), den, z = forward_filter(*key)
-    y = lfilter(_ONE, den, numerator_sum(((n1, u1), (n2, engine_speed))), zi=z @ x0)[0]
-    return y if feedforward is None else y + feedforward
+    if den.shape[0] != 3:                    # (a 2-state observer: never, but say so)
+        raise ValueError(f"forward observer: denominator of order {den.shape[0] - 1}")
+    f64 = np.ascontiguousarray
+    y = _kernels.observer2(_taps3(n1), f64(u1, dtype=np.float64),
+                           _EMPTY if scale is None else f64(scale, dtype=np.float64),
+                           _taps3(n2), f64(engine_speed, dtype=np.float64), den, z @ x0,
+                           np.empty(u1.shape[0]) if out is None or feedforward is not None
+                           else out)
+    return y if feedforward is None else np.add(y, feedforward, out=out)
+
+
+_EMPTY = np.empty(0)
+
+
+def _taps3(num: np.ndarray) -> np.ndarray:
+    """A numerator of at most 3 taps, zero-padded to 3."""
+    t = np.zeros(3)
+    t[:num.shape[0]] = num
+    return t
 
 
 _ONE = np.ones(1)

@@ -16,6 +16,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from clutchcal.estimators import _kernels
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING
 
 #: Samples per piece of the mode functions that run over a whole log.
@@ -102,35 +103,46 @@ def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
     otherwise the reported gear (clipped to the gears there are).
     """
     ratios = np.asarray(gear_ratios, dtype=np.float64) * np.asarray(final_drive)
-    ng = ratios.shape[0]
-    g = np.clip(_gear_int(gear), 1, ng)
-    g -= 1
-    r = np.take(ratios, g)
-    geared = mode != NEUTRAL
-    if shaft1 is not None and shaft2 is not None:
-        w = np.abs(wheel_speed)
-        ok = w > RATIO_MIN_WHEEL_SPEED
-        ok &= geared
-        if np.any(ok):
-            on2 = mode == SHAFT2
-            shaft = np.where(on2, shaft2, shaft1)
-            np.abs(shaft, out=shaft)
-            lut, mids = _ratio_tables(tuple(ratios.tolist()))
-            # lookup code: 0..k-1 the rank on shaft 1's gears, k.. on shaft 2's; the
-            # rank counts the midpoints below |ω_c| / |ω_w| of the engaged shaft's
-            # gears (padded with midpoints no speed reaches)
-            code = on2.astype(np.int8)
-            code *= np.int8(mids[2])
-            if mids[0].size:
-                above = np.empty(mode.shape[0], dtype=bool)
-                for m1, m2 in zip(mids[0].tolist(), mids[1].tolist()):
-                    thr = np.where(on2, m2, m1)
-                    thr *= w
-                    np.greater(shaft, thr, out=above)
-                    code += above.view(np.int8)
-            r = np.where(ok, np.take(lut, code, mode="clip"), r)
-    r[~geared] = 1.0
-    return r
+    lut, (mids1, mids2, base) = _ratio_tables(tuple(ratios.tolist()))
+    shafts = shaft1 is not None and shaft2 is not None
+    return _kernels.engaged_ratio(
+        np.ascontiguousarray(mode, dtype=np.int8), _f64(gear), _f64(wheel_speed),
+        _f64(shaft1) if shafts else _EMPTY, _f64(shaft2) if shafts else _EMPTY,
+        ratios, lut, mids1, mids2, base, RATIO_MIN_WHEEL_SPEED,
+        np.empty(np.shape(mode)[0]))
+
+
+def engaged_ratio_reference(mode, gear, wheel_speed, shaft1, shaft2, gear_ratios,
+                            final_drive) -> np.ndarray:
+    """Reference path of :func:`engaged_ratio`: a plain per-sample loop, nearest ratio
+    of the engaged shaft's gears in log scale."""
+    ratios = [float(g) * float(f) for g, f in zip(gear_ratios, final_drive)]
+    ng = len(ratios)
+    out = []
+    for k in range(len(mode)):
+        md = int(mode[k])
+        if md == NEUTRAL:
+            out.append(1.0)
+            continue
+        w = abs(float(wheel_speed[k]))
+        if shaft1 is not None and shaft2 is not None and w > RATIO_MIN_WHEEL_SPEED:
+            par = 0 if md == SHAFT1 else 1           # gear index parity: 0 -> odd gears
+            cand = [ratios[i] for i in range(ng) if i % 2 == par] or [1.0]
+            sh = abs(float(shaft1[k] if md == SHAFT1 else shaft2[k]))
+            out.append(min(cand, key=lambda r: abs(np.log(sh / w) - np.log(r))
+                           if sh > 0 else r))
+        else:
+            gk = float(gear[k])
+            g = min(max(int(round(gk)) if np.isfinite(gk) else 0, 1), ng)   # NaN: none
+            out.append(ratios[g - 1])
+    return np.asarray(out)
+
+
+_EMPTY = np.empty(0)
+
+
+def _f64(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.float64)
 
 
 _NEVER = 1e300   # a midpoint ratio no shaft speed reaches (|ω_w| > 1 where used)
@@ -170,19 +182,10 @@ def idle_charging(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray,
     so eq. 25 holds, and no launch about to begin); running is ``ω_e`` above :data:`ENGINE_RUNNING_SPEED` with a raw
     nominal torque above ``min_torque`` [N m] (the law's gain is proportional to it).
     """
-    n = np.shape(gear)[0]
-    out = np.empty(n, dtype=bool)
-    step = 1 << 16                           # cache-sized pieces, no log-sized temporaries
-    for s in range(0, n, step):
-        sl = slice(s, min(s + step, n))
-        o = out[sl]
-        np.less_equal(np.rint(gear[sl]), 0, out=o)
-        o &= clutch1[sl] < 0.5
-        o &= clutch2[sl] < 0.5
-        o &= state[sl] == CLUTCH_LOCKED
-        o &= engine_speed[sl] > ENGINE_RUNNING_SPEED
-        o &= engine_torque_nominal[sl] > min_torque
-    return out
+    return _kernels.idle_charging(
+        _f64(gear), _f64(clutch1), _f64(clutch2), np.ascontiguousarray(state, np.int8),
+        _f64(engine_speed), _f64(engine_torque_nominal), CLUTCH_LOCKED,
+        ENGINE_RUNNING_SPEED, float(min_torque), np.empty(np.shape(gear)[0], dtype=bool))
 
 
 def shifting(mode: np.ndarray, gear: np.ndarray, clutch1: np.ndarray,

@@ -72,9 +72,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from clutchcal.estimators import _kernels
 from clutchcal.estimators.derivative import (
     balance_filter,
     balance_filter_reference,
+    balance_poles,
     derivative_plus_lowpass,
 )
 from clutchcal.estimators.modes import NEUTRAL, SHAFT1, SHAFT2
@@ -141,41 +143,6 @@ def road_load(wheel_speed: np.ndarray, params: Params,
     return veh.wheel_radius * force
 
 
-def _held_average(x: np.ndarray, m: int) -> np.ndarray:
-    """Mean of ``x`` over the last ``m`` samples, ``x[0]`` held before the start.
-
-    The window sums are built by doubling (sums of 1, 2, 4, ... samples, ~log2 m
-    elementwise passes) rather than as a running sum: no sequential pass, and no
-    rounding drift along the segment.
-    """
-    n = x.shape[0]
-    if m <= 1:
-        return np.array(x, dtype=np.float64)
-    xp = np.empty(n + m - 1)
-    xp[:m - 1] = x[0]
-    xp[m - 1:] = x
-    # acc[k] = sum of xp over the window ending at k + m - 1 (k = 0..n-1)
-    acc = None
-    part = xp                    # part[k] = sum xp[k .. k + width - 1]
-    width, done = 1, 0           # ``done``: samples of the window already in acc
-    mm = m
-    while True:
-        if mm & 1:
-            # add the part covering xp[k + m - 1 - done - width + 1 ...]: the window's
-            # earliest not yet covered samples, from its end backwards
-            off = m - done - width
-            seg = part[off:off + n]
-            acc = seg.copy() if acc is None else np.add(acc, seg, out=acc)
-            done += width
-        mm >>= 1
-        if not mm:
-            break
-        part = part[:-width] + part[width:]
-        width *= 2
-    acc /= m
-    return acc
-
-
 def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
                   wheel_speed: np.ndarray, mode: np.ndarray, ratio: np.ndarray,
                   dt: float, params: Params, *, shaft1: np.ndarray | None = None,
@@ -232,70 +199,45 @@ def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
 
 
 def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, params,
-                           m_avg, d, shaft1, shaft2, road_grade, increments=False):
-    """:func:`balance_terms` (wheel-speed form, ``n > d + 1``) without delayed copies.
-
-    The motor-side increments ``J_m Δω_m + J_ec Δω_c`` of the delayed inputs are the
-    undelayed increments ``d`` samples later (zero over the first ``d`` samples, where
-    the delayed inputs hold their first value), so they are computed once on the
-    undelayed arrays and added at an offset; only ``1 / (i_t i_f)`` is delayed.
-    """
+                           m_avg, d, shaft1, shaft2, road_grade, increments=False, *,
+                           dt=1.0, filter_pole=0.0, filter_order=0, out=None):
+    """:func:`balance_terms` (wheel-speed form) in one compiled pass
+    (:func:`._kernels.balance`): the delayed inputs are read ``d`` samples back, never
+    copied. ``increments=True`` returns ``(Δq, v)`` instead of ``(q, v)``;
+    ``filter_order = n >= 1`` returns ``P^n (Δq / dt + v)`` alone (into ``out``)."""
     dl, veh = params.driveline, params.vehicle
     je1, je2 = dl.input_inertia
     n = motor_speed.shape[0]
-    m = n - d                                 # undelayed samples that reach the output
-    # 1 / (i_t i_f) (0 in neutral), delayed by d: computed straight into place
-    geared = mode[:m] != NEUTRAL
-    inv_r = np.empty(n)
-    inv_d = inv_r[d:]
-    inv_d.fill(0.0)
-    np.divide(1.0, ratio[:m], out=inv_d, where=geared)
-    inv_r[:d] = inv_d[0]
-    # wheel: increments of the M-sample average, k = 1..n-1
-    dww = np.empty(n - 1)
-    k0 = min(m_avg, n) - 1
-    np.subtract(wheel_speed[1:k0 + 1], wheel_speed[0], out=dww[:k0])
-    if m_avg < n:
-        np.subtract(wheel_speed[m_avg:], wheel_speed[:-m_avg], out=dww[k0:])
-    dww /= m_avg
-    dq = np.empty(n)
-    dq[0] = 0.0
-    np.multiply(dww, veh.equivalent_inertia, out=dq[1:])
-    dq[1:] *= inv_r[1:]
-    # motor side, undelayed, j = 1..m-1, added at k = j + d
-    tmp = np.empty(m - 1)
-    np.subtract(motor_speed[1:m], motor_speed[:m - 1], out=tmp)
-    tmp *= dl.motor_inertia
-    dq[d + 1:] += tmp
-    if shaft1 is not None:
-        md = mode[1:m]
-        on1 = md == SHAFT1
-        dsh = np.where(on1, shaft1[1:m], shaft2[1:m])
-        dsh -= np.where(on1, shaft1[:m - 1], shaft2[:m - 1])
-        dsh *= np.take(np.array([0.0, je1, je2]), md)
-        dq[d + 1:] += dsh
-    else:
-        # J_ec (i_t i_f) Δω_w with the delayed mode and ratio, the wheel undelayed
-        je = np.take(np.array([0.0, je1, je2]), mode[:m]) * ratio[:m]
-        jd = je
-        if d:
-            jd = np.empty(n)
-            jd[:d] = je[0]
-            jd[d:] = je
-        dq[1:] += jd[1:] * dww
-    ww_avg = _held_average(wheel_speed, m_avg)     # = w[0] + cumsum(dww)
-    v = road_load(ww_avg, params, delayed(road_grade, d))
-    v *= inv_r
-    v[d:] -= motor_torque[:m]
-    v[:d] -= motor_torque[0]
+    dq = np.empty(n) if out is None else out
+    v = np.empty(n if filter_order == 0 else 0)
+    shafts = shaft1 is not None and shaft2 is not None
+    _kernels.balance(
+        _f64(motor_torque), _f64(motor_speed), _f64(wheel_speed),
+        np.ascontiguousarray(mode, dtype=np.int8), _f64(ratio),
+        _f64(shaft1) if shafts else _EMPTY, _f64(shaft2) if shafts else _EMPTY,
+        _EMPTY if road_grade is None else _f64(road_grade), int(m_avg), int(d),
+        float(dl.motor_inertia), float(je1), float(je2), float(veh.equivalent_inertia),
+        float(veh.wheel_radius), float(veh.rolling_resistance * (veh.mass * G)),
+        ROLLING_FADE_SPEED, float(0.5 * veh.air_density * veh.drag_area),
+        float(veh.mass * G), float(dt), float(filter_pole), int(filter_order), dq, v)
+    if filter_order:
+        return dq
     return (dq if increments else np.cumsum(dq, out=dq)), v
+
+
+_EMPTY = np.empty(0)
+
+
+def _f64(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.float64)
 
 
 def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
                    wheel_speed: np.ndarray, mode: np.ndarray, ratio: np.ndarray,
                    dt: float, params: Params, *, shaft1: np.ndarray | None = None,
                    shaft2: np.ndarray | None = None, road_grade: np.ndarray | None = None,
-                   offline: bool = False, reference: bool = False) -> np.ndarray:
+                   offline: bool = False, reference: bool = False,
+                   out: np.ndarray | None = None) -> np.ndarray:
     """T̂_ec,r of eq. (22)–(25) over one segment [N m].
 
     Parameters
@@ -311,6 +253,10 @@ def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
     road_grade : θ_road [rad], or None (0)
     offline : zero-phase derivative (non-causal)
     reference : per-sample reference loop for the filter (same ``q``, ``v``)
+    out : (n,) array the fast (compiled, causal) path writes into, or None
+
+    The fast path is one compiled pass (:func:`._kernels.balance`), the filter ``P^n``
+    run as ``n`` first-order stages like :func:`~.derivative.balance_filter_reference`.
     """
     obs = params.observer
     tau, order = obs.reverse_filter_time_constant, obs.reverse_filter_order
@@ -322,12 +268,13 @@ def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
     shafts = shaft1 is not None and shaft2 is not None
     if (not reference and motor_speed.shape[0] > d + 1
             and not (shafts and obs.shaft_acceleration > 0.5)):
-        # P^n (dq/dt + v) straight from the increments: no running sum
-        dq, v = _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio,
-                                       params, m_avg, d, shaft1 if shafts else None,
-                                       shaft2 if shafts else None, road_grade,
-                                       increments=True)
-        return balance_filter(dq, v, dt, tau, order, scratch=True)
+        # balance and P^n (dq/dt + v) in one compiled pass
+        n_st = max(1, int(round(order)))
+        pole = balance_poles(dt, tau, n_st)[0]
+        return _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio,
+                                      params, m_avg, d, shaft1 if shafts else None,
+                                      shaft2 if shafts else None, road_grade, dt=dt,
+                                      filter_pole=pole, filter_order=n_st, out=out)
     q, v = balance_terms(motor_torque, motor_speed, wheel_speed, mode, ratio, dt, params,
                          shaft1=shaft1, shaft2=shaft2, road_grade=road_grade)
     dq = np.zeros_like(q)

@@ -41,11 +41,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clutchcal.estimators import _buffers
-from clutchcal.estimators.derivative import (derivative_plus_lowpass,
-                                             derivative_plus_lowpass_reference, lowpass,
-                                             lowpass_reference)
-from clutchcal.estimators.lti import affine_scan, affine_scan_reference
+from clutchcal.estimators import _buffers, _kernels
+from clutchcal.estimators.derivative import (
+    derivative_plus_lowpass,
+    derivative_plus_lowpass_reference,
+    lowpass,
+    lowpass_reference,
+)
 from clutchcal.params import Params
 
 #: Seconds after a window opens before C_i is updated: the engine clutch has just
@@ -132,29 +134,31 @@ def torque_constant_trajectory(inputs: ScalingInputs, n: int, dt: float, gain: f
     dt : sample interval [s]
     gain : γ_s [1/(N m s)] (``scaling_gain``)
     c0 : C_i before the first window
+    reference : the per-sample reference loop instead of the compiled pass
+        (:func:`._kernels.torque_constant_law`)
     """
-    p = np.maximum(inputs.p, 0.0)
-    x = gain * p * dt
-    a = np.exp(-x)
-    # (1 - a) / p written without dividing by p -> 0: gain dt * (1 - e^-x) / x
-    frac = np.where(x > 1e-12, -np.expm1(-x) / np.where(x > 1e-12, x, 1.0), 1.0)
-    b = gain * dt * frac * inputs.r
-    scan = affine_scan_reference if reference else affine_scan
-    before = scan(a, b, c0)                      # C at each window sample, before update
-    after = a * before + b                       # valid from the next sample on
-    # C_i[k] = value after the last window sample before k: hold between updates
-    values = np.concatenate(([float(c0)], after))
-    starts = np.concatenate(([0], inputs.index + 1))
-    pos = np.concatenate((np.minimum(starts, n), [n]))   # value j over pos[j]:pos[j+1]
     out = _buffers.empty(n)
-    # np.repeat(values, diff(pos)) written piecewise into the output (no log-sized
-    # temporary)
-    step = 1 << 16
-    for s in range(0, n, step):
-        e = min(s + step, n)
-        j0 = int(np.searchsorted(pos, s, side="right")) - 1
-        j1 = int(np.searchsorted(pos, e, side="left"))
-        lo = np.maximum(pos[j0:j1], s)
-        hi = np.minimum(pos[j0 + 1:j1 + 1], e)
-        out[s:e] = np.repeat(values[j0:j1], hi - lo)
+    if reference:
+        return _trajectory_reference(inputs, out, dt, gain, c0)
+    _kernels.torque_constant_law(np.ascontiguousarray(inputs.index, dtype=np.int64),
+                                 np.ascontiguousarray(inputs.r, dtype=np.float64),
+                                 np.ascontiguousarray(inputs.p, dtype=np.float64),
+                                 float(gain), float(dt), float(c0), out)
+    return out
+
+
+def _trajectory_reference(inputs: ScalingInputs, out: np.ndarray, dt: float, gain: float,
+                          c0: float) -> np.ndarray:
+    """Reference path of :func:`torque_constant_trajectory`: a plain per-sample loop
+    over the log, C_i updated at the window samples and held elsewhere."""
+    n = out.shape[0]
+    update = dict(zip(inputs.index.tolist(), zip(inputs.r.tolist(), inputs.p.tolist())))
+    c = float(c0)
+    for k in range(n):
+        out[k] = c
+        if k in update:
+            r, p = update[k]
+            x = gain * max(p, 0.0) * dt
+            a = np.exp(-x)
+            c = a * c + (gain * dt * (-np.expm1(-x) / x if x > 1e-12 else 1.0)) * r
     return out

@@ -1,0 +1,332 @@
+"""Compiled single-pass kernels of the fast paths (numba).
+
+Each kernel runs one estimator of §3 over one segment in a single pass: inputs read
+once, the output written once, no temporaries. The discrete systems are the exact ZOH
+ones of the estimator modules (coefficients computed there, cached); what the kernels
+replace is the way they were run, ``scipy.signal.lfilter`` plus a dozen to two dozen
+numpy passes of glue per estimator (products, ``np.where`` pairs, delayed copies,
+FIR sums), which cost most of the estimate chain's time. Measured with
+``python benchmarks/bench_estimate.py`` (1 h at 1 kHz, same run, README): the recursion
+of an order-2 system here against ``lfilter``, and the chain against its earlier
+numpy/lfilter form.
+
+- :func:`observer2`: the forward observer of eq. (15)–(20), its FIR part and its
+  order-2 recursion (transposed direct form II, as ``lfilter`` runs it);
+- :func:`engaged_ratio`: the total ratio of the gear on the engaged shaft;
+- :func:`balance`: the reverse balance of eq. (22)–(25) — momentum increments and
+  torques, every input but the wheel speed ``D`` samples late — and its filter ``P^n``
+  as ``n`` first-order stages;
+- :func:`switched_first_order`: the combination of eq. (28) with its switched gain;
+- :func:`torque_constant_law`: the C_i law of eq. (26)–(27) over its window samples,
+  held between them;
+- the per-sample states: :func:`reverse_mode_degraded`, :func:`idle_charging`.
+
+Tests hold every kernel to the per-sample Python references (1e-9 relative).
+Arguments are contiguous float64 arrays (zero-length for an input the log lacks) and
+plain scalars; ``cache=True`` keeps the machine code beside this file (or in numba's
+user cache), so only the first run on a machine compiles (a few seconds).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+_JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
+
+#: The kernels; each is compiled (or loaded from numba's cache) on first use, so that
+#: importing clutchcal does not import numba (~0.5 s with its first cache load).
+KERNELS = ("observer2", "engaged_ratio", "balance", "switched_first_order",
+           "reverse_mode_degraded", "idle_charging", "torque_constant_law")
+
+
+#: Small functions the kernels call (compiled inline into them).
+_HELPERS = ("_gear",)
+_lock = threading.Lock()
+
+
+def __getattr__(name: str):
+    if name not in KERNELS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    with _lock:
+        if name not in globals():
+            from numba import njit
+
+            g = globals()
+            for h in _HELPERS:
+                if not hasattr(g[h], "py_func"):
+                    g[h] = njit(inline="always", **_JIT)(g[h])
+            g[name] = njit(**_JIT)(g["_" + name])
+    return globals()[name]
+
+
+def _gear(x):
+    """The reported gear as an integer, rounded half to even; NaN (no gear) -> 0."""
+    if np.isnan(x) or abs(x) > 1e6:
+        return 0
+    return int(np.rint(x))
+
+
+def _observer2(num1, u1, scale, num2, u2, den, zi, out):
+    """``out = lfilter([1], den, N_1 (scale u_1) + N_2 u_2, zi)`` for ``len(den) == 3``.
+
+    ``num1``, ``num2``: 3 taps each (zero-padded), zero prehistory; ``scale`` multiplies
+    ``u1`` sample by sample (empty: 1); ``zi``: the 2 states of the transposed direct
+    form (:func:`clutchcal.estimators.forward.forward_filter`).
+    """
+    if u2.shape[0] != u1.shape[0] or out.shape[0] != u1.shape[0]:
+        raise ValueError("arrays of different lengths")
+    n = u1.shape[0]
+    scaled = scale.shape[0] == n
+    a1, a2 = den[1] / den[0], den[2] / den[0]
+    b10, b11, b12 = num1[0] / den[0], num1[1] / den[0], num1[2] / den[0]
+    b20, b21, b22 = num2[0] / den[0], num2[1] / den[0], num2[2] / den[0]
+    z0, z1 = zi[0], zi[1]
+    p1, p2 = 0.0, 0.0          # u1[k-1], u1[k-2]
+    q1, q2 = 0.0, 0.0          # u2[k-1], u2[k-2]
+    for k in range(n):
+        x1 = u1[k] * scale[k] if scaled else u1[k]
+        x2 = u2[k]
+        w = x1 * b10 + p1 * b11 + p2 * b12 + x2 * b20 + q1 * b21 + q2 * b22
+        y = z0 + w
+        z0 = z1 - y * a1
+        z1 = -(y * a2)
+        out[k] = y
+        p2, p1 = p1, x1
+        q2, q1 = q1, x2
+    return out
+
+
+def _engaged_ratio(mode, gear, wheel_speed, shaft1, shaft2, ratios, lut, mids1, mids2,
+                  base, min_wheel_speed, out):
+    """``out[k] = i_t i_f`` of :func:`clutchcal.estimators.modes.engaged_ratio`.
+
+    ``mode`` int8 (0 neutral, 1/2 shaft), ``gear`` float64 (rounded half to even),
+    ``shaft1``/``shaft2`` empty when not logged; ``lut``, ``mids1``, ``mids2``, ``base``
+    from :func:`clutchcal.estimators.modes._ratio_tables`.
+    """
+    if (gear.shape[0] != mode.shape[0] or wheel_speed.shape[0] != mode.shape[0] or
+            out.shape[0] != mode.shape[0]):
+        raise ValueError("arrays of different lengths")
+    n = mode.shape[0]
+    ng = ratios.shape[0]
+    nm = mids1.shape[0]
+    nl = lut.shape[0]
+    shafts = shaft1.shape[0] == n and shaft2.shape[0] == n
+    for k in range(n):
+        md = mode[k]
+        if md == 0:
+            out[k] = 1.0
+            continue
+        w = abs(wheel_speed[k])
+        if shafts and w > min_wheel_speed:
+            on2 = md == 2
+            sh = abs(shaft2[k]) if on2 else abs(shaft1[k])
+            code = base if on2 else 0
+            for i in range(nm):
+                thr = (mids2[i] if on2 else mids1[i]) * w
+                if sh > thr:
+                    code += 1
+            out[k] = lut[min(code, nl - 1)]
+        else:
+            out[k] = ratios[min(max(_gear(gear[k]), 1), ng) - 1]
+    return out
+
+
+def _balance(motor_torque, motor_speed, wheel_speed, mode, ratio, shaft1, shaft2,
+            road_grade, m_avg, d, motor_inertia, je1, je2, vehicle_inertia, wheel_radius,
+            roll_gain, roll_speed, drag_gain, weight, dt, pole, order, dq, v):
+    """The reverse balance of eq. (22)–(25), raw (``order = 0``) or filtered.
+
+    Raw: ``dq[k] = J_v Δω̄_w / (i_t i_f) + J_m Δω_m + J_ec Δω_c`` [N m s] and ``v[k] =
+    T_v(ω̄_w) / (i_t i_f) - T_m`` [N m] (``/(i_t i_f)`` and ``J_ec`` 0 in neutral), with
+    ``ω̄_w`` the wheel speed averaged over the last ``m_avg`` samples (``ω_w[0]`` before
+    the start) and every other input taken ``d`` samples late (its first value before
+    the start). ``shaft1``/``shaft2`` empty: ``J_ec Δω_c = J_e (i_t i_f) Δω̄_w``;
+    ``road_grade`` empty: level road. Road load of eq. (13): ``roll_gain = K_rr m g``,
+    faded linearly below ``roll_speed``; ``drag_gain = ρ C_d A / 2``; ``weight = m g``.
+
+    Filtered (``order = n >= 1``): ``dq[k] = P^n (Δq / dt + v)[k]``, ``P`` the stage
+    ``x = pole x + (1 - pole) w``, every stage at rest on ``v[0]``
+    (:func:`clutchcal.estimators.derivative.balance_filter_reference`); ``v`` unused.
+    """
+    if (motor_torque.shape[0] != motor_speed.shape[0] or
+            wheel_speed.shape[0] != motor_speed.shape[0] or
+            mode.shape[0] != motor_speed.shape[0] or
+            ratio.shape[0] != motor_speed.shape[0] or
+            dq.shape[0] != motor_speed.shape[0]):
+        raise ValueError("arrays of different lengths")
+    n = motor_speed.shape[0]
+    shafts = shaft1.shape[0] == n and shaft2.shape[0] == n
+    graded = road_grade.shape[0] == n
+    w0 = wheel_speed[0]
+    inv_dt, inv_m, inv_roll = 1.0 / dt, 1.0 / m_avg, 1.0 / roll_speed  # no divides below
+    gain = 1.0 - pole
+    stages = np.zeros(max(order, 1))
+    st0 = st1 = 0.0                        # the two stages of the default order, unrolled
+    s = 0.0
+    last_r, inv_r0 = np.nan, 0.0
+    for k in range(n):
+        j = k - d if k >= d else 0                 # the delayed sample
+        md = mode[j]
+        r = ratio[j]
+        if r != last_r:                            # the ratio changes only with the gear
+            last_r, inv_r0 = r, 1.0 / r
+        inv_r = inv_r0 if md != 0 else 0.0
+        # momentum increment: wheel (m-sample average), motor, engaged input shaft
+        acc = 0.0
+        if k > 0:
+            back = wheel_speed[k - m_avg] if k >= m_avg else w0
+            dww = (wheel_speed[k] - back) * inv_m
+            acc = dww * vehicle_inertia * inv_r
+            if k >= d + 1:
+                acc += (motor_speed[j] - motor_speed[j - 1]) * motor_inertia
+                if shafts:
+                    if md == 1:
+                        acc += (shaft1[j] - shaft1[j - 1]) * je1
+                    elif md == 2:
+                        acc += (shaft2[j] - shaft2[j - 1]) * je2
+            if not shafts:
+                je = je1 if md == 1 else (je2 if md == 2 else 0.0)
+                acc += je * r * dww
+        # the window sum, running; summed afresh every 1024 samples (no drift)
+        if k & 1023 == 0:
+            s = 0.0
+            for i in range(k - m_avg + 1, k + 1):
+                s += wheel_speed[i] if i > 0 else w0
+        else:
+            s += wheel_speed[k] - (wheel_speed[k - m_avg] if k >= m_avg else w0)
+        vx = wheel_radius * (s * inv_m)
+        roll = vx * inv_roll
+        roll = 1.0 if roll > 1.0 else (-1.0 if roll < -1.0 else roll)   # NaN stays NaN
+        roll *= roll_gain
+        if graded:
+            th = road_grade[j]
+            f = roll + drag_gain * vx * abs(vx)
+            f = f + weight * np.sin(th) + roll * (np.cos(th) - 1.0)
+        else:
+            f = vx * drag_gain * abs(vx) + roll
+        vk = wheel_radius * f * inv_r - motor_torque[j]
+        if order == 0:
+            dq[k] = acc
+            v[k] = vk
+            continue
+        x = acc * inv_dt + vk
+        if order == 2:
+            if k == 0:
+                st0 = st1 = vk
+            st0 = pole * st0 + gain * x
+            st1 = pole * st1 + gain * st0
+            dq[k] = st1
+            continue
+        if k == 0:
+            stages[:] = vk
+        for i in range(order):
+            x = pole * stages[i] + gain * x
+            stages[i] = x
+        dq[k] = x
+
+
+def _switched_first_order(forward, reverse, lff, lfb, dt, out):
+    """Eq. (28) in the w-form of :mod:`clutchcal.estimators.combined`::
+
+        T[k] = a_k T[k-1] + (1 - a_k) T_f[k] + a_k L_ff[k] (T_r[k] - T_r[k-1])
+
+    ``a_k = exp(-L_fb[k] dt)`` (recomputed only where ``L_fb`` changes), ``T[-1] =
+    T_f[0]``: the state is carried through every switch of the gains.
+    """
+    if (reverse.shape[0] != forward.shape[0] or lff.shape[0] != forward.shape[0] or
+            lfb.shape[0] != forward.shape[0] or out.shape[0] != forward.shape[0]):
+        raise ValueError("arrays of different lengths")
+    n = forward.shape[0]
+    prev = forward[0]
+    last = np.nan
+    a = 0.0
+    for k in range(n):
+        g = lfb[k]
+        if g != last:
+            a = np.exp(-g * dt)
+            last = g
+        inc = (reverse[k] - reverse[k - 1]) * lff[k] if k > 0 else 0.0
+        prev = a * prev + (forward[k] * (1.0 - a) + inc * a)
+        out[k] = prev
+    return out
+
+
+def _reverse_mode_degraded(gear, clutch1, clutch2, flag1, flag2, flag3, shifts, mode,
+                           degraded):
+    """:func:`clutchcal.estimators.modes.reverse_mode` into ``mode`` (int8) and, when
+    ``degraded`` is not empty, the mask of eq. (28)'s degraded gains before the hold:
+    any flag above 0.5 (``flag*`` empty when not logged) or, with ``shifts``, a DCT
+    shift (:func:`clutchcal.estimators.modes.shifting`)."""
+    if (clutch1.shape[0] != gear.shape[0] or clutch2.shape[0] != gear.shape[0] or
+            mode.shape[0] != gear.shape[0]):
+        raise ValueError("arrays of different lengths")
+    n = gear.shape[0]
+    flags = (flag1.shape[0] == n, flag2.shape[0] == n, flag3.shape[0] == n)
+    want = degraded.shape[0] == n
+    for k in range(n):
+        g = _gear(gear[k])
+        c1 = clutch1[k] > 0.5
+        c2 = clutch2[k] > 0.5
+        odd = (g & 1) == 1
+        md = (1 if c1 else 0) + (2 if c2 else 0)
+        if md == 3:
+            md = 1 if odd else 2
+        if g <= 0:
+            md = 0
+        mode[k] = md
+        if not want:
+            continue
+        dg = ((flags[0] and flag1[k] > 0.5) or (flags[1] and flag2[k] > 0.5)
+              or (flags[2] and flag3[k] > 0.5))
+        if shifts and not dg and g > 0:
+            dg = (c1 and c2) or md == (2 if odd else 1)
+        degraded[k] = dg
+
+
+def _idle_charging(gear, clutch1, clutch2, state, engine_speed, engine_torque,
+                   locked, running_speed, min_torque, out):
+    """:func:`clutchcal.estimators.modes.idle_charging` into ``out`` (bool)."""
+    if (clutch1.shape[0] != gear.shape[0] or clutch2.shape[0] != gear.shape[0] or
+            state.shape[0] != gear.shape[0] or
+            engine_speed.shape[0] != gear.shape[0] or
+            engine_torque.shape[0] != gear.shape[0] or out.shape[0] != gear.shape[0]):
+        raise ValueError("arrays of different lengths")
+    for k in range(gear.shape[0]):
+        out[k] = (np.rint(gear[k]) <= 0.0 and clutch1[k] < 0.5 and clutch2[k] < 0.5
+                  and state[k] == locked and engine_speed[k] > running_speed
+                  and engine_torque[k] > min_torque)
+    return out
+
+
+def _torque_constant_law(index, r, p, gain, dt, c0, out):
+    """C_i[k] for every sample of ``out`` (the value used at sample k) [-].
+
+    At the window samples ``index`` (ascending) C_i is updated exactly for ``r``, ``p``
+    held over a sample (:mod:`clutchcal.estimators.scaling`)::
+
+        C[k+1] = a C[k] + (1 - a) r / p,   a = exp(-γ_s p dt),  p >= 0
+
+    with ``(1 - a) / p`` written ``γ_s dt (1 - e^-x) / x`` (``x = γ_s p dt``; 1 as
+    ``x -> 0``); between window samples it holds. Returns the final C_i.
+    """
+    n = out.shape[0]
+    if r.shape[0] != index.shape[0] or p.shape[0] != index.shape[0]:
+        raise ValueError("arrays of different lengths")
+    c = c0
+    pos = 0
+    for i in range(index.shape[0]):
+        k = min(index[i], n - 1)
+        for m in range(pos, k + 1):
+            out[m] = c
+        pos = k + 1
+        pk = p[i] if p[i] > 0.0 else 0.0
+        x = gain * pk * dt
+        a = np.exp(-x)
+        frac = -np.expm1(-x) / x if x > 1e-12 else 1.0
+        c = a * c + gain * dt * frac * r[i]
+    for m in range(pos, n):
+        out[m] = c
+    return c

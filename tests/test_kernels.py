@@ -1,0 +1,108 @@
+"""The compiled kernels equal their numpy / per-sample definitions on random inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from clutchcal.estimators import chain, modes
+from clutchcal.estimators.forward import forward_observer
+from clutchcal.estimators.reverse import reverse_torque
+from clutchcal.estimators.scaling import ScalingInputs, torque_constant_trajectory
+from clutchcal.params import default_params
+from clutchcal.signals import CLUTCH_LOCKED, Log
+
+PARAMS = default_params()
+DL = PARAMS.driveline
+
+
+def _log(sigs: dict[str, np.ndarray]) -> Log:
+    n = next(iter(sigs.values())).shape[0]
+    return Log(np.arange(n) * 0.01, sigs, {}, "random", ((0, n),), {})
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 300), shafts=st.booleans())
+def test_engaged_ratio_equals_reference(seed, n, shafts):
+    rng = np.random.default_rng(seed)
+    gear = rng.integers(-1, 9, n).astype(float)
+    gear[rng.random(n) < 0.05] = np.nan
+    mode = rng.integers(0, 3, n).astype(np.int8)
+    ww = rng.choice([-1.0, 1.0], n) * rng.random(n) * 40      # some below 1 rad/s
+    ratios = np.asarray(DL.gear_ratios) * np.asarray(DL.final_drive)
+    s1 = s2 = None
+    if shafts:   # near some gear's ratio times the wheel speed, or anywhere
+        s1 = ww * rng.choice(ratios, n) * (1 + 0.05 * rng.standard_normal(n))
+        s2 = np.where(rng.random(n) < 0.2, rng.random(n) * 900,
+                      ww * rng.choice(ratios, n))
+    fast = modes.engaged_ratio(mode, gear, ww, s1, s2, DL.gear_ratios, DL.final_drive)
+    ref = modes.engaged_ratio_reference(mode, gear, ww, s1, s2, DL.gear_ratios,
+                                        DL.final_drive)
+    np.testing.assert_array_equal(fast, ref)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 300), shifts=st.booleans(),
+       nflags=st.integers(0, 3))
+def test_mode_and_degraded_equal_the_numpy_definitions(seed, n, shifts, nflags):
+    rng = np.random.default_rng(seed)
+    sigs = {"gear": rng.integers(-1, 8, n).astype(float),
+            "clutch1_engaged": rng.integers(0, 2, n).astype(float),
+            "clutch2_engaged": rng.integers(0, 2, n).astype(float)}
+    flags = chain.DEGRADING_FLAGS[:nflags]
+    for f in flags:
+        sigs[f] = (rng.random(n) < 0.2).astype(float)
+    log = _log(sigs)
+    obs = PARAMS.with_observer(degrade_in_shifts=float(shifts)).observer
+    mode, degraded = chain.mode_and_degraded(log, obs)
+    g, c1, c2 = sigs["gear"], sigs["clutch1_engaged"], sigs["clutch2_engaged"]
+    expect_mode = modes.reverse_mode(g, c1, c2)
+    np.testing.assert_array_equal(mode, expect_mode)
+    expect = np.zeros(n, dtype=bool)
+    for f in flags:
+        expect |= sigs[f] > 0.5
+    if shifts:
+        expect |= modes.shifting(expect_mode, g, c1, c2)
+    np.testing.assert_array_equal(degraded, expect)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 300))
+def test_idle_charging_equals_its_definition(seed, n):
+    rng = np.random.default_rng(seed)
+    gear = rng.integers(-1, 3, n) + rng.choice([0.0, 0.4, 0.5], n)
+    c1, c2 = (rng.random(n) < 0.3).astype(float), (rng.random(n) < 0.3).astype(float)
+    state = rng.integers(0, 3, n).astype(np.int8)
+    we = rng.random(n) * 200
+    ten = rng.random(n) * 20
+    got = modes.idle_charging(gear, c1, c2, state, we, ten)
+    expect = ((np.rint(gear) <= 0) & (c1 < 0.5) & (c2 < 0.5) & (state == CLUTCH_LOCKED)
+              & (we > modes.ENGINE_RUNNING_SPEED) & (ten > 5.0))
+    np.testing.assert_array_equal(got, expect)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 400), gain=st.floats(1e-4, 1.0))
+def test_torque_constant_law_equals_reference(seed, n, gain):
+    rng = np.random.default_rng(seed)
+    index = np.flatnonzero(rng.random(n) < 0.3)
+    r = rng.standard_normal(index.shape[0]) * 30 + 40
+    p = rng.standard_normal(index.shape[0]) * 30 + 30      # some p <= 0: no update
+    inputs = ScalingInputs(index, r, p)
+    fast = torque_constant_trajectory(inputs, n, 0.01, gain, 1.1)
+    ref = torque_constant_trajectory(inputs, n, 0.01, gain, 1.1, reference=True)
+    np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=0)
+    if index.shape[0] == 0:
+        assert np.all(fast == 1.1)
+
+
+def test_kernels_refuse_arrays_of_different_lengths():
+    x = np.ones(50)
+    kw = dict(engine_inertia=0.2, bandwidth=30.0, damping=0.7)
+    with pytest.raises(ValueError, match="different lengths"):
+        forward_observer(x, np.ones(49), 0.01, **kw)
+    mode = np.ones(50, dtype=np.int8)
+    with pytest.raises(ValueError, match="different lengths"):
+        reverse_torque(x, x, np.ones(49), mode, x * 5, 0.01, PARAMS)
