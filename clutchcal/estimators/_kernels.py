@@ -11,7 +11,8 @@ of an order-2 system here against ``lfilter``, and the chain against its earlier
 numpy/lfilter form.
 
 - :func:`observer2`: the forward observer of eq. (15)–(20), its FIR part and its
-  order-2 recursion (transposed direct form II, as ``lfilter`` runs it);
+  order-2 recursion (transposed direct form II, as ``lfilter`` runs it), and
+  :func:`feedforward_form`, its feedforward form from its output;
 - :func:`engaged_ratio`: the total ratio of the gear on the engaged shaft;
 - :func:`balance`: the reverse balance of eq. (22)–(25) — momentum increments and
   torques, every input but the wheel speed ``D`` samples late — and its filter ``P^n``
@@ -38,7 +39,8 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 #: The kernels; each is compiled (or loaded from numba's cache) on first use, so that
 #: importing clutchcal does not import numba (~0.5 s with its first cache load).
 KERNELS = ("observer2", "engaged_ratio", "balance", "switched_first_order",
-           "reverse_mode_degraded", "idle_charging", "torque_constant_law")
+           "reverse_mode_degraded", "idle_charging", "torque_constant_law",
+           "feedforward_form")
 
 
 #: Small functions the kernels call (compiled inline into them).
@@ -330,3 +332,43 @@ def _torque_constant_law(index, r, p, gain, dt, c0, out):
     for m in range(pos, n):
         out[m] = c
     return c
+
+
+def _feedforward_form(forward, torque, state, locked, num, den, tail, out):
+    """``out = forward + (P/A) Δg``: the observer of eq. (17)–(20) from the plain one.
+
+    ``Δg[k] = (T[k] - T[k-1])`` where neither sample is ``locked`` (else 0; a NaN
+    torque stays NaN, as a product with 0 does), ``Δg[0] = 0``; ``P/A`` with ``num``
+    and ``den`` (3 taps each, zero-padded) run like ``lfilter`` (transposed direct form
+    II) from rest at the first increment and stopped ``tail`` samples after the last
+    one of a burst, where it has decayed below 1e-16 of it (started again from rest
+    at the next increment): the clutch slips for a few samples of a log, so the filter
+    runs only there.
+    """
+    n = forward.shape[0]
+    if torque.shape[0] != n or state.shape[0] != n or out.shape[0] != n:
+        raise ValueError("arrays of different lengths")
+    b0, b1, b2 = num[0] / den[0], num[1] / den[0], num[2] / den[0]
+    a1, a2 = den[1] / den[0], den[2] / den[0]
+    z0 = z1 = 0.0
+    active = False
+    quiet = 0
+    for k in range(n):
+        x = 0.0
+        if k > 0:
+            free = state[k] != locked and state[k - 1] != locked
+            x = (torque[k] - torque[k - 1]) * (1.0 if free else 0.0)
+        if x != 0.0:                      # (NaN too)
+            active, quiet = True, 0
+        elif active:
+            quiet += 1
+            if quiet >= tail:
+                active, z0, z1 = False, 0.0, 0.0
+        if not active:
+            out[k] = forward[k]
+            continue
+        y = z0 + b0 * x
+        z0 = z1 + x * b1 - y * a1
+        z1 = x * b2 - y * a2
+        out[k] = forward[k] + y
+    return out

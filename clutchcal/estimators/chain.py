@@ -27,8 +27,7 @@ from clutchcal.errors import MissingSignalsError
 from clutchcal.estimators import _buffers, _kernels, modes
 from clutchcal.estimators.combined import combination_gains, combined_estimate
 from clutchcal.estimators.forward import (
-    add_feedforward_correction,
-    feedforward_increments,
+    feedforward_form,
     feedforward_signal,
     forward_observer,
 )
@@ -215,11 +214,9 @@ def feedforward(log: Log, params: Params, fwd: ForwardHalf, target: np.ndarray,
                                           log["engine_speed"][sl], dt, scale=ci[sl],
                                           feedforward=g_ff, reference=True,
                                           **_observer(params))
-        else:   # from the increments of the map torque: no running sum
-            o = target[sl]
-            o[...] = fwd.forward[sl]
-            add_feedforward_correction(feedforward_increments(ctn[sl], st[sl]), dt, o,
-                                       **_observer(params))
+        else:
+            feedforward_form(fwd.forward[sl], ctn[sl], st[sl], dt, out=target[sl],
+                             **_observer(params))
 
 
 def reverse_half(log: Log, params: Params, wanted: set[str], out: dict[str, np.ndarray],

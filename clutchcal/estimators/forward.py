@@ -213,35 +213,31 @@ def _correction_polynomial(engine_inertia: float, l1: float, l2: float, dt: floa
     return np.cumsum(c)[:-1]
 
 
-def add_feedforward_correction(increments: np.ndarray, dt: float, target: np.ndarray, *,
-                               engine_inertia: float, bandwidth: float,
-                               damping: float) -> None:
-    """``target += `` the :func:`feedforward_correction` of ``g = cumsum(increments)``
-    (``increments[0] = 0``), in place, touching ``target`` only where the correction is
-    not 0. No running sum: ``(1 - N_1/A) g = P/A Δg`` with the polynomial
-    ``P = (A - N_1)/(1 - z^-1)``."""
+def feedforward_form(forward: np.ndarray, clutch_torque_nominal: np.ndarray,
+                     clutch_state: np.ndarray, dt: float, *, engine_inertia: float,
+                     bandwidth: float, damping: float,
+                     out: np.ndarray | None = None) -> np.ndarray:
+    """T̂_ec,f of eq. (17)–(20) from ``forward``, the output of eq. (15)–(16) [N m].
+
+    The observer is linear, so the feedforward form is the plain one plus the
+    :func:`feedforward_correction` of ``g`` (:func:`feedforward_signal`), written without
+    a running sum as ``(1 - N_1/A) g = P/A Δg`` with the polynomial ``P = (A - N_1) /
+    (1 - z^-1)``. ``g`` moves only while the engine clutch slips (a few samples of a
+    log): the correction is exactly 0 before the first increment and below 1e-16 of
+    one :func:`_decay_length` samples after the last, so it is computed only there. One
+    compiled pass (:func:`._kernels.feedforward_form`), into ``out`` if given.
+    """
     l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
     key = (float(engine_inertia), float(l1), float(l2), float(dt))
     _, den, _ = forward_filter(*key)
     num = _correction_polynomial(*key)
     tail = _decay_length(*key)
-    n = increments.shape[0]
-    nz = np.flatnonzero(increments != 0.0)    # (on a bool mask: several times faster)
-    if tail is None or nz.shape[0] > n // 64:
-        target += lfilter(num, den, increments)
-        return
-    # ``g`` moves only while the clutch slips (a few samples of a log): the response is
-    # exactly 0 before the first increment, and ``tail`` samples past the last one it
-    # has decayed below 1e-16 of an increment, so only windows around the increments
-    # are filtered (each from rest: the one before has decayed).
-    if nz.shape[0] == 0:
-        return
-    cut = np.flatnonzero(np.diff(nz) > tail) + 1
-    starts = nz[np.concatenate(([0], cut))].tolist()
-    lasts = nz[np.concatenate((cut - 1, [nz.shape[0] - 1]))].tolist()
-    for s, last in zip(starts, lasts):
-        e = min(n, last + tail)
-        target[s:e] += lfilter(num, den, increments[s:e])
+    n = forward.shape[0]
+    f64 = np.ascontiguousarray
+    return _kernels.feedforward_form(
+        f64(forward, dtype=np.float64), f64(clutch_torque_nominal, dtype=np.float64),
+        f64(clutch_state, dtype=np.int8), CLUTCH_LOCKED, _taps3(num), _taps3(den),
+        n + 1 if tail is None else tail, np.empty(n) if out is None else out)
 
 
 @lru_cache(maxsize=64)
