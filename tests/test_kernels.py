@@ -106,3 +106,42 @@ def test_kernels_refuse_arrays_of_different_lengths():
     mode = np.ones(50, dtype=np.int8)
     with pytest.raises(ValueError, match="different lengths"):
         reverse_torque(x, x, np.ones(49), mode, x * 5, 0.01, PARAMS)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 300))
+def test_switched_combination_equals_the_one_with_gain_arrays(seed, n):
+    from clutchcal.estimators.combined import (combination_gains, combined_estimate,
+                                               combined_estimate_switched)
+
+    rng = np.random.default_rng(seed)
+    degraded = np.cumsum(rng.random(n) < 0.1) % 2 == 1
+    f = np.cumsum(rng.standard_normal(n))
+    r = np.cumsum(rng.standard_normal(n)) + 20
+    gains = (1.0, 8.0, 100.0)
+    lff, lfb = combination_gains(degraded, *gains)
+    ref = combined_estimate(f, r, lff, lfb, 0.01, reference=True)
+    np.testing.assert_array_equal(combined_estimate_switched(f, r, degraded, *gains, 0.01),
+                                  combined_estimate(f, r, lff, lfb, 0.01))
+    np.testing.assert_allclose(combined_estimate_switched(f, r, degraded, *gains, 0.01), ref,
+                               rtol=0, atol=1e-9 * max(1.0, np.abs(ref).max()))
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 400), tau=st.floats(0.005, 0.2),
+       timed=st.booleans())
+def test_scaling_inputs_equal_reference(seed, n, tau, timed):
+    from clutchcal.estimators.scaling import scaling_inputs
+
+    rng = np.random.default_rng(seed)
+    mask = np.cumsum(rng.random(n) < 0.05) % 2 == 0
+    cut = int(rng.integers(0, n + 1))
+    segments = tuple((s, e) for s, e in ((0, cut), (cut, n)) if e > s)
+    sig = [100 + np.cumsum(rng.standard_normal(n)) for _ in range(4)]
+    params = PARAMS.with_observer(derivative_time_constant=tau)
+    kw = dict(time=np.arange(n) * 0.01 if timed else None)
+    fast = scaling_inputs(mask, segments, *sig, 0.01, params, **kw)
+    ref = scaling_inputs(mask, segments, *sig, 0.01, params, reference=True, **kw)
+    np.testing.assert_array_equal(fast.index, ref.index)
+    for a, b in ((fast.r, ref.r), (fast.p, ref.p)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, np.abs(b).max(initial=0)))

@@ -183,12 +183,10 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
     want = set(wanted)
     out = {k: _buffers.empty(n) for k in ("forward", "forward_feedforward", "reverse",
                                           "combined") if k in want}
-    fwd = chain.forward_half(log, params, want, out, calibration, reference)
-    rev = chain.reverse_half(log, params, want, out, offline, reference)
-    if "combined" in out:
-        chain.combine(log, params, fwd, rev, out["combined"], reference)
-    if "forward_feedforward" in out:
-        chain.feedforward(log, params, fwd, out["forward_feedforward"], reference)
+    fwd = chain.forward_inputs(log, params, want, calibration, reference)
+    rev = chain.reverse_inputs(log, params, want)
+    chain.run_segments(log, params, want, out, fwd, rev, offline=offline,
+                       reference=reference)
     notes = fwd.notes + rev.notes
     ci = fwd.columns.pop("torque_constant", None)
     cols = {**fwd.columns, **out}

@@ -18,8 +18,9 @@ numpy/lfilter form.
   torques, every input but the wheel speed ``D`` samples late — and its filter ``P^n``
   as ``n`` first-order stages;
 - :func:`switched_first_order`: the combination of eq. (28) with its switched gain;
-- :func:`torque_constant_law`: the C_i law of eq. (26)–(27) over its window samples,
-  held between them;
+- :func:`scaling_inputs` and :func:`torque_constant_law`: the filtered inputs of the
+  C_i law of eq. (26)–(27) over the idle-charging windows, and the law itself, held
+  between its window samples;
 - the per-sample states: :func:`reverse_mode_degraded`, :func:`idle_charging`.
 
 Tests hold every kernel to the per-sample Python references (1e-9 relative).
@@ -40,7 +41,7 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 #: importing clutchcal does not import numba (~0.5 s with its first cache load).
 KERNELS = ("observer2", "engaged_ratio", "balance", "switched_first_order",
            "reverse_mode_degraded", "idle_charging", "torque_constant_law",
-           "feedforward_form")
+           "feedforward_form", "scaling_inputs")
 
 
 #: Small functions the kernels call (compiled inline into them).
@@ -230,27 +231,35 @@ def _balance(motor_torque, motor_speed, wheel_speed, mode, ratio, shaft1, shaft2
         dq[k] = x
 
 
-def _switched_first_order(forward, reverse, lff, lfb, dt, out):
+def _switched_first_order(forward, reverse, lff, lfb, degraded, gains, dt, out):
     """Eq. (28) in the w-form of :mod:`clutchcal.estimators.combined`::
 
         T[k] = a_k T[k-1] + (1 - a_k) T_f[k] + a_k L_ff[k] (T_r[k] - T_r[k-1])
 
     ``a_k = exp(-L_fb[k] dt)`` (recomputed only where ``L_fb`` changes), ``T[-1] =
-    T_f[0]``: the state is carried through every switch of the gains.
+    T_f[0]``: the state is carried through every switch of the gains. The gains per
+    sample are ``lff``, ``lfb``, or, when those are empty, ``gains = (L_ff, L_fb,
+    L_ff degraded, L_fb degraded)`` switched by the mask ``degraded``.
     """
-    if (reverse.shape[0] != forward.shape[0] or lff.shape[0] != forward.shape[0] or
-            lfb.shape[0] != forward.shape[0] or out.shape[0] != forward.shape[0]):
-        raise ValueError("arrays of different lengths")
     n = forward.shape[0]
+    arrays = lff.shape[0] == n
+    if (reverse.shape[0] != n or out.shape[0] != n
+            or (arrays and lfb.shape[0] != n) or (not arrays and degraded.shape[0] != n)):
+        raise ValueError("arrays of different lengths")
     prev = forward[0]
     last = np.nan
     a = 0.0
     for k in range(n):
-        g = lfb[k]
-        if g != last:
-            a = np.exp(-g * dt)
-            last = g
-        inc = (reverse[k] - reverse[k - 1]) * lff[k] if k > 0 else 0.0
+        if arrays:
+            gf, gb = lff[k], lfb[k]
+        elif degraded[k]:
+            gf, gb = gains[2], gains[3]
+        else:
+            gf, gb = gains[0], gains[1]
+        if gb != last:
+            a = np.exp(-gb * dt)
+            last = gb
+        inc = (reverse[k] - reverse[k - 1]) * gf if k > 0 else 0.0
         prev = a * prev + (forward[k] * (1.0 - a) + inc * a)
         out[k] = prev
     return out
@@ -372,3 +381,43 @@ def _feedforward_form(forward, torque, state, locked, num, den, tail, out):
         z1 = x * b2 - y * a2
         out[k] = forward[k] + y
     return out
+
+
+def _scaling_inputs(starts, stops, time, dt, engine_torque, engine_speed, motor_torque,
+                    motor_speed, motor_inertia, engine_inertia, tau, settle, index, r, p):
+    """``r``, ``p`` of :mod:`clutchcal.estimators.scaling` over the windows
+    ``starts[i]:stops[i]``, into ``index``, ``r``, ``p``; returns how many samples.
+
+    ``r = D[J_m ω_m + J_d ω_e] + P[-T_m]`` in one filter pass (as
+    :func:`clutchcal.estimators.derivative.derivative_plus_lowpass`), ``p =
+    P[T'_e,n]``, ``P`` the ZOH low-pass of ``tau`` restarted at rest on each window's
+    first sample (``tau <= 0``: backward difference, no low-pass); samples of the first
+    ``settle`` seconds of a window (by ``time``, or ``dt`` apart when ``time`` is
+    empty) are left out.
+    """
+    timed = time.shape[0] > 0
+    a = np.exp(-dt / tau) if tau > 0 else 0.0
+    g = 1.0 - a
+    inv_tau = 1.0 / tau if tau > 0 else 0.0
+    m = 0
+    for w in range(starts.shape[0]):
+        s, e = starts[w], stops[w]
+        t0 = time[s] if timed else 0.0
+        q_prev = motor_inertia * motor_speed[s] + engine_inertia * engine_speed[s]
+        xw = q_prev - tau * -motor_torque[s]       # the filters at rest on sample s
+        xp = engine_torque[s]
+        for k in range(s, e):
+            q = motor_inertia * motor_speed[k] + engine_inertia * engine_speed[k]
+            v = -motor_torque[k]
+            if tau > 0:
+                rk, pk = (q - xw) * inv_tau, xp
+            else:
+                rk, pk = ((q - q_prev) / dt if k > s else 0.0) + v, engine_torque[k]
+            tt = time[k] if timed else (k - s) * dt
+            if tt >= t0 + settle - 1e-9:
+                index[m], r[m], p[m] = k, rk, pk
+                m += 1
+            xw = a * xw + g * (q - tau * v)
+            xp = a * xp + g * engine_torque[k]
+            q_prev = q
+    return m

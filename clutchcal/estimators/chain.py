@@ -1,20 +1,21 @@
 """The estimate chain of :func:`~clutchcal.estimators.run_estimators`, in its parts.
 
-- the *forward half*: the engine clutch state, C_i (batch fit and the law of eq.
-  26–27), ``nominal_scaled``, the forward observer of eq. (15)–(16);
-- the *reverse half*: the reverse-path equation per sample, the degraded-gain mask of
-  eq. (28), the reverse balance of eq. (21)–(25);
-- the combination of eq. (28), which needs both halves, and the feedforward form of
-  eq. (17)–(20), which needs the forward observer.
+First the log-wide inputs of each side:
 
-Each part writes only its own output columns. Everything runs segment by segment
-(every filter restarts after a gap) on segment-sized slices, writing straight into the
-log-sized output columns: the only log-sized arrays are the outputs and the small
-integer/boolean modes. The hot loops are the compiled kernels of :mod:`._kernels`.
+- forward (:func:`forward_inputs`): the engine clutch state, C_i (batch fit and the
+  law of eq. 26–27), ``nominal_raw`` and ``nominal_scaled``;
+- reverse (:func:`reverse_inputs`): the reverse-path equation per sample and the
+  degraded-gain mask of eq. (28);
 
-(Running the two halves on two threads was measured and left out: the kernels release
-the GIL, but every return from one waits for the other thread's Python to let go of it,
-so on the 1 h benchmark log two threads bought 15 % at twice the run-to-run spread.)
+then, segment by segment (every filter restarts after a gap; :func:`run_segments`),
+the forward observers of eq. (15)–(20), the reverse balance of eq. (21)–(25) and the
+combination of eq. (28), written straight into the log-sized output columns. The hot
+loops are the compiled kernels of :mod:`._kernels`.
+
+Measured and left out: running the forward and the reverse side on two threads. The
+kernels release the GIL, but the chain is bound by memory traffic, and the two CPUs
+of the benchmark machine share it: each side ran 1.6–1.7x slower beside the other, for
+a 5–15 % gain at twice the run-to-run spread.
 """
 
 from __future__ import annotations
@@ -25,7 +26,11 @@ import numpy as np
 
 from clutchcal.errors import MissingSignalsError
 from clutchcal.estimators import _buffers, _kernels, modes
-from clutchcal.estimators.combined import combination_gains, combined_estimate
+from clutchcal.estimators.combined import (
+    combination_gains,
+    combined_estimate,
+    combined_estimate_switched,
+)
 from clutchcal.estimators.forward import (
     feedforward_form,
     feedforward_signal,
@@ -88,22 +93,21 @@ _NO_MASK = np.empty(0, dtype=bool)
 
 
 @dataclass
-class ForwardHalf:
-    """What the forward half hands on: columns, C_i, and the slow path of eq. (28)."""
+class ForwardInputs:
+    """The log-wide part of the forward side: columns, C_i, the engine clutch state."""
 
     columns: dict[str, np.ndarray]
     torque_constant: float
     torque_constant_source: str
-    forward: np.ndarray | None = None          # T̂_ec,f over the log (eq. 28, 17-20)
     clutch_state: np.ndarray | None = None     # engine clutch state (for eq. 17-20)
     notes: list[str] = field(default_factory=list)
 
 
 @dataclass
-class ReverseHalf:
-    """What the reverse half hands on: the reverse estimate and the degraded mask."""
+class ReverseInputs:
+    """The log-wide part of the reverse side: equation per sample, degraded mask."""
 
-    reverse: np.ndarray | None = None           # T̂_ec,r over the log (for eq. 28)
+    mode: np.ndarray | None = None
     degraded: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
 
@@ -119,10 +123,10 @@ def initial_torque_constant(calibration, batch) -> tuple[float, str]:
     return 1.0, "none available (no calibration, no idle-charging window): C_i = 1"
 
 
-def forward_half(log: Log, params: Params, wanted: set[str], out: dict[str, np.ndarray],
-                 calibration, reference: bool) -> ForwardHalf:
-    """C_i, ``nominal_raw``/``nominal_scaled``, and ``forward`` into ``out`` (computed,
-    if not wanted, for eq. 28 and 17–20: see :func:`feedforward`)."""
+def forward_inputs(log: Log, params: Params, wanted: set[str], calibration,
+                   reference: bool) -> ForwardInputs:
+    """The engine clutch state, C_i (column ``torque_constant``), ``nominal_raw`` and
+    ``nominal_scaled``: what the forward observers need before the segments run."""
     obs = params.observer
     n, t, get = len(log), log.time, log.get
     ten_raw = get("engine_torque_nominal")
@@ -158,9 +162,9 @@ def forward_half(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
     if "nominal_scaled" in wanted:
         cols["nominal_scaled"] = nominal_torque(
             ten_raw, c0, out=_buffers.empty(n) if ten_raw.dtype == np.float64 else None)
-    half = ForwardHalf(cols, c0, c0_source, notes=notes)
+    part = ForwardInputs(cols, c0, c0_source, state, notes)
     if not need_ci:
-        return half
+        return part
     if inputs is not None:
         ci = torque_constant_trajectory(inputs, n, dt_log, obs.scaling_gain, c0,
                                         reference=reference)
@@ -168,24 +172,9 @@ def forward_half(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
         ci = _buffers.empty(n)
         ci.fill(c0)
     cols["torque_constant"] = ci
-    if not need_fwd:
-        return half
-
-    # -- the forward observer of eq. (15)-(16), segment by segment
-    fwd_all = out["forward"] if "forward" in out else np.empty(n)
-    for s, e in log.segments:
-        sl = slice(s, e)
-        if e - s < 2:
-            fwd_all[sl] = np.nan
-            continue
-        fwd = forward_observer(ten_raw[sl], we[sl], segment_dt(t[sl]), scale=ci[sl],
-                               out=fwd_all[sl], reference=reference, **_observer(params))
-        if reference:
-            fwd_all[sl] = fwd
-    half.forward, half.clutch_state = fwd_all, state
     if "forward_feedforward" in wanted and state is None:
         notes.append("engine clutch state unknown: the map feedforward is used throughout")
-    return half
+    return part
 
 
 def _observer(params: Params) -> dict[str, float]:
@@ -194,86 +183,89 @@ def _observer(params: Params) -> dict[str, float]:
             "bandwidth": obs.forward_bandwidth, "damping": obs.forward_damping}
 
 
-def feedforward(log: Log, params: Params, fwd: ForwardHalf, target: np.ndarray,
-                reference: bool) -> None:
-    """The observer with the clutch-map feedforward of eq. (17)–(20) into ``target``:
-    the plain observer plus the feedforward's part (the observer is linear)."""
-    n, t = len(log), log.time
-    ctn = log["clutch_torque_nominal"]
-    st = fwd.clutch_state if fwd.clutch_state is not None else np.full(n, 1, np.int8)
-    ci = fwd.columns["torque_constant"]
-    for s, e in log.segments:
-        sl = slice(s, e)
-        if e - s < 2:
-            target[sl] = np.nan
-            continue
-        dt = segment_dt(t[sl])
-        if reference:
-            g_ff = feedforward_signal(ctn[sl], st[sl])
-            target[sl] = forward_observer(log["engine_torque_nominal"][sl],
-                                          log["engine_speed"][sl], dt, scale=ci[sl],
-                                          feedforward=g_ff, reference=True,
-                                          **_observer(params))
-        else:
-            feedforward_form(fwd.forward[sl], ctn[sl], st[sl], dt, out=target[sl],
-                             **_observer(params))
-
-
-def reverse_half(log: Log, params: Params, wanted: set[str], out: dict[str, np.ndarray],
-                 offline: bool, reference: bool) -> ReverseHalf:
-    """``reverse`` into ``out``, and the degraded mask when ``combined`` is wanted."""
-    half = ReverseHalf()
+def reverse_inputs(log: Log, params: Params, wanted: set[str]) -> ReverseInputs:
+    """The reverse-path equation per sample, and the degraded mask of eq. (28) when
+    ``combined`` is wanted."""
+    part = ReverseInputs()
     if not {"reverse", "combined"} & wanted:
-        return half
-    obs, dl = params.observer, params.driveline
-    n, t, get = len(log), log.time, log.get
+        return part
     if "combined" in wanted:
-        mode, half.degraded = mode_and_degraded(log, obs)
+        part.mode, part.degraded = mode_and_degraded(log, params.observer)
         missing = [f for f in DEGRADING_FLAGS if f not in log]
         if missing:
-            half.notes.append("combination: no " + ", ".join(missing)
+            part.notes.append("combination: no " + ", ".join(missing)
                               + " in the log, taken as inactive")
     else:
-        mode = mode_and_degraded(log, None)[0]
-    s1, s2 = get("input_shaft1_speed"), get("input_shaft2_speed")
-    grade = get("road_grade")
-    rev_all = out["reverse"] if "reverse" in out else np.empty(n)
-    tm, wm, ww, gear = (log["motor_torque"], log["motor_speed"], log["wheel_speed"],
-                        log["gear"])
+        part.mode = mode_and_degraded(log, None)[0]
+    return part
+
+
+def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.ndarray],
+                 fwd: ForwardInputs, rev: ReverseInputs, *, offline: bool,
+                 reference: bool) -> None:
+    """The observers of eq. (15)–(20), the reverse balance of eq. (21)–(25) and the
+    combination of eq. (28), segment by segment, into the columns of ``out``.
+
+    All of a segment's estimates are computed one after the other, so that a segment's
+    arrays are still in the cache when the next estimate reads them (on the 1 h
+    benchmark log, whose segments are 40 s, a fifth less time than estimate by
+    estimate over the whole log).
+    """
+    n, t, get = len(log), log.time, log.get
+    need_fwd = bool({"forward", "forward_feedforward", "combined"} & wanted)
+    need_rev = bool({"reverse", "combined"} & wanted)
+    if need_fwd:
+        ten, we, ci = (log["engine_torque_nominal"], log["engine_speed"],
+                       fwd.columns["torque_constant"])
+        st = fwd.clutch_state if fwd.clutch_state is not None else np.full(n, 1, np.int8)
+    if need_rev:
+        s1, s2, grade = get("input_shaft1_speed"), get("input_shaft2_speed"), get("road_grade")
+        tm, wm, ww, gear = (log["motor_torque"], log["motor_speed"], log["wheel_speed"],
+                            log["gear"])
+        mode, dl = rev.mode, params.driveline
+    obs_kw = _observer(params)
     for s, e in log.segments:
         sl = slice(s, e)
         if e - s < 2:
-            rev_all[sl] = np.nan
+            for v in out.values():
+                v[sl] = np.nan
             continue
         dt = segment_dt(t[sl])
-        sh1 = None if s1 is None else s1[sl]
-        sh2 = None if s2 is None else s2[sl]
-        ratio = modes.engaged_ratio(mode[sl], gear[sl], ww[sl], sh1, sh2, dl.gear_ratios,
-                                    dl.final_drive)
-        target = rev_all[sl]
-        rev = reverse_torque(tm[sl], wm[sl], ww[sl], mode[sl], ratio, dt, params,
-                             shaft1=sh1, shaft2=sh2,
-                             road_grade=None if grade is None else grade[sl],
-                             offline=offline, reference=reference, out=target)
-        if rev is not target:
-            target[...] = rev
-    half.reverse = rev_all
-    return half
-
-
-def combine(log: Log, params: Params, fwd: ForwardHalf, rev: ReverseHalf,
-            target: np.ndarray, reference: bool) -> None:
-    """Eq. (28) segment by segment into ``target``, from the two halves."""
-    obs = params.observer
-    for s, e in log.segments:
-        sl = slice(s, e)
-        if e - s < 2:
-            target[sl] = np.nan
-            continue
-        lff, lfb = combination_gains(rev.degraded[sl], obs.feedforward_gain,
-                                     obs.feedback_gain, obs.feedback_gain_degraded)
-        res = combined_estimate(fwd.forward[sl], rev.reverse[sl], lff, lfb,
-                                segment_dt(log.time[sl]), reference=reference,
-                                out=target[sl])
-        if reference:
-            target[sl] = res
+        f_seg = r_seg = None
+        if need_fwd:   # eq. (15)-(16)
+            target = out["forward"][sl] if "forward" in out else np.empty(e - s)
+            f_seg = forward_observer(ten[sl], we[sl], dt, scale=ci[sl], out=target,
+                                     reference=reference, **obs_kw)
+            if reference and "forward" in out:
+                target[...] = f_seg
+        if "forward_feedforward" in out:   # eq. (17)-(20)
+            target = out["forward_feedforward"][sl]
+            ctn = log["clutch_torque_nominal"][sl]
+            if reference:
+                target[...] = forward_observer(
+                    ten[sl], we[sl], dt, scale=ci[sl], reference=True,
+                    feedforward=feedforward_signal(ctn, st[sl]), **obs_kw)
+            else:
+                feedforward_form(f_seg, ctn, st[sl], dt, out=target, **obs_kw)
+        if need_rev:   # eq. (21)-(25)
+            sh1 = None if s1 is None else s1[sl]
+            sh2 = None if s2 is None else s2[sl]
+            ratio = modes.engaged_ratio(mode[sl], gear[sl], ww[sl], sh1, sh2,
+                                        dl.gear_ratios, dl.final_drive)
+            target = out["reverse"][sl] if "reverse" in out else np.empty(e - s)
+            r_seg = reverse_torque(tm[sl], wm[sl], ww[sl], mode[sl], ratio, dt, params,
+                                   shaft1=sh1, shaft2=sh2,
+                                   road_grade=None if grade is None else grade[sl],
+                                   offline=offline, reference=reference, out=target)
+            if r_seg is not target and "reverse" in out:
+                target[...] = r_seg
+        if "combined" in out:   # eq. (28)
+            obs = params.observer
+            gains = (obs.feedforward_gain, obs.feedback_gain, obs.feedback_gain_degraded)
+            if reference:
+                lff, lfb = combination_gains(rev.degraded[sl], *gains)
+                out["combined"][sl] = combined_estimate(f_seg, r_seg, lff, lfb, dt,
+                                                        reference=True)
+            else:
+                combined_estimate_switched(f_seg, r_seg, rev.degraded[sl], *gains, dt,
+                                           out=out["combined"][sl])

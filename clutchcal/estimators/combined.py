@@ -72,14 +72,37 @@ def combined_estimate(forward: np.ndarray, reverse: np.ndarray, lff: np.ndarray,
     """
     if reference:
         return _combined_reference(forward, reverse, lff, lfb, dt)
+    return _run(forward, reverse, _f64(lff), _f64(lfb), _NO_MASK, _NO_GAINS, dt, out)
+
+
+def combined_estimate_switched(forward: np.ndarray, reverse: np.ndarray,
+                               degraded: np.ndarray, feedforward_gain: float,
+                               feedback_gain: float, feedback_gain_degraded: float,
+                               dt: float, *, out: np.ndarray | None = None) -> np.ndarray:
+    """:func:`combined_estimate` with the gains of :func:`combination_gains` switched by
+    the mask ``degraded``, without forming the per-sample gain arrays."""
+    gains = np.array([feedforward_gain, feedback_gain, 0.0, feedback_gain_degraded],
+                     dtype=np.float64)
+    return _run(forward, reverse, _EMPTY, _EMPTY,
+                np.ascontiguousarray(degraded, dtype=np.bool_), gains, dt, out)
+
+
+def _run(forward, reverse, lff, lfb, degraded, gains, dt, out):
     # T = w + r obeys T[k] = a T[k-1] + (1 - a) T_f[k] + a (r[k] - r[k-1]) (the w-form
     # of the module docstring with w = T - r substituted): no running sum of r, and
     # T[-1] = T_f[0] (r[0] = 0), so the segment starts on the forward estimate.
-    f64 = np.ascontiguousarray
     return _kernels.switched_first_order(
-        f64(forward, dtype=np.float64), f64(reverse, dtype=np.float64),
-        f64(lff, dtype=np.float64), f64(lfb, dtype=np.float64), float(dt),
+        _f64(forward), _f64(reverse), lff, lfb, degraded, gains, float(dt),
         np.empty(reverse.shape[0]) if out is None else out)
+
+
+_EMPTY = np.empty(0)
+_NO_MASK = np.empty(0, dtype=np.bool_)
+_NO_GAINS = np.zeros(4)
+
+
+def _f64(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.float64)
 
 
 def _combined_reference(forward, reverse, lff, lfb, dt):

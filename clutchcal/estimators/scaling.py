@@ -43,9 +43,7 @@ import numpy as np
 
 from clutchcal.estimators import _buffers, _kernels
 from clutchcal.estimators.derivative import (
-    derivative_plus_lowpass,
     derivative_plus_lowpass_reference,
-    lowpass,
     lowpass_reference,
 )
 from clutchcal.params import Params
@@ -62,6 +60,9 @@ class ScalingInputs:
     index: np.ndarray
     r: np.ndarray
     p: np.ndarray
+
+
+_EMPTY = np.empty(0)
 
 
 def windows(mask: np.ndarray, segments: tuple[tuple[int, int], ...]
@@ -84,17 +85,31 @@ def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
 
     The filters restart at each window's start; samples of the first
     :data:`SETTLE_TIME` of a window are left out (``time`` gives the time base; by
-    default ``dt`` apart).
+    default ``dt`` apart). The fast path is one compiled pass
+    (:func:`._kernels.scaling_inputs`); ``reference`` runs the per-sample reference
+    filters of :mod:`.derivative` window by window.
     """
     tau = params.observer.derivative_time_constant
     jd, jm = params.driveline.engine_inertia, params.driveline.motor_inertia
-    dpl = derivative_plus_lowpass_reference if reference else derivative_plus_lowpass
-    lp = lowpass_reference if reference else lowpass
+    spans = windows(mask, segments)
+    if not reference:     # one compiled pass over the windows
+        starts = np.array([s for s, _ in spans], dtype=np.int64)
+        stops = np.array([e for _, e in spans], dtype=np.int64)
+        total = int((stops - starts).sum())
+        index, r, p = np.empty(total, dtype=np.int64), np.empty(total), np.empty(total)
+        f64 = np.ascontiguousarray
+        m = _kernels.scaling_inputs(
+            starts, stops, _EMPTY if time is None else f64(time, dtype=np.float64),
+            float(dt), f64(engine_torque_raw, dtype=np.float64),
+            f64(engine_speed, dtype=np.float64), f64(motor_torque, dtype=np.float64),
+            f64(motor_speed, dtype=np.float64), float(jm), float(jd), float(tau),
+            SETTLE_TIME, index, r, p)
+        return ScalingInputs(index[:m], r[:m], p[:m])
     idx, rs, ps = [], [], []
-    for s, e in windows(mask, segments):
+    for s, e in spans:
         q = jm * motor_speed[s:e] + jd * engine_speed[s:e]
-        rs.append(dpl(q, -motor_torque[s:e], dt, tau))
-        ps.append(lp(engine_torque_raw[s:e], dt, tau))
+        rs.append(derivative_plus_lowpass_reference(q, -motor_torque[s:e], dt, tau))
+        ps.append(lowpass_reference(engine_torque_raw[s:e], dt, tau))
         idx.append(np.arange(s, e))
         tt = time[s:e] if time is not None else np.arange(e - s) * dt
         keep = tt >= tt[0] + SETTLE_TIME - 1e-9
