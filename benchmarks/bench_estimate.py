@@ -60,7 +60,7 @@ def main() -> None:
     n = len(log)
     only = list(ESTIMATORS)
     x, y, z = (log["engine_speed"], log["engine_torque_nominal"], log["motor_torque"])
-    run_estimators(log.slice(0, 5000), params, only=only)      # warm up
+    run_estimators(log, params, only=only)      # warm up: one untimed run of the same job
     t_chain = median_time(lambda: run_estimators(log, params, only=only), a.repeat)
     one = Log(log.time, dict(log.signals), {}, "one segment", ((0, n),), {})
     t_one = median_time(lambda: run_estimators(one, params, only=only), a.repeat)

@@ -16,7 +16,11 @@ from clutchcal.estimators.derivative import (
     lowpass,
     lowpass_reference,
 )
-from clutchcal.estimators.forward import feedforward_correction, forward_observer
+from clutchcal.estimators.forward import (
+    feedforward_form,
+    feedforward_signal,
+    forward_observer,
+)
 from clutchcal.estimators.modes import reverse_mode
 from clutchcal.estimators.reverse import reverse_torque, reverse_torque_reference
 from clutchcal.params import default_params
@@ -78,18 +82,22 @@ def test_derivative_fast_equals_reference(seed, n, tau, dt):
 
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 150),
-       w=st.floats(1.0, 60.0), zeta=st.floats(0.3, 1.5), ff=st.booleans())
-def test_forward_fast_equals_reference(seed, n, w, zeta, ff):
+       w=st.floats(1.0, 60.0), zeta=st.floats(0.3, 1.5), ff=st.booleans(),
+       scaled=st.booleans())
+def test_forward_fast_equals_reference(seed, n, w, zeta, ff, scaled):
     rng = np.random.default_rng(seed)
     te = 80 + np.cumsum(rng.standard_normal(n))
     we = 150 + np.cumsum(rng.standard_normal(n)) * 0.3
-    g = np.cumsum(rng.standard_normal(n)) if ff else None
-    kw = dict(engine_inertia=0.2, bandwidth=w, damping=zeta, feedforward=g)
-    close(forward_observer(te, we, 0.01, **kw), forward_observer(te, we, 0.01, reference=True, **kw))
-    if ff:   # the feedforward form as the plain observer plus one extra filter pass
-        kw.pop("feedforward")
-        close(forward_observer(te, we, 0.01, **kw) + feedforward_correction(g, 0.01, **kw),
-              forward_observer(te, we, 0.01, feedforward=g, reference=True, **kw))
+    scale = 1 + 0.1 * rng.random(n) if scaled else None
+    ctn = np.cumsum(rng.standard_normal(n)) * 10
+    state = np.repeat(rng.integers(0, 3, n // 7 + 1), 7)[:n].astype(np.int8)
+    g = feedforward_signal(ctn, state) if ff else None
+    kw = dict(engine_inertia=0.2, bandwidth=w, damping=zeta)
+    ref = forward_observer(te, we, 0.01, feedforward=g, scale=scale, reference=True, **kw)
+    close(forward_observer(te, we, 0.01, feedforward=g, scale=scale, **kw), ref)
+    if ff:   # the feedforward form from the plain observer's output, in one pass
+        plain = forward_observer(te, we, 0.01, scale=scale, **kw)
+        close(feedforward_form(plain, ctn, state, 0.01, **kw), ref)
 
 
 @settings(max_examples=15, deadline=None)

@@ -163,45 +163,6 @@ def _taps3(num: np.ndarray) -> np.ndarray:
     return t
 
 
-_ONE = np.ones(1)
-
-
-def numerator_sum(pairs) -> np.ndarray:
-    """``sum_j N_j(z^-1) u_j``: the FIR (numerator) part of inputs that share a
-    denominator, with zero prehistory.
-
-    ``lfilter(N_1, A, u_1, zi) + lfilter(N_2, A, u_2)`` equals ``lfilter([1], A,
-    numerator_sum(...), zi)``: the free response of the transposed direct form depends
-    on ``A`` and ``zi`` only. One recursive pass for any number of inputs; the
-    numerator taps are elementwise passes, several times cheaper than a recursion.
-    """
-    n = pairs[0][1].shape[0]
-    w = np.zeros(n)
-    tmp = np.empty(n)
-    for num, u in pairs:
-        for i, c in enumerate(num):
-            if c == 0.0 or i >= n:
-                continue
-            np.multiply(u[:n - i], c, out=tmp[i:])
-            w[i:] += tmp[i:]
-    return w
-
-
-def feedforward_correction(feedforward: np.ndarray, dt: float, *, engine_inertia: float,
-                           bandwidth: float, damping: float) -> np.ndarray:
-    """``y_ff - y``: what the feedforward ``g`` adds to :func:`forward_observer`'s output.
-
-    The observer is linear in its inputs and initial state, so the feedforward form is
-    the plain one plus ``g`` minus the observer's response to ``g`` (input 1, with the
-    initial state's part ``[0, g[0]]``): one ``lfilter`` instead of two.
-    """
-    l1, l2 = observer_gains(bandwidth, damping, engine_inertia)
-    (n1, _), den, z = forward_filter(float(engine_inertia), float(l1), float(l2), float(dt))
-    resp = lfilter(_ONE, den, numerator_sum(((n1, feedforward),)),
-                   zi=z[:, 1] * feedforward[0])[0]
-    return np.subtract(feedforward, resp, out=resp)
-
-
 @lru_cache(maxsize=64)
 def _correction_polynomial(engine_inertia: float, l1: float, l2: float, dt: float
                            ) -> np.ndarray:
@@ -220,7 +181,7 @@ def feedforward_form(forward: np.ndarray, clutch_torque_nominal: np.ndarray,
     """T̂_ec,f of eq. (17)–(20) from ``forward``, the output of eq. (15)–(16) [N m].
 
     The observer is linear, so the feedforward form is the plain one plus the
-    :func:`feedforward_correction` of ``g`` (:func:`feedforward_signal`), written without
+    observer's response to ``g`` (:func:`feedforward_signal`) subtracted from ``g``, written without
     a running sum as ``(1 - N_1/A) g = P/A Δg`` with the polynomial ``P = (A - N_1) /
     (1 - z^-1)``. ``g`` moves only while the engine clutch slips (a few samples of a
     log): the correction is exactly 0 before the first increment and below 1e-16 of
