@@ -1,14 +1,15 @@
 """Compiled single-pass kernels of the fast paths (numba).
 
-Each kernel runs one estimator of §3 over one segment in a single pass: inputs read
-once, the output written once, no temporaries. The discrete systems are the exact ZOH
-ones of the estimator modules (coefficients computed there, cached); what the kernels
-replace is the way they were run, ``scipy.signal.lfilter`` plus a dozen to two dozen
-numpy passes of glue per estimator (products, ``np.where`` pairs, delayed copies,
-FIR sums), which cost most of the estimate chain's time. Measured with
-``python benchmarks/bench_estimate.py`` (1 h at 1 kHz, same run, README): the recursion
-of an order-2 system here against ``lfilter``, and the chain against its earlier
-numpy/lfilter form.
+Each kernel runs one estimator of §3 over one segment (the per-sample states and the
+C_i law: over the log) in a single pass: inputs read once, the output written once,
+no temporaries. The discrete systems are the exact ZOH ones of the estimator modules
+(coefficients computed there, cached); what the kernels replace is the way they were
+run, ``scipy.signal.lfilter`` plus a dozen to two dozen numpy passes of glue per
+estimator (products, ``np.where`` pairs, delayed copies, FIR sums), which cost most of
+the estimate chain's time. Measured with ``python benchmarks/bench_estimate.py`` (1 h
+at 1 kHz, README): the forward observer's order-2 recursion runs 5–7x faster here
+than ``lfilter`` on the same coefficients, and the chain went from 12.6 to 28–43 M
+samples/s.
 
 - :func:`observer2`: the forward observer of eq. (15)–(20), its FIR part and its
   order-2 recursion (transposed direct form II, as ``lfilter`` runs it), and
@@ -23,8 +24,8 @@ numpy/lfilter form.
   between its window samples;
 - the per-sample states: :func:`reverse_mode_degraded`, :func:`idle_charging`.
 
-Tests hold every kernel to the per-sample Python references (1e-9 relative).
-Arguments are contiguous float64 arrays (zero-length for an input the log lacks) and
+Tests hold every kernel to the per-sample Python references (1e-9 relative) or to
+the numpy definitions (exactly), on random inputs. Arguments are contiguous float64 arrays (zero-length for an input the log lacks) and
 plain scalars; ``cache=True`` keeps the machine code beside this file (or in numba's
 user cache), so only the first run on a machine compiles (a few seconds).
 """

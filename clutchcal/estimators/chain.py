@@ -49,8 +49,8 @@ from clutchcal.signals import Log
 #: Flags that switch eq. (28) to its degraded gains.
 DEGRADING_FLAGS = ("brake_active", "abs_active", "tcs_active")
 #: Signals the C_i law of eq. (26)-(27) needs (eq. 25 in the idle-charging windows).
-SCALING_SIGNALS = ("engine_torque_nominal", "engine_speed", "motor_torque", "motor_speed", "gear",
-            "clutch1_engaged", "clutch2_engaged")
+SCALING_SIGNALS = ("engine_torque_nominal", "engine_speed", "motor_torque", "motor_speed",
+                   "gear", "clutch1_engaged", "clutch2_engaged")
 
 
 def segment_dt(t: np.ndarray) -> float:
@@ -206,10 +206,8 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
     """The observers of eq. (15)–(20), the reverse balance of eq. (21)–(25) and the
     combination of eq. (28), segment by segment, into the columns of ``out``.
 
-    All of a segment's estimates are computed one after the other, so that a segment's
-    arrays are still in the cache when the next estimate reads them (on the 1 h
-    benchmark log, whose segments are 40 s, a fifth less time than estimate by
-    estimate over the whole log).
+    All of a segment's estimates are computed one after the other, so that a short
+    segment's arrays may still be in the cache when the next estimate reads them.
     """
     n, t, get = len(log), log.time, log.get
     need_fwd = bool({"forward", "forward_feedforward", "combined"} & wanted)
