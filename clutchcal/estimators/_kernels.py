@@ -27,7 +27,7 @@ samples/s.
 Tests hold every kernel to the per-sample Python references (1e-9 relative) or to
 the numpy definitions (exactly), on random inputs. Arguments are contiguous float64 arrays (zero-length for an input the log lacks) and
 plain scalars; ``cache=True`` keeps the machine code beside this file (or in numba's
-user cache), so only the first run on a machine compiles (a few seconds).
+user cache), so only the first run after an install compiles (about 3 s).
 """
 
 from __future__ import annotations
