@@ -25,9 +25,10 @@ samples/s.
 - the per-sample states: :func:`reverse_mode_degraded`, :func:`idle_charging`.
 
 Tests hold every kernel to the per-sample Python references (1e-9 relative) or to
-the numpy definitions (exactly), on random inputs. Arguments are contiguous float64 arrays (zero-length for an input the log lacks) and
-plain scalars; ``cache=True`` keeps the machine code beside this file (or in numba's
-user cache), so only the first run after an install compiles (about 3 s).
+the numpy definitions (exactly), on random inputs. Arguments are contiguous float64
+arrays (:func:`f64`; :data:`EMPTY` for an input the log lacks) and plain scalars;
+``cache=True`` keeps the machine code beside this file (or in numba's user cache), so
+only the first run after an install compiles (about 3 s).
 """
 
 from __future__ import annotations
@@ -43,6 +44,15 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 KERNELS = ("observer2", "engaged_ratio", "balance", "switched_first_order",
            "reverse_mode_degraded", "idle_charging", "torque_constant_law",
            "feedforward_form", "scaling_inputs")
+
+
+#: The "input not logged" argument of the kernels.
+EMPTY = np.empty(0)
+
+
+def f64(x) -> np.ndarray:
+    """``x`` as the contiguous float64 array the kernels take (no copy if it is one)."""
+    return np.ascontiguousarray(x, dtype=np.float64)
 
 
 #: Small functions the kernels call (compiled inline into them).

@@ -64,7 +64,7 @@ def mode_and_degraded(log: Log, obs) -> tuple[np.ndarray | None, np.ndarray | No
     ``obs``), in one compiled pass (:func:`._kernels.reverse_mode_degraded`; the numpy
     definitions are :func:`.modes.reverse_mode` and :func:`.modes.shifting`)."""
     n = len(log)
-    f64 = modes._f64
+    f64 = _kernels.f64
     shifts = obs is not None and bool(obs.degrade_in_shifts)
     need = ("gear", "clutch1_engaged", "clutch2_engaged")
     have = all(s in log for s in need)
@@ -77,7 +77,7 @@ def mode_and_degraded(log: Log, obs) -> tuple[np.ndarray | None, np.ndarray | No
     mode = None
     if have:
         mode = np.empty(n, dtype=np.int8)
-        padded = [f64(f) for f in flags] + [modes._EMPTY] * (3 - len(flags))
+        padded = [f64(f) for f in flags] + [_kernels.EMPTY] * (3 - len(flags))
         _kernels.reverse_mode_degraded(
             f64(log["gear"]), f64(log["clutch1_engaged"]), f64(log["clutch2_engaged"]),
             *padded, shifts, mode, _NO_MASK if degraded is None else degraded)

@@ -43,6 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from clutchcal.estimators import _kernels
+from clutchcal.estimators._kernels import EMPTY, f64
 
 
 def combination_gains(degraded: np.ndarray, feedforward_gain: float, feedback_gain: float,
@@ -72,7 +73,7 @@ def combined_estimate(forward: np.ndarray, reverse: np.ndarray, lff: np.ndarray,
     """
     if reference:
         return _combined_reference(forward, reverse, lff, lfb, dt)
-    return _run(forward, reverse, _f64(lff), _f64(lfb), _NO_MASK, _NO_GAINS, dt, out)
+    return _run(forward, reverse, f64(lff), f64(lfb), _NO_MASK, _NO_GAINS, dt, out)
 
 
 def combined_estimate_switched(forward: np.ndarray, reverse: np.ndarray,
@@ -83,7 +84,7 @@ def combined_estimate_switched(forward: np.ndarray, reverse: np.ndarray,
     the mask ``degraded``, without forming the per-sample gain arrays."""
     gains = np.array([feedforward_gain, feedback_gain, 0.0, feedback_gain_degraded],
                      dtype=np.float64)
-    return _run(forward, reverse, _EMPTY, _EMPTY,
+    return _run(forward, reverse, EMPTY, EMPTY,
                 np.ascontiguousarray(degraded, dtype=np.bool_), gains, dt, out)
 
 
@@ -92,17 +93,13 @@ def _run(forward, reverse, lff, lfb, degraded, gains, dt, out):
     # of the module docstring with w = T - r substituted): no running sum of r, and
     # T[-1] = T_f[0] (r[0] = 0), so the segment starts on the forward estimate.
     return _kernels.switched_first_order(
-        _f64(forward), _f64(reverse), lff, lfb, degraded, gains, float(dt),
+        f64(forward), f64(reverse), lff, lfb, degraded, gains, float(dt),
         np.empty(reverse.shape[0]) if out is None else out)
 
 
-_EMPTY = np.empty(0)
 _NO_MASK = np.empty(0, dtype=np.bool_)
 _NO_GAINS = np.zeros(4)
 
-
-def _f64(x) -> np.ndarray:
-    return np.ascontiguousarray(x, dtype=np.float64)
 
 
 def _combined_reference(forward, reverse, lff, lfb, dt):

@@ -44,6 +44,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from clutchcal.estimators import _kernels
+from clutchcal.estimators._kernels import EMPTY
 from clutchcal.estimators.lti import (
     initial_zi,
     simulate_ss_reference,
@@ -146,14 +147,13 @@ def forward_observer(engine_torque: np.ndarray, engine_speed: np.ndarray, dt: fl
         raise ValueError(f"forward observer: denominator of order {den.shape[0] - 1}")
     f64 = np.ascontiguousarray
     y = _kernels.observer2(_taps3(n1), f64(u1, dtype=np.float64),
-                           _EMPTY if scale is None else f64(scale, dtype=np.float64),
+                           EMPTY if scale is None else f64(scale, dtype=np.float64),
                            _taps3(n2), f64(engine_speed, dtype=np.float64), den, z @ x0,
                            np.empty(u1.shape[0]) if out is None or feedforward is not None
                            else out)
     return y if feedforward is None else np.add(y, feedforward, out=out)
 
 
-_EMPTY = np.empty(0)
 
 
 def _taps3(num: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ from functools import lru_cache
 import numpy as np
 
 from clutchcal.estimators import _kernels
+from clutchcal.estimators._kernels import EMPTY, f64
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING
 
 #: Samples per piece of the mode functions that run over a whole log.
@@ -106,8 +107,8 @@ def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
     lut, (mids1, mids2, base) = _ratio_tables(tuple(ratios.tolist()))
     shafts = shaft1 is not None and shaft2 is not None
     return _kernels.engaged_ratio(
-        np.ascontiguousarray(mode, dtype=np.int8), _f64(gear), _f64(wheel_speed),
-        _f64(shaft1) if shafts else _EMPTY, _f64(shaft2) if shafts else _EMPTY,
+        np.ascontiguousarray(mode, dtype=np.int8), f64(gear), f64(wheel_speed),
+        f64(shaft1) if shafts else EMPTY, f64(shaft2) if shafts else EMPTY,
         ratios, lut, mids1, mids2, base, RATIO_MIN_WHEEL_SPEED,
         np.empty(np.shape(mode)[0]))
 
@@ -138,11 +139,7 @@ def engaged_ratio_reference(mode, gear, wheel_speed, shaft1, shaft2, gear_ratios
     return np.asarray(out)
 
 
-_EMPTY = np.empty(0)
 
-
-def _f64(x) -> np.ndarray:
-    return np.ascontiguousarray(x, dtype=np.float64)
 
 
 _NEVER = 1e300   # a midpoint ratio no shaft speed reaches (|ω_w| > 1 where used)
@@ -183,8 +180,8 @@ def idle_charging(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray,
     nominal torque above ``min_torque`` [N m] (the law's gain is proportional to it).
     """
     return _kernels.idle_charging(
-        _f64(gear), _f64(clutch1), _f64(clutch2), np.ascontiguousarray(state, np.int8),
-        _f64(engine_speed), _f64(engine_torque_nominal), CLUTCH_LOCKED,
+        f64(gear), f64(clutch1), f64(clutch2), np.ascontiguousarray(state, np.int8),
+        f64(engine_speed), f64(engine_torque_nominal), CLUTCH_LOCKED,
         ENGINE_RUNNING_SPEED, float(min_torque), np.empty(np.shape(gear)[0], dtype=bool))
 
 

@@ -73,6 +73,7 @@ from __future__ import annotations
 import numpy as np
 
 from clutchcal.estimators import _kernels
+from clutchcal.estimators._kernels import EMPTY, f64
 from clutchcal.estimators.derivative import (
     balance_filter,
     balance_filter_reference,
@@ -199,12 +200,12 @@ def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
 
 
 def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, params,
-                           m_avg, d, shaft1, shaft2, road_grade, increments=False, *,
-                           dt=1.0, filter_pole=0.0, filter_order=0, out=None):
+                           m_avg, d, shaft1, shaft2, road_grade, *, dt=1.0,
+                           filter_pole=0.0, filter_order=0, out=None):
     """:func:`balance_terms` (wheel-speed form) in one compiled pass
     (:func:`._kernels.balance`): the delayed inputs are read ``d`` samples back, never
-    copied. ``increments=True`` returns ``(Δq, v)`` instead of ``(q, v)``;
-    ``filter_order = n >= 1`` returns ``P^n (Δq / dt + v)`` alone (into ``out``)."""
+    copied. Returns ``(q, v)``, or with ``filter_order = n >= 1`` ``P^n (Δq / dt + v)``
+    alone (into ``out``)."""
     dl, veh = params.driveline, params.vehicle
     je1, je2 = dl.input_inertia
     n = motor_speed.shape[0]
@@ -212,24 +213,20 @@ def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, 
     v = np.empty(n if filter_order == 0 else 0)
     shafts = shaft1 is not None and shaft2 is not None
     _kernels.balance(
-        _f64(motor_torque), _f64(motor_speed), _f64(wheel_speed),
-        np.ascontiguousarray(mode, dtype=np.int8), _f64(ratio),
-        _f64(shaft1) if shafts else _EMPTY, _f64(shaft2) if shafts else _EMPTY,
-        _EMPTY if road_grade is None else _f64(road_grade), int(m_avg), int(d),
+        f64(motor_torque), f64(motor_speed), f64(wheel_speed),
+        np.ascontiguousarray(mode, dtype=np.int8), f64(ratio),
+        f64(shaft1) if shafts else EMPTY, f64(shaft2) if shafts else EMPTY,
+        EMPTY if road_grade is None else f64(road_grade), int(m_avg), int(d),
         float(dl.motor_inertia), float(je1), float(je2), float(veh.equivalent_inertia),
         float(veh.wheel_radius), float(veh.rolling_resistance * (veh.mass * G)),
         ROLLING_FADE_SPEED, float(0.5 * veh.air_density * veh.drag_area),
         float(veh.mass * G), float(dt), float(filter_pole), int(filter_order), dq, v)
     if filter_order:
         return dq
-    return (dq if increments else np.cumsum(dq, out=dq)), v
+    return np.cumsum(dq, out=dq), v
 
 
-_EMPTY = np.empty(0)
 
-
-def _f64(x) -> np.ndarray:
-    return np.ascontiguousarray(x, dtype=np.float64)
 
 
 def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from clutchcal.estimators import _buffers, _kernels
+from clutchcal.estimators._kernels import EMPTY
 from clutchcal.estimators.derivative import (
     derivative_plus_lowpass_reference,
     lowpass_reference,
@@ -62,7 +63,6 @@ class ScalingInputs:
     p: np.ndarray
 
 
-_EMPTY = np.empty(0)
 
 
 def windows(mask: np.ndarray, segments: tuple[tuple[int, int], ...]
@@ -99,7 +99,7 @@ def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
         index, r, p = np.empty(total, dtype=np.int64), np.empty(total), np.empty(total)
         f64 = np.ascontiguousarray
         m = _kernels.scaling_inputs(
-            starts, stops, _EMPTY if time is None else f64(time, dtype=np.float64),
+            starts, stops, EMPTY if time is None else f64(time, dtype=np.float64),
             float(dt), f64(engine_torque_raw, dtype=np.float64),
             f64(engine_speed, dtype=np.float64), f64(motor_torque, dtype=np.float64),
             f64(motor_speed, dtype=np.float64), float(jm), float(jd), float(tau),
