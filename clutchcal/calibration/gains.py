@@ -269,35 +269,20 @@ class _Problem:
 
     # the cached path: the steps of run_estimators for the combined column
     def _prepare(self) -> None:
-        from clutchcal import estimators as E
-        from clutchcal.estimators import chain, modes
-        from clutchcal.estimators.scaling import (batch_torque_constant,
-                                                  scaling_inputs)
+        from clutchcal.estimators import chain, run_estimators
 
         log, params = self.log, self.params
-        get = log.get
-        t = log.time
-        self.dt_log = chain.segment_dt(t)
-        we, wm = log["engine_speed"], log["motor_speed"]
-        state = modes.clutch_state(we, wm, get("clutch_torque_nominal"),
-                                   get("engine_clutch_state"))
-        self.inputs = None
-        batch = None
-        if all(s in log for s in E.REQUIRES["torque_constant"]):
-            mask = modes.idle_charging(log["gear"], log["clutch1_engaged"],
-                                       log["clutch2_engaged"], state, we,
-                                       log["engine_torque_nominal"])
-            self.inputs = scaling_inputs(mask, log.segments, log["engine_torque_nominal"],
-                                         we, log["motor_torque"], wm, self.dt_log, params,
-                                         time=t)
-            batch = batch_torque_constant(self.inputs)
-        self.c0, _ = chain.initial_torque_constant(self._cal_without_gains(), batch)
-        rev = E.run_estimators(log, params, calibration=self._cal_without_gains(),
-                               only=["reverse"]).columns["reverse"]
+        want = {"combined"}
+        fwd = chain.forward_inputs(log, params, want, self._cal_without_gains(), False)
+        self.inputs, self.c0 = fwd.scaling, fwd.torque_constant
+        self.dt_log = chain.segment_dt(log.time)
+        rev = run_estimators(log, params, calibration=self._cal_without_gains(),
+                             only=["reverse"]).columns["reverse"]
         self.rev = np.asarray(rev)
         # where eq. (28) runs degraded: the mask run_estimators uses
-        self.degraded = np.asarray(E.degraded_mask(log, params), dtype=bool)
-        self.segments = [(s, e, chain.segment_dt(t[s:e])) for s, e in log.segments if e - s >= 2]
+        self.degraded = chain.reverse_inputs(log, params, want).degraded
+        self.segments = [(s, e, chain.segment_dt(log.time[s:e])) for s, e in log.segments
+                         if e - s >= 2]
 
     def _forward(self, obs) -> np.ndarray:
         from clutchcal.estimators.forward import forward_observer
@@ -313,28 +298,27 @@ class _Problem:
                                             self.c0)
         else:
             ci = np.full(n, self.c0)
-        ten = self.log["engine_torque_nominal"] * ci
-        we = self.log["engine_speed"]
+        ten, we = self.log["engine_torque_nominal"], self.log["engine_speed"]
         fwd = np.full(n, np.nan)
         jd = self.params.driveline.engine_inertia
         for s, e, dt in self.segments:
-            fwd[s:e] = forward_observer(ten[s:e], we[s:e], dt, engine_inertia=jd,
-                                        bandwidth=obs.forward_bandwidth,
-                                        damping=obs.forward_damping)
+            forward_observer(ten[s:e], we[s:e], dt, scale=ci[s:e], out=fwd[s:e],
+                             engine_inertia=jd, bandwidth=obs.forward_bandwidth,
+                             damping=obs.forward_damping)
         if len(self._forward_cache) >= 2:
             self._forward_cache.pop(next(iter(self._forward_cache)))
         self._forward_cache[key] = fwd
         return fwd
 
     def _fast(self, obs) -> np.ndarray:
-        from clutchcal.estimators.combined import combination_gains, combined_estimate
+        from clutchcal.estimators.combined import combined_estimate_switched
 
         fwd = self._forward(obs)
-        lff, lfb = combination_gains(self.degraded, obs.feedforward_gain, obs.feedback_gain,
-                                     obs.feedback_gain_degraded)
         out = np.full(len(self.log), np.nan)
         for s, e, dt in self.segments:
-            out[s:e] = combined_estimate(fwd[s:e], self.rev[s:e], lff[s:e], lfb[s:e], dt)
+            combined_estimate_switched(fwd[s:e], self.rev[s:e], self.degraded[s:e],
+                                       obs.feedforward_gain, obs.feedback_gain,
+                                       obs.feedback_gain_degraded, dt, out=out[s:e])
         return out
 
     def combined(self, obs) -> np.ndarray:

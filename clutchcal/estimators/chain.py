@@ -39,6 +39,7 @@ from clutchcal.estimators.forward import (
 from clutchcal.estimators.nominal import nominal_torque
 from clutchcal.estimators.reverse import reverse_torque
 from clutchcal.estimators.scaling import (
+    ScalingInputs,
     batch_torque_constant,
     scaling_inputs,
     torque_constant_trajectory,
@@ -101,6 +102,7 @@ class ForwardInputs:
     torque_constant_source: str
     clutch_state: np.ndarray | None = None     # engine clutch state (for eq. 17-20)
     notes: list[str] = field(default_factory=list)
+    scaling: ScalingInputs | None = None       # the C_i law's window inputs, if learnt
 
 
 @dataclass
@@ -162,7 +164,7 @@ def forward_inputs(log: Log, params: Params, wanted: set[str], calibration,
     if "nominal_scaled" in wanted:
         cols["nominal_scaled"] = nominal_torque(
             ten_raw, c0, out=_buffers.empty(n) if ten_raw.dtype == np.float64 else None)
-    part = ForwardInputs(cols, c0, c0_source, state, notes)
+    part = ForwardInputs(cols, c0, c0_source, state, notes, inputs)
     if not need_ci:
         return part
     if inputs is not None:
