@@ -15,8 +15,11 @@ from clutchcal.errors import ClutchcalError, OutputExistsError
 
 
 def check_writable(path: str | Path, *, force: bool) -> Path:
-    """Raise :class:`OutputExistsError` if ``path`` exists and ``force`` is false."""
+    """Raise :class:`OutputExistsError` if ``path`` exists and ``force`` is false, and a
+    :class:`ClutchcalError` if it is a folder or its folder does not exist."""
     p = Path(path)
+    if p.is_dir():
+        raise ClutchcalError("is a folder, not a file to write", path=p)
     if p.exists() and not force:
         raise OutputExistsError(p)
     if not p.parent.exists():
@@ -37,14 +40,19 @@ def write_atomic(path: str | Path, write: Callable[[Path], None], *, force: bool
         Overwrite an existing ``path``.
     """
     p = check_writable(path, force=force)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    except OSError as e:      # e.g. a read-only folder
+        raise ClutchcalError(f"cannot write: {e.strerror or e}", path=p) from None
     os.close(fd)
     try:
         write(Path(tmp))
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, p)
-    except BaseException:
+    except BaseException as e:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise ClutchcalError(f"cannot write: {e.strerror or e}", path=p) from None
         raise
     return p
 

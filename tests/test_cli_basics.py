@@ -99,3 +99,16 @@ def test_plant_file_errors_name_the_key(tmp_path):
                  "[[0, 50], [3000, 140], [6000, 120]]\n")
     truth, errors = load_plant(p)
     assert errors.fuel_film_gain == 0.0 and truth.engine_max_torque_rpm[1] == (3000.0, 140.0)
+
+
+def test_writing_onto_a_folder_is_a_clutchcal_error(tmp_path):
+    import pytest
+
+    from clutchcal.errors import ClutchcalError
+    from clutchcal.outputs import write_text_atomic
+
+    (tmp_path / "out.csv").mkdir()
+    for force in (False, True):
+        with pytest.raises(ClutchcalError, match="is a folder"):
+            write_text_atomic(tmp_path / "out.csv", "x", force=force)
+    assert (tmp_path / "out.csv").is_dir() and not list((tmp_path / "out.csv").iterdir())
