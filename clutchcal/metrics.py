@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from clutchcal.estimators.chain import log_dt, segment_dt
 from clutchcal.estimators.derivative import derivative_plus_lowpass
 from clutchcal.estimators.modes import ENGINE_RUNNING_SPEED, clutch_state
 from clutchcal.signals import CLUTCH_OPEN, Log
@@ -71,7 +72,7 @@ def reference_torque(log: Log, calibration=None, *, warn: bool = True
         return "flywheel_torque_calibrated", raw
     acc = np.empty(len(log))
     for s, e in log.segments:
-        dt = float(np.median(np.diff(log.time[s:e]))) if e - s > 1 else 0.01
+        dt = segment_dt(log.time[s:e])
         acc[s:e] = derivative_plus_lowpass(log["engine_speed"][s:e], None, dt,
                                            REFERENCE_DERIVATIVE_TAU, offline=True) \
             if e - s > 1 else 0.0
@@ -198,6 +199,6 @@ def evaluate(log: Log, estimates, *, window: np.ndarray | None = None,
         err = estimates.columns[k][window] - ref[window]
         rms[k] = float(np.sqrt(np.mean(err * err))) if err.size else float("nan")
     imp = improvement(rms)
-    dt = np.diff(log.time, append=log.time[-1] + (log.dt if len(log) > 1 else 0.0))
+    seconds = float(window.sum()) * log_dt(log)     # the gaps between segments excluded
     return Metrics(estimates.reference_name, desc, int(window.sum()),
-                   float(dt[window].sum()), rms, imp, log.source)
+                   seconds, rms, imp, log.source)

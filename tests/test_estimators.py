@@ -237,3 +237,23 @@ def test_degraded_mask_is_what_the_combination_uses(paper):
                                                      est.columns["reverse"], lff, lfb, dt))
     held = degraded_mask(paper, PARAMS.with_observer(degraded_hold=0.5))
     assert held.sum() > mask.sum() and np.all(held[mask])
+
+
+def test_a_gap_between_segments_changes_nothing_in_them(paper):
+    # the same samples with 100 s of nothing after the first 20 s: each segment's
+    # estimates, C_i's step and the metrics' seconds ignore the gap
+    from clutchcal.metrics import evaluate
+    from clutchcal.signals import Log
+
+    n = len(paper)
+    cut = n // 2
+    t = paper.time.copy()
+    t[cut:] += 100.0
+    segs = ((0, cut), (cut, n))
+    one = Log(paper.time, dict(paper.signals), {}, "cut", segs, {})
+    gap = Log(t, dict(paper.signals), {}, "gap", segs, {})
+    a, b = (run_estimators(x, PARAMS, only=list(ESTIMATORS)) for x in (one, gap))
+    for k in ESTIMATORS + ("torque_constant",):
+        np.testing.assert_allclose(b.columns[k], a.columns[k], rtol=0, atol=1e-9, err_msg=k)
+    ma, mb = evaluate(one, a), evaluate(gap, b)
+    assert mb.seconds == pytest.approx(ma.seconds) and ma.seconds < 1.01 * ma.samples * one.dt

@@ -275,7 +275,7 @@ class _Problem:
         want = {"combined"}
         fwd = chain.forward_inputs(log, params, want, self._cal_without_gains(), False)
         self.inputs, self.c0 = fwd.scaling, fwd.torque_constant
-        self.dt_log = chain.segment_dt(log.time)
+        self.dt_log = chain.log_dt(log)
         rev = run_estimators(log, params, calibration=self._cal_without_gains(),
                              only=["reverse"]).columns["reverse"]
         self.rev = np.asarray(rev)

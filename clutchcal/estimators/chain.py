@@ -55,8 +55,20 @@ SCALING_SIGNALS = ("engine_torque_nominal", "engine_speed", "motor_torque", "mot
 
 
 def segment_dt(t: np.ndarray) -> float:
-    """Mean sample interval of a segment [s] (a log has one time base; ingest resamples)."""
+    """Mean sample interval of one segment's times ``t`` [s] (ingest resamples each
+    segment onto a uniform grid; 0.01 for a single sample)."""
     return float((t[-1] - t[0]) / (t.shape[0] - 1)) if t.shape[0] > 1 else 0.01
+
+
+def log_dt(log: Log) -> float:
+    """Mean sample interval within the log's segments [s]: the gaps between segments
+    are not sample intervals (0.01 if no segment has two samples)."""
+    span = steps = 0.0
+    for s, e in log.segments:
+        if e - s > 1:
+            span += float(log.time[e - 1] - log.time[s])
+            steps += e - s - 1
+    return span / steps if steps else 0.01
 
 
 def mode_and_degraded(log: Log, obs) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -144,7 +156,7 @@ def forward_inputs(log: Log, params: Params, wanted: set[str], calibration,
         state = np.rint(log["engine_clutch_state"]).astype(np.int8)
 
     # -- C_i: calibrated start, online law (26)-(27)
-    dt_log = segment_dt(t)
+    dt_log = log_dt(log)
     can_scale = need_ci and all(s in log for s in SCALING_SIGNALS) and state is not None
     batch = inputs = None
     if can_scale:
