@@ -269,18 +269,18 @@ class _Problem:
 
     # the cached path: the steps of run_estimators for the combined column
     def _prepare(self) -> None:
-        from clutchcal.estimators import chain, run_estimators
+        from clutchcal.estimators import chain
 
         log, params = self.log, self.params
         want = {"combined"}
         fwd = chain.forward_inputs(log, params, want, self._cal_without_gains(), False)
         self.inputs, self.c0 = fwd.scaling, fwd.torque_constant
         self.dt_log = chain.log_dt(log)
-        rev = run_estimators(log, params, calibration=self._cal_without_gains(),
-                             only=["reverse"]).columns["reverse"]
-        self.rev = np.asarray(rev)
-        # where eq. (28) runs degraded: the mask run_estimators uses
-        self.degraded = chain.reverse_inputs(log, params, want).degraded
+        rev = chain.reverse_inputs(log, params, want)   # the mode and the degraded mask
+        self.degraded = rev.degraded
+        self.rev = np.empty(len(log))                  # the reverse estimate: no gains
+        chain.run_segments(log, params, {"reverse"}, {"reverse": self.rev}, fwd, rev,
+                           offline=False, reference=False)
         self.segments = [(s, e, chain.segment_dt(log.time[s:e])) for s, e in log.segments
                          if e - s >= 2]
 
