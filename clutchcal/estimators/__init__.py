@@ -214,34 +214,20 @@ def _kalman_rows(log, params, wanted, explicit, cols, notes, torque_constant) ->
 
     They get the same calibrated C_i as ``nominal_scaled`` and the forward observers
     (``torque_constant``), so every row of the table starts from the same engine torque
-    calibration; filter and smoother come from one :func:`~.kalman.kalman_estimate` call
-    when that function exists.
+    calibration; filter and smoother come from one :func:`~.kalman.kalman_estimate` call.
     """
+    from clutchcal.estimators import kalman
+
     ask = [k for k in ("kalman", "smoother") if k in wanted or not explicit]
     if not ask:
         return
     try:
-        from clutchcal.estimators import kalman
-    except ImportError:
-        if explicit:
-            raise ClutchcalError("the kalman estimators are not available") from None
-        return
-    try:
-        if hasattr(kalman, "kalman_estimate"):
-            res = kalman.kalman_estimate(log, params, torque_constant=torque_constant,
-                                         smooth="smoother" in ask)
-            got = {"kalman": res.clutch_torque, "smoother": res.clutch_torque_smoothed}
-        else:
-            got = {name: getattr(kalman, fn)(log, params, torque_constant=torque_constant)
-                   for name, fn in (("kalman", "kalman_filter"), ("smoother", "rts_smoother"))
-                   if name in ask and hasattr(kalman, fn)}
+        res = kalman.kalman_estimate(log, params, torque_constant=torque_constant,
+                                     smooth="smoother" in ask)
+        got = {"kalman": res.clutch_torque, "smoother": res.clutch_torque_smoothed}
         for name in ask:
-            if got.get(name) is None:
-                continue
-            y = np.asarray(got[name], dtype=np.float64)
-            if y.shape != (len(log),):
-                raise ValueError(f"{name} has shape {y.shape}")
-            cols[name] = y
+            if got[name] is not None:
+                cols[name] = np.asarray(got[name], dtype=np.float64)
     except ClutchcalError:
         if explicit:
             raise

@@ -46,8 +46,9 @@ KERNELS = ("observer2", "engaged_ratio", "balance", "switched_first_order",
            "feedforward_form", "scaling_inputs")
 
 
-#: The "input not logged" argument of the kernels.
+#: The "input not logged" arguments of the kernels (float64, bool).
 EMPTY = np.empty(0)
+EMPTY_MASK = np.empty(0, dtype=np.bool_)
 
 
 def f64(x) -> np.ndarray:

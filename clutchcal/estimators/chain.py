@@ -45,7 +45,7 @@ from clutchcal.estimators.scaling import (
     torque_constant_trajectory,
 )
 from clutchcal.params import Params
-from clutchcal.signals import Log
+from clutchcal.signals import CLUTCH_SLIPPING, Log
 
 #: Flags that switch eq. (28) to its degraded gains.
 DEGRADING_FLAGS = ("brake_active", "abs_active", "tcs_active")
@@ -93,16 +93,13 @@ def mode_and_degraded(log: Log, obs) -> tuple[np.ndarray | None, np.ndarray | No
         padded = [f64(f) for f in flags] + [_kernels.EMPTY] * (3 - len(flags))
         _kernels.reverse_mode_degraded(
             f64(log["gear"]), f64(log["clutch1_engaged"]), f64(log["clutch2_engaged"]),
-            *padded, shifts, mode, _NO_MASK if degraded is None else degraded)
+            *padded, shifts, mode, _kernels.EMPTY_MASK if degraded is None else degraded)
     elif degraded is not None:                  # flags only: no shifts to find
         for f in flags:
             degraded |= f > 0.5
     if degraded is not None:
         degraded = modes.hold(degraded, log.time, obs.degraded_hold)
     return mode, degraded
-
-
-_NO_MASK = np.empty(0, dtype=bool)
 
 
 @dataclass
@@ -148,11 +145,11 @@ def forward_inputs(log: Log, params: Params, wanted: set[str], calibration,
     need_fwd = bool({"forward", "forward_feedforward", "combined"} & wanted)
     need_ci = need_fwd or "nominal_scaled" in wanted
     notes: list[str] = []
-    state = None
-    if we is not None and wm is not None:
+    state = None                      # needed for C_i's windows and eq. (17)-(20) only
+    if need_ci and we is not None and wm is not None:
         state = modes.clutch_state(we, wm, get("clutch_torque_nominal"),
                                    get("engine_clutch_state"))
-    elif "engine_clutch_state" in log:
+    elif need_ci and "engine_clutch_state" in log:
         state = np.rint(log["engine_clutch_state"]).astype(np.int8)
 
     # -- C_i: calibrated start, online law (26)-(27)
@@ -167,7 +164,7 @@ def forward_inputs(log: Log, params: Params, wanted: set[str], calibration,
         batch = batch_torque_constant(inputs)
     elif need_ci:
         notes.append("C_i is not learnt: the log lacks the signals of eq. (25)")
-    c0, c0_source = initial_torque_constant(calibration, batch if can_scale else None)
+    c0, c0_source = initial_torque_constant(calibration, batch)
     if c0_source.startswith("none"):
         notes.append(f"C_i: {c0_source}")
     cols: dict[str, np.ndarray] = {}
@@ -229,13 +226,17 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
     if need_fwd:
         ten, we, ci = (log["engine_torque_nominal"], log["engine_speed"],
                        fwd.columns["torque_constant"])
-        st = fwd.clutch_state if fwd.clutch_state is not None else np.full(n, 1, np.int8)
+    if "forward_feedforward" in out:   # unknown state: the feedforward throughout
+        st = fwd.clutch_state if fwd.clutch_state is not None else np.full(
+            n, CLUTCH_SLIPPING, np.int8)
     if need_rev:
         s1, s2, grade = get("input_shaft1_speed"), get("input_shaft2_speed"), get("road_grade")
         tm, wm, ww, gear = (log["motor_torque"], log["motor_speed"], log["wheel_speed"],
                             log["gear"])
         mode, dl = rev.mode, params.driveline
     obs_kw = _observer(params)
+    obs = params.observer
+    gains = (obs.feedforward_gain, obs.feedback_gain, obs.feedback_gain_degraded)
     for s, e in log.segments:
         sl = slice(s, e)
         if e - s < 2:
@@ -272,8 +273,6 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
             if r_seg is not target and "reverse" in out:
                 target[...] = r_seg
         if "combined" in out:   # eq. (28)
-            obs = params.observer
-            gains = (obs.feedforward_gain, obs.feedback_gain, obs.feedback_gain_degraded)
             if reference:
                 lff, lfb = combination_gains(rev.degraded[sl], *gains)
                 out["combined"][sl] = combined_estimate(f_seg, r_seg, lff, lfb, dt,

@@ -43,7 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from clutchcal.estimators import _kernels
-from clutchcal.estimators._kernels import EMPTY, f64
+from clutchcal.estimators._kernels import EMPTY, EMPTY_MASK, f64
 
 
 def combination_gains(degraded: np.ndarray, feedforward_gain: float, feedback_gain: float,
@@ -73,7 +73,7 @@ def combined_estimate(forward: np.ndarray, reverse: np.ndarray, lff: np.ndarray,
     """
     if reference:
         return _combined_reference(forward, reverse, lff, lfb, dt)
-    return _run(forward, reverse, f64(lff), f64(lfb), _NO_MASK, _NO_GAINS, dt, out)
+    return _run(forward, reverse, f64(lff), f64(lfb), EMPTY_MASK, _NO_GAINS, dt, out)
 
 
 def combined_estimate_switched(forward: np.ndarray, reverse: np.ndarray,
@@ -97,9 +97,7 @@ def _run(forward, reverse, lff, lfb, degraded, gains, dt, out):
         np.empty(reverse.shape[0]) if out is None else out)
 
 
-_NO_MASK = np.empty(0, dtype=np.bool_)
 _NO_GAINS = np.zeros(4)
-
 
 
 def _combined_reference(forward, reverse, lff, lfb, dt):

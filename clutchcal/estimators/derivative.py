@@ -8,10 +8,11 @@ The causal filtered derivative is ``D(s) = s / (tau s + 1)``; its companion low-
     D q [k] = (q[k] - x[k]) / tau            (for w = q)
 
 :func:`derivative_plus_lowpass` returns ``D q + P v`` for two signals with *one* filter
-pass, by filtering ``w = q - tau v``: ``(q - P(q - tau v)) / tau = D q + P v``. That is
-how the reverse-direction estimator runs its whole balance (inertia torques through
-``D``, torques through the matching ``P``, so every term has the same phase) at the
-cost of one ``lfilter``.
+pass, by filtering ``w = q - tau v``: ``(q - P(q - tau v)) / tau = D q + P v`` (inertia
+torques through ``D``, torques through the matching ``P``, so every term has the same
+phase). The C_i law's inputs are formed so (compiled in
+:func:`clutchcal.estimators._kernels.scaling_inputs`, held to these functions by the
+tests); the reverse path uses the balance filter ``P^n`` below.
 
 Filters start at rest on their first sample (``x[0] = w[0]``: zero derivative,
 low-pass equal to the input), at the start of every segment of a log.

@@ -44,7 +44,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from clutchcal.estimators import _kernels
-from clutchcal.estimators._kernels import EMPTY
+from clutchcal.estimators._kernels import EMPTY, f64
 from clutchcal.estimators.lti import (
     initial_zi,
     simulate_ss_reference,
@@ -145,15 +145,12 @@ def forward_observer(engine_torque: np.ndarray, engine_speed: np.ndarray, dt: fl
     (n1, n2), den, z = forward_filter(*key)
     if den.shape[0] != 3:                    # (a 2-state observer: never, but say so)
         raise ValueError(f"forward observer: denominator of order {den.shape[0] - 1}")
-    f64 = np.ascontiguousarray
-    y = _kernels.observer2(_taps3(n1), f64(u1, dtype=np.float64),
-                           EMPTY if scale is None else f64(scale, dtype=np.float64),
-                           _taps3(n2), f64(engine_speed, dtype=np.float64), den, z @ x0,
+    y = _kernels.observer2(_taps3(n1), f64(u1),
+                           EMPTY if scale is None else f64(scale),
+                           _taps3(n2), f64(engine_speed), den, z @ x0,
                            np.empty(u1.shape[0]) if out is None or feedforward is not None
                            else out)
     return y if feedforward is None else np.add(y, feedforward, out=out)
-
-
 
 
 def _taps3(num: np.ndarray) -> np.ndarray:
@@ -194,11 +191,10 @@ def feedforward_form(forward: np.ndarray, clutch_torque_nominal: np.ndarray,
     num = _correction_polynomial(*key)
     tail = _decay_length(*key)
     n = forward.shape[0]
-    f64 = np.ascontiguousarray
     return _kernels.feedforward_form(
-        f64(forward, dtype=np.float64), f64(clutch_torque_nominal, dtype=np.float64),
-        f64(clutch_state, dtype=np.int8), CLUTCH_LOCKED, _taps3(num), _taps3(den),
-        n + 1 if tail is None else tail, np.empty(n) if out is None else out)
+        f64(forward), f64(clutch_torque_nominal),
+        np.ascontiguousarray(clutch_state, dtype=np.int8), CLUTCH_LOCKED, _taps3(num),
+        _taps3(den), n + 1 if tail is None else tail, np.empty(n) if out is None else out)
 
 
 @lru_cache(maxsize=64)

@@ -139,9 +139,6 @@ def engaged_ratio_reference(mode, gear, wheel_speed, shaft1, shaft2, gear_ratios
     return np.asarray(out)
 
 
-
-
-
 _NEVER = 1e300   # a midpoint ratio no shaft speed reaches (|ω_w| > 1 where used)
 
 

@@ -226,9 +226,6 @@ def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, 
     return np.cumsum(dq, out=dq), v
 
 
-
-
-
 def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
                    wheel_speed: np.ndarray, mode: np.ndarray, ratio: np.ndarray,
                    dt: float, params: Params, *, shaft1: np.ndarray | None = None,

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from clutchcal.estimators import _buffers, _kernels
-from clutchcal.estimators._kernels import EMPTY
+from clutchcal.estimators._kernels import EMPTY, f64
 from clutchcal.estimators.derivative import (
     derivative_plus_lowpass_reference,
     lowpass_reference,
@@ -61,8 +61,6 @@ class ScalingInputs:
     index: np.ndarray
     r: np.ndarray
     p: np.ndarray
-
-
 
 
 def windows(mask: np.ndarray, segments: tuple[tuple[int, int], ...]
@@ -97,12 +95,11 @@ def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
         stops = np.array([e for _, e in spans], dtype=np.int64)
         total = int((stops - starts).sum())
         index, r, p = np.empty(total, dtype=np.int64), np.empty(total), np.empty(total)
-        f64 = np.ascontiguousarray
         m = _kernels.scaling_inputs(
-            starts, stops, EMPTY if time is None else f64(time, dtype=np.float64),
-            float(dt), f64(engine_torque_raw, dtype=np.float64),
-            f64(engine_speed, dtype=np.float64), f64(motor_torque, dtype=np.float64),
-            f64(motor_speed, dtype=np.float64), float(jm), float(jd), float(tau),
+            starts, stops, EMPTY if time is None else f64(time),
+            float(dt), f64(engine_torque_raw),
+            f64(engine_speed), f64(motor_torque),
+            f64(motor_speed), float(jm), float(jd), float(tau),
             SETTLE_TIME, index, r, p)
         return ScalingInputs(index[:m], r[:m], p[:m])
     idx, rs, ps = [], [], []
@@ -156,8 +153,8 @@ def torque_constant_trajectory(inputs: ScalingInputs, n: int, dt: float, gain: f
     if reference:
         return _trajectory_reference(inputs, out, dt, gain, c0)
     _kernels.torque_constant_law(np.ascontiguousarray(inputs.index, dtype=np.int64),
-                                 np.ascontiguousarray(inputs.r, dtype=np.float64),
-                                 np.ascontiguousarray(inputs.p, dtype=np.float64),
+                                 f64(inputs.r),
+                                 f64(inputs.p),
                                  float(gain), float(dt), float(c0), out)
     return out
 
