@@ -391,3 +391,27 @@ def test_force_deletes_only_files_of_an_earlier_report(tmp_path, monkeypatch):
         assert (d / n).read_text() == "old", n
     assert (d / "index.html").read_bytes() == b"new"
     assert (d / "figures" / "x.png").read_bytes() == PNG
+
+
+def test_report_runs_the_estimators_once_and_says_what_it_left_out(monkeypatch):
+    import clutchcal.estimators as E
+    from clutchcal.report import _api
+    from clutchcal.sim import simulate
+
+    log = simulate("paper", seed=1)
+    log = type(log)(log.time, {k: v for k, v in log.signals.items() if k != "wheel_speed"},
+                    {}, "no-wheel", log.segments, {})
+    calls = []
+    real = E.run_estimators
+
+    def counting(*a, **k):
+        calls.append(k.get("only"))
+        return real(*a, **k)
+
+    monkeypatch.setattr(E, "run_estimators", counting)
+    est, notes = _api.estimate(log, default_params())
+    assert len(calls) == 1
+    assert "reverse" not in est.columns and "kalman" not in est.columns
+    assert "forward" in est.columns and "combined" not in est.columns
+    assert any("reverse, combined, kalman, smoother" in n and "wheel_speed" in n
+               for n in notes), notes

@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from clutchcal.errors import ClutchcalError, MissingSignalsError
-from clutchcal.estimators import _buffers, chain
+from clutchcal.estimators import _buffers, chain, kalman_model
 from clutchcal.params import Params
 from clutchcal.signals import Log
 
@@ -57,6 +57,8 @@ REQUIRES: Mapping[str, tuple[str, ...]] = MappingProxyType({
     "reverse": _REVERSE,
     "combined": ("engine_torque_nominal", "engine_speed") + _REVERSE,
     "torque_constant": chain.SCALING_SIGNALS,
+    "kalman": kalman_model.REQUIRED_SIGNALS,
+    "smoother": kalman_model.REQUIRED_SIGNALS,
 })
 #: Which forward estimate is the slow path of eq. (28). The plain observer: the map
 #: feedforward helps only in the short slipping phases and brings the map's scale error

@@ -70,6 +70,9 @@ IWE, IWM, IWW, ITH, IEC, IDE, ITL, ITC, IWS = range(N_STATE)
 NEUTRAL, COUPLED, SHIFT = 0, 1, 2
 
 _RPM = 0.10471975511965977
+#: Canonical signals the Kalman filter and smoother cannot run without.
+REQUIRED_SIGNALS = ("engine_speed", "motor_speed", "wheel_speed", "engine_torque_nominal",
+                    "motor_torque")
 _KPH = 1 / 3.6
 
 
@@ -644,8 +647,7 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     ``torque_constant`` None: :func:`estimate_torque_constant` over the whole log
     (1.0 when the log has no neutral idle charging).
     """
-    log.require(("engine_speed", "motor_speed", "wheel_speed", "engine_torque_nominal",
-                 "motor_torque"), needed_by="the driveline Kalman filter")
+    log.require(REQUIRED_SIGNALS, needed_by="the driveline Kalman filter")
     tu = tuning or KalmanTuning()
     a, b = segment if segment is not None else (0, len(log))
     sl = slice(a, b)

@@ -24,7 +24,7 @@ from scipy.signal import correlate
 from clutchcal.events import EVENT_KINDS, Event, detect_events
 from clutchcal.params import Params
 from clutchcal.report import _api
-from clutchcal.metrics import improvement
+from clutchcal.metrics import default_window, evaluate, improvement
 from clutchcal.report.style import short
 from clutchcal.signals import Log
 
@@ -270,7 +270,7 @@ def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None 
     """Estimates, metrics, events and event statistics of one log (``kalman``: see
     :func:`clutchcal.report._api.estimate`)."""
     est, notes = _api.estimate(log, params, calibration, kalman=kalman)
-    window, desc = _api.window(log)
+    window, desc = default_window(log)
     if est.reference is None:
         # nothing to compare with: the figures still show the estimates
         from clutchcal.metrics import Metrics
@@ -279,7 +279,7 @@ def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None 
         notes = [*notes, f"{log.source}: no reference torque (clutch_torque_true or "
                  "flywheel_torque_raw): no RMS errors"]
     else:
-        met = _api.evaluate(log, est, window=window, description=desc)
+        met = evaluate(log, est, window=window, description=desc)
     window = window & np.isfinite(est.reference) if est.reference is not None else window
     r_w = params.vehicle.wheel_radius if wheel_radius is None else wheel_radius
     events = detect_events(log, wheel_radius=r_w)
