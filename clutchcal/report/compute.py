@@ -24,6 +24,7 @@ from scipy.signal import correlate
 from clutchcal.events import EVENT_KINDS, Event, detect_events
 from clutchcal.params import Params
 from clutchcal.report import _api
+from clutchcal.estimators import degraded_mask
 from clutchcal.metrics import default_window, evaluate, improvement
 from clutchcal.report.style import short
 from clutchcal.signals import Log
@@ -83,6 +84,8 @@ class LogResult:
     event_stats: tuple[EventStats, ...]
     notes: tuple[str, ...] = ()
     proxy_stats: tuple[EventStats, ...] = ()
+    wheel_radius: float = 0.33                 # r_w the events and speeds used [m]
+    degraded: np.ndarray | None = None         # where eq. (28) ran its degraded gains
 
     @cached_property
     def by_kind(self) -> dict[str, dict[str, Any]]:
@@ -299,8 +302,9 @@ def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None 
             notes = [*notes, f"{log.source}: event figures compare the estimators with "
                      f"the {short(proxy)} estimate (no measured reference): deviations, "
                      "not errors"]
+    degraded = degraded_mask(log, params) if "combined" in est.columns else None
     return LogResult(log, name or log_name(log, 0, 1), est, met, window, desc, events,
-                     stats, tuple(notes) + tuple(est.notes), proxy_stats)
+                     stats, tuple(notes) + tuple(est.notes), proxy_stats, r_w, degraded)
 
 
 def analyse(logs: Sequence[Log], params: Params, calibration=None, *,

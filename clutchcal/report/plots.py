@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from clutchcal.events import MODES, Event, hybrid_modes  # noqa: E402
+from clutchcal.events import MODES, Event, hybrid_modes, vehicle_speed  # noqa: E402
 from clutchcal.report.compute import EventStats, LogResult, ReportData  # noqa: E402
 from clutchcal.report.style import (MODE_COLORS, REFERENCE_LABELS, color,  # noqa: E402
                                     short)
@@ -137,7 +137,7 @@ def overview(r: LogResult) -> Figure:
     torque-flow mode shaded (after the paper's Figs 3 and 7)."""
     log = r.log
     t = log.time
-    modes = hybrid_modes(log)
+    modes = hybrid_modes(log, wheel_radius=r.wheel_radius)
     panels = ["pedal", "flags", "soc", "torque", "speed", "gear"]
     flags = [(f, lab, col) for f, lab, col in _FLAG_ROWS if f in log]
     have = {"pedal": "throttle" in log or "brake_pedal" in log, "soc": "soc" in log,
@@ -193,9 +193,7 @@ def overview(r: LogResult) -> Figure:
                         _line(ax, t, RPM * log[name], color=col, label=lab)
                 ax.set_ylabel("speed [rpm]")
                 ax.set_title("Speeds", fontsize=8)
-                v = log.get("vehicle_speed")
-                if v is None and "wheel_speed" in log:
-                    v = log["wheel_speed"] * r.log.meta.get("wheel_radius", 0.33)
+                v = vehicle_speed(log, wheel_radius=r.wheel_radius)
                 if v is not None:
                     ax2 = ax.twinx()
                     ax2.spines["right"].set_visible(True)
@@ -242,7 +240,6 @@ EVENT_ESTIMATORS: dict[str, tuple[str, ...]] = {
     "default": ("nominal_scaled", "forward", "reverse", "combined", "kalman"),
 }
 
-_DEGRADED = ("brake_active", "abs_active", "tcs_active")
 
 
 def event_window(ev: Event, t: np.ndarray, *, pad: float = 1.0) -> slice:
@@ -282,16 +279,13 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
     fig = _figure(4.4)
     with matplotlib.rc_context(_RC):
         ax, axe = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1.3]})
-        degraded = np.zeros(t.size, dtype=bool)
-        for f in _DEGRADED:
-            if f in log:
-                degraded |= log[f][sl] > 0.5
+        degraded = r.degraded[sl] if r.degraded is not None else None
         extra_handles = []
-        if degraded.any():
+        if degraded is not None and degraded.any():
             for a_ in (ax, axe):
                 _bands(a_, t, degraded.astype(np.int8), (None, "#ececec"))
             extra_handles.append(Patch(facecolor="#ececec",
-                                       label="brake/ABS/TCS active ($L_{ff}=0$)"))
+                                       label="degraded gains of eq. (28) ($L_{ff}=0$)"))
         for a_ in (ax, axe):
             a_.axvspan(ev.t_start, ev.t_end, facecolor="none", edgecolor="#888888",
                        lw=0.6, ls=(0, (2, 2)), zorder=0.5)
