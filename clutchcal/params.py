@@ -32,6 +32,8 @@ from clutchcal.errors import ParameterError
 
 #: Standard gravity [m/s²].
 G = 9.80665
+#: One revolution per minute [rad/s].
+RPM = math.pi / 30.0
 
 
 @dataclass(frozen=True)

@@ -69,7 +69,6 @@ IWE, IWM, IWW, ITH, IEC, IDE, ITL, ITC, IWS = range(N_STATE)
 
 NEUTRAL, COUPLED, SHIFT = 0, 1, 2
 
-_RPM = 0.10471975511965977
 #: Canonical signals the Kalman filter and smoother cannot run without.
 REQUIRED_SIGNALS = ("engine_speed", "motor_speed", "wheel_speed", "engine_torque_nominal",
                     "motor_torque")

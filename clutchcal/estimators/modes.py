@@ -18,6 +18,7 @@ import numpy as np
 
 from clutchcal.estimators import _kernels
 from clutchcal.estimators._kernels import EMPTY, f64
+from clutchcal.params import RPM
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING
 
 #: Samples per piece of the mode functions that run over a whole log.
@@ -26,7 +27,6 @@ _CHUNK = 1 << 16
 #: Reverse-path equation per sample.
 NEUTRAL, SHAFT1, SHAFT2 = 0, 1, 2
 
-RPM = np.pi / 30.0
 #: Engine speed above which the engine counts as running [rad/s].
 ENGINE_RUNNING_SPEED = 500.0 * RPM
 #: Speed difference below which the engine clutch counts as locked [rad/s].

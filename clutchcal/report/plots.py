@@ -21,12 +21,12 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from clutchcal.events import MODES, Event, hybrid_modes, vehicle_speed  # noqa: E402
+from clutchcal.params import RPM  # noqa: E402
 from clutchcal.report.compute import EventStats, LogResult, ReportData  # noqa: E402
 from clutchcal.report.style import (MODE_COLORS, REFERENCE_LABELS, color,  # noqa: E402
                                     short)
 from clutchcal.report.style import LINESTYLES  # noqa: E402
 
-RPM = 60.0 / (2.0 * math.pi)
 WIDTH = 7.5  # in, A4 text width with margins
 #: Points per drawn line: envelopes are computed on this many bins.
 BINS = 1500
@@ -190,7 +190,7 @@ def overview(r: LogResult) -> Figure:
                 for name, col, lab in (("engine_speed", "#4e79a7", "engine $\\omega_e$"),
                                        ("motor_speed", "#59a14f", "motor $\\omega_m$")):
                     if name in log:
-                        _line(ax, t, RPM * log[name], color=col, label=lab)
+                        _line(ax, t, log[name] / RPM, color=col, label=lab)
                 ax.set_ylabel("speed [rpm]")
                 ax.set_title("Speeds", fontsize=8)
                 v = vehicle_speed(log, wheel_radius=r.wheel_radius)

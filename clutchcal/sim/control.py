@@ -24,10 +24,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from clutchcal.params import RPM
 from clutchcal.sim.powertrain import EngineMap, motor_limit
 from clutchcal.sim.truth import ModelErrors, TrueVehicle
 
-RPM = 0.10471975511965977
 CHARGE, NORMAL, DISCHARGE = "charge", "normal", "discharge"
 DT_CONTROL = 0.01
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from bisect import bisect_right
 
+from clutchcal.params import RPM
 from clutchcal.sim.truth import TrueVehicle
 
-_RPM = 0.10471975511965977
 
 
 class EngineMap:
@@ -19,7 +19,7 @@ class EngineMap:
 
     def __init__(self, truth: TrueVehicle):
         pts = truth.engine_max_torque_rpm
-        self._w = [p[0] * _RPM for p in pts]
+        self._w = [p[0] * RPM for p in pts]
         self._t = [p[1] for p in pts]
         self.c0, self.c2 = truth.engine_friction
 

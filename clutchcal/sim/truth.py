@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from clutchcal.params import RPM
+
 
 @dataclass(frozen=True)
 class TrueVehicle:
@@ -81,7 +83,7 @@ class TrueVehicle:
         (5500.0, 135.0), (6500.0, 110.0))
     engine_friction: tuple[float, float] = (14.0, 5.0e-5)
     engine_lag: tuple[float, float] = (0.09, 0.025)
-    idle_speed: float = 800.0 * 0.10471975511965977
+    idle_speed: float = 800.0 * RPM
     starter_torque: float = 45.0
     motor_max_torque: float = 200.0
     motor_max_power: float = 44000.0
@@ -157,7 +159,6 @@ class Sensor:
     noise: float = 0.0
 
 
-_RPM = 0.10471975511965977  # rad/s per rpm
 _KPH = 1 / 3.6
 
 
@@ -166,8 +167,8 @@ def _default_sensors() -> dict[str, Sensor]:
     return {
         # crank speed from segment times: combustion variability leaves ~2 rpm of
         # noise after the firing-synchronous averaging, which also delays it
-        "engine_speed": Sensor(0.01, 0.008, 0.25 * _RPM, 2.0 * _RPM),
-        "motor_speed": Sensor(0.01, 0.002, 0.5 * _RPM, 0.3 * _RPM),
+        "engine_speed": Sensor(0.01, 0.008, 0.25 * RPM, 2.0 * RPM),
+        "motor_speed": Sensor(0.01, 0.002, 0.5 * RPM, 0.3 * RPM),
         # Hyundai/Kia WHL_SPD: 0.03125 km/h steps every 20 ms
         "wheel_speed": Sensor(0.02, 0.02, 0.03125 * _KPH / r, 0.0),
         # EMS: torque in 0.390625 % of a 250 N m reference
@@ -176,8 +177,8 @@ def _default_sensors() -> dict[str, Sensor]:
         "clutch_torque_nominal": Sensor(0.01, 0.01, 0.5, 0.0),
         "vehicle_speed": Sensor(0.02, 0.02, 0.03125 * _KPH, 0.0),
         "flywheel_torque_raw": Sensor(0.001, 0.0, 0.05, 0.8),
-        "input_shaft1_speed": Sensor(0.01, 0.005, 0.5 * _RPM, 0.5 * _RPM),
-        "input_shaft2_speed": Sensor(0.01, 0.005, 0.5 * _RPM, 0.5 * _RPM),
+        "input_shaft1_speed": Sensor(0.01, 0.005, 0.5 * RPM, 0.5 * RPM),
+        "input_shaft2_speed": Sensor(0.01, 0.005, 0.5 * RPM, 0.5 * RPM),
     }
 
 
