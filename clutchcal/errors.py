@@ -41,6 +41,14 @@ class ClutchcalError(Exception):
         return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
+def first_line(e: BaseException, limit: int = 100) -> str:
+    """The first line of ``e``'s message, at most ``limit`` characters (the exception's
+    type name when the message is empty): how a third-party library's error is quoted
+    in a one-line error."""
+    s = str(e).strip()
+    return (s.splitlines()[0] if s else type(e).__name__)[:limit] or type(e).__name__
+
+
 class ParameterError(ClutchcalError):
     """A parameter or calibration file is malformed, incomplete or non-physical."""
 

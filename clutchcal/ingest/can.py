@@ -27,7 +27,7 @@ from typing import TextIO
 
 import numpy as np
 
-from clutchcal.errors import LogFormatError
+from clutchcal.errors import LogFormatError, first_line
 from clutchcal.ingest import dbc as dbcmod
 from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.sources import Series, Sources
@@ -474,7 +474,7 @@ def _read_python_can(path: Path, fmt: str) -> tuple[Frames, dict]:
             acc.data.append(bytes(msg.data))
             acc.fd.append(bool(msg.is_fd))
     except Exception as e:  # python-can raises many types on damaged files
-        damaged = (str(e).splitlines() or [type(e).__name__])[0][:100] or type(e).__name__
+        damaged = first_line(e)
     finally:
         try:
             reader.stop()

@@ -14,7 +14,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from clutchcal.errors import LogFormatError
+from clutchcal.errors import LogFormatError, first_line
 from clutchcal.outputs import write_atomic
 from clutchcal.signals import Log
 
@@ -43,8 +43,7 @@ def read_table(path: str | Path) -> pd.DataFrame:
         else:
             table = pq.read_table(p)
     except (pa.ArrowInvalid, pa.ArrowTypeError, OSError) as e:
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise LogFormatError(f"cannot read: {msg}", path=p) from None
+        raise LogFormatError(f"cannot read: {first_line(e)}", path=p) from None
     return _table_to_frame(table, p)
 
 

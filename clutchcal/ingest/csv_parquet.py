@@ -19,14 +19,9 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from clutchcal.errors import LogFormatError
+from clutchcal.errors import LogFormatError, first_line
 from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.sources import Series, Sources
-
-
-def _first_line(e: Exception) -> str:
-    s = str(e).strip()
-    return s.splitlines()[0] if s else type(e).__name__
 
 
 def _parse_options(p: Path) -> pacsv.ParseOptions:
@@ -62,7 +57,7 @@ def _read_arrow(p: Path, fmt: str, source=None,
                                   ), bool(include)
         return pq.read_table(source if source is not None else p), False
     except (pa.ArrowException, OSError, ValueError, TypeError, IndexError) as e:
-        raise LogFormatError(f"cannot read {fmt.upper()}: {_first_line(e)}",
+        raise LogFormatError(f"cannot read {fmt.upper()}: {first_line(e)}",
                              path=p) from None
 
 
@@ -139,7 +134,7 @@ def read_table_sources(path: str | Path, *,
         try:
             mm = pa.memory_map(str(p))
         except (pa.ArrowException, OSError) as e:
-            raise LogFormatError(f"cannot read CSV: {_first_line(e)}", path=p) from None
+            raise LogFormatError(f"cannot read CSV: {first_line(e)}", path=p) from None
         try:
             table, pruned = _read_arrow(p, fmt, mm, columns)
         except BaseException:

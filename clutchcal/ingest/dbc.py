@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clutchcal.errors import LogFormatError
+from clutchcal.errors import LogFormatError, first_line
 
 
 class DbcError(LogFormatError):
@@ -142,7 +142,7 @@ def _parse_error_line(e: Exception) -> str:
     m = re.search(r"line (\d+), column (\d+)", text)
     if m:
         return f"invalid DBC syntax at line {m.group(1)}, column {m.group(2)}"
-    return "cannot parse DBC: " + (text.strip().splitlines() or [type(e).__name__])[0][:120]
+    return "cannot parse DBC: " + first_line(getattr(e, "e_dbc", None) or e, 120)
 
 
 def parse_dbc(text: str, *, path: str = "<dbc>"):

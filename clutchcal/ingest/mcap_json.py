@@ -31,7 +31,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.json as pajson
 
-from clutchcal.errors import LogFormatError
+from clutchcal.errors import LogFormatError, first_line
 from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.mcap_typed import (Columns, SchemaError, decode_protobuf,
                                          decode_ros2)
@@ -487,7 +487,7 @@ def parse_mcap(stream) -> tuple[dict[str, Series], dict[str, Any]]:
     try:
         _walk(st, buf, len(_MAGIC), len(buf), top=True)
     except Exception as e:  # _Truncated, struct.error, zstd errors, ...
-        damaged = (str(e).splitlines() or [""])[0][:100] or type(e).__name__
+        damaged = first_line(e)
     if not damaged and (len(buf) < 2 * len(_MAGIC) or not buf.endswith(_MAGIC)):
         damaged = "the file ends without its closing magic"
     n = st.messages

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from clutchcal.errors import first_line
+
 
 @dataclass(frozen=True)
 class Columns:
@@ -113,7 +115,7 @@ def protobuf_parser(schema_id: int, name: str, data: bytes):
         dec = DecoderFactory().decoder_for(
             "protobuf", Schema(id=schema_id, name=name, encoding="protobuf", data=data))
     except Exception as e:
-        raise SchemaError(f"protobuf schema {name!r}: {_first(e)}") from None
+        raise SchemaError(f"protobuf schema {name!r}: {first_line(e)}") from None
     if dec is None:  # pragma: no cover - encodings are checked by the caller
         raise SchemaError(f"protobuf schema {name!r} cannot be decoded")
     return dec
@@ -241,7 +243,7 @@ def ros2_parser(schema_id: int, name: str, data: bytes):
         dec = DecoderFactory().decoder_for(
             "cdr", Schema(id=schema_id, name=name, encoding="ros2msg", data=data))
     except Exception as e:
-        raise SchemaError(f"ROS 2 schema {name!r}: {_first(e)}") from None
+        raise SchemaError(f"ROS 2 schema {name!r}: {first_line(e)}") from None
     if dec is None:
         raise SchemaError(f"ROS 2 schema {name!r} cannot be decoded")
     return dec
@@ -303,11 +305,6 @@ def decode_ros2(datas: list[bytes], schema_id: int, name: str, data: bytes) -> C
     keep_idx = np.flatnonzero(ok)
     return Columns({p: v[keep_idx] for p, v in out.items()}, frozenset(flags), keep_idx,
                    n - keep_idx.shape[0])
-
-
-def _first(e: Exception) -> str:
-    s = str(e).strip()
-    return (s.splitlines()[0] if s else type(e).__name__)[:100]
 
 
 # -- writing --------------------------------------------------------------------------

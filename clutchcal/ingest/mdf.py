@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clutchcal.errors import LogFormatError
+from clutchcal.errors import LogFormatError, first_line
 from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.sources import Series, Sources
 
@@ -43,8 +43,7 @@ def _open(p: Path):
             warnings.simplefilter("ignore")
             return asammdf.MDF(str(p))
     except Exception as e:  # asammdf raises many types for damaged files
-        msg = (str(e).splitlines() or [type(e).__name__])[0][:100] or type(e).__name__
-        err = LogFormatError(f"cannot read MDF: {msg}", path=p)
+        err = LogFormatError(f"cannot read MDF: {first_line(e)}", path=p)
     finally:
         if err is not None:
             gc.collect()
@@ -139,8 +138,7 @@ def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
     except LogFormatError:
         raise
     except Exception as e:
-        msg = (str(e).splitlines() or [type(e).__name__])[0][:100] or type(e).__name__
-        raise LogFormatError(f"cannot read MDF: {msg}", path=p) from None
+        raise LogFormatError(f"cannot read MDF: {first_line(e)}", path=p) from None
     finally:
         mdf.close()
     if not series:
