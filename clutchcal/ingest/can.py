@@ -565,7 +565,7 @@ def read_can_sources(path: str | Path, *, dbc: Sequence = (), fmt: str = "candum
         ``"candump"``, ``"asc"``, ``"blf"`` or ``"trc"``.
     """
     p = Path(path)
-    db = dbcmod.load_dbc(list(dbc) or [dbcmod.project_dbc_path()])
+    db = dbcmod.resolve(dbc)
     try:
         frames, counts = read_frames(p, fmt)
     except UnicodeDecodeError as e:  # pragma: no cover - latin-1 decodes everything
@@ -574,6 +574,21 @@ def read_can_sources(path: str | Path, *, dbc: Sequence = (), fmt: str = "candum
     if len(frames) == 0:
         raise LogFormatError("no CAN frames in the log", path=p,
                              hint=f"is it a {fmt} file?")
+    series, dec, meta = decode_bus(frames, db, p)
+    if not series:
+        raise LogFormatError(f"none of the {len(frames)} frames has an ID in the DBC "
+                             f"({dec['unknown_ids']} unknown IDs)", path=p,
+                             hint="give the log's DBC with --dbc FILE")
+    meta = {"format": fmt, "sha256": file_sha256(p), **meta,
+            **{k: v for k, v in counts.items() if v}}
+    return Sources(series, str(p), meta)
+
+
+def decode_bus(frames: Frames, db: dbcmod.Dbc, path: Path) -> tuple[dict, dict, dict]:
+    """``(series, counts, meta)``: ``frames`` decoded with ``db``, times from the first
+    frame's (its absolute time in ``meta["time_origin_s"]``), frames shorter than their
+    message skipped with a warning naming ``path``. Shared by the CAN and MDF4 readers.
+    """
     t0 = float(np.nanmin(frames.time)) if np.isfinite(frames.time).any() else 0.0
     frames = Frames(frames.time - t0, frames.ids, frames.extended, frames.length,
                     frames.data, frames.fd)
@@ -581,18 +596,12 @@ def read_can_sources(path: str | Path, *, dbc: Sequence = (), fmt: str = "candum
     if dec["short_frames"]:
         total = sum(dec["short_frames"].values())
         detail = ", ".join(f"{k}: {v}" for k, v in dec["short_frames"].items())
-        warnings.warn(f"{p}: skipped {total} frame(s) shorter than their DBC message "
-                      f"({detail})", stacklevel=2)
-    if not series:
-        raise LogFormatError(f"none of the {len(frames)} frames has an ID in the DBC "
-                             f"({dec['unknown_ids']} unknown IDs)", path=p,
-                             hint="give the log's DBC with --dbc FILE")
-    meta = {"format": fmt, "sha256": file_sha256(p), "frames": len(frames),
-            "time_origin_s": t0,
-            "dbc": list(db.paths), **{k: v for k, v in counts.items() if v},
+        warnings.warn(f"{path}: skipped {total} frame(s) shorter than their DBC message "
+                      f"({detail})", stacklevel=3)
+    meta = {"frames": len(frames), "time_origin_s": t0, "dbc": list(db.paths),
             "skipped_unknown_id_frames": dec["unknown_id_frames"],
             "skipped_short_frames": sum(dec["short_frames"].values())}
-    return Sources(series, str(p), meta)
+    return series, dec, meta
 
 
 def _warn_damage(p: Path, counts: dict) -> None:
@@ -719,6 +728,6 @@ def write_can_log(log, path: str | Path, *, force: bool = False, fmt: str = "can
     from clutchcal.outputs import write_atomic
     from clutchcal.params import default_params
 
-    db = dbcmod.load_dbc(list(dbc) or [dbcmod.project_dbc_path()])
+    db = dbcmod.resolve(dbc)
     frames = frames_from_log(log, db, wheel_radius=default_params().vehicle.wheel_radius)
     return write_atomic(path, lambda tmp: write_frames(frames, tmp, fmt), force=force)

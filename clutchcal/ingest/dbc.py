@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -101,12 +102,11 @@ class Dbc:
     ----------
     messages : key -> layout
     paths : the files read
-    databases : the cantools databases (for tests and encoding checks)
     """
 
     messages: Mapping[tuple[int, bool], MessageLayout]
     paths: tuple[str, ...] = ()
-    databases: tuple = field(default=(), repr=False, compare=False)
+
 
 def _layout(msg) -> MessageLayout:
     sigs = []
@@ -175,25 +175,33 @@ def load_dbc(items: Iterable[str | Path | Dbc]) -> Dbc:
     """Merge DBC files (and already loaded :class:`Dbc` objects); later files win."""
     messages: dict[tuple[int, bool], MessageLayout] = {}
     paths: list[str] = []
-    dbs: list = []
     for it in items:
         if isinstance(it, Dbc):
             messages.update(it.messages)
             paths += it.paths
-            dbs += it.databases
             continue
-        db = read_dbc(it)
-        for m in db.messages:
+        for m in read_dbc(it).messages:
             lay = _layout(m)
             messages[lay.key] = lay
         paths.append(str(it))
-        dbs.append(db)
-    return Dbc(messages, tuple(paths), tuple(dbs))
+    return Dbc(messages, tuple(paths))
 
 
 def project_dbc_path() -> Path:
     """The DBC of clutchcal's own messages (what the simulator's CAN logs use)."""
     return Path(__file__).resolve().parents[1] / "data" / "clutchcal.dbc"
+
+
+@lru_cache(maxsize=1)
+def _project_dbc() -> Dbc:
+    return load_dbc([project_dbc_path()])
+
+
+def resolve(dbc: Iterable[str | Path | Dbc] = ()) -> Dbc:
+    """The DBC to decode (or encode) with: ``dbc`` merged, or, when none is given, the
+    project DBC of simulated logs (parsed once per process)."""
+    dbc = list(dbc)
+    return load_dbc(dbc) if dbc else _project_dbc()
 
 
 # -- decoding ---------------------------------------------------------------------

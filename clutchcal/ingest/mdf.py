@@ -115,9 +115,8 @@ def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
                                      sig.unit or None, flag=v.dtype.kind == "b")
         if bus_groups:
             from clutchcal.ingest import dbc as dbcmod
-            from clutchcal.ingest.can import Frames, decode_frames
+            from clutchcal.ingest.can import Frames, decode_bus
 
-            db = dbcmod.load_dbc(list(dbc) or [dbcmod.project_dbc_path()])
             parts = [_bus_frames(mdf, gi) for gi in bus_groups]
             width = max(f.data.shape[1] for f in parts)
             frames = Frames(np.concatenate([f.time for f in parts]),
@@ -127,14 +126,9 @@ def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
                             np.concatenate([np.pad(f.data, ((0, 0), (0, width - f.data.shape[1])))
                                             for f in parts]),
                             np.concatenate([f.fd for f in parts]))
-            t0 = float(frames.time.min()) if len(frames) else 0.0
-            frames = Frames(frames.time - t0, frames.ids, frames.extended, frames.length,
-                            frames.data, frames.fd)  # relative to the first frame
-            decoded, counts = decode_frames(frames, db)
+            decoded, _, bus_meta = decode_bus(frames, dbcmod.resolve(dbc), p)
             series.update(decoded)
-            meta.update(frames=len(frames), dbc=list(db.paths),
-                        skipped_unknown_id_frames=counts["unknown_id_frames"],
-                        skipped_short_frames=sum(counts["short_frames"].values()))
+            meta.update(bus_meta)
     except LogFormatError:
         raise
     except Exception as e:
