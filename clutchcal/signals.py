@@ -218,16 +218,14 @@ class Log:
         if "time" not in df.columns:
             raise LogFormatError("no 'time' column", path=source,
                                  hint="a canonical log has a column named time [s]")
-        sigs = {}
+        cols = {}
         for c in df.columns:
-            if c == "time":
-                continue
             try:
-                sigs[str(c)] = pd.to_numeric(df[c], errors="raise").to_numpy(np.float64)
+                cols[str(c)] = pd.to_numeric(df[c], errors="raise").to_numpy(np.float64)
             except (ValueError, TypeError):
                 raise LogFormatError(f"column {c!r} is not numeric", path=source) from None
-        return cls(df["time"].to_numpy(np.float64), sigs, dict(units or {}), source,
-                   (), dict(meta or {}))
+        time = cols.pop("time")
+        return cls(time, cols, dict(units or {}), source, (), dict(meta or {}))
 
     def describe(self) -> str:
         """One line: source, samples, span, rate."""

@@ -76,3 +76,12 @@ def test_log_does_not_freeze_the_caller_s_arrays():
     x[0] = 1.0  # still the caller's to write
     t[0] = -1.0
     assert not log["engine_speed"].flags.writeable and not log.time.flags.writeable
+
+
+def test_a_text_time_column_is_one_error_naming_the_column():
+    import pandas as pd
+
+    from clutchcal.errors import LogFormatError
+
+    with pytest.raises(LogFormatError, match="'time' is not numeric"):
+        Log.from_dataframe(pd.DataFrame({"time": ["a", "b"], "engine_speed": [1.0, 2.0]}))

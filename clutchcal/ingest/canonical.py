@@ -1,7 +1,8 @@
 """Canonical CSV and Parquet: a ``time`` column and one column per canonical signal.
 
-CSV is read with pyarrow's multithreaded reader and written with a fixed float format
-(``%.9g``), so the same log gives byte-identical files.
+Reading goes through the general reader (:func:`clutchcal.ingest.read_log`); CSV is
+written with a fixed float format (``%.9g``), so the same log gives byte-identical
+files. Also home of :func:`file_sha256`, the hash every reader records.
 """
 
 from __future__ import annotations
@@ -9,12 +10,10 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-import pandas as pd
 import pyarrow as pa
-import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from clutchcal.errors import LogFormatError, first_line
+from clutchcal.errors import LogFormatError
 from clutchcal.outputs import write_atomic
 from clutchcal.signals import Log
 
@@ -28,33 +27,12 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def _table_to_frame(table: pa.Table, path: Path) -> pd.DataFrame:
-    if table.num_rows == 0:
-        raise LogFormatError("log is empty (no rows)", path=path)
-    return table.to_pandas()
-
-
-def read_table(path: str | Path) -> pd.DataFrame:
-    """Read a CSV or Parquet file as a frame with the file's own column names."""
-    p = Path(path)
-    try:
-        if p.suffix.lower() == ".csv":
-            table = pacsv.read_csv(p)
-        else:
-            table = pq.read_table(p)
-    except (pa.ArrowInvalid, pa.ArrowTypeError, OSError) as e:
-        raise LogFormatError(f"cannot read: {first_line(e)}", path=p) from None
-    return _table_to_frame(table, p)
-
-
 def read_canonical(path: str | Path) -> Log:
-    """Read a canonical CSV or Parquet log (columns named as in ``SIGNALS``)."""
-    p = Path(path)
-    df = read_table(p)
-    log = Log.from_dataframe(df, source=str(p),
-                             meta={"format": p.suffix.lower().lstrip("."),
-                                   "sha256": file_sha256(p)})
-    return log
+    """Read a canonical CSV or Parquet log (columns named as in ``SIGNALS``): the
+    general reader :func:`clutchcal.ingest.read_log` with no channel map."""
+    from clutchcal.ingest import read_log
+
+    return read_log(path)
 
 
 def write_canonical(log: Log, path: str | Path, *, force: bool = False) -> Path:

@@ -25,16 +25,16 @@ from clutchcal.ingest.sources import Series, Sources
 _HINT = "MDF4 support needs asammdf: pip install clutchcal[mdf]"
 
 
-def _asammdf():
+def _asammdf(p: Path | None = None):
     try:
         import asammdf
     except ImportError:
-        raise LogFormatError("cannot read MDF4 without asammdf", hint=_HINT) from None
+        raise LogFormatError("cannot read MDF4 without asammdf", path=p, hint=_HINT) from None
     return asammdf
 
 
 def _open(p: Path):
-    asammdf = _asammdf()
+    asammdf = _asammdf(p)
     err = None
     # a half-built asammdf object fails in its __del__: let it, quietly, right here
     hook, sys.unraisablehook = sys.unraisablehook, lambda *a: None
@@ -142,7 +142,7 @@ def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
 
 def write_mdf(log, path: str | Path, *, force: bool = False) -> Path:
     """Write ``log`` as MDF 4.10: one channel group, SI units stated per channel."""
-    asammdf = _asammdf()
+    asammdf = _asammdf(Path(path))
     from clutchcal.outputs import write_atomic
 
     def write(tmp: Path) -> None:
