@@ -131,3 +131,18 @@ def test_map_file_errors(tmp_path):
     (tmp_path / "bad.toml").write_text("[signals\n")
     with pytest.raises(ChannelMapError, match="not valid TOML"):
         read_channel_map(tmp_path / "bad.toml")
+
+
+def test_channels_and_map_errors_see_the_table_as_it_is_read(tmp_path):
+    from clutchcal.errors import ChannelMapError
+    from clutchcal.ingest import read_log, read_sources
+    from clutchcal.ingest.summary import summarize
+
+    p = tmp_path / "t.csv"
+    p.write_text("Time [ms],engine_speed,label\n0,100,a\n10,101,b\n20,102,c\n")
+    s = summarize(read_sources(p))
+    assert s.resolved["time"] == "Time [ms]" and "time" not in s.missing
+    m = tmp_path / "m.toml"
+    m.write_text('[signals.motor_speed]\nsource = "label"\nunit = "rad/s"\n')
+    with pytest.raises(ChannelMapError, match="column 'label' is not numeric"):
+        read_log(p, channel_map=m)

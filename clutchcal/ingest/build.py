@@ -91,10 +91,13 @@ def table_columns(names: list[str], cmap: ChannelMap | None) -> list[str] | None
 def _missing_error(sources: Sources, cmap: ChannelMap | None, canon: str,
                    absent: tuple[str, ...]) -> ChannelMapError:
     src = absent[0]
+    where = f"channel map {cmap.path}: " if cmap is not None and cmap.path else ""
+    if src in (sources.meta.get("dropped_columns") or ()):
+        return ChannelMapError(f"{where}signal {canon}: column {src!r} is not numeric "
+                               "(text)", path=sources.path)
     close = difflib.get_close_matches(src, list(sources.series), n=3, cutoff=0.5)
     hint = ("similar: " + ", ".join(close)) if close else \
         f"`clutchcal channels {sources.path}` lists what the log holds"
-    where = f"channel map {cmap.path}: " if cmap is not None and cmap.path else ""
     return ChannelMapError(f"{where}signal {canon}: source {src!r} is not in the log",
                            path=sources.path, hint=hint)
 
@@ -115,20 +118,26 @@ def guess_time_column(series: Mapping[str, Series]) -> tuple[str, str | None] | 
     return None
 
 
+def table_time_spec(sources: Sources, cmap: ChannelMap | None) -> SignalSpec | None:
+    """Where the time of row-aligned sources comes from: the map's ``[signals.time]``,
+    else a column that is plainly time (:func:`guess_time_column`), else ``time``;
+    None if there is none."""
+    spec = cmap.signals.get("time") if cmap is not None else None
+    if spec is not None:
+        return spec
+    guess = guess_time_column(sources.series)
+    if guess is not None:
+        return SignalSpec("time", source=guess[0], unit=guess[1])
+    return SignalSpec("time", source="time") if "time" in sources.series else None
+
+
 def _table_time(sources: Sources, cmap: ChannelMap | None) -> np.ndarray:
     """The time column [s] of row-aligned sources."""
-    spec = cmap.signals.get("time") if cmap is not None else None
+    spec = table_time_spec(sources, cmap)
     if spec is None:
-        guess = guess_time_column(sources.series)
-        if guess is not None:
-            name, unit = guess
-            spec = SignalSpec("time", source=name, unit=unit)
-        elif "time" not in sources.series:
-            raise LogFormatError("no time column", path=sources.path,
-                                 hint='name it time [s], or map it: [signals.time] '
-                                 'source = "COLUMN" unit = "s"')
-        else:
-            spec = SignalSpec("time", source="time")
+        raise LogFormatError("no time column", path=sources.path,
+                             hint='name it time [s], or map it: [signals.time] '
+                             'source = "COLUMN" unit = "s"')
     for s in spec.sources:
         if s not in sources.series:
             raise _missing_error(sources, cmap, "time", (s,))

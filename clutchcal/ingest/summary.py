@@ -13,7 +13,7 @@ import numpy as np
 
 from clutchcal.errors import ClutchcalError
 from clutchcal.ingest import resample as rs
-from clutchcal.ingest.build import _attach_time, resolve
+from clutchcal.ingest.build import _attach_time, resolve, table_time_spec
 from clutchcal.ingest.channel_map import ChannelMap
 from clutchcal.ingest.sources import Sources, describe
 from clutchcal.signals import SIGNALS
@@ -74,11 +74,14 @@ def summarize(sources: Sources, cmap: ChannelMap | None = None) -> Summary:
     res = resolve(sources, cmap)
     resolved = {k: (v.expr.text if v.expr is not None else v.source)
                 for k, v in res.specs.items()}
-    if sources.tabular and "time" not in resolved and "time" in series:
-        resolved["time"] = "time"
-    absent = tuple(n for n in SIGNALS if n not in resolved and n not in res.missing)
-    return Summary(sources.path, dict(sources.meta), rows, resolved, dict(res.missing),
-                   absent, note)
+    missing = dict(res.missing)
+    if sources.tabular:
+        spec = table_time_spec(sources, cmap)
+        if spec is not None:
+            resolved["time"] = spec.expr.text if spec.expr is not None else spec.source
+            missing.pop("time", None)
+    absent = tuple(n for n in SIGNALS if n not in resolved and n not in missing)
+    return Summary(sources.path, dict(sources.meta), rows, resolved, missing, absent, note)
 
 
 def _num(x: float, fmt: str) -> str:
