@@ -105,3 +105,8 @@ def test_hac_stderr_is_honest_for_autocorrelated_residuals():
         assert fit.n_effective[0] < n / 3
     spread = np.std(est)
     assert 0.7 < np.median(se) / spread < 1.4
+
+
+def test_numpy_numbers_write_valid_toml():
+    text = dumps_nested_toml({"run": {"rate": np.float64(1000.0), "n": np.int64(3)}})
+    assert tomllib.loads(text) == {"run": {"rate": 1000.0, "n": 3}}

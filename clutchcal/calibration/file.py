@@ -92,7 +92,7 @@ def _toml_value(v: Any) -> str:
         return str(v)
     if isinstance(v, float):
         if math.isfinite(v):
-            return repr(v)
+            return repr(float(v))    # (a numpy float's repr is not TOML)
         return "nan" if v != v else ("inf" if v > 0 else "-inf")
     if isinstance(v, str):
         out = []

@@ -528,6 +528,8 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
                 and (abs(v - math.log(bnds[k][0])) < 1e-3 or abs(v - math.log(bnds[k][1])) < 1e-3)]
     for k in at_bound:
         stderr[k] = math.nan  # a bound, not a minimum: no curvature to speak of
+    if not improved:   # the Jacobian and the bounds describe sol.x, not the kept gains
+        stderr, at_bound = {k: math.nan for k in keys}, []
     msg = sol.message.rstrip(".")
     if stages:
         msg += f" ({'; '.join(stages)})"
