@@ -17,7 +17,7 @@ from clutchcal.calibration.file import Calibration
 from clutchcal.calibration.result import FitResult
 from clutchcal.calibration.sensor import fit_sensor_inertia
 from clutchcal.calibration.torque_constant import (ScalingReplay, fit_torque_constant,
-                                                   replay_scaling_law)
+                                                   idle_spans, replay_scaling_law)
 from clutchcal.errors import CalibrationError
 from clutchcal.params import Params
 from clutchcal.signals import Log
@@ -150,8 +150,9 @@ def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
     except CalibrationError as e:
         skipped.append(("sensor_inertia", e.what))
     try:
-        ci = fit_torque_constant(logs, params)
-        scaling = replay_scaling_law(logs, params, target=ci.value)
+        spans = idle_spans(logs, params)        # once, for the fit and the replay
+        ci = fit_torque_constant(logs, params, spans=spans)
+        scaling = replay_scaling_law(logs, params, target=ci.value, spans=spans)
     except CalibrationError as e:
         skipped.append(("torque_constant", e.what))
     if tune_gains:

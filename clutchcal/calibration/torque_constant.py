@@ -56,12 +56,14 @@ class _Span:
     t: np.ndarray       # time [s]
     x: np.ndarray       # T'_e,n, low-passed [N m]
     y: np.ndarray       # T_ec,m + J_d ω̇_e, low-passed [N m]
-    jd_alpha: np.ndarray  # J_d ω̇_e [N m]
 
 
-def _idle_spans(logs: Sequence[Log], params: Params, *, cutoff_hz: float,
-                start_guard: float, end_guard: float, min_duration: float,
-                min_torque: float) -> tuple[list[_Span], list[str]]:
+def idle_spans(logs: Sequence[Log], params: Params, *, cutoff_hz: float = CUTOFF_HZ,
+               start_guard: float = 0.5, end_guard: float = 0.1, min_duration: float = 0.5,
+               min_torque: float = 5.0) -> tuple[list[_Span], list[str]]:
+    """The idle-charging windows of ``logs`` with their filtered ``x``, ``y`` (the data of
+    :func:`fit_torque_constant` and :func:`replay_scaling_law`, which take it as
+    ``spans=`` so that it is computed once), and where each log's windows came from."""
     jd, jm = params.driveline.engine_inertia, params.driveline.motor_inertia
     out, origins = [], []
     usable = [lg for lg in logs if all(n in lg for n in NEEDS)]
@@ -83,14 +85,15 @@ def _idle_spans(logs: Sequence[Log], params: Params, *, cutoff_hz: float,
             jd_alpha = jd * derivative(t, lg["engine_speed"][i0:i1], cutoff_hz=cutoff_hz)
             t_ecm = (-lowpass(lg["motor_torque"][i0:i1], fs, cutoff_hz=cutoff_hz)
                      + jm * derivative(t, lg["motor_speed"][i0:i1], cutoff_hz=cutoff_hz))
-            out.append(_Span(lg.source, t, x, t_ecm + jd_alpha, jd_alpha))
+            out.append(_Span(lg.source, t, x, t_ecm + jd_alpha))
     return out, origins
 
 
 def fit_torque_constant(logs: Sequence[Log], params: Params, *,
                         cutoff_hz: float = CUTOFF_HZ, start_guard: float = 0.5,
                         end_guard: float = 0.1, min_duration: float = 0.5,
-                        min_torque: float = 5.0, hac_lag_s: float = 1.0) -> FitResult:
+                        min_torque: float = 5.0, hac_lag_s: float = 1.0,
+                        spans: tuple[list[_Span], list[str]] | None = None) -> FitResult:
     """Fit C_i of eq. (26) by linear least squares of eq. (25) against eq. (14).
 
     Parameters
@@ -122,9 +125,9 @@ def fit_torque_constant(logs: Sequence[Log], params: Params, *,
     CalibrationError
         If no log has an idle-charging window.
     """
-    spans, origins = _idle_spans(logs, params, cutoff_hz=cutoff_hz, start_guard=start_guard,
-                                 end_guard=end_guard, min_duration=min_duration,
-                                 min_torque=min_torque)
+    spans, origins = spans or idle_spans(
+        logs, params, cutoff_hz=cutoff_hz, start_guard=start_guard, end_guard=end_guard,
+        min_duration=min_duration, min_torque=min_torque)
     if not spans:
         raise CalibrationError(
             f"no idle-charging window: C_i not calibrated, kept {DEFAULT:.2f}",
@@ -204,7 +207,8 @@ def replay_scaling_law(logs: Sequence[Log], params: Params, *, target: float,
                        gamma: float | None = None, initial: float = DEFAULT,
                        tolerance: float = 0.02, cutoff_hz: float = CUTOFF_HZ,
                        start_guard: float = 0.5, end_guard: float = 0.1,
-                       min_duration: float = 0.5, min_torque: float = 5.0) -> ScalingReplay:
+                       min_duration: float = 0.5, min_torque: float = 5.0,
+                       spans: tuple[list[_Span], list[str]] | None = None) -> ScalingReplay:
     """Replay Ċ_i = γ_s (T_ec,m − C_i T'_e,n + J_d ω̇_e) (eq. 27, see module docstring).
 
     Integrated sample by sample (explicit Euler, as an ECU would) over the
@@ -222,9 +226,9 @@ def replay_scaling_law(logs: Sequence[Log], params: Params, *, target: float,
         Relative band for the settling time.
     """
     g = float(params.observer.scaling_gain if gamma is None else gamma)
-    spans, _ = _idle_spans(logs, params, cutoff_hz=cutoff_hz, start_guard=start_guard,
-                           end_guard=end_guard, min_duration=min_duration,
-                           min_torque=min_torque)
+    spans, _ = spans or idle_spans(
+        logs, params, cutoff_hz=cutoff_hz, start_guard=start_guard, end_guard=end_guard,
+        min_duration=min_duration, min_torque=min_torque)
     if not spans:
         raise CalibrationError(f"no idle-charging window: C_i not calibrated, kept "
                                f"{DEFAULT:.2f}")
