@@ -86,6 +86,19 @@ def is_held(name: str) -> bool:
     return sig is not None and sig.kind in (FLAG, ENUM)
 
 
+def runs(mask: np.ndarray, segments: tuple[tuple[int, int], ...] = ()
+         ) -> list[tuple[int, int]]:
+    """Index ranges ``[i0, i1)`` of contiguous True samples, never across a segment gap."""
+    mask = np.asarray(mask, dtype=bool)
+    segs = segments or ((0, mask.size),)
+    out = []
+    for a, b in segs:
+        d = np.diff(np.r_[0, mask[a:b].astype(np.int8), 0])
+        starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+        out += [(a + int(s), a + int(e)) for s, e in zip(starts, stops)]
+    return out
+
+
 @dataclass(frozen=True)
 class Log:
     """Signals of one log on one time base.

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from clutchcal.errors import MissingSignalsError
-from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
+from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log, runs
 
 #: Speed difference across the engine clutch below which it counts as locked [rad/s].
 SLIP_TOLERANCE = 3.0
@@ -80,19 +80,6 @@ def neutral(log: Log) -> tuple[np.ndarray, str]:
     for p in parts[1:]:
         m = m & p
     return m, ", ".join(used)
-
-
-def runs(mask: np.ndarray, segments: tuple[tuple[int, int], ...] = ()
-         ) -> list[tuple[int, int]]:
-    """Index ranges ``[i0, i1)`` of contiguous True samples, never across a segment gap."""
-    mask = np.asarray(mask, dtype=bool)
-    segs = segments or ((0, mask.size),)
-    out = []
-    for a, b in segs:
-        d = np.diff(np.r_[0, mask[a:b].astype(np.int8), 0])
-        starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-        out += [(a + int(s), a + int(e)) for s, e in zip(starts, stops)]
-    return out
 
 
 def trim(spans: list[tuple[int, int]], time: np.ndarray, *, start_guard: float = 0.0,

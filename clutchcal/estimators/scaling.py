@@ -48,6 +48,7 @@ from clutchcal.estimators.derivative import (
     lowpass_reference,
 )
 from clutchcal.params import Params
+from clutchcal.signals import runs
 
 #: Seconds after a window opens before C_i is updated: the engine clutch has just
 #: locked (or the transmission just opened) and the filters have just restarted.
@@ -61,17 +62,6 @@ class ScalingInputs:
     index: np.ndarray
     r: np.ndarray
     p: np.ndarray
-
-
-def windows(mask: np.ndarray, segments: tuple[tuple[int, int], ...]
-            ) -> list[tuple[int, int]]:
-    """Contiguous runs ``(start, stop)`` of ``mask``, cut at segment boundaries."""
-    out = []
-    for s, e in segments:
-        m = np.concatenate(([False], mask[s:e], [False]))
-        d = np.flatnonzero(m[1:] != m[:-1])
-        out += [(s + int(a), s + int(b)) for a, b in zip(d[::2], d[1::2])]
-    return out
 
 
 def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
@@ -89,7 +79,7 @@ def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
     """
     tau = params.observer.derivative_time_constant
     jd, jm = params.driveline.engine_inertia, params.driveline.motor_inertia
-    spans = windows(mask, segments)
+    spans = runs(mask, segments)
     if not reference:     # one compiled pass over the windows
         starts = np.array([s for s, _ in spans], dtype=np.int64)
         stops = np.array([e for _, e in spans], dtype=np.int64)
