@@ -53,8 +53,10 @@ class TrueVehicle:
     clutch_kiss_point : actuator position where the clutch starts to carry [-]
     clutch_actuator_lag : actuator position time constant [s]
     dct_clutch_capacity : DCT clutch capacity when fully applied [N m]
-    battery_energy : usable battery energy [J] (small, so the short scenarios visit
-        every SOC mode as in the paper's Fig. 3)
+
+    The usable battery energy belongs to the scenario
+    (:attr:`clutchcal.sim.scenarios.Scenario.battery_energy`, small so that the short
+    scenarios visit every SOC mode as in the paper's Fig. 3).
     """
 
     engine_inertia: float = 0.13
@@ -92,7 +94,6 @@ class TrueVehicle:
     clutch_kiss_point: float = 0.25
     clutch_actuator_lag: float = 0.04
     dct_clutch_capacity: float = 650.0
-    battery_energy: float = 2.7e6
 
     @property
     def equivalent_inertia(self) -> float:
