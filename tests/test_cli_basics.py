@@ -112,3 +112,16 @@ def test_writing_onto_a_folder_is_a_clutchcal_error(tmp_path):
         with pytest.raises(ClutchcalError, match="is a folder"):
             write_text_atomic(tmp_path / "out.csv", "x", force=force)
     assert (tmp_path / "out.csv").is_dir() and not list((tmp_path / "out.csv").iterdir())
+
+
+def test_simulate_refuses_an_unwritable_format_before_simulating(tmp_path, monkeypatch):
+    import clutchcal.sim as sim
+
+    def boom(*a, **k):
+        raise AssertionError("simulated before checking the output")
+
+    monkeypatch.setattr(sim, "simulate", boom)
+    for args in (["-o", str(tmp_path / "x.xyz")],
+                 ["-o", str(tmp_path / "x.csv"), "--mcap-encoding", "ros2"]):
+        r = CliRunner().invoke(main, ["simulate", *args])
+        assert r.exit_code == 2 and r.output.startswith("Error: "), r.output

@@ -25,7 +25,7 @@ from clutchcal.cli.common import force_option, note
 def simulate(scenario: str, seed: int, rate: float, output: str, mcap_encoding: str | None,
              plant_path: str | None, force: bool) -> None:
     """Simulate a scenario and write the sensor log with its ground truth."""
-    from clutchcal.ingest.writers import write_log
+    from clutchcal.ingest.writers import check_log_path, write_log
     from clutchcal.outputs import check_writable
     from clutchcal.sim import MODEL_ERRORS, TRUE_VEHICLE
     from clutchcal.sim import simulate as run
@@ -33,6 +33,7 @@ def simulate(scenario: str, seed: int, rate: float, output: str, mcap_encoding: 
 
     truth, errors = load_plant(plant_path) if plant_path else (TRUE_VEHICLE, MODEL_ERRORS)
     check_writable(output, force=force)  # fail before the work, not after
+    check_log_path(output, mcap_encoding)
     log = run(scenario, seed=seed, rate=rate, truth=truth, errors=errors)
     path = write_log(log, output, force=force, encoding=mcap_encoding)
     note(f"wrote {path}: {log.describe()}")

@@ -30,10 +30,8 @@ def write_log(log: Log, path: str | Path, *, force: bool = False,
     ``encoding`` chooses the message encoding of an ``.mcap`` file: ``"json"`` (the
     default), ``"protobuf"`` or ``"ros2"``; other formats take none.
     """
-    p = Path(path)
+    p = check_log_path(path, encoding)
     suffix = p.suffix.lower()
-    if encoding is not None and suffix != ".mcap":
-        raise LogFormatError(f"a message encoding is for .mcap logs, not {suffix}", path=p)
     if suffix in (".csv", ".parquet", ".pq"):
         return write_canonical(log, p, force=force)
     if suffix in _CAN:
@@ -42,8 +40,22 @@ def write_log(log: Log, path: str | Path, *, force: bool = False,
     if suffix == ".mcap":
         from clutchcal.ingest.mcap_json import write_mcap
         return write_mcap(log, p, force=force, encoding=encoding or "json")
-    if suffix in (".mf4", ".mdf"):
-        from clutchcal.ingest.mdf import write_mdf
-        return write_mdf(log, p, force=force)
-    raise LogFormatError(f"cannot write {p.suffix or '(no extension)'} logs", path=p,
-                         hint="use .csv, .parquet, .log, .asc, .blf, .trc, .mcap or .mf4")
+    from clutchcal.ingest.mdf import write_mdf
+    return write_mdf(log, p, force=force)
+
+
+_WRITABLE = (".csv", ".parquet", ".pq", *_CAN, ".mcap", ".mf4", ".mdf")
+
+
+def check_log_path(path: str | Path, encoding: str | None = None) -> Path:
+    """``path`` as a :class:`Path` if :func:`write_log` can write it (with
+    ``encoding``), else the :class:`LogFormatError` it would raise: for checking an
+    output before the work that fills it."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if encoding is not None and suffix != ".mcap":
+        raise LogFormatError(f"a message encoding is for .mcap logs, not {suffix}", path=p)
+    if suffix not in _WRITABLE:
+        raise LogFormatError(f"cannot write {p.suffix or '(no extension)'} logs", path=p,
+                             hint="use .csv, .parquet, .log, .asc, .blf, .trc, .mcap or .mf4")
+    return p
