@@ -46,17 +46,11 @@ def main(ctx: click.Context, debug: bool) -> None:
 
 
 def _register() -> None:
-    from clutchcal.cli import simulate
+    from clutchcal.cli import calibrate, channels, estimate, report, simulate
 
-    main.add_command(simulate.simulate)
-    for name in ("channels", "estimate", "calibrate", "report"):
-        try:
-            module = __import__(f"clutchcal.cli.{name}", fromlist=[name])
-        except ModuleNotFoundError as e:  # command not built yet
-            if e.name != f"clutchcal.cli.{name}":
-                raise
-            continue
-        main.add_command(getattr(module, name))
+    for cmd in (simulate.simulate, channels.channels, estimate.estimate,
+                calibrate.calibrate, report.report):
+        main.add_command(cmd)
 
 
 _register()

@@ -76,10 +76,8 @@ def select_events(data: ReportData, per_kind: int = MAX_EVENT_FIGURES) -> list[t
 
 
 def _input_records(logs: Sequence[Log]) -> list[dict[str, Any]]:
-    try:
-        from clutchcal.calibration.provenance import input_record
-    except ImportError:  # pragma: no cover
-        return [{"source": str(lg.source)} for lg in logs]
+    from clutchcal.calibration.provenance import input_record
+
     return [input_record(lg) for lg in logs]
 
 
@@ -88,11 +86,8 @@ def _sensor_fit(data: ReportData, notes: list[str]):
     logs = [r.log for r in data.logs if "flywheel_torque_raw" in r.log]
     if not logs:
         return None, None, None
-    try:
-        from clutchcal.calibration.sensor import fit_sensor_inertia
-    except ImportError:
-        notes.append("sensor-inertia fit not available in this build")
-        return None, None, None
+    from clutchcal.calibration.sensor import fit_sensor_inertia
+
     try:
         fit = fit_sensor_inertia(logs)
     except ClutchcalError as e:
