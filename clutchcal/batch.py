@@ -1,8 +1,10 @@
 """Whole-log jobs for fleets: read a log, run the estimators, evaluate them.
 
-Each job takes one log (a path, read here, or a :class:`~clutchcal.signals.Log`) and
-returns a small :class:`LogEstimate`, so :func:`clutchcal.fleet.map_logs` can run it on
-local processes or a dask cluster with only tables crossing process boundaries.
+Each job takes one log (a path, read where the job runs, or a
+:class:`~clutchcal.signals.Log`) and returns a :class:`LogEstimate` (the estimates as a
+frame, the metrics), so :func:`clutchcal.fleet.map_logs` can run it on local processes
+or a dask cluster with only results crossing process boundaries; :func:`read_logs`
+reads logs the same way for the commands that analyse them together.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """Running one job per log over a fleet of logs: in this process, on local worker
 processes, or on a dask.distributed cluster.
 
-The unit of work is one log file: the job reads it, computes, and returns something
-small (a table, a fit result), so nothing large crosses process boundaries. Results come
+The unit of work is one log file: the job reads it there, computes, and returns what
+the caller needs (a log's estimates and metrics; or the log itself, for commands that
+analyse all logs together), so only the results cross process boundaries. Results come
 back in the order of the inputs whatever order they finish in, so the outputs of a
 fleet run are deterministic.
 

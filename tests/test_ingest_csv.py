@@ -13,7 +13,8 @@ from click.testing import CliRunner
 
 from clutchcal.cli import main
 from clutchcal.errors import ChannelMapError, LogFormatError
-from clutchcal.ingest import build_log, load_logs, read_log
+from clutchcal.batch import read_logs
+from clutchcal.ingest import build_log, read_log
 from clutchcal.ingest.sources import Series, Sources
 from clutchcal.ingest.writers import write_log
 from clutchcal.params import default_params
@@ -228,13 +229,13 @@ def test_missing_and_unsupported_files(tmp_path):
         read_log(tmp_path)
 
 
-def test_load_logs_one_per_path_and_errors_name_file(tmp_path):
+def test_read_logs_one_per_path_and_errors_name_file(tmp_path):
     a = write_log(small_log(seed=1), tmp_path / "a.csv")
     b = write_log(small_log(seed=2), tmp_path / "b.parquet")
-    logs = load_logs([a, b])
+    logs = read_logs([a, b])
     assert [lg.source for lg in logs] == [str(a), str(b)]
     with pytest.raises(LogFormatError, match="c.csv"):
-        load_logs([a, tmp_path / "c.csv"])
+        read_logs([a, tmp_path / "c.csv"])
 
 
 def test_channels_command(tmp_path):

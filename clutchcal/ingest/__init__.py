@@ -13,7 +13,7 @@ with JSON, protobuf or ROS 2 (CDR, ``ros2msg``) messages (``mcap_json`` walks th
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from clutchcal.errors import ClutchcalError, LogFormatError
@@ -23,7 +23,7 @@ from clutchcal.ingest.channel_map import ChannelMap, as_channel_map, read_channe
 from clutchcal.ingest.sources import Series, Sources
 from clutchcal.signals import Log
 
-__all__ = ["read_log", "load_logs", "prepare_inputs", "read_log_named", "read_sources",
+__all__ = ["read_log", "prepare_inputs", "read_log_named", "read_sources",
            "build_log", "resolve",
            "read_channel_map", "ChannelMap", "Sources", "Series", "FORMATS",
            "read_canonical", "write_canonical"]
@@ -146,12 +146,3 @@ def read_log_named(path: str | Path, **kwargs) -> Log:
             e.path = str(path)
             e.args = (e.line(),)
         raise
-
-
-def load_logs(paths: Iterable[str | Path], *, channel_map=None,
-              dbc: Sequence[str | Path] = (), params=None,
-              rate: float | None = None) -> list[Log]:
-    """:func:`read_log` for each path (the map and DBC files are read once)."""
-    cmap, dbc = prepare_inputs(channel_map, dbc)
-    return [read_log_named(p, channel_map=cmap, dbc=dbc, params=params, rate=rate)
-            for p in paths]
