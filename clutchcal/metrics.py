@@ -16,9 +16,11 @@ Improvement is relative to ``nominal_scaled``, as in Table 4.
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -100,6 +102,20 @@ def default_window(log: Log) -> tuple[np.ndarray, str]:
     return mask, ", ".join(parts)
 
 
+def json_safe(o: Any) -> Any:
+    """``o`` with NaN and infinities as None and numpy scalars as Python numbers, for
+    JSON (which has no NaN)."""
+    if isinstance(o, dict):
+        return {k: json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_safe(v) for v in o]
+    if hasattr(o, "item"):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
 @dataclass(frozen=True)
 class Metrics:
     """RMS errors of the estimators against a reference, over one stated window.
@@ -132,13 +148,7 @@ class Metrics:
 
     def to_json(self) -> str:
         """:meth:`to_dict` as indented JSON (NaN as null)."""
-        def clean(o):
-            if isinstance(o, dict):
-                return {k: clean(v) for k, v in o.items()}
-            if isinstance(o, float) and not np.isfinite(o):
-                return None
-            return o
-        return json.dumps(clean(self.to_dict()), indent=2) + "\n"
+        return json.dumps(json_safe(self.to_dict()), indent=2) + "\n"
 
     def table(self) -> str:
         """Text table in the layout of Tables 4–5: estimator, RMS [N m], % improved."""

@@ -97,7 +97,9 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
         else:  # one entry per log, named
             import json
 
-            text = json.dumps([{"log": r.source, **json.loads(r.metrics.to_json())}
+            from clutchcal.metrics import json_safe
+
+            text = json.dumps([{"log": r.source, **json_safe(r.metrics.to_dict())}
                                for r in results if r.metrics is not None], indent=2) + "\n"
         write_text_atomic(metrics_path, text, force=force)
         note(f"wrote {metrics_path}")

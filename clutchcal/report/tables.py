@@ -17,20 +17,8 @@ from typing import Any
 
 from clutchcal.events import EVENT_KINDS
 from clutchcal.report.compute import ReportData
-from clutchcal.metrics import BASELINE
+from clutchcal.metrics import BASELINE, json_safe
 from clutchcal.report.style import label
-
-
-def _clean(o: Any) -> Any:
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if hasattr(o, "item"):
-        return _clean(o.item())
-    return o
 
 
 def rms_dict(data: ReportData, inputs: list[dict[str, Any]] | None = None) -> dict[str, Any]:
@@ -55,7 +43,7 @@ def rms_dict(data: ReportData, inputs: list[dict[str, Any]] | None = None) -> di
                         "detail": e.detail, "samples": s.samples, "rms_nm": s.rms_nm,
                         "peak_error_nm": s.peak_error_nm, "lag_s": s.lag_s})
     out["events"] = evs
-    return _clean(out)
+    return json_safe(out)
 
 
 def rms_json(data: ReportData, inputs=None) -> str:
