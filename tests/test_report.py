@@ -415,3 +415,23 @@ def test_report_runs_the_estimators_once_and_says_what_it_left_out(monkeypatch):
     assert "forward" in est.columns and "combined" not in est.columns
     assert any("reverse, combined, kalman, smoother" in n and "wheel_speed" in n
                for n in notes), notes
+
+
+def test_report_provenance_names_the_dbc_and_a_canonical_command(tmp_path):
+    from pathlib import Path as _P
+
+    import clutchcal
+    from clutchcal.ingest.writers import write_log
+    from clutchcal.sim import simulate
+
+    log = write_log(simulate("paper", seed=1).slice(0, 800), tmp_path / "p.log")
+    dbc = _P(clutchcal.__file__).parent / "data" / "clutchcal.dbc"
+    pages = []
+    for out in ("a", "b"):
+        r = CliRunner().invoke(main, ["report", str(log), "--dbc", str(dbc), "--no-kalman",
+                                      "-o", str(tmp_path / out)])
+        assert r.exit_code == 0, r.output
+        pages.append((tmp_path / out / "index.html").read_text())
+    page = pages[0]
+    assert f"clutchcal report {log} --dbc {dbc} --no-kalman" in page
+    assert f"dbc {dbc}" in page and str(tmp_path / "a") not in page

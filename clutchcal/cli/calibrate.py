@@ -4,36 +4,11 @@ from __future__ import annotations
 
 import click
 
-from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_params_option,
+from clutchcal.cli.common import (canonical_command, dbc_option, force_option, load_inputs, load_params_option,
                                   logs_argument, map_option, note, params_option,
                                   rate_option, scheduler_option, workers_option)
 
 REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
-
-
-def _command(logs, params_path, map_path, dbc_paths, tune_gains, holdout, reference,
-             output) -> str:
-    """The command line, rebuilt in a canonical order (same options, same text).
-
-    The output (``-o``) and ``--force`` are left out: they do not change what is
-    calibrated, and the same inputs must give the same bytes wherever they are written.
-    """
-    from clutchcal.calibration.provenance import command_line
-
-    argv = ["clutchcal", "calibrate", *logs]
-    if params_path:
-        argv += ["--params", params_path]
-    if map_path:
-        argv += ["--map", map_path]
-    for d in dbc_paths:
-        argv += ["--dbc", d]
-    if tune_gains:
-        argv.append("--tune-gains")
-    if holdout:
-        argv += ["--holdout", str(holdout)]
-    if reference != "auto":
-        argv += ["--reference", reference]
-    return command_line(argv)
 
 
 @click.command()
@@ -80,8 +55,12 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
     files += [("channel_map", map_path)] if map_path else []
     files += [("dbc", d) for d in dbc_paths]
     prov = build_provenance(inputs, params, settings=settings, files=files,
-                            command=_command(logs, params_path, map_path, dbc_paths,
-                                             tune_gains, holdout, reference, output))
+                            command=canonical_command("calibrate", logs, [
+                                ("--params", params_path), ("--map", map_path),
+                                ("--dbc", dbc_paths), ("--tune-gains", tune_gains),
+                                ("--holdout", holdout or None),
+                                ("--reference", None if reference == "auto" else reference),
+                                ("--rate", rate)]))
     path = write_calibration(result.calibration(prov), output, force=force)
     click.echo(result.summary())
     note(f"wrote {path}")

@@ -35,6 +35,42 @@ def load_params_option(path: str | None) -> Params:
     return load_params(Path(path) if path else None)
 
 
+def canonical_command(command: str, logs, options) -> str:
+    """The command line rebuilt in a canonical order: ``clutchcal COMMAND LOG...`` and
+    ``options`` as ``(flag, value)`` pairs (None, False and () left out, True a bare
+    flag, a sequence repeated). The output and ``--force`` are never in it: they do not
+    change what is computed, and the same inputs must give the same bytes wherever they
+    are written."""
+    from clutchcal.calibration.provenance import command_line
+
+    argv = ["clutchcal", command, *logs]
+    for flag, value in options:
+        if value is None or value is False or (isinstance(value, tuple) and not value):
+            continue
+        if value is True:
+            argv.append(flag)
+        elif isinstance(value, (list, tuple)):
+            for v in value:
+                argv += [flag, str(v)]
+        else:
+            argv += [flag, str(value)]
+    return command_line(argv)
+
+
+def input_files(**paths) -> dict[str, str]:
+    """``{name: path, name_sha256: hash}`` for each input file given (a tuple of paths
+    is numbered when it holds more than one)."""
+    from clutchcal.ingest.canonical import file_sha256
+
+    out: dict[str, str] = {}
+    for key, value in paths.items():
+        items = value if isinstance(value, tuple) else (value,)
+        for i, path in enumerate(p for p in items if p):
+            name = key if len(items) == 1 else f"{key} {i + 1}"
+            out[name], out[f"{name}_sha256"] = str(path), file_sha256(path)
+    return out
+
+
 def note(message: str) -> None:
     """A line of information on stderr."""
     click.echo(message, err=True)

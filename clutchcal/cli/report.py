@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import sys
 import time
 
 import click
 
-from clutchcal.cli.common import (dbc_option, force_option, load_inputs, load_params_option,
+from clutchcal.cli.common import (canonical_command, dbc_option, force_option, load_inputs, load_params_option,
                                   logs_argument, map_option, note, params_option,
                                   rate_option, scheduler_option, workers_option,
-                                  progress_enabled)
+                                  progress_enabled, input_files)
 
 
 @click.command()
@@ -47,25 +46,26 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
     With no LOG, reports on the built-in paper scenario (simulated).
     """
     from clutchcal.calibration import load_calibration
-    from clutchcal.calibration.provenance import command_line, file_sha256
     from clutchcal.report import build_report, prepare_dir, write_report
 
     t0 = time.perf_counter()
     prepare_dir(output, force=force)  # refuse early, before the work
     params = load_params_option(params_path)
     calibration = load_calibration(calibration_path)
-    logs = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
-                       command="report", rate=rate, workers=workers, scheduler=scheduler)
-    inputs: dict[str, str | None] = {}
-    for key, path in (("params", params_path), ("calibration", calibration_path),
-                      ("map", map_path)):
-        if path:
-            inputs[key] = path
-            inputs[f"{key}_sha256"] = file_sha256(path)
+    loaded = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
+                         command="report", rate=rate, workers=workers, scheduler=scheduler)
+    inputs = input_files(params=params_path, calibration=calibration_path, map=map_path,
+                         dbc=tuple(dbc_paths))
+    command = canonical_command("report", logs, [
+        ("--params", params_path), ("--calibration", calibration_path), ("--map", map_path),
+        ("--dbc", dbc_paths),
+        ("--max-event-figures", None if max_event_figures == 3 else max_event_figures),
+        ("--format", None if tuple(formats) == ("svg",) else tuple(formats)),
+        ("--kalman", kalman is True), ("--no-kalman", kalman is False), ("--rate", rate)])
     show = progress_enabled()
     progress = (lambda msg: click.echo(f"report: {msg}", err=True)) if show else None
-    rep = build_report(logs, params, calibration, inputs=inputs,
-                       command=command_line(["clutchcal", *sys.argv[1:]]),
+    rep = build_report(loaded, params, calibration, inputs=inputs,
+                       command=command,
                        max_event_figures=max_event_figures, formats=formats, kalman=kalman,
                        progress=progress)
     path = write_report(rep, output, force=True)

@@ -113,8 +113,9 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
     logs : the logs (canonical signals)
     params : the vehicle model
     calibration : a :class:`~clutchcal.calibration.Calibration`, or None
-    inputs : paths of the parameter, calibration and channel-map files given, by
-        ``"params"``, ``"calibration"``, ``"map"`` (for provenance)
+    inputs : the parameter, calibration, channel-map and DBC files given, by
+        ``"params"``, ``"calibration"``, ``"map"``, ``"dbc"`` (``"dbc 1"``, ...), each with
+        its ``"<key>_sha256"`` (for provenance; see ``cli.common.input_files``)
     command : the command line, for provenance
     max_event_figures : event figures per event type
     formats : vector/raster formats written for each figure besides the embedded PNG
@@ -484,9 +485,9 @@ def _page(data: ReportData, rendered, records, inputs, command, notes, formats) 
     for rec in records:
         prov.append((f"input {rec.get('source')}",
                      f"SHA-256 {rec.get('sha256', '')} ({rec.get('hashed', 'file')})"))
-    for key in ("params", "calibration", "map"):
-        if inputs.get(key):
-            prov.append((f"{key} {inputs[key]}", f"SHA-256 {inputs.get(key + '_sha256', '')}"))
+    for key, path in inputs.items():   # params, calibration, map, dbc files
+        if path and not key.endswith("_sha256"):
+            prov.append((f"{key} {path}", f"SHA-256 {inputs.get(key + '_sha256', '')}"))
     prov.append(("files", "rms.json (same keys as estimate --metrics), rms.csv, rms.md, "
                  "events.csv, figures/*.png and *." + "/".join(f for f in formats
                                                               if f != "png")))
