@@ -14,8 +14,6 @@ estimator, with the numpy ``a*b+c`` floor over the same number of samples (DESIG
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import numpy as np
 
@@ -26,6 +24,7 @@ from clutchcal.calibration.torque_constant import fit_torque_constant
 from clutchcal.params import default_params
 from clutchcal.signals import Log
 from clutchcal.sim import simulate
+from _timing import timed as median_time
 
 
 def synthetic(hours: float, rate: float = 1000.0) -> Log:
@@ -41,14 +40,6 @@ def synthetic(hours: float, rate: float = 1000.0) -> Log:
     return Log(time_, sigs, source=f"synthetic: proving-ground x{reps} at {rate:g} Hz",
                segments=segs, meta={"format": "simulated"})
 
-
-def median_time(fn, repeat: int):
-    times, out = [], None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), out
 
 
 def bench(log: Log, repeat: int) -> None:

@@ -19,7 +19,6 @@ import argparse
 import statistics
 import subprocess
 import sys
-import time
 
 import numpy as np
 
@@ -27,6 +26,7 @@ from clutchcal.estimators import ESTIMATORS, run_estimators
 from clutchcal.params import default_params
 from clutchcal.signals import Log
 from clutchcal.sim import simulate
+from _timing import median_time
 
 
 def synthetic_log(hours: float) -> Log:
@@ -39,14 +39,6 @@ def synthetic_log(hours: float) -> Log:
     segs = tuple((s, min(s + n0, n)) for s in range(0, n, n0))
     return Log(time_, sigs, {}, f"synthetic: paper x{reps} at 1 kHz", segs, {})
 
-
-def median_time(fn, repeat: int) -> float:
-    ts = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
 
 
 def main() -> None:

@@ -22,6 +22,7 @@ import os
 import time
 
 import numpy as np
+from _timing import median_time
 
 
 def synthetic_log(hours: float = 1.0, rate: float = 1000.0, seed: int = 0):
@@ -65,14 +66,6 @@ def synthetic_log(hours: float = 1.0, rate: float = 1000.0, seed: int = 0):
     }
     return Log(t, sig, source=f"synthetic {hours:g} h at {rate:g} Hz"), k - 1
 
-
-def median_time(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
 
 
 def filterpy_time(md, n_slice: int) -> tuple[float, float]:

@@ -11,7 +11,6 @@ test run (DESIGN.md, "Performance").
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 import time
 
@@ -20,6 +19,7 @@ import numpy as np
 from clutchcal.params import default_params
 from clutchcal.signals import Log
 from clutchcal.sim import simulate
+from _timing import timed as _median_time
 
 
 def long_log(hours: float = 1.0, rate: float = 1000.0) -> Log:
@@ -33,14 +33,6 @@ def long_log(hours: float = 1.0, rate: float = 1000.0) -> Log:
     return Log(t, sigs, dict(base.units), f"simulated: proving-ground x{reps} at "
                f"{rate:g} Hz", (), dict(base.meta))
 
-
-def _median_time(fn, repeat: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
 
 
 def main() -> None:
