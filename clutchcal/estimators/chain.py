@@ -178,7 +178,7 @@ def forward_inputs(log: Log, params: Params, wanted: set[str], calibration,
         return part
     if inputs is not None:
         ci = torque_constant_trajectory(inputs, n, dt_log, obs.scaling_gain, c0,
-                                        reference=reference)
+                                        reference=reference, out=_buffers.empty(n))
     else:
         ci = _buffers.empty(n)
         ci.fill(c0)

@@ -103,20 +103,6 @@ def alignment(dt: float, params: Params) -> tuple[int, int]:
     return m, d
 
 
-def delayed(x: np.ndarray | None, d: int) -> np.ndarray | None:
-    """``x[k - d]``, holding the first sample before the start (at rest)."""
-    if x is None or d == 0:
-        return x
-    out = np.empty_like(x)
-    n = x.shape[0]
-    if d >= n:
-        out[:] = x[0]
-        return out
-    out[:d] = x[0]
-    out[d:] = x[:n - d]
-    return out
-
-
 def road_load(wheel_speed: np.ndarray, params: Params,
               road_grade: np.ndarray | None = None) -> np.ndarray:
     """T_v of eq. (13) at the wheel [N m], from the nominal vehicle parameters.
@@ -160,18 +146,13 @@ def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
     je1, je2 = dl.input_inertia
     m_avg, d = alignment(dt, params)
     shafts = shaft1 is not None and shaft2 is not None
-    use_shaft = shafts and params.observer.shaft_acceleration > 0.5
-    if use_shaft:
-        d = 0
-    elif motor_speed.shape[0] > d + 1:
-        return _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio,
-                                      params, m_avg, d, shaft1 if shafts else None,
-                                      shaft2 if shafts else None, road_grade)
-    motor_torque, motor_speed, mode, ratio, shaft1, shaft2, road_grade = (
-        delayed(x, d) for x in (motor_torque, motor_speed, mode, ratio, shaft1, shaft2,
-                                road_grade))
-    geared = mode != NEUTRAL
-    inv_r = np.where(geared, 1.0 / ratio, 0.0)
+    if not (shafts and params.observer.shaft_acceleration > 0.5):   # the wheel-speed form
+        return _balance_compiled(motor_torque, motor_speed, wheel_speed, mode, ratio,
+                                 params, m_avg, d, shaft1 if shafts else None,
+                                 shaft2 if shafts else None, road_grade)
+    # the shaft form (the vehicle acceleration from the engaged input shaft): nothing
+    # is delayed, only the road load still takes the averaged wheel speed
+    inv_r = np.where(mode != NEUTRAL, 1.0 / ratio, 0.0)
     n = motor_speed.shape[0]
     dq = np.zeros(n)
     if n > 1:
@@ -181,25 +162,16 @@ def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
         dww[:k0] = (wheel_speed[1:k0 + 1] - wheel_speed[0]) / m_avg
         dww[k0:] = (wheel_speed[m_avg:] - lag) / m_avg
         dq[1:] = dl.motor_inertia * np.diff(motor_speed)
-        if use_shaft:
-            jv = veh.equivalent_inertia * inv_r[1:] ** 2
-            dq[1:] += np.where(mode[1:] == SHAFT1, (je1 + jv) * np.diff(shaft1),
-                               np.where(mode[1:] == SHAFT2, (je2 + jv) * np.diff(shaft2), 0.0))
-        elif shafts:
-            dq[1:] += veh.equivalent_inertia * dww * inv_r[1:]
-            dq[1:] += np.where(mode[1:] == SHAFT1, je1 * np.diff(shaft1),
-                               np.where(mode[1:] == SHAFT2, je2 * np.diff(shaft2), 0.0))
-        else:
-            dq[1:] += veh.equivalent_inertia * dww * inv_r[1:]
-            je = np.where(mode == SHAFT1, je1, np.where(mode == SHAFT2, je2, 0.0))
-            dq[1:] += (je * ratio)[1:] * dww
+        jv = veh.equivalent_inertia * inv_r[1:] ** 2
+        dq[1:] += np.where(mode[1:] == SHAFT1, (je1 + jv) * np.diff(shaft1),
+                           np.where(mode[1:] == SHAFT2, (je2 + jv) * np.diff(shaft2), 0.0))
     q = np.cumsum(dq)
     ww_avg = wheel_speed[0] + np.concatenate(([0.0], np.cumsum(dww))) if n > 1 else wheel_speed
     v = road_load(ww_avg, params, road_grade) * inv_r - motor_torque
     return q, v
 
 
-def _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio, params,
+def _balance_compiled(motor_torque, motor_speed, wheel_speed, mode, ratio, params,
                            m_avg, d, shaft1, shaft2, road_grade, *, dt=1.0,
                            filter_pole=0.0, filter_order=0, out=None):
     """:func:`balance_terms` (wheel-speed form) in one compiled pass
@@ -260,12 +232,11 @@ def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
                              shaft1=shaft1, shaft2=shaft2, road_grade=road_grade)
         return derivative_plus_lowpass(q, v, dt, obs.derivative_time_constant, offline=True)
     shafts = shaft1 is not None and shaft2 is not None
-    if (not reference and motor_speed.shape[0] > d + 1
-            and not (shafts and obs.shaft_acceleration > 0.5)):
+    if not reference and not (shafts and obs.shaft_acceleration > 0.5):
         # balance and P^n (dq/dt + v) in one compiled pass
         n_st = max(1, int(round(order)))
         pole = balance_poles(dt, tau, n_st)[0]
-        return _balance_terms_delayed(motor_torque, motor_speed, wheel_speed, mode, ratio,
+        return _balance_compiled(motor_torque, motor_speed, wheel_speed, mode, ratio,
                                       params, m_avg, d, shaft1 if shafts else None,
                                       shaft2 if shafts else None, road_grade, dt=dt,
                                       filter_pole=pole, filter_order=n_st, out=out)

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clutchcal.estimators import _buffers, _kernels
+from clutchcal.estimators import _kernels
 from clutchcal.estimators._kernels import EMPTY, f64
 from clutchcal.estimators.derivative import (
     derivative_plus_lowpass_reference,
@@ -126,7 +126,8 @@ def batch_torque_constant(inputs: ScalingInputs) -> tuple[float, float, int] | N
 
 
 def torque_constant_trajectory(inputs: ScalingInputs, n: int, dt: float, gain: float,
-                               c0: float, *, reference: bool = False) -> np.ndarray:
+                               c0: float, *, reference: bool = False,
+                               out: np.ndarray | None = None) -> np.ndarray:
     """C_i[k] for every sample (value used at sample k, updated causally) [-].
 
     Parameters
@@ -138,8 +139,9 @@ def torque_constant_trajectory(inputs: ScalingInputs, n: int, dt: float, gain: f
     c0 : C_i before the first window
     reference : the per-sample reference loop instead of the compiled pass
         (:func:`._kernels.torque_constant_law`)
+    out : (n,) array to write into, or None for a new one
     """
-    out = _buffers.empty(n)
+    out = np.empty(n) if out is None else out
     if reference:
         return _trajectory_reference(inputs, out, dt, gain, c0)
     _kernels.torque_constant_law(np.ascontiguousarray(inputs.index, dtype=np.int64),
