@@ -47,8 +47,7 @@ from clutchcal.estimators.scaling import (
 from clutchcal.params import Params
 from clutchcal.signals import CLUTCH_SLIPPING, Log
 
-#: Flags that switch eq. (28) to its degraded gains.
-DEGRADING_FLAGS = ("brake_active", "abs_active", "tcs_active")
+DEGRADING_FLAGS = modes.DEGRADING_FLAGS
 #: Signals the C_i law of eq. (26)-(27) needs (eq. 25 in the idle-charging windows).
 SCALING_SIGNALS = ("engine_torque_nominal", "engine_speed", "motor_torque", "motor_speed",
                    "gear", "clutch1_engaged", "clutch2_engaged")

@@ -572,8 +572,7 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
     yf = alloc(n)
     ys = alloc(n) if smooth else None
     states = np.zeros((n, N_STATE)) if keep_states else None
-    ci = None
-    nmodes, switches, noise = 0, 0, {}
+    nmodes = switches = 0
     from clutchcal.estimators.kalman_model import (change_starts, estimate_torque_constant,
                                                    noise_levels)
     tu = tuning or KalmanTuning()

@@ -51,12 +51,13 @@ process noise intensities are :class:`KalmanTuning` fields, documented there.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
 
+from clutchcal.estimators.modes import DEGRADING_FLAGS
 from clutchcal.params import G, Params
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
 
@@ -353,7 +354,7 @@ def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
             alt = np.where(better, cand, alt)
         gear = np.where(other_only, np.clip(alt, 1, ng), gear)
     deg = np.zeros(n, dtype=bool)
-    for f in ("brake_active", "abs_active", "tcs_active"):
+    for f in DEGRADING_FLAGS:
         if f in log:
             deg |= log[f][sl] > 0.5
     gear = np.where(kind == NEUTRAL, 0, gear)
@@ -361,7 +362,7 @@ def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
 
 
 DISCRETE = ("gear", "clutch1_engaged", "clutch2_engaged", "engine_clutch_state",
-            "brake_active", "abs_active", "tcs_active")
+            *DEGRADING_FLAGS)
 
 
 def median_step(t: np.ndarray) -> float:
@@ -434,7 +435,7 @@ def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
     ec = np.clip(np.rint(log["engine_clutch_state"][at]).astype(np.int64),
                  CLUTCH_OPEN, CLUTCH_LOCKED)
     deg = np.zeros(at.size, dtype=bool)
-    for f in ("brake_active", "abs_active", "tcs_active"):
+    for f in DEGRADING_FLAGS:
         if f in log:
             deg |= log[f][at] > 0.5
     odd = gear % 2 == 1
@@ -703,8 +704,3 @@ def noise_levels(log: Log, tuning: KalmanTuning) -> dict[str, float]:
             s = measurement_noise(log[k])
             out[k] = s * tuning.wheel_noise_factor if k == "wheel_speed" else s
     return out
-
-
-def tuning_fields() -> tuple[str, ...]:
-    """Names of the :class:`KalmanTuning` fields."""
-    return tuple(f.name for f in fields(KalmanTuning))

@@ -24,6 +24,10 @@ from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING
 #: Samples per piece of the mode functions that run over a whole log.
 _CHUNK = 1 << 16
 
+#: Flags that switch eq. (28) to its degraded gains (and that the Kalman model treats as
+#: unmodelled load: brakes, ABS, TCS).
+DEGRADING_FLAGS = ("brake_active", "abs_active", "tcs_active")
+
 #: Reverse-path equation per sample.
 NEUTRAL, SHAFT1, SHAFT2 = 0, 1, 2
 
