@@ -93,3 +93,14 @@ def test_compensated_torque_is_zero_while_open_and_the_clutch_torque_otherwise()
     assert np.sqrt(np.mean(raw[opened] ** 2)) > 2.5
     assert np.sqrt(np.mean(comp[opened] ** 2)) < 1.2
     assert np.sqrt(np.mean((comp - true) ** 2)) < np.sqrt(np.mean((raw - true) ** 2))
+
+
+def test_derived_clutch_state_matches_the_logged_one():
+    # engine and motor both stopped is open, not slipping
+    from clutchcal.calibration.windows import clutch_state
+
+    log = simulate("proving-ground", seed=1, rate=100.0)
+    sigs = {k: v for k, v in log.signals.items() if k != "engine_clutch_state"}
+    state, origin = clutch_state(Log(log.time, sigs, source="no state"))
+    assert "derived" in origin
+    assert np.mean(state == np.rint(log["engine_clutch_state"])) > 0.98

@@ -46,7 +46,7 @@ def clutch_state(log: Log, *, slip_tolerance: float = SLIP_TOLERANCE
     we, wm = log["engine_speed"], log["motor_speed"]
     slip = np.abs(we - wm)
     locked = (slip < slip_tolerance) & (we > ENGINE_STOPPED)
-    apart = slip >= slip_tolerance
+    apart = (slip >= slip_tolerance) | (we <= ENGINE_STOPPED)   # a stopped engine: not locked
     origin = "derived from engine_speed, motor_speed"
     if "clutch_torque_nominal" in log:
         carries = log["clutch_torque_nominal"] > OPEN_CAPACITY
