@@ -435,3 +435,9 @@ def test_report_provenance_names_the_dbc_and_a_canonical_command(tmp_path):
     page = pages[0]
     assert f"clutchcal report {log} --dbc {dbc} --no-kalman" in page
     assert f"dbc {dbc}" in page and str(tmp_path / "a") not in page
+
+
+def test_a_failed_report_leaves_no_empty_directory(tmp_path):
+    out = tmp_path / "rep"
+    r = CliRunner().invoke(main, ["report", str(tmp_path / "missing.csv"), "-o", str(out)])
+    assert r.exit_code == 2 and not out.exists()

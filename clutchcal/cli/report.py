@@ -49,7 +49,7 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
     from clutchcal.report import build_report, prepare_dir, write_report
 
     t0 = time.perf_counter()
-    prepare_dir(output, force=force)  # refuse early, before the work
+    prepare_dir(output, force=force, create=False)  # refuse early, before the work
     params = load_params_option(params_path)
     calibration = load_calibration(calibration_path)
     loaded = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,

@@ -506,15 +506,17 @@ def REF(name: str) -> str:
     return REFERENCE_LABELS.get(name, name)
 
 
-def prepare_dir(path: str | Path, *, force: bool) -> Path:
-    """Create ``path`` if missing; refuse a non-empty one without ``force``."""
+def prepare_dir(path: str | Path, *, force: bool, create: bool = True) -> Path:
+    """Refuse a non-empty ``path`` without ``force``, or one that is a file; create it if
+    missing (``create=False``: only check, so that a command can refuse early without
+    leaving an empty directory behind when its work then fails)."""
     p = Path(path)
     if p.exists():
         if not p.is_dir():
             raise ClutchcalError("output exists and is not a directory", path=p)
         if any(p.iterdir()) and not force:
             raise OutputExistsError(p)
-    else:
+    elif create:
         try:
             p.mkdir(parents=True)
         except OSError as e:
