@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +48,10 @@ class Driveline:
         clutch 1 and clutch 2 (eq. 4–5, 22–23)
     gear_ratios : i_t per gear [-], gear 1 first
     final_drive : i_f per gear [-] (a DCT has one final drive per input shaft)
+    shaft_stiffness : k_o [N m/rad] of eq. (12), both drive shafts together, seen at
+        the wheel (optional; the default is a generic value for a front-driven car of
+        1.2–2.5 t, not any one vehicle's: ``calibrate`` identifies it from a log)
+    shaft_damping : b_o [N m s/rad] of eq. (12), at the wheel (optional; generic)
     """
 
     engine_inertia: float
@@ -55,6 +59,8 @@ class Driveline:
     input_inertia: tuple[float, float]
     gear_ratios: tuple[float, ...]
     final_drive: tuple[float, ...]
+    shaft_stiffness: float = 10000.0
+    shaft_damping: float = 200.0
 
     def total_ratio(self, gear: int) -> float:
         """i_t i_f of a gear (1-based) [-]."""
@@ -203,11 +209,12 @@ def default_params() -> Params:
 _POSITIVE = {
     "engine_inertia", "motor_inertia", "mass", "wheel_radius", "equivalent_inertia",
     "air_density", "forward_bandwidth", "forward_damping", "derivative_time_constant",
-    "reverse_filter_time_constant", "reverse_filter_order",
+    "reverse_filter_time_constant", "reverse_filter_order", "shaft_stiffness",
 }
 _NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
                 "feedback_gain_degraded", "scaling_gain", "wheel_speed_period",
-                "wheel_speed_latency", "degrade_in_shifts", "degraded_hold"}
+                "wheel_speed_latency", "degrade_in_shifts", "degraded_hold",
+                "shaft_damping"}
 
 
 def _number(value: Any, key: str, path: str) -> float:
@@ -245,7 +252,8 @@ def _build(cls: type, table: Mapping[str, Any], section: str, path: str,
     if unknown:
         raise ParameterError(f"unknown key [{section}] {unknown[0]}", path=path,
                              hint=f"known keys: {', '.join(known)}")
-    missing = [k for k in known if k not in table]
+    missing = [k for k, f in known.items() if k not in table
+               and f.default is MISSING and f.default_factory is MISSING]
     if complete and missing:
         raise ParameterError(f"[{section}] is incomplete: missing {', '.join(missing)}",
                              path=path, hint="driveline and vehicle must be given whole")

@@ -93,3 +93,19 @@ def test_default_is_the_simulated_vehicle_nominal_with_the_paper_errors():
 def test_round_trip_through_to_dict():
     d = default_params()
     assert params_from_dict(d.to_dict(), source="x").driveline == d.driveline
+
+
+def test_shaft_keys_are_optional_generic_and_validated(tmp_path):
+    p = load_params(write(tmp_path, GOOD))
+    # a class default, never the simulator's true drive shaft
+    assert p.driveline.shaft_stiffness != TRUE_VEHICLE.shaft_stiffness
+    assert p.driveline.shaft_damping != TRUE_VEHICLE.shaft_damping
+    given = GOOD.replace("[vehicle]", "shaft_stiffness = 8500.0\nshaft_damping = 90.0\n\n[vehicle]")
+    q = load_params(write(tmp_path, given))
+    assert (q.driveline.shaft_stiffness, q.driveline.shaft_damping) == (8500.0, 90.0)
+    bad = GOOD.replace("[vehicle]", "shaft_stiffness = -1.0\n\n[vehicle]")
+    with pytest.raises(ParameterError, match=r"\[driveline\] shaft_stiffness must be > 0"):
+        load_params(write(tmp_path, bad))
+    # the other driveline keys are still required
+    with pytest.raises(ParameterError, match="incomplete: missing motor_inertia"):
+        load_params(write(tmp_path, GOOD.replace("motor_inertia = 0.05\n", "")))
