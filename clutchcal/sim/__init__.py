@@ -51,7 +51,8 @@ def simulate(scenario: str | Scenario = "paper", *, seed: int = 1, rate: float =
         Logging rate [Hz]; at most the plant's 1 kHz.
     truth, errors, sensors
         The plant, the ECUs' model errors and the sensors (default: the built-in
-        vehicle, §4.1's errors, CAN-like sensors).
+        vehicle, §4.1's errors, CAN-like sensors for ``truth``:
+        :meth:`SensorSet.for_vehicle`).
 
     Returns
     -------
@@ -64,7 +65,8 @@ def simulate(scenario: str | Scenario = "paper", *, seed: int = 1, rate: float =
         raise ClutchcalError(f"rate must be within (0, 1000] Hz, got {rate:g}")
     trace = simulate_trace(sc, truth=truth, errors=errors)
     rng = np.random.default_rng(seed)
-    sigs = sense(trace, truth, errors, sensors or SensorSet(), rate, rng)
+    sigs = sense(trace, truth, errors, sensors or SensorSet.for_vehicle(truth), rate,
+                 rng)
     meta = {
         "format": "simulated", "scenario": sc.name, "seed": seed, "rate": rate,
         "truth": {"torque_constant": errors.torque_constant,

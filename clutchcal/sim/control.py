@@ -1,8 +1,7 @@
 """Supervisory hybrid control of the paper's Tables 1–3, with TCU, TCS and ABS.
 
-An ECU is a state machine, so :class:`Supervisor` is the one mutable object of the
-simulator. Every 10 ms it takes what the vehicle's controllers see (speeds, SOC,
-pedals) and returns :class:`Commands` for the plant.
+Every 10 ms the supervisor takes what the vehicle's controllers see (speeds, SOC,
+pedals) and sets the plant's commands until the next tick.
 
 - SOC modes (Table 1): charge below 30 %, normal 30–80 %, discharge above 80 %; leaving
   a mode needs 10 % of SOC past the threshold (debounce: charge mode ends at 40 %).
@@ -10,28 +9,443 @@ pedals) and returns :class:`Commands` for the plant.
   normal and discharge modes engaged while launching or accelerating with a torque
   demand above 40 % (hysteresis down to 30 %). Engagement is the P2 sequence: start
   the engine with the starter-generator, synchronise its speed with the motor's, close
-  the clutch while it slips, lock.
+  the clutch while it slips, lock (after 30 ms of lock seen).
 - Transmission clutch (Table 2): open (neutral) at a stop in charge mode, so the
   engine charges the battery through the locked engine clutch (idle charging).
 - Torque flow (Table 3): motor alone; motor plus engine above 40 % demand; engine to
   generator in charge mode; regenerative braking and coasting recuperation.
-- DCT: a speed/throttle shift schedule and clutch-to-clutch shifts (torque phase, then
-  inertia phase until the on-coming clutch locks). No engine clutch actuation while a
-  shift runs, as the paper assumes (§3.2).
+- Transmission: a speed/throttle shift schedule (``TrueVehicle.shift_up_kph``) over any
+  number of gears, odd gears on input shaft 1 and even on 2. A DCT shifts clutch to
+  clutch (torque phase, then inertia phase until the on-coming clutch locks); an AMT
+  through a torque interruption (torque out, both clutches open while the motor
+  synchronises, on-coming clutch closes). No engine clutch actuation while a shift
+  runs, as the paper assumes (§3.2).
+- TCS cuts the torque demand when the driven wheels' slip has exceeded its threshold
+  for ``tcs_delay``; ABS releases the driven axle's brake on braking slip.
+
+The supervisor is written as functions over a state held in two small arrays (integer
+codes and floats, ``S_*`` and ``F_*``), writing the commands into a float array
+(``C_*``), so that the plant's compiled 1 ms loop runs it (:mod:`clutchcal.sim._jit`);
+:class:`Supervisor` wraps them for a single tick from Python.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from clutchcal.params import RPM
-from clutchcal.sim.powertrain import EngineMap, motor_limit
+from clutchcal.sim.powertrain import (
+    V_ABS_SLIP, V_AMT, V_AMT_TIME, V_C0, V_C2, V_DCT_CAP, V_EC_MAX, V_IDLE, V_MAP_SCALE,
+    V_MOTOR_POWER, V_MOTOR_TORQUE, V_N_GEARS, V_PEAK, V_RADIUS, V_SHIFT_HYST, V_SHIFT_THR,
+    V_STARTER, V_TCS_SLIP, V_TCS_TICKS, VehicleArrays, load_for, motor_limit,
+    vehicle_arrays)
 from clutchcal.sim.truth import ModelErrors, TrueVehicle
 
-CHARGE, NORMAL, DISCHARGE = "charge", "normal", "discharge"
 DT_CONTROL = 0.01
+#: SOC modes (the trace's ``mode`` column).
+CHARGE, NORMAL, DISCHARGE = 0, 1, 2
+#: Engine clutch phases of the TCU (the trace's ``ec_phase`` column).
+OPEN, STARTING, SYNCING, ENGAGING, LOCKED, RELEASING = 0, 1, 2, 3, 4, 5
+#: Driving states.
+STOP, BRAKE, COAST, LAUNCH, ACCEL = 0, 1, 2, 3, 4
+#: Shift phases (the trace's ``shift`` column): DCT torque / inertia phase; AMT torque
+#: out / synchronisation with both clutches open / on-coming clutch closing.
+NO_SHIFT, TORQUE_PHASE, INERTIA_PHASE, AMT_CLOSE = 0, 1, 2, 3
+#: engine clutch capacity [N m] at which the engine's slip target reaches zero
+SLIP_ZERO_CAPACITY = 80.0
+
+# integer state
+(S_MODE, S_PHASE, S_GEAR, S_GEAR1, S_GEAR2, S_NEUTRAL, S_LAUNCHING, S_ENGINE_ON, S_FUEL,
+ S_SHIFT, S_SHIFT_TO, S_SHIFT_FROM, S_TCS_TICKS) = range(13)
+N_INT_STATE = 13
+# float state
+(F_EC_CAP, F_SPEED_I, F_MOTOR_I, F_TCS, F_ABS, F_OFF_TIMER, F_LOCK_TIMER,
+ F_SHIFT_S) = range(8)
+N_FLOAT_STATE = 8
+# commands
+(C_FUEL, C_LOAD, C_STARTER, C_MOTOR, C_EC, C_C1, C_C2, C_GEAR1, C_GEAR2, C_GEAR,
+ C_BRAKE_FRONT, C_BRAKE_REAR, C_BRAKE_ACTIVE, C_ABS, C_TCS, C_MODE, C_PHASE,
+ C_SHIFT) = range(18)
+N_COMMANDS = 18
 
 
+def initial_state(soc0: float) -> tuple[np.ndarray, np.ndarray]:
+    """The supervisor's state at key-on: ``(integer state, float state)``."""
+    si = np.zeros(N_INT_STATE, dtype=np.int64)
+    sf = np.zeros(N_FLOAT_STATE)
+    si[S_MODE] = CHARGE if soc0 < 0.30 else (DISCHARGE if soc0 > 0.80 else NORMAL)
+    si[S_PHASE] = OPEN
+    si[S_GEAR], si[S_GEAR1], si[S_GEAR2] = 1, 1, 2
+    sf[F_TCS] = sf[F_ABS] = 1.0
+    return si, sf
+
+
+def update_mode(si, soc):
+    """The SOC mode of Table 1 with its 10 % debounce."""
+    md = si[S_MODE]
+    if md == CHARGE and soc > 0.40:
+        si[S_MODE] = NORMAL
+    elif md == DISCHARGE and soc < 0.70:
+        si[S_MODE] = NORMAL
+    elif md == NORMAL and soc < 0.30:
+        si[S_MODE] = CHARGE
+    elif md == NORMAL and soc > 0.80:
+        si[S_MODE] = DISCHARGE
+
+
+def driving_state(throttle, brake, v):
+    """STOP, BRAKE, COAST, LAUNCH or ACCEL from the pedals and the speed [m/s]."""
+    if throttle < 0.02:
+        if v < 0.3:
+            return STOP
+        return BRAKE if brake > 0.02 else COAST
+    return LAUNCH if v < 4.0 else ACCEL
+
+
+def engine_speed_control(sf, target, we, ff):
+    """PI on engine speed giving a net torque demand [N m]."""
+    e = target - we
+    sf[F_SPEED_I] += 40.0 * e * DT_CONTROL
+    sf[F_SPEED_I] = min(max(sf[F_SPEED_I], -60.0), 80.0)
+    return ff + 4.0 * e + sf[F_SPEED_I]
+
+
+def motor_speed_control(sf, target, wm, ff):
+    """PI on motor speed giving a motor torque [N m]."""
+    e = target - wm
+    sf[F_MOTOR_I] += 30.0 * e * DT_CONTROL
+    sf[F_MOTOR_I] = min(max(sf[F_MOTOR_I], -150.0), 150.0)
+    return ff + 3.0 * e + sf[F_MOTOR_I]
+
+
+def schedule(si, vp, up_kph, v_kph, throttle):
+    """The gear the shift schedule wants from the engaged one."""
+    g = si[S_GEAR]
+    thr = vp[V_SHIFT_THR]
+    if g < vp[V_N_GEARS] and v_kph > up_kph[g - 1] + thr * throttle:
+        return g + 1
+    if g > 1 and v_kph < up_kph[g - 2] + thr * throttle - vp[V_SHIFT_HYST]:
+        return g - 1
+    return g
+
+
+def sup_step(si, sf, cmd, vp, ratio, up_kph, wot_w, wot_t, t, we, wm, wt, ww, v, soc,
+             throttle, brake, ec_locked, c1_locked, c2_locked):
+    """One 10 ms tick: update the state ``si``, ``sf`` and write the commands ``cmd``."""
+    cmd[:] = 0.0
+    update_mode(si, soc)
+    state = driving_state(throttle, brake, v)
+    mode = si[S_MODE]
+    cmd[C_MODE] = mode
+    c0, c2 = vp[V_C0], vp[V_C2]
+
+    # driver demand at the transmission input [N m]
+    demand = throttle * (vp[V_PEAK] + vp[V_MOTOR_TORQUE])
+
+    # -- TCS and ABS (slip of the driven wheels against the body) --------------------
+    slip = (ww * vp[V_RADIUS] - v) / max(v, 1.5)
+    thr_tcs = vp[V_TCS_SLIP]
+    if slip > thr_tcs and throttle > 0.02:
+        si[S_TCS_TICKS] += 1
+        if si[S_TCS_TICKS] > vp[V_TCS_TICKS]:  # the slip has lasted tcs_delay
+            sf[F_TCS] = max(0.05, sf[F_TCS] - 0.08)
+    else:
+        si[S_TCS_TICKS] = 0
+        if slip < min(0.03, 0.5 * thr_tcs):
+            sf[F_TCS] = min(1.0, sf[F_TCS] + 0.012)
+    cmd[C_TCS] = 1.0 if sf[F_TCS] < 0.999 else 0.0
+    demand *= sf[F_TCS]
+    thr_abs = vp[V_ABS_SLIP]
+    if brake > 0.02 and slip < -thr_abs and v > 1.0:
+        sf[F_ABS] = max(0.1, sf[F_ABS] - 0.12)
+    elif slip > -min(0.05, 0.5 * thr_abs):
+        sf[F_ABS] = min(1.0, sf[F_ABS] + 0.04)
+    cmd[C_ABS] = 1.0 if sf[F_ABS] < 0.999 else 0.0
+
+    # -- engine clutch request (Table 1) ---------------------------------------------
+    if mode == CHARGE:
+        want_ec = state == STOP or state == LAUNCH or state == ACCEL
+    else:
+        thr_on = 0.30 if si[S_PHASE] == LOCKED else 0.40
+        want_ec = (state == LAUNCH or state == ACCEL) and throttle > thr_on
+    shifting = si[S_SHIFT] != NO_SHIFT
+    engine_clutch(si, sf, vp, we, wm, ec_locked, want_ec, shifting)
+    phase = si[S_PHASE]
+
+    # -- torque split (Table 3) ------------------------------------------------------
+    ec_carrying = phase == ENGAGING or phase == LOCKED
+    t_gen = 0.0
+    if mode == CHARGE and phase == LOCKED:
+        t_gen = 50.0 if state == STOP else 45.0
+    if phase == LOCKED:
+        if mode == CHARGE:
+            t_eng = demand + t_gen
+            t_mot = -t_gen
+        else:
+            share = 0.6 if mode == NORMAL else 0.35
+            t_eng = share * demand
+            t_mot = demand - t_eng
+    else:
+        t_eng = 0.0
+        t_mot = demand
+    # recuperation while coasting and braking (G), not below 8 km/h
+    regen = 0.0
+    brake_demand = brake * 4200.0
+    if (state == COAST or state == BRAKE) and si[S_NEUTRAL] == 0 and v > 2.2:
+        r_g = ratio[si[S_GEAR]]
+        lim = min(110.0, motor_limit(vp[V_MOTOR_TORQUE], vp[V_MOTOR_POWER], wm))
+        want = 12.0 + brake_demand / r_g
+        regen = min(want, lim) * min(1.0, (v - 2.2) / 2.0)
+        t_mot = -regen
+        brake_demand = max(0.0, brake_demand - regen * r_g)
+    cmd[C_BRAKE_FRONT] = 0.7 * brake_demand * sf[F_ABS]
+    cmd[C_BRAKE_REAR] = 0.3 * brake_demand
+    cmd[C_BRAKE_ACTIVE] = 1.0 if brake > 0.02 else 0.0
+    # the transmission input torque the clutches must hold [N m]
+    t_in = abs(t_mot) + (abs(t_eng) if ec_carrying else 0.0)
+    amt_shift = vp[V_AMT] > 0.0 and si[S_SHIFT] != NO_SHIFT
+    if amt_shift:
+        # torque interruption: the driver's torque ramps out and back in (F_SHIFT_S of
+        # the last tick; the shift step advances it below)
+        f = amt_torque_factor(si, sf, vp)
+        t_eng *= f
+        t_mot *= f
+
+    # -- engine load -----------------------------------------------------------------
+    fuel = si[S_FUEL] != 0
+    if fuel:
+        if phase == LOCKED:
+            cmd[C_LOAD] = load_for(wot_w, wot_t, c0, c2, t_eng, we)
+            sf[F_SPEED_I] = 0.0
+        elif phase == SYNCING or phase == ENGAGING:
+            if phase == SYNCING:
+                slip_target = 60.0 * RPM
+            else:
+                slip_target = max(0.0, 60.0 * RPM * (1.0 - sf[F_EC_CAP] / SLIP_ZERO_CAPACITY))
+            ff = sf[F_EC_CAP] / vp[V_MAP_SCALE]
+            cmd[C_LOAD] = load_for(wot_w, wot_t, c0, c2,
+                                   engine_speed_control(sf, wm + slip_target, we, ff), we)
+        else:
+            cmd[C_LOAD] = load_for(wot_w, wot_t, c0, c2,
+                                   engine_speed_control(sf, vp[V_IDLE], we, 0.0), we)
+    cmd[C_FUEL] = 1.0 if fuel else 0.0
+    cmd[C_STARTER] = vp[V_STARTER] if (si[S_ENGINE_ON] != 0 and not fuel) else 0.0
+
+    # -- transmission ----------------------------------------------------------------
+    transmission(si, sf, cmd, vp, ratio, up_kph, state, t_in, demand, v, wm, wt, throttle,
+                 c1_locked, c2_locked)
+
+    # motor: speed control in neutral with the engine clutch locked (idle charging),
+    # and while an AMT synchronises the new gear
+    if si[S_NEUTRAL] != 0 and phase == LOCKED:
+        t_mot = motor_speed_control(sf, 1250.0 * RPM, wm, -t_gen)
+        cmd[C_LOAD] = load_for(wot_w, wot_t, c0, c2, t_gen, we)
+    elif si[S_NEUTRAL] != 0:
+        t_mot = 0.0
+        sf[F_MOTOR_I] = 0.0
+    elif amt_shift and si[S_SHIFT] == INERTIA_PHASE:
+        t_mot = motor_speed_control(sf, ratio[si[S_SHIFT_TO]] * wt, wm, 0.0)
+    else:
+        sf[F_MOTOR_I] = 0.0
+    lim = motor_limit(vp[V_MOTOR_TORQUE], vp[V_MOTOR_POWER], wm)
+    cmd[C_MOTOR] = min(max(t_mot, -lim), lim)
+    cmd[C_EC] = sf[F_EC_CAP]
+    cmd[C_PHASE] = si[S_PHASE]
+    cmd[C_SHIFT] = si[S_SHIFT]
+
+
+def engine_clutch(si, sf, vp, we, wm, ec_locked, want, shifting):
+    """The engine clutch sequence: start, synchronise, engage, lock; release."""
+    ph = si[S_PHASE]
+    idle = vp[V_IDLE]
+    if want:
+        sf[F_OFF_TIMER] = 0.0
+        if ph == OPEN or ph == RELEASING:
+            ph = STARTING if si[S_FUEL] == 0 else SYNCING
+            si[S_ENGINE_ON] = 1
+        if ph == STARTING:
+            if we > 450.0 * RPM:
+                si[S_FUEL] = 1
+            if si[S_FUEL] != 0 and we > 0.9 * idle:
+                ph = SYNCING
+                sf[F_LOCK_TIMER] = 0.0
+        elif ph == SYNCING:
+            # the engine is not synchronised onto a stopped motor: idle-charging
+            # engagement (motor below idle) closes the clutch from idle directly
+            target = max(wm, 0.0)
+            if (abs(we - target - 60.0 * RPM) < 80.0 * RPM or wm < idle) and not shifting:
+                sf[F_LOCK_TIMER] += DT_CONTROL
+                if sf[F_LOCK_TIMER] >= 0.05:
+                    ph = ENGAGING
+                    sf[F_EC_CAP] = 0.0
+                    sf[F_LOCK_TIMER] = 0.0
+        elif ph == ENGAGING:
+            sf[F_EC_CAP] = min(sf[F_EC_CAP] + 250.0 * DT_CONTROL, vp[V_EC_MAX])
+            if ec_locked:
+                sf[F_LOCK_TIMER] += DT_CONTROL
+                if sf[F_LOCK_TIMER] >= 0.03:
+                    ph = LOCKED
+            else:
+                sf[F_LOCK_TIMER] = 0.0
+        elif ph == LOCKED:
+            sf[F_EC_CAP] = min(sf[F_EC_CAP] + 600.0 * DT_CONTROL, vp[V_EC_MAX])
+    else:
+        if ph == LOCKED or ph == ENGAGING or ph == SYNCING or ph == STARTING:
+            ph = RELEASING
+        if ph == RELEASING:
+            sf[F_EC_CAP] = max(0.0, sf[F_EC_CAP] - 1500.0 * DT_CONTROL)
+            if sf[F_EC_CAP] == 0.0:
+                ph = OPEN
+        if ph == OPEN:
+            sf[F_OFF_TIMER] += DT_CONTROL
+            if si[S_MODE] != CHARGE or sf[F_OFF_TIMER] > 1.0:
+                if sf[F_OFF_TIMER] > 0.5:
+                    si[S_ENGINE_ON] = 0
+                    si[S_FUEL] = 0
+                    sf[F_SPEED_I] = 0.0
+    si[S_PHASE] = ph
+
+
+def transmission(si, sf, cmd, vp, ratio, up_kph, state, t_in, driver, v, wm, wt,
+                 throttle, c1_locked, c2_locked):
+    """Neutral, launch, shift schedule and shifts: the transmission clutch commands."""
+    hold = min(vp[V_DCT_CAP], 1.4 * t_in + 80.0)
+    # Table 2: neutral at a stop in charge mode
+    want_neutral = si[S_MODE] == CHARGE and state == STOP and si[S_SHIFT] == NO_SHIFT
+    if want_neutral and si[S_NEUTRAL] == 0 and v < 0.3:
+        si[S_NEUTRAL] = 1
+        si[S_GEAR], si[S_GEAR1], si[S_GEAR2] = 1, 1, 2
+    if si[S_NEUTRAL] != 0 and state != STOP:
+        si[S_NEUTRAL] = 0
+        si[S_LAUNCHING] = 1
+    cap1 = cap2 = 0.0
+    gear = si[S_GEAR]
+    if si[S_NEUTRAL] != 0:
+        pass
+    elif si[S_SHIFT] != NO_SHIFT:
+        on = 0 if si[S_SHIFT_TO] % 2 == 1 else 1
+        locked_on = c1_locked if on == 0 else c2_locked
+        if vp[V_AMT] > 0.0:
+            cap1, cap2 = amt_shift_step(si, sf, vp, ratio, wm, wt, hold, locked_on)
+        else:
+            cap1, cap2 = dct_shift_step(si, sf, ratio, wm, wt, t_in, hold, locked_on)
+    else:
+        target = schedule(si, vp, up_kph, v * 3.6, throttle)
+        on = 0 if gear % 2 == 1 else 1
+        ph = si[S_PHASE]
+        cap = hold
+        if target != gear and ph != SYNCING and ph != ENGAGING:
+            si[S_SHIFT] = TORQUE_PHASE
+            si[S_SHIFT_TO] = target
+            si[S_SHIFT_FROM] = gear
+            sf[F_SHIFT_S] = 0.0
+            if on == 0:
+                si[S_GEAR2] = target
+            else:
+                si[S_GEAR1] = target
+        elif si[S_LAUNCHING] != 0:
+            # launch from standstill with the clutch slipping (charge mode): the
+            # clutch carries the driver's demand and holds the engine near 1400 rpm
+            cap = driver + 5.0 * (wm - 1400.0 * RPM)
+            cap = min(max(cap, 0.0), hold)
+            if wt * ratio[gear] >= wm - 1.0:
+                si[S_LAUNCHING] = 0
+        if on == 0:
+            cap1 = cap
+        else:
+            cap2 = cap
+    cmd[C_C1] = cap1
+    cmd[C_C2] = cap2
+    cmd[C_GEAR1] = si[S_GEAR1]
+    cmd[C_GEAR2] = si[S_GEAR2]
+    cmd[C_GEAR] = 0 if si[S_NEUTRAL] != 0 else si[S_GEAR]
+
+
+def dct_shift_step(si, sf, ratio, wm, wt, t_in, hold, locked_on):
+    """A clutch-to-clutch shift: torque phase (0.2 s), then inertia phase until the
+    on-coming clutch locks. Returns the capacities of clutch 1 and 2 [N m]."""
+    to = si[S_SHIFT_TO]
+    off = 0 if si[S_SHIFT_FROM] % 2 == 1 else 1
+    c_off = c_on = 0.0
+    sf[F_SHIFT_S] += DT_CONTROL
+    s = sf[F_SHIFT_S]
+    if si[S_SHIFT] == TORQUE_PHASE:
+        f = min(1.0, s / 0.2)
+        c_off = hold * (1.0 - f)
+        c_on = (t_in + 30.0) * f
+        if f >= 1.0:
+            si[S_SHIFT] = INERTIA_PHASE
+            sf[F_SHIFT_S] = 0.0
+    else:
+        # inertia phase: the excess torque that synchronises the motor ramps in and
+        # fades with the remaining slip, so the speed lands softly on the new gear
+        slip = abs(wm - ratio[to] * wt)
+        excess = 10.0 + 80.0 * min(1.0, s / 0.15) * min(1.0, slip / (300.0 * RPM))
+        c_on = t_in + excess
+        if locked_on or s > 1.5:
+            si[S_GEAR] = to
+            si[S_SHIFT] = NO_SHIFT
+            c_on = hold
+    return (c_off, c_on) if off == 0 else (c_on, c_off)
+
+
+#: Shares of ``amt_shift_time``: torque out, least synchronisation, closing.
+AMT_OUT, AMT_SYNC, AMT_CLOSE_SHARE = 0.3, 0.3, 0.4
+#: The AMT's synchronisation is done when the motor is this close to the new gear's
+#: input speed [rad/s]; a phase that has not ended after 4 nominal times ends anyway.
+AMT_SYNC_TOL = 20.0 * RPM
+AMT_TIMEOUT = 4.0
+
+
+def amt_torque_factor(si, sf, vp):
+    """The share of the driver's torque an AMT shift lets through (1 outside one)."""
+    ph = si[S_SHIFT]
+    s, total = sf[F_SHIFT_S], vp[V_AMT_TIME]
+    if ph == TORQUE_PHASE:
+        return max(0.0, 1.0 - s / (AMT_OUT * total))
+    if ph == INERTIA_PHASE:
+        return 0.0
+    if ph == AMT_CLOSE:
+        return min(1.0, s / (AMT_CLOSE_SHARE * total))
+    return 1.0
+
+
+def amt_shift_step(si, sf, vp, ratio, wm, wt, hold, locked_on):
+    """An AMT-like shift through a torque interruption: the off-going clutch opens as
+    the torque ramps out, both clutches stay open while the motor synchronises, the
+    on-coming clutch closes. Returns the capacities of clutch 1 and 2 [N m]."""
+    to = si[S_SHIFT_TO]
+    off = 0 if si[S_SHIFT_FROM] % 2 == 1 else 1
+    total = vp[V_AMT_TIME]
+    c_off = c_on = 0.0
+    sf[F_SHIFT_S] += DT_CONTROL
+    s = sf[F_SHIFT_S]
+    ph = si[S_SHIFT]
+    if ph == TORQUE_PHASE:
+        f = min(1.0, s / (AMT_OUT * total))
+        c_off = hold * (1.0 - f)
+        if f >= 1.0:
+            si[S_SHIFT] = INERTIA_PHASE
+            sf[F_SHIFT_S] = 0.0
+            sf[F_MOTOR_I] = 0.0
+    elif ph == INERTIA_PHASE:
+        slip = abs(wm - ratio[to] * wt)
+        if (slip < AMT_SYNC_TOL and s >= AMT_SYNC * total) or s > AMT_TIMEOUT * total:
+            si[S_SHIFT] = AMT_CLOSE
+            sf[F_SHIFT_S] = 0.0
+    else:
+        f = min(1.0, s / (AMT_CLOSE_SHARE * total))
+        c_on = hold * f
+        if (locked_on and f >= 1.0) or s > AMT_TIMEOUT * total:
+            si[S_GEAR] = to
+            si[S_SHIFT] = NO_SHIFT
+            c_on = hold
+    return (c_off, c_on) if off == 0 else (c_on, c_off)
+
+
+# -- one tick from Python ---------------------------------------------------------------
 @dataclass
 class Measurements:
     """What the controllers see each tick (true values; ECUs are not the sensors here)."""
@@ -52,316 +466,48 @@ class Measurements:
 
 @dataclass
 class Commands:
-    """Set points for the plant until the next tick."""
+    """Set points for the plant until the next tick (the ``C_*`` entries by name)."""
 
-    fuel: bool = False
-    load: float = 0.0              # engine load α [0, 1]
-    starter: float = 0.0           # starter-generator torque on the crank [N m]
-    motor_torque: float = 0.0      # [N m]
-    ec_capacity: float = 0.0       # engine clutch capacity the TCU asks for [N m]
-    c1_capacity: float = 0.0       # DCT clutch capacities [N m]
-    c2_capacity: float = 0.0
-    gear1: int = 1                 # gear preselected on shaft 1 (odd) and 2 (even)
-    gear2: int = 2
-    gear: int = 1                  # gear reported on the bus (0 neutral)
-    brake_front: float = 0.0       # friction brake torque, driven axle / rear [N m]
-    brake_rear: float = 0.0
-    brake_active: bool = False
-    abs_active: bool = False
-    tcs_active: bool = False
-    mode: str = NORMAL
-    ec_phase: str = "open"
+    fuel: bool
+    load: float                    # engine load α [0, 1]
+    starter: float                 # starter-generator torque on the crank [N m]
+    motor_torque: float            # [N m]
+    ec_capacity: float             # engine clutch capacity the TCU asks for [N m]
+    c1_capacity: float             # transmission clutch capacities [N m]
+    c2_capacity: float
+    gear1: int                     # gear preselected on shaft 1 (odd) and 2 (even)
+    gear2: int
+    gear: int                      # gear reported on the bus (0 neutral)
+    brake_front: float             # friction brake torque, driven axle / rear [N m]
+    brake_rear: float
+    brake_active: bool
+    abs_active: bool
+    tcs_active: bool
+    mode: int                      # CHARGE, NORMAL, DISCHARGE
+    ec_phase: int                  # OPEN ... RELEASING
+    shift: int                     # NO_SHIFT ... AMT_CLOSE
+
+    @classmethod
+    def from_array(cls, c: np.ndarray) -> Commands:
+        return cls(bool(c[C_FUEL]), c[C_LOAD], c[C_STARTER], c[C_MOTOR], c[C_EC], c[C_C1],
+                   c[C_C2], int(c[C_GEAR1]), int(c[C_GEAR2]), int(c[C_GEAR]),
+                   c[C_BRAKE_FRONT], c[C_BRAKE_REAR], bool(c[C_BRAKE_ACTIVE]),
+                   bool(c[C_ABS]), bool(c[C_TCS]), int(c[C_MODE]), int(c[C_PHASE]),
+                   int(c[C_SHIFT]))
 
 
 class Supervisor:
-    """The hybrid control unit, TCU, TCS and ABS of the simulated vehicle."""
-
-    #: engine clutch capacity [N m] at which the engine's slip target reaches zero
-    SLIP_ZERO_CAPACITY = 80.0
-    # engine clutch phases
-    OPEN, STARTING, SYNCING, ENGAGING, LOCKED, RELEASING = (
-        "open", "starting", "syncing", "engaging", "locked", "releasing")
+    """The hybrid control unit, TCU, TCS and ABS, one tick at a time from Python (the
+    plant runs :func:`sup_step` inside its compiled loop instead)."""
 
     def __init__(self, truth: TrueVehicle, errors: ModelErrors, soc0: float):
-        self.tv = truth
-        self.engine_peak_torque = max(tq for _, tq in truth.engine_max_torque_rpm)
-        self.err = errors
-        self.engine = EngineMap(truth)
-        self.mode = CHARGE if soc0 < 0.30 else (DISCHARGE if soc0 > 0.80 else NORMAL)
-        self.ec_phase = self.OPEN
-        self.ec_cap = 0.0
-        self.engine_on = False
-        self.fuel = False
-        self.gear = 1                 # engaged gear (1..6)
-        self.gears = [1, 2]           # preselected on shaft 1, shaft 2
-        self.neutral = False
-        self.launching = False
-        self.shift: dict | None = None
-        self.speed_i = 0.0            # engine speed controller integrator
-        self.motor_i = 0.0            # motor speed controller integrator
-        self.tcs = 1.0
-        self.abs = 1.0
-        self.off_timer = 0.0
-        self.lock_timer = 0.0
+        self.vehicle: VehicleArrays = vehicle_arrays(truth, errors, DT_CONTROL)
+        self.si, self.sf = initial_state(soc0)
 
-    # -- helpers ------------------------------------------------------------------
-    def _ratio(self, gear: int) -> float:
-        return self.tv.total_ratio(gear)
-
-    def _update_mode(self, soc: float) -> None:
-        if self.mode == CHARGE and soc > 0.40:
-            self.mode = NORMAL
-        elif self.mode == DISCHARGE and soc < 0.70:
-            self.mode = NORMAL
-        elif self.mode == NORMAL and soc < 0.30:
-            self.mode = CHARGE
-        elif self.mode == NORMAL and soc > 0.80:
-            self.mode = DISCHARGE
-
-    @staticmethod
-    def _driving_state(m: Measurements) -> str:
-        if m.throttle < 0.02:
-            if m.v < 0.3:
-                return "stop"
-            return "brake" if m.brake > 0.02 else "coast"
-        return "launch" if m.v < 4.0 else "accel"
-
-    def _engine_speed_control(self, target: float, we: float, ff: float) -> float:
-        """PI on engine speed giving a net torque demand [N m]."""
-        e = target - we
-        self.speed_i += 40.0 * e * DT_CONTROL
-        self.speed_i = min(max(self.speed_i, -60.0), 80.0)
-        return ff + 4.0 * e + self.speed_i
-
-    def _motor_speed_control(self, target: float, wm: float, ff: float) -> float:
-        e = target - wm
-        self.motor_i += 30.0 * e * DT_CONTROL
-        self.motor_i = min(max(self.motor_i, -150.0), 150.0)
-        return ff + 3.0 * e + self.motor_i
-
-    def _schedule(self, v_kph: float, throttle: float) -> int:
-        up = [16.0, 30.0, 48.0, 66.0, 86.0]
-        g = self.gear
-        if g < 6 and v_kph > up[g - 1] + 22.0 * throttle:
-            return g + 1
-        if g > 1 and v_kph < up[g - 2] + 22.0 * throttle - 12.0:
-            return g - 1
-        return g
-
-    # -- the tick -----------------------------------------------------------------
     def step(self, m: Measurements) -> Commands:
-        tv, c = self.tv, Commands()
-        self._update_mode(m.soc)
-        state = self._driving_state(m)
-        c.mode = self.mode
-
-        # driver demand at the transmission input [N m]
-        demand = m.throttle * (self.engine_peak_torque + tv.motor_max_torque)
-
-        # -- TCS and ABS (slip of the driven wheels against the body) ------------------
-        slip = (m.ww * tv.wheel_radius - m.v) / max(m.v, 1.5)
-        if slip > 0.06 and m.throttle > 0.02:
-            self.tcs = max(0.05, self.tcs - 0.08)
-        elif slip < 0.03:
-            self.tcs = min(1.0, self.tcs + 0.012)
-        c.tcs_active = self.tcs < 0.999
-        demand *= self.tcs
-        if m.brake > 0.02 and slip < -0.12 and m.v > 1.0:
-            self.abs = max(0.1, self.abs - 0.12)
-        elif slip > -0.05:
-            self.abs = min(1.0, self.abs + 0.04)
-        c.abs_active = self.abs < 0.999
-
-        # -- engine clutch request (Table 1) ------------------------------------------------
-        if self.mode == CHARGE:
-            want_ec = state in ("stop", "launch", "accel")
-        else:
-            thr_on = 0.30 if self.ec_phase == self.LOCKED else 0.40
-            want_ec = state in ("launch", "accel") and m.throttle > thr_on
-        shifting = self.shift is not None
-        self._engine_clutch(m, want_ec, shifting)
-
-        # -- torque split (Table 3) ---------------------------------------------------------------
-        ec_carrying = self.ec_phase in (self.ENGAGING, self.LOCKED)
-        t_gen = 0.0
-        if self.mode == CHARGE and self.ec_phase == self.LOCKED:
-            t_gen = 50.0 if state == "stop" else 45.0
-        if self.ec_phase == self.LOCKED:
-            if self.mode == CHARGE:
-                t_eng = demand + t_gen
-                t_mot = -t_gen
-            else:
-                share = 0.6 if self.mode == NORMAL else 0.35
-                t_eng = share * demand
-                t_mot = demand - t_eng
-        else:
-            t_eng = 0.0
-            t_mot = demand
-        # recuperation while coasting and braking (G), not below 8 km/h
-        regen = 0.0
-        brake_demand = m.brake * 4200.0
-        if state in ("coast", "brake") and not self.neutral and m.v > 2.2:
-            ratio = self._ratio(self.gear)
-            lim = min(110.0, motor_limit(tv, m.wm))
-            want = 12.0 + brake_demand / ratio
-            regen = min(want, lim) * min(1.0, (m.v - 2.2) / 2.0)
-            t_mot = -regen
-            brake_demand = max(0.0, brake_demand - regen * ratio)
-        c.brake_front = 0.7 * brake_demand * self.abs
-        c.brake_rear = 0.3 * brake_demand
-        c.brake_active = m.brake > 0.02
-
-        # -- engine load ----------------------------------------------------------------------------
-        eng = self.engine
-        if self.fuel:
-            if self.ec_phase == self.LOCKED:
-                c.load = eng.load_for(t_eng, m.we)
-                self.speed_i = 0.0
-            elif self.ec_phase in (self.SYNCING, self.ENGAGING):
-                slip_target = 60.0 * RPM if self.ec_phase == self.SYNCING else max(
-                    0.0, 60.0 * RPM * (1.0 - self.ec_cap / self.SLIP_ZERO_CAPACITY))
-                ff = self.ec_cap / self.err.clutch_map_scale
-                c.load = eng.load_for(
-                    self._engine_speed_control(m.wm + slip_target, m.we, ff), m.we)
-            else:
-                c.load = eng.load_for(self._engine_speed_control(tv.idle_speed, m.we, 0.0),
-                                      m.we)
-        c.fuel = self.fuel
-        c.starter = tv.starter_torque if (self.engine_on and not self.fuel) else 0.0
-
-        # -- transmission -------------------------------------------------------------------------
-        t_in = abs(t_mot) + (abs(t_eng) if ec_carrying else 0.0)
-        self._transmission(m, state, t_in, demand, c)
-
-        # motor: speed control in neutral with the engine clutch locked (idle charging)
-        if self.neutral and self.ec_phase == self.LOCKED:
-            t_mot = self._motor_speed_control(1250.0 * RPM, m.wm, -t_gen)
-            c.load = eng.load_for(t_gen, m.we)
-        elif self.neutral:
-            t_mot = 0.0
-            self.motor_i = 0.0
-        else:
-            self.motor_i = 0.0
-        lim = motor_limit(tv, m.wm)
-        c.motor_torque = min(max(t_mot, -lim), lim)
-        c.ec_capacity = self.ec_cap
-        c.ec_phase = self.ec_phase
-        return c
-
-    # -- engine clutch sequence --------------------------------------------------------------------
-    def _engine_clutch(self, m: Measurements, want: bool, shifting: bool) -> None:
-        tv = self.tv
-        ph = self.ec_phase
-        if want:
-            self.off_timer = 0.0
-            if ph in (self.OPEN, self.RELEASING):
-                ph = self.STARTING if not self.fuel else self.SYNCING
-                self.engine_on = True
-            if ph == self.STARTING:
-                if m.we > 450.0 * RPM:
-                    self.fuel = True
-                if self.fuel and m.we > 0.9 * tv.idle_speed:
-                    ph = self.SYNCING
-                    self.lock_timer = 0.0
-            elif ph == self.SYNCING:
-                # the engine is not synchronised onto a stopped motor: idle-charging
-                # engagement (motor below idle) closes the clutch from idle directly
-                target = max(m.wm, 0.0)
-                if (abs(m.we - target - 60.0 * RPM) < 80.0 * RPM or m.wm < tv.idle_speed) \
-                        and not shifting:
-                    self.lock_timer += DT_CONTROL
-                    if self.lock_timer >= 0.05:
-                        ph = self.ENGAGING
-                        self.ec_cap = 0.0
-                        self.lock_timer = 0.0
-            elif ph == self.ENGAGING:
-                self.ec_cap = min(self.ec_cap + 250.0 * DT_CONTROL, tv.clutch_max_capacity)
-                if m.ec_locked:
-                    self.lock_timer += DT_CONTROL
-                    if self.lock_timer >= 0.03:
-                        ph = self.LOCKED
-                else:
-                    self.lock_timer = 0.0
-            elif ph == self.LOCKED:
-                self.ec_cap = min(self.ec_cap + 600.0 * DT_CONTROL, tv.clutch_max_capacity)
-        else:
-            if ph in (self.LOCKED, self.ENGAGING, self.SYNCING, self.STARTING):
-                ph = self.RELEASING
-            if ph == self.RELEASING:
-                self.ec_cap = max(0.0, self.ec_cap - 1500.0 * DT_CONTROL)
-                if self.ec_cap == 0.0:
-                    ph = self.OPEN
-            if ph == self.OPEN:
-                self.off_timer += DT_CONTROL
-                if self.mode != CHARGE or self.off_timer > 1.0:
-                    if self.off_timer > 0.5:
-                        self.engine_on = False
-                        self.fuel = False
-                        self.speed_i = 0.0
-        self.ec_phase = ph
-
-    # -- DCT --------------------------------------------------------------------------------------------
-    def _transmission(self, m: Measurements, state: str, t_in: float, driver: float,
-                      c: Commands) -> None:
-        tv = self.tv
-        hold = min(tv.dct_clutch_capacity, 1.4 * t_in + 80.0)
-        # Table 2: neutral at a stop in charge mode
-        want_neutral = self.mode == CHARGE and state == "stop" and self.shift is None
-        if want_neutral and not self.neutral and m.v < 0.3:
-            self.neutral = True
-            self.gear = 1
-            self.gears = [1, 2]
-        if self.neutral and state != "stop":
-            self.neutral = False
-            self.launching = True
-        caps = [0.0, 0.0]
-        if self.neutral:
-            pass
-        elif self.shift is not None:
-            caps = self._shift_step(m, t_in, hold)
-        else:
-            target = self._schedule(m.v * 3.6, m.throttle)
-            on = 0 if self.gear % 2 == 1 else 1
-            if target != self.gear and self.ec_phase not in (self.SYNCING, self.ENGAGING):
-                self.shift = {"target": target, "s": 0.0, "phase": "torque",
-                              "from": self.gear}
-                self.gears[1 - on] = target
-                caps[on] = hold
-            elif self.launching:
-                # launch from standstill with the clutch slipping (charge mode): the
-                # clutch carries the driver's demand and holds the engine near 1400 rpm
-                cap = driver + 5.0 * (m.wm - 1400.0 * RPM)
-                caps[on] = min(max(cap, 0.0), hold)
-                if m.wt * self._ratio(self.gear) >= m.wm - 1.0:
-                    self.launching = False
-            else:
-                caps[on] = hold
-        c.c1_capacity, c.c2_capacity = caps
-        c.gear1, c.gear2 = self.gears
-        c.gear = 0 if self.neutral else self.gear
-
-    def _shift_step(self, m: Measurements, t_in: float, hold: float) -> list[float]:
-        sh = self.shift
-        frm, to = sh["from"], sh["target"]
-        off = 0 if frm % 2 == 1 else 1
-        on = 1 - off
-        caps = [0.0, 0.0]
-        sh["s"] += DT_CONTROL
-        locked_on = m.c1_locked if on == 0 else m.c2_locked
-        if sh["phase"] == "torque":
-            f = min(1.0, sh["s"] / 0.2)
-            caps[off] = hold * (1.0 - f)
-            caps[on] = (t_in + 30.0) * f
-            if f >= 1.0:
-                sh["phase"], sh["s"] = "inertia", 0.0
-        else:
-            # inertia phase: the excess torque that synchronises the motor ramps in and
-            # fades with the remaining slip, so the speed lands softly on the new gear
-            slip = abs(m.wm - self._ratio(to) * m.wt)
-            excess = 10.0 + 80.0 * min(1.0, sh["s"] / 0.15) * min(1.0, slip / (300.0 * RPM))
-            caps[on] = t_in + excess
-            if locked_on or sh["s"] > 1.5:
-                self.gear = to
-                self.shift = None
-                caps[on] = hold
-        return caps
+        cmd = np.zeros(N_COMMANDS)
+        va = self.vehicle
+        sup_step(self.si, self.sf, cmd, va.vp, va.ratio, va.up_kph, va.wot_w, va.wot_t,
+                 m.t, m.we, m.wm, m.wt, m.ww, m.v, m.soc, m.throttle, m.brake,
+                 bool(m.ec_locked), bool(m.c1_locked), bool(m.c2_locked))
+        return Commands.from_array(cmd)

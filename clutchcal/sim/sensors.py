@@ -3,7 +3,8 @@
 Each sensor updates every ``period`` with the physical value of ``latency`` earlier,
 plus white noise, quantized to its ``resolution``; the logger records the last value on
 the bus at each log instant (sample and hold). Flags, states and the ground truth are
-recorded as they are.
+recorded as they are, but the engine-clutch state is the TCU's flag
+(:func:`engine_clutch_flag`), delayed on the bus like a sensor.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
+from clutchcal.sim.control import ENGAGING, LOCKED, RELEASING, SYNCING
 from clutchcal.sim.plant import H, Trace
 from clutchcal.sim.truth import ModelErrors, Sensor, SensorSet, TrueVehicle
 
@@ -18,13 +20,24 @@ from clutchcal.sim.truth import ModelErrors, Sensor, SensorSet, TrueVehicle
 DCT_ENGAGED_CAPACITY = 20.0
 
 
+def engine_clutch_flag(phase: np.ndarray, capacity: np.ndarray) -> np.ndarray:
+    """The TCU's engine-clutch state, as it would put it on the bus, from its phase.
+
+    Locked in the LOCKED phase (entered after 30 ms of lock seen: the flag's debounce),
+    slipping while synchronising, engaging or releasing with a capacity request
+    ``capacity`` > 0, open otherwise; so it lags the plant's exact lock
+    (``Trace["ec_locked"]``). As float codes of :data:`clutchcal.signals.CLUTCH_OPEN`...
+    """
+    slipping = np.isin(phase, (SYNCING, ENGAGING, RELEASING)) & (capacity > 0)
+    return np.where(phase == LOCKED, float(CLUTCH_LOCKED),
+                    np.where(slipping, float(CLUTCH_SLIPPING), float(CLUTCH_OPEN)))
+
+
 def physical_signals(trace: Trace, truth: TrueVehicle, errors: ModelErrors
                      ) -> dict[str, np.ndarray]:
     """The canonical signals as the vehicle's ECUs know them, at 1 kHz, before sensors."""
     tr = trace
     alpha_d = np.gradient(tr["wd"], H)
-    ec_state = np.where(tr["cap_ec"] <= 0.5, CLUTCH_OPEN,
-                        np.where(tr["ec_locked"] > 0, CLUTCH_LOCKED, CLUTCH_SLIPPING))
     return {
         "engine_speed": tr["we"],
         "motor_speed": tr["wm"],
@@ -37,7 +50,7 @@ def physical_signals(trace: Trace, truth: TrueVehicle, errors: ModelErrors
         "gear": tr["gear"],
         "clutch1_engaged": (tr["c1cap"] > DCT_ENGAGED_CAPACITY).astype(float),
         "clutch2_engaged": (tr["c2cap"] > DCT_ENGAGED_CAPACITY).astype(float),
-        "engine_clutch_state": ec_state.astype(float),
+        "engine_clutch_state": engine_clutch_flag(tr["ec_phase"], tr["ec_cmd"]),
         "brake_active": tr["brake_active"],
         "abs_active": tr["abs"],
         "tcs_active": tr["tcs"],

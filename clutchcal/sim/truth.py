@@ -19,6 +19,12 @@ from dataclasses import dataclass, field
 from clutchcal.params import RPM
 
 
+#: Gear counts the simulated transmission supports.
+MIN_GEARS, MAX_GEARS = 4, 10
+#: Kinds of transmission (:attr:`TrueVehicle.transmission`).
+TRANSMISSIONS = ("dct", "amt")
+
+
 @dataclass(frozen=True)
 class TrueVehicle:
     """Physical parameters of the simulated P2 hybrid (SI units).
@@ -34,7 +40,9 @@ class TrueVehicle:
     motor_inertia : rotor and clutch housing [kg m²]
     shaft_inertia : (input shaft 1, input shaft 2) with their gears [kg m²]
     output_inertia : differential and final-drive output [kg m²]
-    gear_ratios, final_drive : i_t, i_f per gear; odd gears on shaft 1
+    gear_ratios : i_t per gear, 4 to 10 gears; odd gears on input shaft 1, even on 2
+    final_drive : i_f per gear (a DCT has one per output shaft; one number for all
+        gears is accepted and repeated)
     shaft_stiffness, shaft_damping : k_o [N m/rad], b_o [N m s/rad] of eq. (12), both
         drive shafts together, at the wheel
     wheel_inertia_driven : both front (driven) wheels with brake discs [kg m²]
@@ -53,6 +61,25 @@ class TrueVehicle:
     clutch_kiss_point : actuator position where the clutch starts to carry [-]
     clutch_actuator_lag : actuator position time constant [s]
     dct_clutch_capacity : DCT clutch capacity when fully applied [N m]
+    shift_up_kph : upshift speeds [km/h] from gear k to k + 1 at zero throttle
+        (len: gears − 1, increasing)
+    shift_throttle_kph : added to every shift speed per unit throttle [km/h]
+    shift_hysteresis_kph : a downshift from gear k + 1 happens below
+        ``shift_up_kph[k-1] + shift_throttle_kph · throttle − shift_hysteresis_kph``
+    transmission : ``"dct"``: clutch-to-clutch shifts (torque phase, then inertia phase
+        until the on-coming clutch locks); ``"amt"``: AMT-like shifts through a torque
+        interruption: the driver's torque ramps out while the off-going clutch opens
+        (0.3 of ``amt_shift_time``), both transmission clutches stay open while the
+        motor synchronises its speed to the new gear (speed control, at least 0.3 of
+        it), then the on-coming clutch closes while the torque ramps back in (0.4 of
+        it); the gear on the bus is the old one until the on-coming clutch locks
+    amt_shift_time : nominal torque interruption of an AMT shift [s]
+    tcs_slip_threshold : driven-wheel slip ``(ω_w r_w − v) / max(v, 1.5 m/s)`` above
+        which TCS cuts the torque demand (and sets its flag) [-]
+    tcs_delay : how long that slip must persist before TCS intervenes [s] (in 10 ms
+        control ticks, rounded), so on low μ the wheels spin before any flag
+    abs_slip_threshold : braking slip below ``−abs_slip_threshold`` makes ABS release
+        the driven axle's brake (and set its flag) [-]
 
     The usable battery energy belongs to the scenario
     (:attr:`clutchcal.sim.scenarios.Scenario.battery_energy`, small so that the short
@@ -94,6 +121,38 @@ class TrueVehicle:
     clutch_kiss_point: float = 0.25
     clutch_actuator_lag: float = 0.04
     dct_clutch_capacity: float = 650.0
+    shift_up_kph: tuple[float, ...] = (16.0, 30.0, 48.0, 66.0, 86.0)
+    shift_throttle_kph: float = 22.0
+    shift_hysteresis_kph: float = 12.0
+    transmission: str = "dct"
+    amt_shift_time: float = 0.35
+    tcs_slip_threshold: float = 0.06
+    tcs_delay: float = 0.0
+    abs_slip_threshold: float = 0.12
+
+    def __post_init__(self):
+        from clutchcal.errors import ParameterError
+
+        fd = self.final_drive
+        if isinstance(fd, (int, float)):
+            object.__setattr__(self, "final_drive", (float(fd),) * len(self.gear_ratios))
+        n = len(self.gear_ratios)
+        if not MIN_GEARS <= n <= MAX_GEARS:
+            raise ParameterError(f"gear_ratios must have {MIN_GEARS} to {MAX_GEARS} gears, "
+                                 f"got {n}")
+        if len(self.final_drive) != n:
+            raise ParameterError(f"final_drive must have one ratio per gear ({n}) or be "
+                                 f"one number, got {len(self.final_drive)}")
+        if len(self.shift_up_kph) != n - 1:
+            raise ParameterError(f"shift_up_kph must have gears - 1 = {n - 1} speeds, got "
+                                 f"{len(self.shift_up_kph)}",
+                                 hint="give the upshift speeds of a vehicle with that "
+                                 "many gears")
+        if any(b <= a for a, b in zip(self.shift_up_kph, self.shift_up_kph[1:])):
+            raise ParameterError("shift_up_kph must increase")
+        if self.transmission not in TRANSMISSIONS:
+            raise ParameterError(f"transmission must be one of {', '.join(TRANSMISSIONS)}, "
+                                 f"got {self.transmission!r}")
 
     @property
     def equivalent_inertia(self) -> float:
@@ -163,8 +222,9 @@ class Sensor:
 _KPH = 1 / 3.6
 
 
-def _default_sensors() -> dict[str, Sensor]:
-    r = 0.33
+def _default_sensors(wheel_radius: float = 0.33) -> dict[str, Sensor]:
+    """CAN-like sensors; the wheel-speed step is a speed step at ``wheel_radius`` [m]."""
+    r = wheel_radius
     return {
         # crank speed from segment times: combustion variability leaves ~2 rpm of
         # noise after the firing-synchronous averaging, which also delays it
@@ -180,6 +240,9 @@ def _default_sensors() -> dict[str, Sensor]:
         "flywheel_torque_raw": Sensor(0.001, 0.0, 0.05, 0.8),
         "input_shaft1_speed": Sensor(0.01, 0.005, 0.5 * RPM, 0.5 * RPM),
         "input_shaft2_speed": Sensor(0.01, 0.005, 0.5 * RPM, 0.5 * RPM),
+        # the TCU's engine-clutch state on the bus (its phase; the 30 ms lock
+        # confirmation is its debounce), not the plant's exact lock
+        "engine_clutch_state": Sensor(0.01, 0.02, 0.0, 0.0),
     }
 
 
@@ -194,6 +257,19 @@ class SensorSet:
     sensors: dict[str, Sensor] = field(default_factory=_default_sensors)
 
     @classmethod
+    def for_vehicle(cls, truth: TrueVehicle, **overrides: Sensor) -> SensorSet:
+        """The default CAN-like sensors of ``truth`` (its wheel radius sets the
+        wheel-speed step in rad/s), with ``overrides`` replacing entries by name."""
+        sensors = _default_sensors(truth.wheel_radius)
+        unknown = sorted(set(overrides) - set(sensors))
+        if unknown:
+            from clutchcal.errors import ClutchcalError
+            raise ClutchcalError(f"no sensor {unknown[0]!r} to override",
+                                 hint=f"known: {', '.join(sensors)}")
+        sensors.update(overrides)
+        return cls(sensors)
+
+    @classmethod
     def ideal(cls) -> SensorSet:
         """Perfect sensors: no delay, no quantization, no noise."""
         return cls({})
@@ -206,7 +282,10 @@ MODEL_ERRORS = ModelErrors()
 
 
 #: Plant and error keys that may be 0 (a gain that switches an effect off).
-_MAY_BE_ZERO = {"fuel_film_gain", "damper_damping", "shaft_damping", "rolling_resistance"}
+_MAY_BE_ZERO = {"fuel_film_gain", "damper_damping", "shaft_damping", "rolling_resistance",
+                "tcs_delay", "shift_throttle_kph", "shift_hysteresis_kph"}
+#: Tuple keys whose length is free (checked against each other by TrueVehicle).
+_ANY_LENGTH = {"gear_ratios", "final_drive", "shift_up_kph"}
 
 
 def load_plant(path) -> tuple[TrueVehicle, ModelErrors]:
@@ -231,6 +310,16 @@ def load_plant(path) -> tuple[TrueVehicle, ModelErrors]:
                              hint="tables are [plant] and [errors]")
 
     def value(qual: str, key: str, v, current):
+        if isinstance(current, str):
+            if not isinstance(v, str):
+                raise ParameterError(f"{qual} must be a string, got {v!r}", path=p)
+            return v
+        if key == "final_drive" and not isinstance(v, list):
+            return _positive(qual, key, _number(v, qual, p))
+        if key in _ANY_LENGTH:
+            if not isinstance(v, list) or not v:
+                raise ParameterError(f"{qual} must be a list of numbers", path=p)
+            return tuple(_positive(qual, key, _number(x, qual, p)) for x in v)
         if isinstance(current, tuple):  # same shape as the built-in value
             if not isinstance(v, list) or len(v) != len(current) and not isinstance(
                     current[0], tuple):
@@ -241,9 +330,11 @@ def load_plant(path) -> tuple[TrueVehicle, ModelErrors]:
                     raise ParameterError(f"{qual} must be a list of [x, y] pairs", path=p)
                 return tuple((_number(x, qual, p), _number(y, qual, p)) for x, y in v)
             return tuple(_number(x, qual, p) for x in v)
-        x = _number(v, qual, p)
+        return _positive(qual, key, _number(v, qual, p))
+
+    def _positive(qual: str, key: str, x: float) -> float:
         if x < 0 or (x == 0 and key not in _MAY_BE_ZERO):
-            raise ParameterError(f"{qual} must be a positive number, got {v!r}", path=p)
+            raise ParameterError(f"{qual} must be a positive number, got {x!r}", path=p)
         return x
 
     out = []
@@ -257,5 +348,8 @@ def load_plant(path) -> tuple[TrueVehicle, ModelErrors]:
             if k not in known:
                 raise ParameterError(f"unknown key [{section}] {k}", path=p)
             changes[k] = value(f"[{section}] {k}", k, v, getattr(base, k))
-        out.append(dataclasses.replace(base, **changes))
+        try:
+            out.append(dataclasses.replace(base, **changes))
+        except ParameterError as e:  # inconsistent keys (gears, shift speeds)
+            raise ParameterError(f"[{section}] {e.what}", path=p, hint=e.hint) from None
     return out[0], out[1]
