@@ -36,50 +36,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from clutchcal.params import RPM
+from clutchcal.sim._state import (  # noqa: F401  (the codes and layouts, re-exported)
+    ACCEL, AMT_CLOSE, BRAKE, C_ABS, C_BRAKE_ACTIVE, C_BRAKE_FRONT, C_BRAKE_REAR, C_C1,
+    C_C2, C_EC, C_FUEL, C_GEAR, C_GEAR1, C_GEAR2, C_LOAD, C_MODE, C_MOTOR, C_PHASE,
+    C_SHIFT, C_STARTER, C_TCS, CHARGE, COAST, DISCHARGE, DT_CONTROL, ENGAGING,
+    F_ABS, F_EC_CAP, F_LOCK_TIMER, F_MOTOR_I, F_OFF_TIMER, F_SPEED_I, F_TCS,
+    INERTIA_PHASE, LAUNCH, LOCKED, N_COMMANDS, NO_SHIFT, NORMAL, OPEN, RELEASING,
+    S_ENGINE_ON, S_FUEL, S_GEAR, S_MODE, S_NEUTRAL, S_PHASE, S_SHIFT, S_SHIFT_TO, S_TCS_TICKS,
+    SLIP_ZERO_CAPACITY, STARTING, STOP, SYNCING, TORQUE_PHASE, initial_state)
+from clutchcal.sim.gearbox import AMT_SYNC_TAU, amt_torque_factor, transmission
 from clutchcal.sim.powertrain import (
-    V_ABS_SLIP, V_AMT, V_AMT_TIME, V_C0, V_C2, V_DCT_CAP, V_EC_MAX, V_IDLE, V_MAP_SCALE,
-    V_MOTOR_POWER, V_MOTOR_TORQUE, V_N_GEARS, V_PEAK, V_RADIUS, V_SHIFT_HYST, V_SHIFT_THR,
-    V_STARTER, V_TCS_SLIP, V_TCS_TICKS, VehicleArrays, load_for, motor_limit,
-    vehicle_arrays)
+    V_ABS_SLIP, V_AMT, V_AMT_TIME, V_C0, V_C2, V_EC_MAX, V_IDLE, V_J_DAMPER, V_J_ENGINE,
+    V_J_MOTOR, V_MAP_SCALE, V_MOTOR_POWER, V_MOTOR_TORQUE, V_PEAK, V_RADIUS, V_STARTER,
+    V_TCS_SLIP, V_TCS_TICKS, VehicleArrays, load_for, motor_limit, vehicle_arrays)
 from clutchcal.sim.truth import ModelErrors, TrueVehicle
-
-DT_CONTROL = 0.01
-#: SOC modes (the trace's ``mode`` column).
-CHARGE, NORMAL, DISCHARGE = 0, 1, 2
-#: Engine clutch phases of the TCU (the trace's ``ec_phase`` column).
-OPEN, STARTING, SYNCING, ENGAGING, LOCKED, RELEASING = 0, 1, 2, 3, 4, 5
-#: Driving states.
-STOP, BRAKE, COAST, LAUNCH, ACCEL = 0, 1, 2, 3, 4
-#: Shift phases (the trace's ``shift`` column): DCT torque / inertia phase; AMT torque
-#: out / synchronisation with both clutches open / on-coming clutch closing.
-NO_SHIFT, TORQUE_PHASE, INERTIA_PHASE, AMT_CLOSE = 0, 1, 2, 3
-#: engine clutch capacity [N m] at which the engine's slip target reaches zero
-SLIP_ZERO_CAPACITY = 80.0
-
-# integer state
-(S_MODE, S_PHASE, S_GEAR, S_GEAR1, S_GEAR2, S_NEUTRAL, S_LAUNCHING, S_ENGINE_ON, S_FUEL,
- S_SHIFT, S_SHIFT_TO, S_SHIFT_FROM, S_TCS_TICKS) = range(13)
-N_INT_STATE = 13
-# float state
-(F_EC_CAP, F_SPEED_I, F_MOTOR_I, F_TCS, F_ABS, F_OFF_TIMER, F_LOCK_TIMER,
- F_SHIFT_S) = range(8)
-N_FLOAT_STATE = 8
-# commands
-(C_FUEL, C_LOAD, C_STARTER, C_MOTOR, C_EC, C_C1, C_C2, C_GEAR1, C_GEAR2, C_GEAR,
- C_BRAKE_FRONT, C_BRAKE_REAR, C_BRAKE_ACTIVE, C_ABS, C_TCS, C_MODE, C_PHASE,
- C_SHIFT) = range(18)
-N_COMMANDS = 18
-
-
-def initial_state(soc0: float) -> tuple[np.ndarray, np.ndarray]:
-    """The supervisor's state at key-on: ``(integer state, float state)``."""
-    si = np.zeros(N_INT_STATE, dtype=np.int64)
-    sf = np.zeros(N_FLOAT_STATE)
-    si[S_MODE] = CHARGE if soc0 < 0.30 else (DISCHARGE if soc0 > 0.80 else NORMAL)
-    si[S_PHASE] = OPEN
-    si[S_GEAR], si[S_GEAR1], si[S_GEAR2] = 1, 1, 2
-    sf[F_TCS] = sf[F_ABS] = 1.0
-    return si, sf
 
 
 def update_mode(si, soc):
@@ -118,17 +88,6 @@ def motor_speed_control(sf, target, wm, ff):
     sf[F_MOTOR_I] += 30.0 * e * DT_CONTROL
     sf[F_MOTOR_I] = min(max(sf[F_MOTOR_I], -150.0), 150.0)
     return ff + 3.0 * e + sf[F_MOTOR_I]
-
-
-def schedule(si, vp, up_kph, v_kph, throttle):
-    """The gear the shift schedule wants from the engaged one."""
-    g = si[S_GEAR]
-    thr = vp[V_SHIFT_THR]
-    if g < vp[V_N_GEARS] and v_kph > up_kph[g - 1] + thr * throttle:
-        return g + 1
-    if g > 1 and v_kph < up_kph[g - 2] + thr * throttle - vp[V_SHIFT_HYST]:
-        return g - 1
-    return g
 
 
 def sup_step(si, sf, cmd, vp, ratio, up_kph, wot_w, wot_t, t, we, wm, wt, ww, v, soc,
@@ -246,7 +205,10 @@ def sup_step(si, sf, cmd, vp, ratio, up_kph, wot_w, wot_t, t, we, wm, wt, ww, v,
         t_mot = 0.0
         sf[F_MOTOR_I] = 0.0
     elif amt_shift and si[S_SHIFT] == INERTIA_PHASE:
-        t_mot = motor_speed_control(sf, ratio[si[S_SHIFT_TO]] * wt, wm, 0.0)
+        # proportional speed control with the time constant AMT_SYNC_TAU of the shift
+        # time on the inertia the motor moves (its own, and the engine's when locked)
+        j_sync = vp[V_J_MOTOR] + (vp[V_J_ENGINE] + vp[V_J_DAMPER] if phase == LOCKED else 0.0)
+        t_mot = j_sync / (AMT_SYNC_TAU * vp[V_AMT_TIME]) * (ratio[si[S_SHIFT_TO]] * wt - wm)
     else:
         sf[F_MOTOR_I] = 0.0
     lim = motor_limit(vp[V_MOTOR_TORQUE], vp[V_MOTOR_POWER], wm)
@@ -306,143 +268,6 @@ def engine_clutch(si, sf, vp, we, wm, ec_locked, want, shifting):
                     si[S_FUEL] = 0
                     sf[F_SPEED_I] = 0.0
     si[S_PHASE] = ph
-
-
-def transmission(si, sf, cmd, vp, ratio, up_kph, state, t_in, driver, v, wm, wt,
-                 throttle, c1_locked, c2_locked):
-    """Neutral, launch, shift schedule and shifts: the transmission clutch commands."""
-    hold = min(vp[V_DCT_CAP], 1.4 * t_in + 80.0)
-    # Table 2: neutral at a stop in charge mode
-    want_neutral = si[S_MODE] == CHARGE and state == STOP and si[S_SHIFT] == NO_SHIFT
-    if want_neutral and si[S_NEUTRAL] == 0 and v < 0.3:
-        si[S_NEUTRAL] = 1
-        si[S_GEAR], si[S_GEAR1], si[S_GEAR2] = 1, 1, 2
-    if si[S_NEUTRAL] != 0 and state != STOP:
-        si[S_NEUTRAL] = 0
-        si[S_LAUNCHING] = 1
-    cap1 = cap2 = 0.0
-    gear = si[S_GEAR]
-    if si[S_NEUTRAL] != 0:
-        pass
-    elif si[S_SHIFT] != NO_SHIFT:
-        on = 0 if si[S_SHIFT_TO] % 2 == 1 else 1
-        locked_on = c1_locked if on == 0 else c2_locked
-        if vp[V_AMT] > 0.0:
-            cap1, cap2 = amt_shift_step(si, sf, vp, ratio, wm, wt, hold, locked_on)
-        else:
-            cap1, cap2 = dct_shift_step(si, sf, ratio, wm, wt, t_in, hold, locked_on)
-    else:
-        target = schedule(si, vp, up_kph, v * 3.6, throttle)
-        on = 0 if gear % 2 == 1 else 1
-        ph = si[S_PHASE]
-        cap = hold
-        if target != gear and ph != SYNCING and ph != ENGAGING:
-            si[S_SHIFT] = TORQUE_PHASE
-            si[S_SHIFT_TO] = target
-            si[S_SHIFT_FROM] = gear
-            sf[F_SHIFT_S] = 0.0
-            if on == 0:
-                si[S_GEAR2] = target
-            else:
-                si[S_GEAR1] = target
-        elif si[S_LAUNCHING] != 0:
-            # launch from standstill with the clutch slipping (charge mode): the
-            # clutch carries the driver's demand and holds the engine near 1400 rpm
-            cap = driver + 5.0 * (wm - 1400.0 * RPM)
-            cap = min(max(cap, 0.0), hold)
-            if wt * ratio[gear] >= wm - 1.0:
-                si[S_LAUNCHING] = 0
-        if on == 0:
-            cap1 = cap
-        else:
-            cap2 = cap
-    cmd[C_C1] = cap1
-    cmd[C_C2] = cap2
-    cmd[C_GEAR1] = si[S_GEAR1]
-    cmd[C_GEAR2] = si[S_GEAR2]
-    cmd[C_GEAR] = 0 if si[S_NEUTRAL] != 0 else si[S_GEAR]
-
-
-def dct_shift_step(si, sf, ratio, wm, wt, t_in, hold, locked_on):
-    """A clutch-to-clutch shift: torque phase (0.2 s), then inertia phase until the
-    on-coming clutch locks. Returns the capacities of clutch 1 and 2 [N m]."""
-    to = si[S_SHIFT_TO]
-    off = 0 if si[S_SHIFT_FROM] % 2 == 1 else 1
-    c_off = c_on = 0.0
-    sf[F_SHIFT_S] += DT_CONTROL
-    s = sf[F_SHIFT_S]
-    if si[S_SHIFT] == TORQUE_PHASE:
-        f = min(1.0, s / 0.2)
-        c_off = hold * (1.0 - f)
-        c_on = (t_in + 30.0) * f
-        if f >= 1.0:
-            si[S_SHIFT] = INERTIA_PHASE
-            sf[F_SHIFT_S] = 0.0
-    else:
-        # inertia phase: the excess torque that synchronises the motor ramps in and
-        # fades with the remaining slip, so the speed lands softly on the new gear
-        slip = abs(wm - ratio[to] * wt)
-        excess = 10.0 + 80.0 * min(1.0, s / 0.15) * min(1.0, slip / (300.0 * RPM))
-        c_on = t_in + excess
-        if locked_on or s > 1.5:
-            si[S_GEAR] = to
-            si[S_SHIFT] = NO_SHIFT
-            c_on = hold
-    return (c_off, c_on) if off == 0 else (c_on, c_off)
-
-
-#: Shares of ``amt_shift_time``: torque out, least synchronisation, closing.
-AMT_OUT, AMT_SYNC, AMT_CLOSE_SHARE = 0.3, 0.3, 0.4
-#: The AMT's synchronisation is done when the motor is this close to the new gear's
-#: input speed [rad/s]; a phase that has not ended after 4 nominal times ends anyway.
-AMT_SYNC_TOL = 20.0 * RPM
-AMT_TIMEOUT = 4.0
-
-
-def amt_torque_factor(si, sf, vp):
-    """The share of the driver's torque an AMT shift lets through (1 outside one)."""
-    ph = si[S_SHIFT]
-    s, total = sf[F_SHIFT_S], vp[V_AMT_TIME]
-    if ph == TORQUE_PHASE:
-        return max(0.0, 1.0 - s / (AMT_OUT * total))
-    if ph == INERTIA_PHASE:
-        return 0.0
-    if ph == AMT_CLOSE:
-        return min(1.0, s / (AMT_CLOSE_SHARE * total))
-    return 1.0
-
-
-def amt_shift_step(si, sf, vp, ratio, wm, wt, hold, locked_on):
-    """An AMT-like shift through a torque interruption: the off-going clutch opens as
-    the torque ramps out, both clutches stay open while the motor synchronises, the
-    on-coming clutch closes. Returns the capacities of clutch 1 and 2 [N m]."""
-    to = si[S_SHIFT_TO]
-    off = 0 if si[S_SHIFT_FROM] % 2 == 1 else 1
-    total = vp[V_AMT_TIME]
-    c_off = c_on = 0.0
-    sf[F_SHIFT_S] += DT_CONTROL
-    s = sf[F_SHIFT_S]
-    ph = si[S_SHIFT]
-    if ph == TORQUE_PHASE:
-        f = min(1.0, s / (AMT_OUT * total))
-        c_off = hold * (1.0 - f)
-        if f >= 1.0:
-            si[S_SHIFT] = INERTIA_PHASE
-            sf[F_SHIFT_S] = 0.0
-            sf[F_MOTOR_I] = 0.0
-    elif ph == INERTIA_PHASE:
-        slip = abs(wm - ratio[to] * wt)
-        if (slip < AMT_SYNC_TOL and s >= AMT_SYNC * total) or s > AMT_TIMEOUT * total:
-            si[S_SHIFT] = AMT_CLOSE
-            sf[F_SHIFT_S] = 0.0
-    else:
-        f = min(1.0, s / (AMT_CLOSE_SHARE * total))
-        c_on = hold * f
-        if (locked_on and f >= 1.0) or s > AMT_TIMEOUT * total:
-            si[S_GEAR] = to
-            si[S_SHIFT] = NO_SHIFT
-            c_on = hold
-    return (c_off, c_on) if off == 0 else (c_on, c_off)
 
 
 # -- one tick from Python ---------------------------------------------------------------
