@@ -35,7 +35,10 @@ def test_paper_scenario_recovers_true_inertia_within_3_percent(variation, seed):
     assert abs(fit.value / true - 1) < 0.03, (fit.value, true)
     # the reported uncertainty is honest: the error is within a few standard errors
     assert abs(fit.value - true) < 4 * fit.stderr + 0.01 * true
-    assert fit.r_squared > 0.95
+    # 0.95 with the plant's exact clutch state; the TCU's delayed flag leaves ~16 samples
+    # near the clutch's transitions out of the open windows, and the light sensor's r²
+    # drops from 0.952-0.957 to 0.940-0.946 (the value's error is unchanged, < 2.1 %)
+    assert fit.r_squared > 0.93
     assert len(fit.windows) >= 2 and fit.n_effective < fit.n_samples
 
 

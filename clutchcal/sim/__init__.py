@@ -3,7 +3,9 @@
 :func:`simulate` drives a scenario and returns the log its sensors record, with the
 ground truth (``clutch_torque_true``) beside the measured signals. The plant
 integration does not depend on the seed (the drive is deterministic); the seed draws
-the sensor noise. The integrated trace is cached per scenario and plant.
+the sensor noise. The integrated trace is cached per scenario and plant (drives up to
+:data:`CACHE_SECONDS`). The plant's loop is compiled and releases the GIL, so threads
+simulate several vehicles at once.
 """
 
 from __future__ import annotations
@@ -23,6 +25,11 @@ __all__ = ["simulate", "simulate_trace", "SCENARIOS", "Scenario", "TrueVehicle",
            "ModelErrors", "SensorSet", "TRUE_VEHICLE", "MODEL_ERRORS"]
 
 
+#: Traces of drives up to this long [s] are cached (8 of them, a trace takes 0.38 MB per
+#: simulated second); longer ones are integrated afresh on every call.
+CACHE_SECONDS = 300.0
+
+
 @lru_cache(maxsize=8)
 def _cached_trace(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors) -> Trace:
     return integrate(scenario, truth, errors)
@@ -30,8 +37,10 @@ def _cached_trace(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors) -
 
 def simulate_trace(scenario: str | Scenario = "paper", *, truth: TrueVehicle = TRUE_VEHICLE,
                    errors: ModelErrors = MODEL_ERRORS) -> Trace:
-    """The plant's 1 kHz trace of a scenario (cached)."""
+    """The plant's 1 kHz trace of a scenario (cached up to :data:`CACHE_SECONDS`)."""
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    if sc.duration > CACHE_SECONDS:
+        return integrate(sc, truth, errors)
     return _cached_trace(sc, truth, errors)
 
 

@@ -176,7 +176,12 @@ def sup_step(si, sf, cmd, vp, ratio, up_kph, wot_w, wot_t, t, we, wm, wt, ww, v,
     fuel = si[S_FUEL] != 0
     if fuel:
         if phase == LOCKED:
-            cmd[C_LOAD] = load_for(wot_w, wot_t, c0, c2, t_eng, we)
+            if amt_shift and si[S_SHIFT] != NO_SHIFT and si[S_SHIFT_TO] > si[S_GEAR]:
+                # an AMT upshift cuts the engine's torque from its start: its friction
+                # then helps the motor bring both down to the new gear's speed
+                cmd[C_LOAD] = 0.0
+            else:
+                cmd[C_LOAD] = load_for(wot_w, wot_t, c0, c2, t_eng, we)
             sf[F_SPEED_I] = 0.0
         elif phase == SYNCING or phase == ENGAGING:
             if phase == SYNCING:
