@@ -181,3 +181,24 @@ def test_plant_file_takes_the_fleet_keys(tmp_path):
         p.write_text(text)
         with pytest.raises(ParameterError, match=words):
             load_plant(p)
+
+
+def test_road_lookup_is_the_linear_interpolation_with_steps():
+    from clutchcal.sim.plant import interp_bp
+
+    rng = np.random.default_rng(5)
+    x = np.sort(rng.uniform(0, 100, 40))
+    x[10] = x[11]  # a step
+    bp = np.column_stack([x, rng.uniform(-1, 1, 40)])
+    for q in np.r_[rng.uniform(-10, 110, 500), x]:
+        k = next((k for k in range(1, 40) if q <= x[k]), None)
+        if q <= x[0]:
+            want = bp[0, 1]
+        elif k is None:
+            want = bp[-1, 1]
+        else:
+            x0, y0, x1, y1 = *bp[k - 1], *bp[k]
+            want = y0 + (y1 - y0) * (q - x0) / (x1 - x0) if x1 > x0 else y1
+        assert interp_bp(bp, q) == want
+    assert interp_bp(bp, x[10]) == bp[10, 1]  # the earlier value at the step
+    assert interp_bp(bp, np.nextafter(x[10], 200)) == pytest.approx(bp[11, 1])

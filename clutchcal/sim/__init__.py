@@ -4,8 +4,7 @@
 ground truth (``clutch_torque_true``) beside the measured signals. The plant
 integration does not depend on the seed (the drive is deterministic); the seed draws
 the sensor noise. The integrated trace is cached per scenario and plant (drives up to
-:data:`CACHE_SECONDS`). The plant's loop is compiled and releases the GIL, so threads
-simulate several vehicles at once.
+:data:`CACHE_SECONDS`). The plant's compiled loop releases the GIL (numba ``nogil``).
 """
 
 from __future__ import annotations

@@ -129,15 +129,23 @@ def pgs(v, inv, bodies, coefs, nrows, bound, p, lo, hi):
 
 
 def interp_bp(bp, x):
-    """Piecewise-linear ``(x, y)`` breakpoints (rows of ``bp``) at ``x``, held at both ends."""
+    """Piecewise-linear ``(x, y)`` breakpoints (rows of ``bp``, x non-decreasing) at
+    ``x``, held at both ends; at a step (two rows at one x) the earlier value holds at
+    that x and the later one beyond it."""
     m = bp.shape[0]
     if x <= bp[0, 0]:
         return bp[0, 1]
-    for j in range(m - 1):
-        x0, y0, x1, y1 = bp[j, 0], bp[j, 1], bp[j + 1, 0], bp[j + 1, 1]
-        if x <= x1:
-            return y0 + (y1 - y0) * (x - x0) / (x1 - x0) if x1 > x0 else y1
-    return bp[m - 1, 1]
+    if x > bp[m - 1, 0]:
+        return bp[m - 1, 1]
+    lo, hi = 1, m - 1  # the first row k >= 1 with x <= bp[k, 0], by bisection
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x <= bp[mid, 0]:
+            hi = mid
+        else:
+            lo = mid + 1
+    x0, y0, x1, y1 = bp[lo - 1, 0], bp[lo - 1, 1], bp[lo, 0], bp[lo, 1]
+    return y0 + (y1 - y0) * (x - x0) / (x1 - x0) if x1 > x0 else y1
 
 
 def run(vp, ratio, up_kph, wot_w, wot_t, throttle_in, brake_in, wind_in, grade_bp, mu_bp,
@@ -355,8 +363,13 @@ def run(vp, ratio, up_kph, wot_w, wot_t, throttle_in, brake_in, wind_in, grade_b
                             + sync_loss)
 
 
-def _breakpoints(bp) -> np.ndarray:
-    return np.array(bp, dtype=np.float64).reshape(-1, 2)
+def _breakpoints(bp, what: str) -> np.ndarray:
+    a = np.array(bp, dtype=np.float64).reshape(-1, 2)
+    if a.shape[0] == 0 or np.any(np.diff(a[:, 0]) < 0):
+        from clutchcal.errors import ClutchcalError
+        raise ClutchcalError(f"scenario {what} breakpoints must be given at non-decreasing "
+                             "distances")
+    return a
 
 
 def integrate(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors, *,
@@ -380,6 +393,6 @@ def integrate(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors, *,
     else:
         step = run
     step(va.vp, va.ratio, va.up_kph, va.wot_w, va.wot_t, throttle, brake, wind,
-         _breakpoints(scenario.grade), _breakpoints(scenario.mu), cruise,
+         _breakpoints(scenario.grade, "grade"), _breakpoints(scenario.mu, "mu"), cruise,
          float(scenario.soc0), float(scenario.battery_energy), si, sf, out)
     return Trace(dict(zip(COLUMNS, out)))
