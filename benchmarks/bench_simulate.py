@@ -12,8 +12,10 @@ Run: ``python benchmarks/bench_simulate.py [--repeat 5] [--hours 1]``. Prints me
   one is tested against bit for bit), and the old pure-Python plant (lists and floats,
   before it was compiled) from git commit ``--old-commit``, in a subprocess.
 
-The first line says how long loading the compiled loop took (numba import and its
-cache; a first run after an install compiles it, about 15 s).
+Every figure is given as wall time and as this process's CPU time: on a shared machine
+the CPU time is what a quiet one would show as wall time. The first line says how long
+loading the compiled loop took (numba import and its cache; a first run after an
+install, or after an edit of the simulator's source, compiles it: 15-60 s).
 """
 
 from __future__ import annotations
@@ -29,11 +31,23 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _timing import median_time  # noqa: E402
+import statistics  # noqa: E402
 
 from clutchcal.sim import MODEL_ERRORS, TRUE_VEHICLE, simulate  # noqa: E402
 from clutchcal.sim.plant import integrate  # noqa: E402
 from clutchcal.sim.scenarios import PROVING_GROUND, SCENARIOS, Scenario  # noqa: E402
+
+
+def median_time(fn, repeat: int) -> tuple[float, float]:
+    """Medians of ``repeat`` calls: (wall seconds, CPU seconds of this process). On a
+    shared machine the CPU time is the figure a quiet one would show as wall time."""
+    wall, cpu = [], []
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def repeated(sc: Scenario, hours: float) -> Scenario:
@@ -59,16 +73,18 @@ from clutchcal.sim import MODEL_ERRORS, TRUE_VEHICLE
 from clutchcal.sim.plant import integrate
 from clutchcal.sim.scenarios import PROVING_GROUND
 sc = dataclasses.replace(PROVING_GROUND, duration={seconds})
-ts = []
+ts, cs = [], []
 for _ in range({repeat}):
-    t0 = time.perf_counter(); integrate(sc, TRUE_VEHICLE, MODEL_ERRORS)
-    ts.append(time.perf_counter() - t0)
-print(statistics.median(ts))
+    t0, c0 = time.perf_counter(), time.process_time()
+    integrate(sc, TRUE_VEHICLE, MODEL_ERRORS)
+    ts.append(time.perf_counter() - t0); cs.append(time.process_time() - c0)
+print(statistics.median(ts), statistics.median(cs))
 """
 
 
-def old_plant_time(commit: str, seconds: float, repeat: int) -> float | None:
-    """Median seconds of the old pure-Python plant over ``seconds`` of proving-ground."""
+def old_plant_time(commit: str, seconds: float, repeat: int) -> tuple[float, float] | None:
+    """Median (wall, CPU) seconds of the old pure-Python plant over ``seconds`` of
+    proving-ground."""
     root = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:
         arch = subprocess.run(["git", "-C", str(root), "archive", commit, "clutchcal"],
@@ -78,7 +94,10 @@ def old_plant_time(commit: str, seconds: float, repeat: int) -> float | None:
         subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
         out = subprocess.run([sys.executable, "-c", OLD_PLANT.format(
             seconds=seconds, repeat=repeat)], cwd=tmp, capture_output=True, text=True)
-        return float(out.stdout) if out.returncode == 0 else None
+        if out.returncode != 0:
+            return None
+        wall, cpu = out.stdout.split()
+        return float(wall), float(cpu)
 
 
 def main() -> None:
@@ -96,35 +115,34 @@ def main() -> None:
     print(f"loading the compiled loop: {time.perf_counter() - t0:.2f} s (once per process)")
 
     short = dataclasses.replace(PROVING_GROUND, duration=args.ref_seconds)
-    ref = median_time(lambda: integrate(short, tv, err, compiled=False), max(1, args.repeat // 2))
-    fast = median_time(lambda: integrate(short, tv, err), args.repeat)
-    ref_h = ref * 3600 / args.ref_seconds
-    print(f"first {args.ref_seconds:g} s of proving-ground: compiled {fast * 1e3:.1f} ms "
-          f"({fast * 3600 / args.ref_seconds:.2f} s per simulated hour); the same step as "
-          f"Python {ref:.2f} s ({ref_h:.0f} s/h, {ref / fast:.0f}x)")
+    per_h = 3600 / args.ref_seconds
+    ref, ref_c = median_time(lambda: integrate(short, tv, err, compiled=False),
+                             max(1, args.repeat // 2))
+    fast, fast_c = median_time(lambda: integrate(short, tv, err), args.repeat)
+    print(f"first {args.ref_seconds:g} s of proving-ground, per simulated hour (wall / CPU):"
+          f" compiled {fast * per_h:.2f} / {fast_c * per_h:.2f} s; the same step as Python "
+          f"{ref * per_h:.0f} / {ref_c * per_h:.0f} s ({ref_c / fast_c:.0f}x in CPU)")
     old = old_plant_time(args.old_commit, args.ref_seconds, max(1, args.repeat // 2))
     if old is not None:
-        old_h = old * 3600 / args.ref_seconds
-        print(f"  the old pure-Python plant ({args.old_commit}): {old:.2f} s ({old_h:.0f} s/h, "
-              f"{old / fast:.0f}x the compiled one)")
+        print(f"  the old pure-Python plant ({args.old_commit}): {old[0] * per_h:.0f} / "
+              f"{old[1] * per_h:.0f} s ({old[1] / fast_c:.0f}x the compiled one in CPU)")
 
     for name, sc in SCENARIOS.items():
-        plant = median_time(lambda: integrate(sc, tv, err), args.repeat)
-        logged = median_time(lambda: simulate(dataclasses.replace(sc, description=str(
-            time.perf_counter())), seed=2), args.repeat)  # a new scenario: not cached
-        print(f"{name:15s} {sc.duration:6.0f} s: plant {plant:6.3f} s "
-              f"({sc.duration / plant:5.0f}x real time), plant + sensors at 100 Hz "
-              f"{logged:6.3f} s")
+        plant, plant_c = median_time(lambda: integrate(sc, tv, err), args.repeat)
+        logged, logged_c = median_time(lambda: simulate(dataclasses.replace(
+            sc, description=str(time.perf_counter())), seed=2), args.repeat)  # not cached
+        print(f"{name:15s} {sc.duration:6.0f} s (wall / CPU): plant {plant:.3f} / "
+              f"{plant_c:.3f} s, plant + sensors at 100 Hz {logged:.3f} / {logged_c:.3f} s")
 
     long = repeated(PROVING_GROUND, args.hours)
     hours = long.duration / 3600
-    plant = median_time(lambda: integrate(long, tv, err), args.repeat)
-    print(f"{long.name} ({hours:.2f} h): plant {plant:.2f} s = {plant / hours:.2f} s per "
-          f"simulated hour ({ref_h / (plant / hours):.0f}x the Python step)")
+    plant, plant_c = median_time(lambda: integrate(long, tv, err), args.repeat)
+    print(f"{long.name} ({hours:.2f} h), per simulated hour (wall / CPU): plant "
+          f"{plant / hours:.2f} / {plant_c / hours:.2f} s")
     for rate in (100.0, 1000.0):
-        t = median_time(lambda: simulate(dataclasses.replace(long, description=str(
+        t, c = median_time(lambda: simulate(dataclasses.replace(long, description=str(
             time.perf_counter())), seed=2, rate=rate), max(1, args.repeat // 2))
-        print(f"  plant + sensors at {rate:g} Hz: {t:.2f} s = {t / hours:.2f} s per hour")
+        print(f"  plant + sensors at {rate:g} Hz: {t / hours:.2f} / {c / hours:.2f} s")
 
 
 if __name__ == "__main__":

@@ -209,6 +209,8 @@ def run(vp, ratio, up_kph, wot_w, wot_t, throttle_in, brake_in, wind_in, grade_b
         bodies[c, 0], bodies[c, 1], coefs[c, 0], coefs[c, 1], nrows[c] = b0, b1, 1.0, k1, 2
     for c, b0 in ((_K_ENG, _ENGINE), (_K_BF, _WHEEL), (_K_BR, _BODY), (_K_ROLL, _BODY)):
         bodies[c, 0], coefs[c, 0] = b0, 1.0
+    j_t = j_out + j_sh1 * math.pow(r1, two) + j_sh2 * math.pow(r2, two)  # transmission
+    inv_t = 1 / j_t
     vel = np.zeros(6)
     inv = np.zeros(6)
     cmd = np.zeros(N_COMMANDS)
@@ -243,8 +245,8 @@ def run(vp, ratio, up_kph, wot_w, wot_t, throttle_in, brake_in, wind_in, grade_b
                 gear2, r2 = g_new, r_new
             coefs[_K_C1, 1] = -r1
             coefs[_K_C2, 1] = -r2
-        j_t = j_out + j_sh1 * math.pow(r1, two) + j_sh2 * math.pow(r2, two)
-        inv_t = 1 / j_t
+            j_t = j_out + j_sh1 * math.pow(r1, two) + j_sh2 * math.pow(r2, two)
+            inv_t = 1 / j_t
         fuel = cmd[C_FUEL] != 0.0
         load = cmd[C_LOAD]
         starter = cmd[C_STARTER]
