@@ -173,7 +173,8 @@ def test_plant_file_takes_the_fleet_keys(tmp_path):
     truth, _ = load_plant(p)
     assert truth.final_drive == (4.0,) * 4 and truth.transmission == "amt"
     assert truth.total_ratio(4) == 0.85 * 4.0 and truth.tcs_delay == 0.1
-    for text, words in (('[plant]\ngear_ratios = [3.2, 1.9, 1.2, 0.85]\nfinal_drive = 4\n', "shift_up_kph"),
+    for text, words in (('[plant]\ngear_ratios = [3.2, 1.9, 1.2, 0.85]\nfinal_drive = 4\n',
+                         "shift_up_kph"),
                         ('[plant]\ngear_ratios = [3, 2, 1]\nshift_up_kph = [20, 40]\n'
                          'final_drive = 4\n', "4 to 10 gears"),
                         ('[plant]\ntransmission = "cvt"\n', "transmission must be one of"),

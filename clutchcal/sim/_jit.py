@@ -1,8 +1,9 @@
 """Compiling the simulator's 1 ms step with numba, from its one Python definition.
 
 The plant step (:mod:`clutchcal.sim.plant`), the supervisor (:mod:`clutchcal.sim.control`,
-:mod:`clutchcal.sim.gearbox`) and the engine and motor maps (:mod:`clutchcal.sim.powertrain`) are written once, as
-plain Python functions over float64 arrays and scalars. Called as they are, they are
+:mod:`clutchcal.sim.gearbox`) and the engine and motor maps
+(:mod:`clutchcal.sim.powertrain`) are written once, as plain Python functions over
+float64 arrays and scalars. Called as they are, they are
 the Python reference; :func:`compiled` returns the numba-compiled twin of one of them.
 
 The twin is compiled from a copy of the function bound to a copy of its module's

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+#: The supervisor's tick [s].
 DT_CONTROL = 0.01
 #: SOC modes (the trace's ``mode`` column).
 CHARGE, NORMAL, DISCHARGE = 0, 1, 2

@@ -24,7 +24,8 @@ from clutchcal.sim._state import (
     F_MOTOR_I, F_SHIFT_S, INERTIA_PHASE, NO_SHIFT, S_GEAR, S_GEAR1, S_GEAR2, S_LAUNCHING,
     S_MODE, S_NEUTRAL, S_PHASE, S_SHIFT, S_SHIFT_FROM, S_SHIFT_TO, STOP, SYNCING,
     TORQUE_PHASE)
-from clutchcal.sim.powertrain import V_AMT, V_AMT_TIME, V_DCT_CAP, V_N_GEARS, V_SHIFT_HYST, V_SHIFT_THR
+from clutchcal.sim.powertrain import (
+    V_AMT, V_AMT_TIME, V_DCT_CAP, V_N_GEARS, V_SHIFT_HYST, V_SHIFT_THR)
 
 
 def schedule(si, vp, up_kph, v_kph, throttle):
