@@ -203,3 +203,18 @@ def test_road_lookup_is_the_linear_interpolation_with_steps():
         assert interp_bp(bp, q) == want
     assert interp_bp(bp, x[10]) == bp[10, 1]  # the earlier value at the step
     assert interp_bp(bp, np.nextafter(x[10], 200)) == pytest.approx(bp[11, 1])
+
+
+def test_shift_speeds_make_a_schedule_for_any_gearbox():
+    from clutchcal.sim.truth import shift_speeds
+
+    tv = TRUE_VEHICLE
+    made = shift_speeds(tv.gear_ratios, tv.final_drive, tv.wheel_radius)
+    np.testing.assert_allclose(made, tv.shift_up_kph, atol=3.5)  # the built-in's schedule
+    ratios = (5.0, 3.2, 2.1, 1.6, 1.25, 1.0, 0.82, 0.69, 0.58, 0.5)
+    ten = dataclasses.replace(tv, gear_ratios=ratios, final_drive=3.2, transmission="amt",
+                              shift_up_kph=shift_speeds(ratios, 3.2, tv.wheel_radius))
+    tr = integrate(DRIVE, ten, MODEL_ERRORS)
+    seq = _gear_sequence(tr)
+    top = max(seq)
+    assert top >= 7 and seq == list(range(1, top + 1)) + list(range(top - 1, 0, -1))

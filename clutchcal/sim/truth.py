@@ -62,7 +62,7 @@ class TrueVehicle:
     clutch_actuator_lag : actuator position time constant [s]
     dct_clutch_capacity : DCT clutch capacity when fully applied [N m]
     shift_up_kph : upshift speeds [km/h] from gear k to k + 1 at zero throttle
-        (len: gears − 1, increasing)
+        (len: gears − 1, increasing; :func:`shift_speeds` makes them for a gearbox)
     shift_throttle_kph : added to every shift speed per unit throttle [km/h]
     shift_hysteresis_kph : a downshift from gear k + 1 happens below
         ``shift_up_kph[k-1] + shift_throttle_kph · throttle − shift_hysteresis_kph``
@@ -168,6 +168,24 @@ class TrueVehicle:
     def total_ratio(self, gear: int) -> float:
         """i_t i_f of a gear (1-based)."""
         return self.gear_ratios[gear - 1] * self.final_drive[gear - 1]
+
+
+def shift_speeds(gear_ratios, final_drive, wheel_radius: float,
+                 rpm: tuple[float, float] = (1900.0, 2550.0)) -> tuple[float, ...]:
+    """Upshift speeds [km/h] at zero throttle for a gearbox (``TrueVehicle.shift_up_kph``).
+
+    The upshift from gear k leaves the motor at ``rpm[0]`` for the first upshift, rising
+    linearly to ``rpm[1]`` for the last (the built-in vehicle's schedule upshifts at
+    1,900–2,550 rpm). ``final_drive`` is one number or one per gear.
+    """
+    n = len(gear_ratios)
+    fd = (float(final_drive),) * n if isinstance(final_drive, (int, float)) \
+        else tuple(final_drive)
+    out = []
+    for k in range(n - 1):
+        w = (rpm[0] + (rpm[1] - rpm[0]) * k / max(n - 2, 1)) * RPM
+        out.append(round(w / (gear_ratios[k] * fd[k]) * wheel_radius * 3.6, 1))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
