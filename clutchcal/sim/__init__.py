@@ -3,7 +3,8 @@
 :func:`simulate` drives a scenario and returns the log its sensors record, with the
 ground truth (``clutch_torque_true``) beside the measured signals. The plant
 integration does not depend on the seed (the drive is deterministic); the seed draws
-the sensor noise. The integrated trace is cached per scenario and plant.
+the sensor noise. The integrated trace is cached per scenario and plant (drives up to
+:data:`CACHE_SECONDS`). The plant's compiled loop releases the GIL (numba ``nogil``).
 """
 
 from __future__ import annotations
@@ -23,6 +24,11 @@ __all__ = ["simulate", "simulate_trace", "SCENARIOS", "Scenario", "TrueVehicle",
            "ModelErrors", "SensorSet", "TRUE_VEHICLE", "MODEL_ERRORS"]
 
 
+#: Traces of drives up to this long [s] are cached (8 of them, a trace takes 0.38 MB per
+#: simulated second); longer ones are integrated afresh on every call.
+CACHE_SECONDS = 300.0
+
+
 @lru_cache(maxsize=8)
 def _cached_trace(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors) -> Trace:
     return integrate(scenario, truth, errors)
@@ -30,8 +36,10 @@ def _cached_trace(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors) -
 
 def simulate_trace(scenario: str | Scenario = "paper", *, truth: TrueVehicle = TRUE_VEHICLE,
                    errors: ModelErrors = MODEL_ERRORS) -> Trace:
-    """The plant's 1 kHz trace of a scenario (cached)."""
+    """The plant's 1 kHz trace of a scenario (cached up to :data:`CACHE_SECONDS`)."""
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    if sc.duration > CACHE_SECONDS:
+        return integrate(sc, truth, errors)
     return _cached_trace(sc, truth, errors)
 
 
@@ -51,7 +59,8 @@ def simulate(scenario: str | Scenario = "paper", *, seed: int = 1, rate: float =
         Logging rate [Hz]; at most the plant's 1 kHz.
     truth, errors, sensors
         The plant, the ECUs' model errors and the sensors (default: the built-in
-        vehicle, §4.1's errors, CAN-like sensors).
+        vehicle, §4.1's errors, CAN-like sensors for ``truth``:
+        :meth:`SensorSet.for_vehicle`).
 
     Returns
     -------
@@ -64,7 +73,8 @@ def simulate(scenario: str | Scenario = "paper", *, seed: int = 1, rate: float =
         raise ClutchcalError(f"rate must be within (0, 1000] Hz, got {rate:g}")
     trace = simulate_trace(sc, truth=truth, errors=errors)
     rng = np.random.default_rng(seed)
-    sigs = sense(trace, truth, errors, sensors or SensorSet(), rate, rng)
+    sigs = sense(trace, truth, errors, sensors or SensorSet.for_vehicle(truth), rate,
+                 rng)
     meta = {
         "format": "simulated", "scenario": sc.name, "seed": seed, "rate": rate,
         "truth": {"torque_constant": errors.torque_constant,
