@@ -28,7 +28,8 @@ from clutchcal.ingest.dbc import (
 from clutchcal.ingest.writers import write_log
 from clutchcal.signals import Log
 
-HYUNDAI = Path(__file__).resolve().parents[2] / "shared" / "reference" / "dbc" / "hyundai_can.dbc"
+#: commaai/opendbc's hyundai_can.dbc (MIT), shipped with the two `CM_ <id>` comments fixed
+HYUNDAI = Path(__file__).resolve().parents[1] / "sample_logs" / "hyundai_can.dbc"
 
 
 def _random_message(rng, length):
@@ -111,11 +112,7 @@ def test_project_dbc_frames_equal_cantools():
 
 
 def _hyundai_text() -> str:
-    if not HYUNDAI.exists():
-        pytest.skip("../shared/reference/dbc/hyundai_can.dbc is not present")
-    # the published file has `CM_ 145 "..."` without BO_, which cantools rejects
-    text = HYUNDAI.read_text(encoding="latin-1")
-    return re.sub(r'^CM_ (\d+) "', r'CM_ BO_ \1 "', text, flags=re.M)
+    return HYUNDAI.read_text(encoding="latin-1")
 
 
 def test_hyundai_dbc_every_message_equals_cantools():
@@ -134,10 +131,13 @@ def test_hyundai_dbc_every_message_equals_cantools():
 
 
 def test_dbc_parse_error_names_the_line(tmp_path):
-    if HYUNDAI.exists():
-        with pytest.raises(DbcError, match="line 1656") as e:
-            load_dbc([HYUNDAI])
-        assert str(HYUNDAI) in e.value.line() and "\n" not in e.value.line()
+    # the file as published: `CM_ 145 "..."` without BO_ (sample_logs/README.md)
+    bad = tmp_path / "hyundai_published.dbc"
+    bad.write_text(re.sub(r'^CM_ BO_ (\d+) "', r'CM_ \1 "', _hyundai_text(), flags=re.M),
+                   encoding="latin-1")
+    with pytest.raises(DbcError, match="line 1656") as e:
+        load_dbc([bad])
+    assert str(bad) in e.value.line() and "\n" not in e.value.line()
     p = tmp_path / "bad.dbc"
     p.write_text('VERSION ""\n\nBO_ 100 M: 8 X\n SG_ a : 0|8@1+ (1,0) [0|1 "" X\n')
     with pytest.raises(DbcError, match=r"line 4") as e:
