@@ -70,7 +70,8 @@ def bench_can(n: int, repeat: int) -> None:
                                  sub.data[:m_txt], sub.fd))
     import io
 
-    from clutchcal.ingest.can import _candump_line, parse_candump_lines, read_frames
+    from clutchcal.ingest.can import parse_candump_lines, read_frames
+    from clutchcal.ingest.candump import _candump_line
 
     lines = text.splitlines()
     t_parse = median_time(lambda: parse_candump(io.StringIO(text)), repeat)

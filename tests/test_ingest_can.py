@@ -325,7 +325,7 @@ def test_hyundai_style_map_with_multiplexed_torque_reference(tmp_path):
 def test_candump_parser_counts_and_keeps_with_garbage():
     import io
 
-    from clutchcal.ingest.can import _candump_line, parse_candump
+    from clutchcal.ingest.candump import _candump_line, parse_candump
 
     rng = np.random.default_rng(5)
     lines = []

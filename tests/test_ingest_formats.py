@@ -132,7 +132,7 @@ def test_mdf_unit_mismatch_warns_naming_both(tmp_path):
 def test_mdf_raw_can_bus_logging_decoded_with_dbc(tmp_path):
     import can
 
-    from clutchcal.ingest.can import _messages, frames_from_log
+    from clutchcal.ingest.can_write import _messages, frames_from_log
     from clutchcal.ingest.dbc import load_dbc, project_dbc_path
 
     log = can_log(300)
@@ -146,8 +146,14 @@ def test_mdf_raw_can_bus_logging_decoded_with_dbc(tmp_path):
         w.stop()
     got = read_log(p, dbc=[project_dbc_path()])
     assert got.meta["frames"] == len(frames)
+    # decoded signals keep the file's time base: python-can's writer stores each frame
+    # at its timestamp minus the wall clock when the writer started
+    import asammdf
+    with asammdf.MDF(str(p)) as mdf:
+        origin = float(mdf.get("CAN_DataFrame.ID").timestamps[0]) - frames.time[0]
+    assert got.meta["time_origin_s"] == 0.0 and abs(origin) > 1e8
     for n in ("engine_speed", "motor_torque", "wheel_speed", "flywheel_torque_raw"):
-        truth = np.interp(got.time, log.time, log[n])
+        truth = np.interp(got.time - origin, log.time, log[n])
         np.testing.assert_allclose(got[n], truth, atol=QUANT[n] * 1.001 + 1e-9, err_msg=n)
 
 

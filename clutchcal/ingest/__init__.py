@@ -37,9 +37,17 @@ _MAGIC = [(b"\x89MCAP", "mcap"), (b"LOGG", "blf"), (b"MDF     ", "mdf"),
           (b"PAR1", "parquet")]
 
 
+#: formats also read gzip-compressed (``.asc.gz``, ``.log.gz``)
+GZIP_FORMATS = ("asc", "candump")
+
+
 def sniff(path: Path) -> str | None:
     """The format of a file from its extension, else from its first bytes."""
-    fmt = FORMATS.get(path.suffix.lower())
+    suffix = path.suffix.lower()
+    if suffix == ".gz":
+        inner = FORMATS.get(Path(path.stem).suffix.lower())
+        return inner if inner in GZIP_FORMATS else None
+    fmt = FORMATS.get(suffix)
     if fmt:
         return fmt
     with open(path, "rb") as f:
@@ -49,6 +57,9 @@ def sniff(path: Path) -> str | None:
             return name
     text = head.decode("latin-1")
     if text.lstrip().startswith("(") and "#" in text:
+        return "candump"
+    from clutchcal.ingest.candump import is_print_format
+    if is_print_format(text):
         return "candump"
     if "base hex" in text or "base dec" in text or text.startswith("date "):
         return "asc"
@@ -94,7 +105,8 @@ def read_sources(path: str | Path, *, dbc: Sequence[str | Path] = (),
         from clutchcal.ingest.mdf import read_mdf_sources
         return read_mdf_sources(p, dbc=dbc)
     raise LogFormatError(f"unsupported log format {p.suffix or '(no extension)'}", path=p,
-                         hint="supported: " + ", ".join(sorted(FORMATS)))
+                         hint="supported: " + ", ".join(sorted(FORMATS))
+                         + ", .asc.gz, .log.gz")
 
 
 def read_log(path: str | Path, *, channel_map=None, dbc: Sequence[str | Path] = (),
@@ -109,7 +121,8 @@ def read_log(path: str | Path, *, channel_map=None, dbc: Sequence[str | Path] = 
         A channel map (path, parsed :class:`ChannelMap` or TOML-like dict) naming how
         the log's sources become canonical signals; ``None`` takes same-named sources.
     dbc
-        DBC files for CAN logs.
+        DBC files for CAN logs: ``FILE`` decodes every bus, ``BUS=FILE`` one bus
+        (:func:`clutchcal.ingest.dbc.split_bus`).
     params
         The vehicle parameters (the wheel radius converts linear wheel speeds);
         None: :func:`clutchcal.params.default_params`.
@@ -132,8 +145,8 @@ def prepare_inputs(channel_map=None, dbc: Sequence[str | Path] = ()) -> tuple:
     cmap = as_channel_map(channel_map)
     dbc = tuple(dbc)
     if dbc:
-        from clutchcal.ingest.dbc import load_dbc
-        dbc = (load_dbc(dbc),)
+        from clutchcal.ingest.dbc import resolve_buses
+        dbc = (resolve_buses(dbc),)
     return cmap, dbc
 
 

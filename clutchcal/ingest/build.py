@@ -63,7 +63,7 @@ def resolve(sources: Sources, cmap: ChannelMap | None) -> Resolution:
         if canon not in mapped:
             specs[canon] = SignalSpec(canon, source=src)
     for canon, spec in mapped.items():
-        absent = tuple(s for s in spec.sources if s not in sources.series)
+        absent = tuple(s for s in spec.sources if not sources.has(s))
         if absent:
             missing[canon] = absent
         else:
@@ -95,7 +95,8 @@ def _missing_error(sources: Sources, cmap: ChannelMap | None, canon: str,
     if src in (sources.meta.get("dropped_columns") or ()):
         return ChannelMapError(f"{where}signal {canon}: column {src!r} is not numeric "
                                "(text)", path=sources.path)
-    close = difflib.get_close_matches(src, list(sources.series), n=3, cutoff=0.5)
+    close = difflib.get_close_matches(src, [*sources.series, *sources.aliases], n=3,
+                                      cutoff=0.5)
     hint = ("similar: " + ", ".join(close)) if close else \
         f"`clutchcal channels {sources.path}` lists what the log holds"
     return ChannelMapError(f"{where}signal {canon}: source {src!r} is not in the log",
@@ -275,7 +276,7 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
         raise LogFormatError("no canonical signals found", path=path,
                              hint="map them with --map MAP.toml; `clutchcal channels "
                              f"{path}` lists what the log holds")
-    series = _attach_time(sources, channel_map)
+    series = sources.with_aliases(_attach_time(sources, channel_map))
     used = {s for spec in specs.values() for s in spec.sources}
     clean, counts = _clean(series, used)
     empty = sorted(s for s in used if clean[s].time.shape[0] == 0)

@@ -16,6 +16,7 @@ stream read as one big-endian number (bit 0 its MSB) the MSB is at position
 from __future__ import annotations
 
 import re
+import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from functools import lru_cache
@@ -108,8 +109,9 @@ class Dbc:
     paths: tuple[str, ...] = ()
 
 
-def _layout(msg) -> MessageLayout:
+def _layout(msg, path: object = None) -> MessageLayout:
     sigs = []
+    beyond = []
     for s in msg.signals:
         fb = s.length if s.is_float else 0
         sigs.append(SignalLayout(
@@ -121,6 +123,12 @@ def _layout(msg) -> MessageLayout:
             maximum=None if s.maximum is None else float(s.maximum),
             mux_signal=s.multiplexer_signal,
             mux_ids=tuple(int(i) for i in (s.multiplexer_ids or ()))))
+        if sigs[-1].nbytes > int(msg.length):  # cantools refuses to decode these
+            beyond.append(sigs.pop().name)
+    if beyond:
+        warnings.warn(f"{path or '<dbc>'}: message {msg.name} ({int(msg.length)} bytes): "
+                      f"signal(s) {', '.join(beyond)} lie beyond its length and are left "
+                      "out", stacklevel=3)
     # decode order: every multiplexer before the signals it selects
     done: list[SignalLayout] = []
     pending = list(sigs)
@@ -181,10 +189,79 @@ def load_dbc(items: Iterable[str | Path | Dbc]) -> Dbc:
             paths += it.paths
             continue
         for m in read_dbc(it).messages:
-            lay = _layout(m)
+            lay = _layout(m, it)
             messages[lay.key] = lay
         paths.append(str(it))
     return Dbc(messages, tuple(paths))
+
+
+#: a bus name: what ``--dbc BUS=FILE`` and ``BUS.MESSAGE.SIGNAL`` sources name
+BUS_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*")
+
+
+def split_bus(item: str | Path) -> tuple[str | None, str | Path]:
+    """``"can1=file.dbc"`` -> ``("can1", "file.dbc")``; a plain path (or a file that
+    exists under the whole name) -> ``(None, path)``: a DBC for every bus."""
+    if isinstance(item, Path) or "=" not in item or Path(item).exists():
+        return None, item
+    bus, path = item.split("=", 1)
+    if not BUS_NAME.fullmatch(bus):
+        raise DbcError(f"--dbc {item!r}: {bus!r} is not a bus name", path=item,
+                       hint="write BUS=FILE with a bus name such as can1 (letters, "
+                       "digits, _ and -), or a file name")
+    return bus, path
+
+
+@dataclass(frozen=True)
+class BusDbcs:
+    """The DBC of each bus of a log (``None``: the DBC of every bus).
+
+    A frame of bus ``b`` is decoded with the messages of ``by_bus[None]`` and of
+    ``by_bus[b]`` (the bus's own win for an ID both have).
+    """
+
+    by_bus: Mapping[str | None, Dbc]
+
+    def for_bus(self, bus: str | None) -> Dbc:
+        """The messages that decode the frames of ``bus``."""
+        common = self.by_bus.get(None)
+        own = self.by_bus.get(bus) if bus is not None else None
+        if own is None:
+            return common if common is not None else Dbc({}, ())
+        if common is None:
+            return own
+        return Dbc({**common.messages, **own.messages}, common.paths + own.paths)
+
+    @property
+    def bus_names(self) -> tuple[str, ...]:
+        """The buses that have a DBC of their own."""
+        return tuple(b for b in self.by_bus if b is not None)
+
+    @property
+    def paths(self) -> tuple[str, ...]:
+        return tuple(p for d in self.by_bus.values() for p in d.paths)
+
+
+def dbc_file(item: str | Path) -> str | Path:
+    """The file of a ``--dbc`` item (``can1=file.dbc`` -> ``file.dbc``)."""
+    return split_bus(item)[1]
+
+
+def resolve_buses(dbc: Iterable[str | Path | Dbc | BusDbcs] = ()) -> BusDbcs:
+    """:class:`BusDbcs` of ``--dbc`` items: ``FILE`` (every bus) or ``BUS=FILE``, loaded
+    :class:`Dbc` (every bus) or :class:`BusDbcs`; none: the project DBC for every bus.
+    Files of one bus are merged in order (later files win)."""
+    groups: dict[str | None, list] = {}
+    for it in dbc:
+        if isinstance(it, BusDbcs):
+            for b, d in it.by_bus.items():
+                groups.setdefault(b, []).append(d)
+            continue
+        bus, path = (None, it) if isinstance(it, Dbc) else split_bus(it)
+        groups.setdefault(bus, []).append(path)
+    if not groups:
+        return BusDbcs({None: _project_dbc()})
+    return BusDbcs({b: load_dbc(items) for b, items in groups.items()})
 
 
 def project_dbc_path() -> Path:
@@ -198,9 +275,9 @@ def _project_dbc() -> Dbc:
 
 
 def resolve(dbc: Iterable[str | Path | Dbc] = ()) -> Dbc:
-    """The DBC to decode (or encode) with: ``dbc`` merged, or, when none is given, the
-    project DBC of simulated logs (parsed once per process)."""
-    dbc = list(dbc)
+    """The DBC to encode with: ``dbc`` merged, or, when none is given, the project DBC
+    of simulated logs (parsed once per process). Decoding takes :func:`resolve_buses`."""
+    dbc = [dbc_file(d) if isinstance(d, str) else d for d in dbc]
     return load_dbc(dbc) if dbc else _project_dbc()
 
 
@@ -256,12 +333,9 @@ def raw_to_physical(raw: np.ndarray, sig: SignalLayout) -> np.ndarray:
         v = raw.astype(np.uint32).view(np.float32).astype(np.float64)  # nan stays nan
     elif sig.float_bits == 64:
         v = raw.view(np.float64).copy()
-    elif sig.signed:
-        if L == 64:
-            v = raw.view(np.int64).astype(np.float64)
-        else:
-            r = raw.astype(np.int64)
-            v = np.where(r >= (1 << (L - 1)), r - (1 << L), r).astype(np.float64)
+    elif sig.signed:  # sign-extend: the field's top bit to bit 63, shifted back
+        sh = 64 - L
+        v = ((raw << np.uint64(sh)).view(np.int64) >> np.int64(sh)).astype(np.float64)
     else:
         v = raw.astype(np.float64)
     if sig.scale != 1.0 or sig.offset != 0.0:

@@ -2,10 +2,13 @@
 
 Every channel becomes a source named as the channel, with its own group's timestamps
 and the unit the file states (a map unit that disagrees is a warning naming both).
-Channel names repeated in several groups get the group index: ``name[2]``. MDF files
-with raw CAN bus logging (``CAN_DataFrame`` channels, as written by CANedge loggers,
-Vector tools or python-can's ``MF4Writer``) are decoded with the DBC files, by the same
-vectorized decoder as CAN dumps.
+Channel names repeated in several groups get the group index: ``name[2]``. A channel
+with a value-to-text conversion (an enum such as a gear lever position) keeps its raw
+numbers. MDF files with raw CAN bus logging (``CAN_DataFrame`` channels, as written by
+CANedge loggers, Vector tools or python-can's ``MF4Writer``) are decoded with the DBC
+files, by the same vectorized decoder as CAN dumps; each ``CAN_DataFrame.BusChannel``
+is bus ``can<N>`` (``--dbc can1=FILE``, sources ``can1.MESSAGE.SIGNAL`` when the file
+has several). Decoded signals keep the file's time base, the one of its plain channels.
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ def _open(p: Path):
 
 def _bus_frames(mdf, gi: int):
     """Frames of a raw CAN bus logging group (``CAN_DataFrame.*`` channels)."""
-    from clutchcal.ingest.can import Frames
+    from clutchcal.ingest.can_frames import Frames
 
     def get(name):
         return mdf.get(name, group=gi, raw=True)
@@ -82,7 +85,27 @@ def _bus_frames(mdf, gi: int):
           if "CAN_DataFrame.EDL" in names else length > 8)
     buf = np.zeros((len(t), data.shape[1] + 8), np.uint8)
     buf[:, :data.shape[1]] = data
-    return Frames(t, ids, ext, np.minimum(length, data.shape[1]).astype(np.int16), buf, fd)
+    bus, buses = None, ()
+    if "CAN_DataFrame.BusChannel" in names:
+        ch = np.asarray(get("CAN_DataFrame.BusChannel").samples).astype(np.int64)
+        nums, codes = np.unique(ch, return_inverse=True)
+        bus, buses = codes.astype(np.uint16), tuple(f"can{int(c)}" for c in nums)
+    return Frames(t, ids, ext, np.minimum(length, data.shape[1]).astype(np.int16), buf, fd,
+                  bus, buses)
+
+
+def _channel(mdf, name: str, gi: int, ci: int):
+    """A channel's signal: physical values, or the raw numbers of a value-to-text
+    (enum) conversion; None when asammdf cannot read it."""
+    try:
+        sig = mdf.get(name, group=gi, index=ci)
+        if np.asarray(sig.samples).dtype.kind in "SUO" and sig.conversion is not None:
+            raw = mdf.get(name, group=gi, index=ci, raw=True)
+            if np.asarray(raw.samples).dtype.kind in "biuf":
+                return raw
+    except Exception:  # a channel asammdf cannot read: leave it out
+        return None
+    return sig
 
 
 def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
@@ -91,6 +114,7 @@ def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
     mdf = _open(p)
     series: dict[str, Series] = {}
     meta: dict = {"format": "mdf", "sha256": file_sha256(p)}
+    aliases: dict[str, str] = {}
     try:
         bus_groups = []
         for gi, group in enumerate(mdf.groups):
@@ -102,9 +126,8 @@ def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
             for ci, name in enumerate(chans):
                 if ci == master:
                     continue
-                try:
-                    sig = mdf.get(name, group=gi, index=ci)
-                except Exception:  # a channel asammdf cannot read: leave it out
+                sig = _channel(mdf, name, gi, ci)
+                if sig is None:
                     continue
                 v = np.asarray(sig.samples)
                 if v.dtype.kind not in "biuf" or v.ndim != 1:
@@ -115,19 +138,14 @@ def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
                                      sig.unit or None, flag=v.dtype.kind == "b")
         if bus_groups:
             from clutchcal.ingest import dbc as dbcmod
-            from clutchcal.ingest.can import Frames, decode_bus
+            from clutchcal.ingest.can import decode_bus
+            from clutchcal.ingest.can_frames import concat_frames
 
-            parts = [_bus_frames(mdf, gi) for gi in bus_groups]
-            width = max(f.data.shape[1] for f in parts)
-            frames = Frames(np.concatenate([f.time for f in parts]),
-                            np.concatenate([f.ids for f in parts]),
-                            np.concatenate([f.extended for f in parts]),
-                            np.concatenate([f.length for f in parts]),
-                            np.concatenate([np.pad(f.data, ((0, 0), (0, width - f.data.shape[1])))
-                                            for f in parts]),
-                            np.concatenate([f.fd for f in parts]))
-            decoded, _, bus_meta = decode_bus(frames, dbcmod.resolve(dbc), p)
+            frames = concat_frames([_bus_frames(mdf, gi) for gi in bus_groups])
+            decoded, dec, bus_meta = decode_bus(frames, dbcmod.resolve_buses(dbc), p,
+                                                rebase=False)
             series.update(decoded)
+            aliases = {k: v for k, v in dec["aliases"].items() if k not in series}
             meta.update(bus_meta)
     except LogFormatError:
         raise
@@ -137,7 +155,7 @@ def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
         mdf.close()
     if not series:
         raise LogFormatError("no numeric channels in the MDF file", path=p)
-    return Sources(series, str(p), meta)
+    return Sources(series, str(p), meta, aliases=aliases)
 
 
 def write_mdf(log, path: str | Path, *, force: bool = False) -> Path:

@@ -43,11 +43,28 @@ class Sources:
     series : source name -> :class:`Series`
     path : the log file
     meta : facts about the file (``format``, ``sha256``, counts of what was skipped)
+    aliases : other names a channel map may use for a source -> its name in
+        ``series`` (CAN: ``BUS.MESSAGE.SIGNAL`` in a one-bus log, ``MESSAGE.SIGNAL``
+        for a message only one of several buses carries); not listed as sources
     """
 
     series: Mapping[str, Series]
     path: str
     meta: Mapping[str, Any] = field(default_factory=dict)
+    aliases: Mapping[str, str] = field(default_factory=dict)
+
+    def has(self, name: str) -> bool:
+        """True when ``name`` is a source or an alias of one."""
+        return name in self.series or name in self.aliases
+
+    def with_aliases(self, series: Mapping[str, Series] | None = None
+                     ) -> dict[str, Series]:
+        """``series`` (default: this log's), with every alias bound to its source."""
+        out = dict(self.series if series is None else series)
+        for alias, name in self.aliases.items():
+            if name in out and alias not in out:
+                out[alias] = out[name]
+        return out
 
     @property
     def tabular(self) -> bool:
