@@ -92,7 +92,7 @@ def bench_can(n: int, repeat: int) -> None:
 def bench_mcap(n: int, repeat: int, tmp: Path) -> None:
     from mcap.writer import Writer
 
-    from clutchcal.ingest.mcap_json import read_mcap_sources
+    from clutchcal.ingest.mcap_read import read_mcap_sources
 
     p = tmp / "bench.mcap"
     rng = np.random.default_rng(1)
@@ -122,7 +122,7 @@ def bench_mcap(n: int, repeat: int, tmp: Path) -> None:
           f"{n / t / 1e3:.0f} k msg/s ({t * 1e3:.0f} ms); same run: pyarrow read_json "
           f"of the bare payloads {n / t_pa / 1e3:.0f} k msg/s ({t_pa / t:.2f}x our "
           f"time), numpy a*b+c over the {n * 5} values {t_floor * 1e3:.1f} ms")
-    from clutchcal.ingest.mcap_json import write_mcap
+    from clutchcal.ingest.mcap_write import write_mcap
     from clutchcal.signals import Log
 
     m = min(n, 100_000)

@@ -209,7 +209,9 @@ def test_time_column_guessed_and_converted(tmp_path):
     ("a,b\nx,y\n", "no numeric columns"),
     ("x,engine_speed\n1,2\n3,4\n", "no time column"),
     ("time,foo\n0,1\n0.01,2\n", "no canonical signals"),
-    ('time,engine_speed\n0,1\n"unterminated\n', "cannot read CSV"),
+    # the unterminated row is skipped (a warning), which leaves one good row
+    ('time,engine_speed\n0,1\n"unterminated\n', "too few samples"),
+    ('time,engine_speed\n"unterminated\n', "no row has the header's number"),
 ])
 def test_bad_csv_is_one_clean_error(tmp_path, content, match):
     p = tmp_path / "bad.csv"

@@ -85,7 +85,10 @@ def build_provenance(logs: Sequence[Log], params: Params, *, command: str,
         out["settings"] = dict(settings)
     out["inputs"] = [input_record(lg) for lg in logs]
     if files:
-        out["files"] = [{"role": role, "path": str(path), "sha256": file_sha256(path)}
+        from clutchcal.ingest.dbc import dbc_file  # --dbc BUS=FILE: hash the file
+
+        out["files"] = [{"role": role, "path": str(path),
+                         "sha256": file_sha256(dbc_file(path) if role == "dbc" else path)}
                         for role, path in files]
     out["params"] = params.to_dict()
     return out

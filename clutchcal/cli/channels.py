@@ -21,6 +21,14 @@ def channels(log: str, map_path: str | None, dbc_paths: tuple[str, ...]) -> None
     from clutchcal.ingest.channel_map import read_channel_map
     from clutchcal.ingest.summary import format_summary, summarize
 
+    from clutchcal.errors import ChannelMapError
+
     cmap = read_channel_map(map_path) if map_path else None
     sources = read_sources(log, dbc=dbc_paths)
-    click.echo(format_summary(summarize(sources, cmap), with_map=cmap is not None))
+    summary = summarize(sources, cmap)
+    click.echo(format_summary(summary, with_map=cmap is not None))
+    if summary.unit_errors:  # estimate would refuse these: so does channels
+        canon, what = next(iter(summary.unit_errors.items()))
+        raise ChannelMapError(what, path=map_path or log,
+                              hint="give the unit of the source (or an expr that "
+                              "converts it), as estimate needs")

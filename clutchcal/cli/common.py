@@ -16,7 +16,10 @@ params_option = click.option(
 map_option = click.option("--map", "map_path", type=click.Path(dir_okay=False),
                           help="Channel map (TOML): the log's names -> canonical signals.")
 dbc_option = click.option("--dbc", "dbc_paths", multiple=True, type=click.Path(dir_okay=False),
-                          help="DBC file for CAN logs (repeatable).")
+                          metavar="[BUS=]FILE",
+                          help="DBC file for CAN logs (repeatable); BUS=FILE decodes only "
+                          "that bus (can0, can1: candump interfaces, ASC/BLF/TRC/MDF4 "
+                          "channels), whose sources are then BUS.MESSAGE.SIGNAL.")
 logs_argument = click.argument("logs", nargs=-1, type=click.Path())
 workers_option = click.option(
     "--workers", type=click.IntRange(min=1), default=None,
@@ -67,6 +70,10 @@ def input_files(**paths) -> dict[str, str]:
         items = value if isinstance(value, tuple) else (value,)
         for i, path in enumerate(p for p in items if p):
             name = key if len(items) == 1 else f"{key} {i + 1}"
+            if key == "dbc":  # BUS=FILE: the file is hashed
+                from clutchcal.ingest.dbc import dbc_file
+                out[name], out[f"{name}_sha256"] = str(path), file_sha256(dbc_file(path))
+                continue
             out[name], out[f"{name}_sha256"] = str(path), file_sha256(path)
     return out
 

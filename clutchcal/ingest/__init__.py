@@ -7,8 +7,8 @@ maps them through the channel map onto canonical signals in SI units on one time
 
 Formats: CSV and Parquet (``csv_parquet``), CAN dumps decoded with DBC files
 (``can``, ``dbc``: candump ``.log``, Vector ``.asc`` and ``.blf``, PEAK ``.trc``), MCAP
-with JSON, protobuf or ROS 2 (CDR, ``ros2msg``) messages (``mcap_json`` walks the file,
-``mcap_typed`` decodes schema'd messages), MDF4 (``mdf``, needs ``clutchcal[mdf]``).
+with JSON, protobuf or ROS 2 (CDR, ``ros2msg``) messages (``mcap_read`` walks the file,
+``mcap_json`` and ``mcap_typed`` decode the messages, ``mcap_write`` writes), MDF4 (``mdf``, needs ``clutchcal[mdf]``).
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ def read_sources(path: str | Path, *, dbc: Sequence[str | Path] = (),
         from clutchcal.ingest.can import read_can_sources
         return read_can_sources(p, dbc=dbc, fmt=fmt)
     if fmt == "mcap":
-        from clutchcal.ingest.mcap_json import read_mcap_sources
+        from clutchcal.ingest.mcap_read import read_mcap_sources
         return read_mcap_sources(p)
     if fmt == "mdf":
         from clutchcal.ingest.mdf import read_mdf_sources

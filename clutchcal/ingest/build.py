@@ -196,6 +196,27 @@ def _flagify(v: np.ndarray, spec: SignalSpec) -> np.ndarray:
     return (f != spec.invert).astype(np.float64)
 
 
+def source_unit(spec: SignalSpec, series: Mapping[str, Series]) -> str | None:
+    """The unit a signal's values are converted from: the map's, else the one the log
+    states for its source when it is a known unit, else None (already SI)."""
+    stated = series[spec.source].unit if spec.source is not None else None
+    return spec.unit or (stated if stated and un.normalize(stated) in un.UNITS else None)
+
+
+def unit_problem(spec: SignalSpec, series: Mapping[str, Series], path: object = None
+                 ) -> ChannelMapError | None:
+    """The error converting ``spec``'s values to SI would raise (the check of
+    :func:`clutchcal.ingest.units.check_unit`), or None; flags and enums take no unit."""
+    if SIGNALS[spec.name].kind in (FLAG, ENUM):
+        return None
+    try:
+        un.check_unit(source_unit(spec, series), SIGNALS[spec.name].unit,
+                      signal=spec.name, path=path)
+    except ChannelMapError as e:
+        return e
+    return None
+
+
 def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
            dt: float, params: Any, path: str) -> tuple[np.ndarray, list[str]]:
     """The canonical signal on ``grid`` [SI], with warnings about units."""
@@ -225,7 +246,7 @@ def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
         if spec.neutral is not None:
             v = np.where(np.isin(v, spec.neutral), 0.0, v)
         return np.asarray(v, dtype=np.float64), notes
-    unit = spec.unit or (stated if stated and un.normalize(stated) in un.UNITS else None)
+    unit = source_unit(spec, series)
     radius = params.vehicle.wheel_radius if params is not None else None
     return un.to_si(v, unit, sig.unit, signal=spec.name, wheel_radius=radius,
                     path=path), notes

@@ -42,7 +42,7 @@ import numpy as np
 
 from clutchcal.errors import ChannelMapError
 from clutchcal.ingest import units as _units
-from clutchcal.signals import FLAG, SIGNALS
+from clutchcal.signals import ENUM, FLAG, SIGNALS
 
 _KEYS = {"source", "expr", "unit", "scale", "offset", "threshold", "equals", "invert",
          "neutral", "description"}
@@ -278,6 +278,8 @@ def _spec(name: str, table: Any, path: object) -> SignalSpec:
     if unit is not None and _units.normalize(unit) not in _units.UNITS:
         raise ChannelMapError(f"signals.{name}.unit: unknown unit {unit!r}", path=path,
                               hint="known: " + ", ".join(sorted(_units.UNITS)))
+    if unit is not None and kind not in (FLAG, ENUM):  # flags and enums take no unit
+        _units.check_unit(unit, SIGNALS[name].unit, signal=name, path=path)
     source = table.get("source")
     if source is not None:
         source = source.strip()

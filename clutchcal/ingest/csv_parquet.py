@@ -2,13 +2,16 @@
 
 Every numeric (or boolean) column becomes a row-aligned source named as the column;
 the time column is ``time`` or the one the channel map names for ``[signals.time]``.
-Text columns are left out (listed in ``meta["dropped_columns"]``).
+Text columns are left out (listed in ``meta["dropped_columns"]``). Rows with the wrong
+number of fields -- a file cut mid-line, a damaged row -- are skipped with a warning
+naming the first and how many; the good rows are read.
 """
 
 from __future__ import annotations
 
 import hashlib
 import threading
+import warnings
 from collections.abc import Callable
 from concurrent.futures import Future
 from pathlib import Path
@@ -24,9 +27,29 @@ from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.sources import Series, Sources
 
 
-def _parse_options(p: Path) -> pacsv.ParseOptions:
-    """Tab-separated for ``.tsv``, else comma-separated."""
-    return pacsv.ParseOptions(delimiter="\t" if p.suffix.lower() == ".tsv" else ",")
+class _BadRows:
+    """Rows with the wrong number of fields (a file cut mid-line, damage): skipped by
+    Arrow's reader and counted here."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.first = ""
+        self.lock = threading.Lock()
+
+    def __call__(self, row) -> str:
+        with self.lock:
+            self.count += 1
+            if not self.first:
+                self.first = (f"{row.text[:60]!r}: {row.actual_columns} of "
+                              f"{row.expected_columns} fields")
+        return "skip"
+
+
+def _parse_options(p: Path, bad: _BadRows | None = None) -> pacsv.ParseOptions:
+    """Tab-separated for ``.tsv``, else comma-separated; rows of the wrong width go to
+    ``bad`` (None: they are errors)."""
+    return pacsv.ParseOptions(delimiter="\t" if p.suffix.lower() == ".tsv" else ",",
+                              invalid_row_handler=bad)
 
 
 def _read_arrow(p: Path, fmt: str, source=None,
@@ -50,15 +73,35 @@ def _read_arrow(p: Path, fmt: str, source=None,
                     include = []
                 if source is not None:
                     source.seek(0)
-            return pacsv.read_csv(source if source is not None else p,
-                                  parse_options=_parse_options(p),
-                                  convert_options=pacsv.ConvertOptions(
-                                      strings_can_be_null=True, include_columns=include)
-                                  ), bool(include)
+            bad = _BadRows()
+            table = pacsv.read_csv(source if source is not None else p,
+                                   parse_options=_parse_options(p, bad),
+                                   convert_options=pacsv.ConvertOptions(
+                                       strings_can_be_null=True, include_columns=include))
+            if bad.count:
+                if table.num_rows == 0:
+                    raise LogFormatError(f"cannot read CSV: no row has the header's "
+                                         f"number of fields (first: {bad.first})", path=p)
+                cut = _ends_mid_line(p)
+                warnings.warn(f"{p}: skipped {bad.count} row(s) with the wrong number of "
+                              f"fields (first: {bad.first})"
+                              + ("; the file ends mid-line" if cut else "")
+                              + f"; read the {table.num_rows} good rows", stacklevel=5)
+            return table, bool(include)
         return pq.read_table(source if source is not None else p), False
     except (pa.ArrowException, OSError, ValueError, TypeError, IndexError) as e:
         raise LogFormatError(f"cannot read {fmt.upper()}: {first_line(e)}",
                              path=p) from None
+
+
+def _ends_mid_line(p: Path) -> bool:
+    """True when the file's last byte is not a line end (it was cut short)."""
+    with open(p, "rb") as f:
+        f.seek(0, 2)
+        if f.tell() == 0:
+            return False
+        f.seek(-1, 2)
+        return f.read(1) not in (b"\n", b"\r")
 
 
 def table_sources(table: pa.Table, *, path: str, fmt: str, sha256="") -> Sources:

@@ -6,14 +6,14 @@ Used by ``clutchcal channels``. Pure over :class:`Sources`; formatting as text i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from clutchcal.errors import ClutchcalError
 from clutchcal.ingest import resample as rs
-from clutchcal.ingest.build import _attach_time, resolve, table_time_spec
+from clutchcal.ingest.build import _attach_time, resolve, table_time_spec, unit_problem
 from clutchcal.ingest.channel_map import ChannelMap
 from clutchcal.ingest.sources import Sources, describe
 from clutchcal.signals import SIGNALS
@@ -31,6 +31,8 @@ class Summary:
     missing : canonical name -> source names the map asks for that the log lacks
     absent : canonical signals neither mapped nor found by name
     note : why the sources have no time (e.g. a table without a time column), or ""
+    unit_errors : canonical name -> why its unit cannot become SI (what ``estimate``
+        would refuse; the same check)
     """
 
     path: str
@@ -40,6 +42,7 @@ class Summary:
     missing: dict[str, tuple[str, ...]]
     absent: tuple[str, ...]
     note: str = ""
+    unit_errors: dict[str, str] = field(default_factory=dict)
 
 
 def _coverage(t: np.ndarray, span: float) -> float:
@@ -81,7 +84,15 @@ def summarize(sources: Sources, cmap: ChannelMap | None = None) -> Summary:
             resolved["time"] = spec.expr.text if spec.expr is not None else spec.source
             missing.pop("time", None)
     absent = tuple(n for n in SIGNALS if n not in resolved and n not in missing)
-    return Summary(sources.path, dict(sources.meta), rows, resolved, missing, absent, note)
+    known = sources.with_aliases(series)
+    unit_errors = {}
+    for canon, spec in res.specs.items():
+        if canon != "time" and all(s in known for s in spec.sources):
+            e = unit_problem(spec, known, path=sources.path)
+            if e is not None:
+                unit_errors[canon] = e.what
+    return Summary(sources.path, dict(sources.meta), rows, resolved, missing, absent, note,
+                   unit_errors)
 
 
 def _num(x: float, fmt: str) -> str:
@@ -110,6 +121,8 @@ def format_summary(s: Summary, *, with_map: bool) -> str:
         lines.append(f"  {k:<22} <- {v}")
     for k, v in s.missing.items():
         lines.append(f"  {k:<22} MISSING: {', '.join(v)} not in the log")
+    for k, v in s.unit_errors.items():
+        lines.append(f"  {k:<22} UNIT: {v}")
     if s.absent:
         lines.append("not found: " + ", ".join(s.absent))
     return "\n".join(lines)

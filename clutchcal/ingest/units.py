@@ -92,6 +92,41 @@ def same_unit(a: str | None, b: str | None) -> bool:
     return na in UNITS and nb in UNITS and UNITS[na] == UNITS[nb]
 
 
+def check_unit(unit: str | None, si_unit: str, *, signal: str, path: object = None
+               ) -> tuple[str, float]:
+    """The one check of a source unit against a canonical signal's SI unit.
+
+    :func:`to_si` converts through it, and the channel map (``--map``, as ``clutchcal
+    channels`` reads it) and ``channels``' resolution call it, so what one accepts the
+    others accept. Returns ``(how, factor)``: ``how`` is ``"same"`` (no conversion),
+    ``"factor"`` (multiply), ``"wheel"`` (a linear speed: ``factor`` / wheel radius)
+    or ``"grade"`` (percent: arctan of ``factor`` times the value).
+
+    Raises
+    ------
+    ChannelMapError
+        The unit is unknown or of another dimension than the signal.
+    """
+    target = normalize(si_unit)
+    u = normalize(unit)
+    if unit is None or u == target:
+        return "same", 1.0
+    if u not in UNITS:
+        raise ChannelMapError(f"signal {signal}: unknown unit {unit!r}", path=path,
+                              hint="known units: " + ", ".join(sorted(UNITS)))
+    dim, factor = UNITS[u]
+    want = _SI_DIMENSION.get(target, NONE)
+    if dim == want:
+        return "factor", factor
+    if dim == LINEAR_SPEED and want == ANGULAR_SPEED and signal == "wheel_speed":
+        return "wheel", factor
+    if u == "%" and want == ANGLE:  # a road grade in percent
+        return "grade", factor
+    raise ChannelMapError(
+        f"signal {signal}: unit {unit!r} ({dim}) cannot become {si_unit} ({want})",
+        path=path, hint=f"give the unit of the source, convertible to {si_unit}")
+
+
 def to_si(values: np.ndarray, unit: str | None, si_unit: str, *, signal: str,
           wheel_radius: float | None = None, path: object = None) -> np.ndarray:
     """Convert ``values`` from ``unit`` to the canonical ``si_unit`` of ``signal``.
@@ -116,25 +151,15 @@ def to_si(values: np.ndarray, unit: str | None, si_unit: str, *, signal: str,
     ChannelMapError
         The unit is unknown or of another dimension than the signal.
     """
-    target = normalize(si_unit)
-    u = normalize(unit)
-    if unit is None or u == target:
-        return np.asarray(values, dtype=np.float64)
-    if u not in UNITS:
-        raise ChannelMapError(f"signal {signal}: unknown unit {unit!r}", path=path,
-                              hint="known units: " + ", ".join(sorted(UNITS)))
-    dim, factor = UNITS[u]
-    want = _SI_DIMENSION.get(target, NONE)
+    how, factor = check_unit(unit, si_unit, signal=signal, path=path)
     v = np.asarray(values, dtype=np.float64)
-    if dim == want:
+    if how == "same":
+        return v
+    if how == "factor":
         return v * factor if factor != 1.0 else v
-    if dim == LINEAR_SPEED and want == ANGULAR_SPEED and signal == "wheel_speed":
+    if how == "wheel":
         if not wheel_radius or wheel_radius <= 0:
             raise ChannelMapError(f"signal {signal}: unit {unit} needs a wheel radius",
                                   path=path, hint="give --params with [vehicle] wheel_radius")
         return v * (factor / wheel_radius)
-    if u == "%" and want == ANGLE:  # a road grade in percent
-        return np.arctan(v * factor)
-    raise ChannelMapError(
-        f"signal {signal}: unit {unit!r} ({dim}) cannot become {si_unit} ({want})",
-        path=path, hint=f"give the unit of the source, convertible to {si_unit}")
+    return np.arctan(v * factor)  # grade

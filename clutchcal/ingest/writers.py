@@ -38,7 +38,7 @@ def write_log(log: Log, path: str | Path, *, force: bool = False,
         from clutchcal.ingest.can import write_can_log
         return write_can_log(log, p, force=force, fmt=_CAN[suffix])
     if suffix == ".mcap":
-        from clutchcal.ingest.mcap_json import write_mcap
+        from clutchcal.ingest.mcap_write import write_mcap
         return write_mcap(log, p, force=force, encoding=encoding or "json")
     from clutchcal.ingest.mdf import write_mdf
     return write_mdf(log, p, force=force)
