@@ -6,8 +6,8 @@ Channel names repeated in several groups get the group index: ``name[2]``. A cha
 with a value-to-text conversion (an enum such as a gear lever position) keeps its raw
 numbers. MDF files with raw CAN bus logging (``CAN_DataFrame`` channels, as written by
 CANedge loggers, Vector tools or python-can's ``MF4Writer``) are decoded with the DBC
-files, by the same vectorized decoder as CAN dumps; each ``CAN_DataFrame.BusChannel``
-is bus ``can<N>`` (``--dbc can1=FILE``, sources ``can1.MESSAGE.SIGNAL`` when the file
+files, by the same vectorized decoder as CAN dumps (the groups of error and remote
+frames and LIN events are left out); each ``CAN_DataFrame.BusChannel`` is bus ``can<N>`` (``--dbc can1=FILE``, sources ``can1.MESSAGE.SIGNAL`` when the file
 has several). Decoded signals keep the file's time base, the one of its plain channels.
 """
 
@@ -24,6 +24,9 @@ import numpy as np
 from clutchcal.errors import LogFormatError, first_line
 from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.sources import Series, Sources
+
+#: channel groups of bus logging events that are not CAN data frames: not sources
+_BUS_EVENTS = ("CAN_ErrorFrame", "CAN_RemoteFrame", "LIN_")
 
 _HINT = "MDF4 support needs asammdf: pip install clutchcal[mdf]"
 
@@ -99,7 +102,7 @@ def _channel(mdf, name: str, gi: int, ci: int):
     (enum) conversion; None when asammdf cannot read it."""
     try:
         sig = mdf.get(name, group=gi, index=ci)
-        if np.asarray(sig.samples).dtype.kind in "SUO" and sig.conversion is not None:
+        if np.asarray(sig.samples).dtype.kind in "SUO":  # texts of a conversion?
             raw = mdf.get(name, group=gi, index=ci, raw=True)
             if np.asarray(raw.samples).dtype.kind in "biuf":
                 return raw
@@ -121,6 +124,8 @@ def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
             chans = [c.name for c in group.channels]
             if "CAN_DataFrame.ID" in chans:
                 bus_groups.append(gi)
+                continue
+            if any(c.startswith(_BUS_EVENTS) for c in chans):  # error, remote, LIN frames
                 continue
             master = mdf.masters_db.get(gi)
             for ci, name in enumerate(chans):
