@@ -146,3 +146,52 @@ def test_channels_and_map_errors_see_the_table_as_it_is_read(tmp_path):
     m.write_text('[signals.motor_speed]\nsource = "label"\nunit = "rad/s"\n')
     with pytest.raises(ChannelMapError, match="column 'label' is not numeric"):
         read_log(p, channel_map=m)
+
+
+# -- one unit check for channels --map and estimate (issue 13) ------------------------------
+
+
+def _percent_torque_log(tmp_path):
+    dbc = tmp_path / "pct.dbc"
+    dbc.write_text('VERSION ""\n\nNS_ :\n\nBS_:\n\nBU_:\n\n'
+                   'BO_ 100 ENG: 3 Vector__XXX\n'
+                   ' SG_ N : 0|16@1+ (0.25,0) [0|16383] "rpm" Vector__XXX\n'
+                   ' SG_ TQ : 16|8@1+ (1,-125) [-125|130] "%" Vector__XXX\n')
+    log = tmp_path / "pct.log"
+    log.write_text("".join(f"({i * 0.01:.6f}) can0 064#{(4000 + i).to_bytes(2, 'little').hex()}"
+                           f"{(150 + i % 50):02X}\n" for i in range(300)))
+    return log, dbc
+
+
+@pytest.mark.parametrize("how", ["map unit", "stated unit"])
+def test_channels_and_estimate_check_units_the_same_way(tmp_path, how):
+    from click.testing import CliRunner
+
+    from clutchcal.cli import main
+
+    log, dbc = _percent_torque_log(tmp_path)
+    cmap = tmp_path / "m.toml"
+    tq = ('[signals.engine_torque_nominal]\nsource = "ENG.TQ"\nunit = "%"\n'
+          if how == "map unit" else '[signals.engine_torque_nominal]\nsource = "ENG.TQ"\n')
+    cmap.write_text('[signals.engine_speed]\nsource = "ENG.N"\n' + tq)
+    want = "signal engine_torque_nominal: unit '%' (dimensionless) cannot become N*m"
+    r = CliRunner().invoke(main, ["channels", str(log), "--dbc", str(dbc), "--map", str(cmap)])
+    assert r.exit_code == 2 and want in r.output, r.output
+    r2 = CliRunner().invoke(main, ["estimate", str(log), "--dbc", str(dbc), "--map", str(cmap),
+                                   "--only", "nominal_raw", "-o", str(tmp_path / "o.csv")])
+    assert r2.exit_code == 2 and want in r2.output, r2.output
+    if how == "stated unit":  # channels lists the table first, then the refusal
+        assert "UNIT: " + want in r.output and "ENG.TQ" in r.output
+
+
+def test_a_convertible_unit_passes_both(tmp_path):
+    from click.testing import CliRunner
+
+    from clutchcal.cli import main
+
+    log, dbc = _percent_torque_log(tmp_path)
+    cmap = tmp_path / "m.toml"
+    cmap.write_text('[signals.engine_speed]\nsource = "ENG.N"\n'
+                    '[signals.engine_torque_nominal]\nexpr = "ENG.TQ * 3"\nunit = "N*m"\n')
+    r = CliRunner().invoke(main, ["channels", str(log), "--dbc", str(dbc), "--map", str(cmap)])
+    assert r.exit_code == 0 and "UNIT" not in r.output, r.output
