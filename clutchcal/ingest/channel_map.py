@@ -24,6 +24,16 @@ Keys per signal: ``source`` or ``expr`` (exactly one), ``unit``, ``scale`` and
 (flags), ``neutral`` (gear). Expressions are parsed with :mod:`ast` and evaluated over
 numpy arrays; only arithmetic, comparisons and a few functions are allowed, never
 arbitrary code. Names that are not plain dotted identifiers go in braces.
+
+Source names are the log's (``clutchcal channels LOG`` lists them): a column, an MDF4
+channel, ``topic.field`` (MCAP), ``MESSAGE.SIGNAL`` (CAN). In a CAN log of several
+buses they are ``BUS.MESSAGE.SIGNAL`` (``can1.EMS11.N``; candump interfaces, or
+``can<N>`` for ASC/BLF/TRC/MDF4 channel N), and ``MESSAGE.SIGNAL`` names a message that
+only one bus carries; a one-bus log answers to both spellings. A DBC is tied to a bus
+on the command line: ``--dbc can1=powertrain.dbc`` (``--dbc FILE``: every bus).
+A ``unit`` must convert to the canonical signal's SI unit (checked here, by
+:func:`clutchcal.ingest.units.check_unit`, as the conversion checks it; flags and
+enums are not converted, so their unit is not checked).
 """
 
 from __future__ import annotations
