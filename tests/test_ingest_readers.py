@@ -301,3 +301,13 @@ def test_mcap_two_channels_on_one_topic_are_both_read(tmp_path):
     np.testing.assert_allclose(s.time, [t for t, _ in ref])
     np.testing.assert_array_equal(s.values, [v for _, v in ref])
     assert src.meta["merged_channels"] == {"/engine": 2}
+
+
+def test_delta_time_rule():
+    from clutchcal.ingest.candump import delta_times
+
+    assert delta_times(np.array([0.0, 0.01, 0.01, 0.01]))      # -td, one periodic frame
+    assert delta_times(np.array([0.0, 0.01, 0.002, 0.008]))    # -td
+    assert not delta_times(np.array([0.0, 0.01, 0.02, 0.03]))  # -tz
+    assert not delta_times(np.array([5.0, 5.0, 5.0]))          # -ta, one instant
+    assert not delta_times(np.array([1.7e9, 1.7e9 + 0.01, 1.7e9 + 0.01]))

@@ -376,11 +376,13 @@ def _print_line(line: str):
 def delta_times(t: np.ndarray) -> bool:
     """True when printed timestamps are ``candump -td`` deltas, not absolute
     (``-ta``) or from zero (``-tz``): absolute and zero-based times never decrease,
-    deltas do (or, for one periodic frame, repeat one positive step)."""
+    deltas do (or, for one periodic frame, repeat one positive step after the first
+    line's 0)."""
     if t.shape[0] < 2:
         return False
     d = np.diff(t)
-    return bool(np.any(d < 0)) or (t.shape[0] > 2 and t[1] > 0 and bool(np.all(d[1:] == 0)))
+    return bool(np.any(d < 0)) or (t.shape[0] > 2 and t[0] == 0 and t[1] > 0
+                                   and bool(np.all(d[1:] == 0)))
 
 
 def parse_candump_print(stream: TextIO) -> tuple[Frames, dict]:
