@@ -146,11 +146,11 @@ def _interfaces(M: np.ndarray, a: int, b: int) -> tuple[np.ndarray, list[str]]:
     """Codes and names of the interface field ``M[:, a:b]`` (one compare when every row
     has the first row's)."""
     w = b - a
-    key = np.zeros((M.shape[0], 8), dtype=np.uint8)
-    if w <= 8:
-        key[:, :w] = M[:, a:b]
-        k = key.view("<u8")[:, 0]
-        if M.shape[0] and (k == k[0]).all():
+    if M.shape[0]:
+        same = M[:, a] == M[0, a]
+        for j in range(a + 1, b):
+            same &= M[:, j] == M[0, j]
+        if same.all():
             return np.zeros(M.shape[0], np.uint16), [M[0, a:b].tobytes().decode("latin-1")]
     words = np.ascontiguousarray(M[:, a:b]).view(f"S{w}").ravel()
     names, codes = np.unique(words, return_inverse=True)
