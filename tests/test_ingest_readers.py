@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_ingest_peers import DATA, _dbc
 
 from clutchcal.errors import LogFormatError
@@ -311,3 +313,27 @@ def test_delta_time_rule():
     assert not delta_times(np.array([0.0, 0.01, 0.02, 0.03]))  # -tz
     assert not delta_times(np.array([5.0, 5.0, 5.0]))          # -ta, one instant
     assert not delta_times(np.array([1.7e9, 1.7e9 + 0.01, 1.7e9 + 0.01]))
+
+
+@settings(max_examples=60)
+@given(st.data())
+def test_printed_format_fed_damaged_bytes_keeps_every_good_line(data):
+    """Damaged printed candump text: never a crash; the lines left intact are read as
+    they are, everything else counted."""
+    from clutchcal.ingest.candump import parse_candump_print
+
+    good = [f" ({i * 0.001:010.6f})  can0  {0x100 + i:03X}   [2]  {i % 256:02X} 0{i % 10}"
+            for i in range(40)]
+    lines = list(good)
+    for _ in range(data.draw(st.integers(0, 8))):
+        j = data.draw(st.integers(0, len(lines) - 1))
+        k = data.draw(st.integers(0, max(len(lines[j]) - 1, 0)))
+        ch = data.draw(st.sampled_from(list("(){}[]#xZ. \t0")))
+        lines[j] = lines[j][:k] + ch + lines[j][k + 1:]
+    import io
+    frames, counts = parse_candump_print(io.StringIO("\n".join(lines) + "\n"))
+    intact = [i for i, ln in enumerate(lines) if ln == good[i]]
+    assert len(frames) + counts["skipped_lines"] + counts["ignored_frames"] >= len(intact)
+    got = dict(zip(frames.ids.tolist(), frames.data[:, 0].tolist()))
+    for i in intact:
+        assert got.get(0x100 + i) == i % 256

@@ -40,7 +40,7 @@ from clutchcal.ingest.can_frames import (FD_LENGTHS, FrameAcc, Frames,  # noqa: 
 from clutchcal.ingest.can_write import (format_candump, frames_from_log,  # noqa: F401
                                         write_can_log, write_frames)
 from clutchcal.ingest.candump import (parse_candump, parse_candump_bytes,  # noqa: F401
-                                      parse_candump_lines, read_candump_bytes)
+                                      parse_candump_lines, parse_candump_auto)
 from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.sources import Series, Sources
 
@@ -136,7 +136,7 @@ def read_frames(path: str | Path, fmt: str) -> tuple[Frames, dict]:
         data = _text_bytes(p)
         if b"\r" in data:  # universal newlines, as text mode reads them
             data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-        return read_candump_bytes(data)
+        return parse_candump_auto(data)
     if fmt == "asc":
         text = _text_bytes(p).decode("latin-1")
         return parse_asc(io.StringIO(text, newline=None))

@@ -83,7 +83,7 @@ def parse_candump(stream: TextIO) -> tuple[Frames, dict]:
         if is_print_format(text[:8192]):
             return parse_candump_print(io.StringIO(text, newline="\n"))
         return parse_candump_lines(io.StringIO(text, newline="\n"))
-    return read_candump_bytes(data)
+    return parse_candump_auto(data)
 
 
 # -- the file format, vectorized --------------------------------------------------------
@@ -424,7 +424,7 @@ def parse_candump_print(stream: TextIO) -> tuple[Frames, dict]:
     return frames, counts
 
 
-def read_candump_bytes(data: bytes) -> tuple[Frames, dict]:
+def parse_candump_auto(data: bytes) -> tuple[Frames, dict]:
     """Frames of a candump log's bytes in either format (chosen by its first lines)."""
     if is_print_format(data[:8192].decode("latin-1")):
         return parse_candump_print(io.StringIO(data.decode("latin-1"), newline="\n"))
