@@ -37,7 +37,7 @@ def simulate_trace(scenario: str | Scenario = "paper", *, truth: TrueVehicle = T
 
 def simulate(scenario: str | Scenario = "paper", *, seed: int = 1, rate: float = 100.0,
              truth: TrueVehicle = TRUE_VEHICLE, errors: ModelErrors = MODEL_ERRORS,
-             sensors: SensorSet | None = None) -> Log:
+             sensors: SensorSet | None = None, cache: bool = True) -> Log:
     """Simulate a scenario and return the sensor log.
 
     Parameters
@@ -52,6 +52,9 @@ def simulate(scenario: str | Scenario = "paper", *, seed: int = 1, rate: float =
     truth, errors, sensors
         The plant, the ECUs' model errors and the sensors (default: the built-in
         vehicle, §4.1's errors, CAN-like sensors).
+    cache
+        Keep the plant's trace for the next call with the same scenario and plant
+        (a fleet simulates every drive once: ``False`` keeps memory flat).
 
     Returns
     -------
@@ -62,7 +65,8 @@ def simulate(scenario: str | Scenario = "paper", *, seed: int = 1, rate: float =
     if not 0 < rate <= 1000.0:
         from clutchcal.errors import ClutchcalError
         raise ClutchcalError(f"rate must be within (0, 1000] Hz, got {rate:g}")
-    trace = simulate_trace(sc, truth=truth, errors=errors)
+    trace = (simulate_trace(sc, truth=truth, errors=errors) if cache
+             else integrate(sc, truth, errors))
     rng = np.random.default_rng(seed)
     sigs = sense(trace, truth, errors, sensors or SensorSet(), rate, rng)
     meta = {

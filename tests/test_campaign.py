@@ -1,0 +1,48 @@
+"""LOG arguments and the fleet layout: files, folders, globs, per-vehicle parameters."""
+
+from __future__ import annotations
+
+import pytest
+
+from clutchcal.campaign import expand_logs, params_for_log
+from clutchcal.errors import ClutchcalError
+from clutchcal.params import default_params
+
+from test_params import GOOD
+
+
+def test_folders_and_globs_expand_sorted_once(tmp_path):
+    (tmp_path / "b").mkdir()
+    (tmp_path / "a").mkdir()
+    for name in ("b/drive2.csv", "b/drive1.parquet", "a/x.mf4", "a/params.toml",
+                 "fleet.json", "a/.hidden.csv", "notes.txt"):
+        (tmp_path / name).write_text("x")
+    got = expand_logs([tmp_path])
+    assert [p.relative_to(tmp_path).as_posix() for p in got] == [
+        "a/x.mf4", "b/drive1.parquet", "b/drive2.csv"]
+    # a file named twice, once in a glob, is listed once, at its first mention
+    again = expand_logs([tmp_path / "b" / "drive2.csv", str(tmp_path / "b" / "*")])
+    assert [p.name for p in again] == ["drive2.csv", "drive1.parquet"]
+    # a file is taken whatever its extension: the reader decides
+    assert expand_logs([tmp_path / "notes.txt"]) == [tmp_path / "notes.txt"]
+
+
+@pytest.mark.parametrize("arg, what", [("missing.csv", "no such file"),
+                                       ("empty", "no logs in this folder"),
+                                       ("*.nothing", "matches no file")])
+def test_arguments_that_name_nothing_are_errors(tmp_path, arg, what):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ClutchcalError, match=what):
+        expand_logs([str(tmp_path / arg)])
+
+
+def test_a_log_takes_the_params_file_beside_it_unless_params_are_given(tmp_path):
+    own = tmp_path / "v1"
+    own.mkdir()
+    (own / "params.toml").write_text(GOOD)
+    (tmp_path / "v2").mkdir()
+    p1 = params_for_log(own / "drive1.csv", None)
+    assert p1.vehicle.equivalent_inertia == 185.0 and p1.source.endswith("params.toml")
+    assert params_for_log(tmp_path / "v2" / "d.csv", None) == default_params()
+    given = default_params()
+    assert params_for_log(own / "drive1.csv", given) is given
