@@ -155,3 +155,19 @@ def summary_table(summary: Mapping[str, Any]) -> str:
         lines.append("")
         lines += [f"failed: {f['log']}: {f['error']}" for f in summary["failed"]]
     return "\n".join(lines)
+
+
+def fitted_values(calibration: Any) -> dict[str, float]:
+    """What a calibration file fitted, by the names of :data:`SCORED_FITS`
+    (``[sensor] inertia`` is ``sensor_inertia``; other keys keep their own names)."""
+    if calibration is None:
+        return {}
+    out: dict[str, float] = {}
+    for table, values in calibration.to_tables().items():
+        if table in ("provenance", "fit") or not isinstance(values, Mapping):
+            continue
+        for key, v in values.items():
+            if key.endswith("_stderr") or not _finite(v):
+                continue
+            out["sensor_inertia" if (table, key) == ("sensor", "inertia") else key] = float(v)
+    return out
