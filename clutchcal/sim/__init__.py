@@ -51,7 +51,8 @@ def simulate(scenario: str | Scenario = "paper", *, seed: int = 1, rate: float =
         Logging rate [Hz]; at most the plant's 1 kHz.
     truth, errors, sensors
         The plant, the ECUs' model errors and the sensors (default: the built-in
-        vehicle, §4.1's errors, CAN-like sensors).
+        vehicle, §4.1's errors, CAN-like sensors for ``truth``:
+        :meth:`SensorSet.for_vehicle`).
     cache
         Keep the plant's trace for the next call with the same scenario and plant
         (a fleet simulates every drive once: ``False`` keeps memory flat).
@@ -68,7 +69,8 @@ def simulate(scenario: str | Scenario = "paper", *, seed: int = 1, rate: float =
     trace = (simulate_trace(sc, truth=truth, errors=errors) if cache
              else integrate(sc, truth, errors))
     rng = np.random.default_rng(seed)
-    sigs = sense(trace, truth, errors, sensors or SensorSet(), rate, rng)
+    sigs = sense(trace, truth, errors, sensors or SensorSet.for_vehicle(truth), rate,
+                 rng)
     meta = {
         "format": "simulated", "scenario": sc.name, "seed": seed, "rate": rate,
         "truth": {"torque_constant": errors.torque_constant,

@@ -163,20 +163,19 @@ def _sensors(rng: np.random.Generator, truth: TrueVehicle, engine_peak: float
     latency = round(float(u(0.0, 0.04)), 4)
     step_kph = float(rng.choice([0.01, 0.03125, 0.0625]))
     torque_step = round(engine_peak) * float(rng.choice([0.00390625, 0.01]))
-    s = dict(SensorSet().sensors)
-    s.update({
-        "engine_speed": Sensor(0.01, float(u(0.004, 0.015)), 0.25 * RPM, float(u(1, 3)) * RPM),
-        "motor_speed": Sensor(0.01, float(u(0.001, 0.005)), 0.5 * RPM, float(u(0.2, 0.6)) * RPM),
-        "wheel_speed": Sensor(period, latency, step_kph * _KPH / r, 0.0),
-        "vehicle_speed": Sensor(period, latency, step_kph * _KPH, 0.0),
-        "engine_torque_nominal": Sensor(0.01, float(u(0.005, 0.02)), torque_step,
-                                        float(u(0.2, 1.0))),
-        "motor_torque": Sensor(0.01, float(u(0.002, 0.01)), float(rng.choice([0.1, 0.5])),
-                               float(u(0.2, 0.8))),
-        "flywheel_torque_raw": Sensor(0.001, 0.0, 0.05, float(u(0.5, 1.5))),
-        "engine_clutch_state": Sensor(0.01, float(u(0.01, 0.05)), 0.0, 0.0),
-    })
-    return SensorSet(s), period
+    sensors = SensorSet.for_vehicle(
+        truth,
+        engine_speed=Sensor(0.01, float(u(0.004, 0.015)), 0.25 * RPM, float(u(1, 3)) * RPM),
+        motor_speed=Sensor(0.01, float(u(0.001, 0.005)), 0.5 * RPM, float(u(0.2, 0.6)) * RPM),
+        wheel_speed=Sensor(period, latency, step_kph * _KPH / r, 0.0),
+        vehicle_speed=Sensor(period, latency, step_kph * _KPH, 0.0),
+        engine_torque_nominal=Sensor(0.01, float(u(0.005, 0.02)), torque_step,
+                                     float(u(0.2, 1.0))),
+        motor_torque=Sensor(0.01, float(u(0.002, 0.01)), float(rng.choice([0.1, 0.5])),
+                            float(u(0.2, 0.8))),
+        flywheel_torque_raw=Sensor(0.001, 0.0, 0.05, float(u(0.5, 1.5))),
+        engine_clutch_state=Sensor(0.01, float(u(0.01, 0.05)), 0.0, 0.0))
+    return sensors, period
 
 
 def catalogue_params(truth: TrueVehicle, wheel_speed_period: float,
