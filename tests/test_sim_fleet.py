@@ -106,3 +106,14 @@ def test_fleet_logs_round_trip_in_every_format(tmp_path, fmt):
         err = np.abs(got[name][5:-5] - ref[name][i][5:-5])
         scale = max(1.0, float(np.max(np.abs(ref[name]))))
         assert np.quantile(err, 0.99) <= 2e-3 * scale, (fmt, name, float(err.max()))
+
+
+def test_the_readme_documents_the_ranges_the_fleet_is_drawn_from():
+    from pathlib import Path
+
+    from clutchcal.sim.drives import DRIVE_RANGES
+    from clutchcal.sim.population import VEHICLE_RANGES
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for q, r, n in VEHICLE_RANGES + DRIVE_RANGES:
+        assert f"| {q} | {r} | {n} |" in readme, q
