@@ -1,10 +1,14 @@
 """Whole-log jobs for fleets: read a log, run the estimators, evaluate them.
 
 Each job takes one log (a path, read where the job runs, or a
-:class:`~clutchcal.signals.Log`) and returns a :class:`LogEstimate` (the estimates as a
-frame, the metrics), so :func:`clutchcal.fleet.map_logs` can run it on local processes
-or a dask cluster with only results crossing process boundaries; :func:`read_logs`
-reads logs the same way for the commands that analyse them together.
+:class:`~clutchcal.signals.Log`) and returns what the caller needs, so
+:mod:`clutchcal.fleet` can run it on local processes or a dask cluster with only paths
+going out and results coming back: :func:`estimate_log` returns a :class:`LogEstimate`
+(the estimates as a frame, the metrics); :func:`estimate_to_file`, the job of
+``clutchcal estimate``, writes the frame itself where the task says (on the worker)
+and returns only a :class:`LogSummary`; :func:`read_logs` reads logs the same way for
+the commands that need whole logs together. :func:`prepare_worker` loads what every
+job needs once per worker.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from pathlib import Path
 import pandas as pd
 
 from clutchcal.calibration.file import Calibration
-from clutchcal.fleet import map_logs
+from clutchcal.fleet import Fleet, map_logs
 from clutchcal.ingest import prepare_inputs
 from clutchcal.params import Params
 from clutchcal.signals import Log
@@ -84,7 +88,8 @@ def estimate_logs(items: Sequence[str | Path | Log], *, params: Params,
     cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(estimate_log, params=params, calibration=calibration, only=only,
                   offline=offline, channel_map=cmap, dbc=dbc, rate=rate)
-    return map_logs(job, list(items), workers=workers, scheduler=scheduler)
+    return map_logs(job, list(items), workers=workers, scheduler=scheduler,
+                    prepare=prepare_worker)
 
 
 def read_logs(items: Sequence[str | Path], *, channel_map=None, dbc=(), params=None,
@@ -94,3 +99,133 @@ def read_logs(items: Sequence[str | Path], *, channel_map=None, dbc=(), params=N
     cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(read_input, channel_map=cmap, dbc=dbc, params=params, rate=rate)
     return map_logs(job, list(items), workers=workers, scheduler=scheduler)
+
+
+def read_logs_guarded(items: Sequence[str | Path], *, channel_map=None, dbc=(), params=None,
+                      rate: float | None = None, workers: int | None = None,
+                      scheduler: str | None = None) -> list:
+    """:func:`read_logs`, each log's outcome (:class:`~clutchcal.fleet.Outcome`: the
+    log, or its one-line error) instead of stopping at the first error."""
+    cmap, dbc = prepare_inputs(channel_map, dbc)
+    job = partial(read_input, channel_map=cmap, dbc=dbc, params=params, rate=rate)
+    with Fleet(workers=workers, scheduler=scheduler) as fleet:
+        return list(fleet.imap(job, list(items)))
+
+
+# -- the workers' start and the streaming estimate job --------------------------------
+
+def _warm_up_log() -> Log:
+    """Four seconds of every canonical signal, smooth and plausible: enough to run
+    every estimator (and so load every compiled kernel) once."""
+    import numpy as np
+
+    t = np.arange(400) * 0.01
+    wave, ones = np.sin(t), np.ones_like(t)
+    we = np.where(t < 0.5, 0.0, 100.0) + wave
+    sig = {"engine_speed": we, "motor_speed": 100 + wave, "input_shaft1_speed": 100 + wave,
+           "input_shaft2_speed": 60 + wave, "wheel_speed": 10 + 0.1 * wave,
+           "engine_torque_nominal": 50 + np.cos(t), "motor_torque": -20 + np.cos(t),
+           "clutch_torque_nominal": 40 + np.cos(t), "gear": np.where(t < 1, 0.0, 2.0),
+           "clutch1_engaged": (t > 1).astype(float), "clutch2_engaged": 0 * ones,
+           "engine_clutch_state": np.where(t < 0.5, 0.0, np.where(t < 1, 1.0, 2.0)),
+           "brake_active": (t > 3).astype(float), "abs_active": 0 * ones,
+           "tcs_active": 0 * ones, "flywheel_torque_raw": 45 + np.cos(t),
+           "clutch_torque_true": 45 + np.cos(t)}
+    return Log(t, sig, source="warm-up")
+
+
+_prepared = False
+
+
+def prepare_worker() -> None:
+    """Import the estimators and load their compiled kernels (numba) once in this
+    process, by running them over a short synthetic log: the fleet's ``prepare``, so
+    that no log pays it (about 1.5 s per process otherwise)."""
+    global _prepared
+    if _prepared:
+        return
+    import warnings
+
+    from clutchcal.estimators import run_estimators
+    from clutchcal.metrics import evaluate
+    from clutchcal.params import load_params
+
+    log = _warm_up_log()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        evaluate(log, run_estimators(log, load_params(None)))
+    _prepared = True
+
+
+@dataclass(frozen=True)
+class LogTask:
+    """One log of a fleet and where its job writes (``output``; None: nowhere)."""
+
+    log: str | Log
+    output: str | None = None
+    log_column: bool = False     # prepend a ``log`` column naming the source
+
+    def __str__(self) -> str:
+        return str(self.log.source if isinstance(self.log, Log) else self.log)
+
+
+@dataclass(frozen=True)
+class LogSummary:
+    """What :func:`estimate_to_file` returns: everything of a :class:`LogEstimate`
+    but the frame, which it wrote to ``output``."""
+
+    source: str
+    output: str | None
+    metrics: object | None
+    torque_constant: float
+    torque_constant_source: str
+    derivative: str
+    notes: tuple[str, ...] = ()
+    columns: tuple[str, ...] = ()
+    rows: int = 0
+
+
+def estimate_to_file(task: LogTask, *, force: bool = False, **options) -> LogSummary:
+    """:func:`estimate_log` on ``task.log`` (``options`` are its keywords), the frame
+    written to ``task.output`` (CSV or Parquet, atomically; not over an existing file
+    without ``force``) where the job runs."""
+    from clutchcal.outputs import write_frame
+
+    res = estimate_log(task.log, **options)
+    df = res.frame
+    if task.log_column:
+        df.insert(0, "log", res.source)
+    if task.output is not None:
+        write_frame(df, task.output, force=force)
+    return LogSummary(res.source, task.output, res.metrics, res.torque_constant,
+                      res.torque_constant_source, res.derivative, res.notes,
+                      tuple(map(str, df.columns)), len(df))
+
+
+def output_names(items: Sequence[str | Path]) -> list[str]:
+    """A file-name stem per log, unique within the fleet: the log's own stem, or, where
+    two logs share one, its path below their common folder with ``/`` as ``__``."""
+    import os
+
+    paths = [Path(str(p)) for p in items]
+    stems = [p.stem for p in paths]
+    if len(set(stems)) == len(stems):
+        return stems
+    absolute = [os.path.abspath(p) for p in paths]
+    root = os.path.commonpath([os.path.dirname(a) for a in absolute]) if paths else ""
+    names = [str(Path(os.path.relpath(a, root)).with_suffix("")).replace(os.sep, "__")
+             for a in absolute]
+    if len(set(names)) != len(names):   # same stem and folder, other suffixes
+        names = [os.path.relpath(a, root).replace(os.sep, "__") for a in absolute]
+    return names
+
+
+def estimate_fleet(tasks: Sequence[LogTask], *, fleet: Fleet, channel_map=None, dbc=(),
+                   force: bool = False, **options):
+    """:func:`estimate_to_file` over ``tasks`` on ``fleet``: yields an
+    :class:`~clutchcal.fleet.Outcome` of :class:`LogSummary` per log, in input order,
+    as each finishes (see :meth:`~clutchcal.fleet.Fleet.imap`). The channel map and
+    DBC files are parsed once here, not once per log."""
+    cmap, dbc = prepare_inputs(channel_map, dbc)
+    job = partial(estimate_to_file, force=force, channel_map=cmap, dbc=dbc, **options)
+    return fleet.imap(job, tasks)

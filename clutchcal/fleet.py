@@ -1,36 +1,115 @@
 """Running one job per log over a fleet of logs: in this process, on local worker
 processes, or on a dask.distributed cluster.
 
-The unit of work is one log file: the job reads it there, computes, and returns what
-the caller needs (a log's estimates and metrics; or the log itself, for commands that
-analyse all logs together), so only the results cross process boundaries. Results come
-back in the order of the inputs whatever order they finish in, so the outputs of a
-fleet run are deterministic.
+The unit of work is one log file: the job gets its *path*, reads the log where it runs,
+computes, writes what it writes (per-log outputs go straight from the worker to the
+output directory) and returns only a small result (metrics, fitted windows, a
+summary). So what crosses a process boundary is a path out and a small object back;
+the calling process never holds every log's data, and each worker holds one log at a
+time. Results come back in the order of the inputs whatever order they finish in
+(at most :func:`in_flight` logs are out at once, so a slow log holds back only that
+many finished results), and the outputs of a fleet run are deterministic: serial,
+local processes and a cluster give the same bytes.
 
 Choose where it runs with ``workers`` and ``scheduler``:
 
 - neither: in this process, one log after the other (the default; no overhead);
-- ``workers=N``: ``N`` local worker processes (:class:`concurrent.futures.ProcessPoolExecutor`);
+- ``workers=N``: ``N`` local worker processes (:class:`concurrent.futures.ProcessPoolExecutor`),
+  forked where the platform can (they inherit the imported modules and the compiled
+  kernels warmed in this process by ``prepare``), started once per :class:`Fleet`;
 - ``scheduler="tcp://host:8786"``: an existing dask.distributed cluster
   (``pip install 'clutchcal[cluster]'``); ``scheduler="local"`` starts a
   :class:`distributed.LocalCluster` with ``workers`` processes, for trying it out.
+  One client per :class:`Fleet`; ``prepare`` runs once on every worker.
+
+Every worker runs its numerical libraries single-threaded (BLAS, OpenMP, numba): the
+parallelism is one log per worker, and K workers on K cores must not start K² threads.
 
 The job must be picklable (a module-level function, or a :func:`functools.partial` of
-one). A :class:`~clutchcal.errors.ClutchcalError` raised by a job reaches the caller as
-it is, naming its file.
+one). :func:`map_logs` re-raises the first job's :class:`~clutchcal.errors.ClutchcalError`
+as it is; :meth:`Fleet.imap` instead turns it into an :class:`Outcome` with the error's
+one line, so one bad log never stops the others. Any other exception is a bug and
+propagates either way.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import sys
-from collections.abc import Callable, Iterable, Sequence
+import warnings
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from typing import Any, TypeVar
+from dataclasses import dataclass
+from functools import partial
+from typing import Any, Generic, TypeVar
 
 from clutchcal.errors import ClutchcalError
 
 T = TypeVar("T")
 R = TypeVar("R")
+
+#: Environment of every worker: one thread per numerical library.
+SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                     "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+
+
+@dataclass(frozen=True)
+class Outcome(Generic[R]):
+    """What one guarded job gave: its value, or the one-line error of its log.
+
+    Attributes
+    ----------
+    item : the job's input (a log path), as text
+    value : the job's return value (None when it failed)
+    error : the :class:`~clutchcal.errors.ClutchcalError` line, or None
+    warnings : the warnings the job raised, as text, in order (a damaged log read
+        as far as it is good says so here, wherever it was read)
+    """
+
+    item: str
+    value: R | None
+    error: str | None = None
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        """Whether the job succeeded."""
+        return self.error is None
+
+
+def guarded(job: Callable[[T], R], item: T) -> Outcome[R]:
+    """Run ``job(item)``; a :class:`ClutchcalError` becomes the outcome's error line,
+    warnings are recorded (not printed) so the caller reports them in input order."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            value, error = job(item), None
+        except ClutchcalError as e:
+            value, error = None, e.line()
+    seen = tuple(dict.fromkeys(str(w.message) for w in caught))
+    return Outcome(str(item), value, error, seen)
+
+
+def worker_init(prepare: Callable[[], None] | None = None) -> None:
+    """Set up a worker process: single-threaded numerical libraries, then ``prepare``
+    (e.g. import the modules and load the compiled kernels, once per worker)."""
+    os.environ.update(SINGLE_THREAD_ENV)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
+    if "numba" in sys.modules:
+        sys.modules["numba"].set_num_threads(1)
+    if prepare is not None:
+        prepare()
+
+
+def in_flight(workers: int) -> int:
+    """Jobs submitted ahead of the one whose result is awaited: enough to keep every
+    worker busy while finished results wait for their turn, few enough that the
+    results held here stay bounded."""
+    return 2 * workers
 
 
 def _progress(done: int, total: int, enabled: bool) -> None:
@@ -41,9 +120,156 @@ def _progress(done: int, total: int, enabled: bool) -> None:
         sys.stderr.flush()
 
 
+def start_method() -> str:
+    """The start method of local workers: ``fork`` where available (the workers
+    inherit this process's imported modules and compiled kernels; the kernels are
+    ``nogil`` functions without numba's thread pool, so forking is safe), else
+    ``spawn``."""
+    return "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+
+
+class Fleet:
+    """Workers for one command run: created once, used for every pass over the logs.
+
+    Use as a context manager; see the module docstring for ``workers`` and
+    ``scheduler``. ``prepare`` is run once per worker (and, before forking, once in
+    this process so forked workers inherit what it loaded).
+    """
+
+    def __init__(self, *, workers: int | None = None, scheduler: str | None = None,
+                 progress: bool | None = None, connect_timeout: float = 10.0,
+                 prepare: Callable[[], None] | None = None):
+        if workers is not None and workers < 1:
+            raise ClutchcalError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+        self.scheduler = scheduler
+        self.show = sys.stderr.isatty() if progress is None else progress
+        self.timeout = connect_timeout
+        self.prepare = prepare
+        self._pool: ProcessPoolExecutor | None = None
+        self._client = None
+        self._cluster = None
+        self._size = 1
+
+    # -- lifetime --------------------------------------------------------------------
+
+    def __enter__(self) -> Fleet:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Shut the workers down."""
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    @property
+    def parallel(self) -> bool:
+        """Whether jobs run outside this process."""
+        return bool(self.scheduler) or bool(self.workers and self.workers > 1)
+
+    def _local_pool(self, n_items: int) -> ProcessPoolExecutor:
+        if self._pool is None:
+            method = start_method()
+            if method == "fork" and self.prepare is not None:
+                self.prepare()  # once here; the forked workers inherit it
+                init = partial(worker_init, None)
+            else:
+                init = partial(worker_init, self.prepare)
+            self._size = min(self.workers or 1, max(n_items, 1))
+            self._pool = ProcessPoolExecutor(
+                max_workers=self._size, mp_context=multiprocessing.get_context(method),
+                initializer=init)
+        return self._pool
+
+    def _dask_client(self):
+        if self._client is not None:
+            return self._client
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise ClutchcalError("dask.distributed is not installed",
+                                 hint="pip install 'clutchcal[cluster]'") from None
+        if self.scheduler == "local":
+            self._cluster = LocalCluster(n_workers=self.workers or 2, threads_per_worker=1,
+                                         processes=True, dashboard_address=None,
+                                         env=dict(SINGLE_THREAD_ENV))
+            self._client = Client(self._cluster)
+        else:
+            try:
+                self._client = Client(self.scheduler, timeout=f"{self.timeout}s")
+            except (OSError, TimeoutError) as e:
+                raise ClutchcalError(
+                    f"cannot reach the dask scheduler {self.scheduler}: {e}",
+                    hint="start one with `dask scheduler`, or use --scheduler local"
+                ) from None
+        self._client.run(worker_init, self.prepare)
+        self._size = max(1, sum(w.get("nthreads", 1) for w in
+                                self._client.scheduler_info()["workers"].values()))
+        return self._client
+
+    # -- running ---------------------------------------------------------------------
+
+    def _stream(self, fn: Callable[[Any], Any], items: list) -> Iterator[Any]:
+        """``fn(item)`` for each item, in order, at most :func:`in_flight` ahead."""
+        n = len(items)
+        if not self.parallel or n == 0 or (n == 1 and not self.scheduler):
+            for i, item in enumerate(items):
+                yield fn(item)
+                _progress(i + 1, n, self.show)
+            return
+        if self.scheduler:
+            client = self._dask_client()
+            submit = lambda item: client.submit(fn, item, pure=False)  # noqa: E731
+        else:
+            pool = self._local_pool(n)
+            submit = lambda item: pool.submit(fn, item)  # noqa: E731
+        ahead = in_flight(self._size)
+        queue: deque = deque()
+        it = iter(items)
+        for item in it:
+            queue.append(submit(item))
+            if len(queue) >= ahead:
+                break
+        done = 0
+        try:
+            while queue:
+                result = queue.popleft().result()  # re-raises the job's exception
+                nxt = next(it, _END)
+                if nxt is not _END:
+                    queue.append(submit(nxt))
+                done += 1
+                _progress(done, n, self.show)
+                yield result
+        finally:
+            for f in queue:
+                f.cancel()
+
+    def imap(self, job: Callable[[T], R], items: Iterable[T]) -> Iterator[Outcome[R]]:
+        """``job(item)`` for each item as :class:`Outcome` objects, in input order, as
+        they finish; a log's :class:`ClutchcalError` is its outcome's error."""
+        return self._stream(partial(guarded, job), list(items))
+
+    def map(self, job: Callable[[T], R], items: Iterable[T]) -> list[R]:
+        """``[job(item) for item in items]``; the first job's error is raised."""
+        return list(self._stream(job, list(items)))
+
+
+_END = object()
+
+
 def map_logs(job: Callable[[T], R], items: Sequence[T] | Iterable[T], *,
              workers: int | None = None, scheduler: str | None = None,
-             progress: bool | None = None, connect_timeout: float = 10.0) -> list[R]:
+             progress: bool | None = None, connect_timeout: float = 10.0,
+             prepare: Callable[[], None] | None = None) -> list[R]:
     """``[job(item) for item in items]``, here, on local processes or on a cluster.
 
     Parameters
@@ -61,62 +287,14 @@ def map_logs(job: Callable[[T], R], items: Sequence[T] | Iterable[T], *,
         Show ``k/n logs`` on stderr; default: when stderr is a terminal.
     connect_timeout
         Seconds to wait for a remote scheduler.
+    prepare
+        Run once per worker before its first job (see :class:`Fleet`).
 
     Returns
     -------
     list
         The results, in the order of ``items``.
     """
-    items = list(items)
-    show = sys.stderr.isatty() if progress is None else progress
-    if workers is not None and workers < 1:
-        raise ClutchcalError(f"workers must be >= 1, got {workers}")
-    if scheduler:
-        return _map_dask(job, items, scheduler=scheduler, workers=workers, show=show,
-                         timeout=connect_timeout)
-    if not workers or workers == 1 or len(items) <= 1:
-        out = []
-        for i, item in enumerate(items):
-            out.append(job(item))
-            _progress(i + 1, len(items), show)
-        return out
-    with ProcessPoolExecutor(max_workers=min(workers, len(items))) as pool:
-        futures = [pool.submit(job, item) for item in items]
-        out = []
-        for i, f in enumerate(futures):
-            out.append(f.result())  # re-raises the job's own exception
-            _progress(i + 1, len(items), show)
-        return out
-
-
-def _map_dask(job: Callable[[Any], R], items: list, *, scheduler: str,
-              workers: int | None, show: bool, timeout: float) -> list[R]:
-    try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise ClutchcalError("dask.distributed is not installed",
-                             hint="pip install 'clutchcal[cluster]'") from None
-    cluster = None
-    try:
-        if scheduler == "local":
-            cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1,
-                                   processes=True, dashboard_address=None)
-            client = Client(cluster)
-        else:
-            try:
-                client = Client(scheduler, timeout=f"{timeout}s")
-            except (OSError, TimeoutError) as e:
-                raise ClutchcalError(f"cannot reach the dask scheduler {scheduler}: {e}",
-                                     hint="start one with `dask scheduler`, or use "
-                                     "--scheduler local") from None
-        with client:
-            futures = client.map(job, items, pure=False)
-            index = {f.key: i for i, f in enumerate(futures)}
-            out: list[Any] = [None] * len(items)
-            for done, f in enumerate(as_completed(futures), 1):
-                out[index[f.key]] = f.result()  # re-raises the job's exception
-                _progress(done, len(items), show)
-            return out
-    finally:
-        if cluster is not None:
-            cluster.close()
+    with Fleet(workers=workers, scheduler=scheduler, progress=progress,
+               connect_timeout=connect_timeout, prepare=prepare) as fleet:
+        return fleet.map(job, items)

@@ -71,3 +71,94 @@ def write_text_atomic(path: str | Path, text: str, *, force: bool) -> Path:
 def write_bytes_atomic(path: str | Path, data: bytes, *, force: bool) -> Path:
     """Write ``data`` atomically."""
     return write_atomic(path, lambda t: t.write_bytes(data), force=force)
+
+
+# -- estimate frames ---------------------------------------------------------------------
+
+#: Suffixes of the estimate frames ``clutchcal estimate`` writes.
+FRAME_SUFFIXES = (".csv", ".parquet", ".pq")
+#: How floats are written in CSV estimate frames (round-trips to 9 significant digits).
+CSV_FLOAT_FORMAT = "%.9g"
+
+
+def check_frame_path(path: str | Path) -> Path:
+    """Raise a :class:`ClutchcalError` unless ``path`` names a .csv or .parquet file."""
+    p = Path(path)
+    if p.suffix.lower() not in FRAME_SUFFIXES:
+        raise ClutchcalError("unsupported output format", path=p, hint="use .csv or .parquet")
+    return p
+
+
+def write_frame(df, path: str | Path, *, force: bool) -> Path:
+    """Write a frame of estimates as CSV or Parquet (by suffix), atomically."""
+    p = check_frame_path(path)
+    if p.suffix.lower() == ".csv":
+        return write_atomic(p, lambda t: df.to_csv(t, index=False,
+                                                   float_format=CSV_FLOAT_FORMAT), force=force)
+    return write_atomic(p, lambda t: df.to_parquet(t, index=False), force=force)
+
+
+def concat_frames(parts: list[Path], path: str | Path, *, force: bool) -> Path:
+    """Join frames written by :func:`write_frame` (one per log, in order) into one
+    file at ``path``, atomically, holding one part in memory at a time.
+
+    CSV parts with the same header are joined byte for byte (the header once); where
+    the columns differ (a log that lacked the signals of an estimator), every part is
+    re-read and written with the union of the columns, in the order they first
+    appear, missing values empty — what ``pandas.concat`` of the frames would give.
+    Parquet parts are written as one row group each, with the union schema.
+    """
+    import shutil
+
+    p = check_frame_path(path)
+    if len(parts) == 1:
+        check_writable(p, force=force)
+        os.replace(parts[0], p)
+        return p
+    if p.suffix.lower() == ".csv":
+        headers = []
+        for part in parts:
+            with open(part, "rb") as f:
+                headers.append(f.readline())
+        if len(set(headers)) == 1:
+            def join(tmp: Path) -> None:
+                with open(tmp, "wb") as out:
+                    for i, part in enumerate(parts):
+                        with open(part, "rb") as f:
+                            if i:
+                                f.readline()
+                            shutil.copyfileobj(f, out, 1 << 20)
+            return write_atomic(p, join, force=force)
+        import io
+
+        import pandas as pd
+
+        columns = list(dict.fromkeys(
+            c for h in headers for c in pd.read_csv(io.StringIO(h.decode()), nrows=0)))
+
+        def realign(tmp: Path) -> None:
+            with open(tmp, "w", encoding="utf-8", newline="") as out:
+                for i, part in enumerate(parts):
+                    df = pd.read_csv(part, dtype={"log": str}).reindex(columns=columns)
+                    df.to_csv(out, index=False, header=i == 0,
+                              float_format=CSV_FLOAT_FORMAT)
+        return write_atomic(p, realign, force=force)
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    schemas = [pq.read_schema(part) for part in parts]
+    fields: dict[str, pa.Field] = {}
+    for s in schemas:
+        for f in s:
+            fields.setdefault(f.name, f)
+    same = all(s.equals(schemas[0]) for s in schemas)
+    schema = pa.schema(list(fields.values()), metadata=schemas[0].metadata if same else None)
+
+    def join_parquet(tmp: Path) -> None:
+        with pq.ParquetWriter(tmp, schema) as writer:
+            for part in parts:
+                table = pq.read_table(part)
+                cols = [table.column(f.name) if f.name in table.column_names
+                        else pa.nulls(table.num_rows, f.type) for f in schema]
+                writer.write_table(pa.Table.from_arrays(cols, schema=schema))
+    return write_atomic(p, join_parquet, force=force)

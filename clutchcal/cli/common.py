@@ -90,17 +90,49 @@ def builtin_log(command: str):
     return simulate("paper", seed=1)
 
 
+def fleet_exit(command: str, failed: list[str], total: int) -> None:
+    """End a command over ``total`` logs of which ``failed`` (their error lines) could
+    not be done: each failure on one line of the summary and exit status 1 when some
+    failed (the others completed). Every log failing is an error (status 2), raised
+    by the command before it writes anything."""
+    if not failed:
+        return
+    note(f"{command}: {len(failed)} of {total} logs failed, the others are done:")
+    for line in failed:
+        note(f"  Error: {line}")
+    click.get_current_context().exit(1)
+
+
 def load_inputs(logs: tuple[str, ...], *, map_path: str | None, dbc_paths: tuple[str, ...],
                 params: Params, command: str, rate: float | None = None,
-                workers: int | None = None, scheduler: str | None = None) -> list:
+                workers: int | None = None, scheduler: str | None = None
+                ) -> tuple[list, list[str]]:
     """The logs named on the command line, read through the map; with none, the
     built-in paper scenario, simulated on the fly (said on stderr).
 
-    Returns a list of :class:`~clutchcal.signals.Log`.
+    Returns the :class:`~clutchcal.signals.Log` objects that could be read and the
+    error lines of those that could not (warnings, e.g. of a damaged log read as far
+    as it is good, are printed). A single log that cannot be read is an error.
     """
     if not logs:
-        return [builtin_log(command)]
-    from clutchcal.batch import read_logs
+        return [builtin_log(command)], []
+    from clutchcal.batch import read_logs_guarded
 
-    return read_logs(list(logs), channel_map=map_path, dbc=dbc_paths, params=params,
-                     rate=rate, workers=workers, scheduler=scheduler)
+    good, failed = [], []
+    for outcome in read_logs_guarded(list(logs), channel_map=map_path, dbc=dbc_paths,
+                                     params=params, rate=rate, workers=workers,
+                                     scheduler=scheduler):
+        for line in outcome.warnings:
+            note(f"Warning: {line}")
+        if outcome.ok:
+            good.append(outcome.value)
+        else:
+            failed.append(outcome.error)
+    if not good:
+        from clutchcal.errors import ClutchcalError
+
+        if len(logs) == 1:
+            raise ClutchcalError(failed[0])
+        raise ClutchcalError(f"every log failed ({len(failed)} of {len(logs)})",
+                             hint="; ".join(failed)[:300])
+    return good, failed

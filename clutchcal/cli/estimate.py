@@ -6,27 +6,11 @@ from pathlib import Path
 
 import click
 
-from clutchcal.cli.common import (builtin_log, dbc_option, force_option, load_params_option,
+from clutchcal.cli.common import (builtin_log, dbc_option, fleet_exit, force_option,
+                                  load_params_option,
                                   logs_argument, map_option, note, params_option, rate_option,
                                   scheduler_option, workers_option)
 from clutchcal.errors import ClutchcalError
-
-
-_FRAME_SUFFIXES = (".csv", ".parquet", ".pq")
-
-
-def _check_frame_path(path: Path) -> None:
-    if path.suffix.lower() not in _FRAME_SUFFIXES:
-        raise ClutchcalError("unsupported output format", path=path, hint="use .csv or .parquet")
-
-
-def _write_frame(df, path: Path, force: bool) -> None:
-    from clutchcal.outputs import write_atomic
-
-    if path.suffix.lower() == ".csv":
-        write_atomic(path, lambda t: df.to_csv(t, index=False, float_format="%.9g"), force=force)
-    else:
-        write_atomic(path, lambda t: df.to_parquet(t, index=False), force=force)
 
 
 @click.command()
@@ -36,8 +20,10 @@ def _write_frame(df, path: Path, force: bool) -> None:
               help="Calibration file (TOML) from `clutchcal calibrate`.")
 @map_option
 @dbc_option
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Estimates (.csv or .parquet): time and one column per estimate.")
+@click.option("-o", "--output", required=True, type=click.Path(),
+              help="Estimates (.csv or .parquet): time and one column per estimate. "
+              "An existing folder, or a name with {log} in it (e.g. out/{log}.parquet): "
+              "one file per log, each written as soon as its log is done.")
 @click.option("--metrics", "metrics_path", type=click.Path(dir_okay=False),
               help="Write the RMS table as JSON (needs a reference torque in the log).")
 @click.option("--only", help="Comma-separated estimators to run, e.g. forward,combined.")
@@ -52,54 +38,99 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
     """Estimate the engine clutch torque of LOG(s) with the paper's estimators.
 
     With no LOG, runs on the built-in paper scenario. With several LOGs, their
-    estimates are written one after the other (column ``log`` tells which).
+    estimates are written one after the other (column ``log`` tells which), or, with
+    -o FOLDER or -o 'out/{log}.csv', one file per log. One bad log is reported and
+    skipped, the others complete. Exit status: 0 all logs done, 1 some failed, 2 bad
+    usage or every log failed.
     """
-    import pandas as pd
-
-    from clutchcal.batch import estimate_logs
+    from clutchcal.batch import estimate_fleet, prepare_worker
     from clutchcal.calibration import load_calibration
+    from clutchcal.fleet import Fleet
     from clutchcal.outputs import check_writable, write_text_atomic
 
-    out = Path(output)
-    _check_frame_path(out)  # before the work, not after
-    check_writable(out, force=force)
+    items = list(logs) or [builtin_log("estimate")]
+    tasks, parts = _plan_outputs(items, output, force=force)  # checked before the work
     if metrics_path:
         check_writable(metrics_path, force=force)
     params = load_params_option(params_path)
     calibration = load_calibration(calibration_path)
     names = [s.strip() for s in only.split(",") if s.strip()] if only else None
-    items = list(logs) or [builtin_log("estimate")]
-    results = estimate_logs(items, params=params, calibration=calibration, only=names,
-                            offline=offline, channel_map=map_path, dbc=dbc_paths, rate=rate,
-                            workers=workers, scheduler=scheduler)
-    frames, metrics = [], []
-    for res in results:
-        for line in res.notes:
-            note(f"estimate: {res.source}: {line}")
-        df = res.frame
-        if len(results) > 1:
-            df.insert(0, "log", res.source)
-        frames.append(df)
-        if res.metrics is not None:
-            metrics.append(res.metrics)
-            click.echo(f"{res.source} (C_i = {res.torque_constant:.4f}: "
-                       f"{res.torque_constant_source}; derivatives {res.derivative})")
-            click.echo(res.metrics.table())
-    _write_frame(pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0],
-                 out, force)
-    note(f"wrote {out}")
+    done, failed = [], []
+    try:
+        with Fleet(workers=workers, scheduler=scheduler, prepare=prepare_worker) as fleet:
+            for outcome in estimate_fleet(
+                    tasks, fleet=fleet, force=force or parts is not None, params=params,
+                    calibration=calibration, only=names, offline=offline,
+                    channel_map=map_path, dbc=dbc_paths, rate=rate):
+                for line in outcome.warnings:
+                    note(f"Warning: {line}")
+                if not outcome.ok:
+                    failed.append(outcome.error)
+                    if len(items) == 1:
+                        raise ClutchcalError(outcome.error)
+                    continue
+                res = outcome.value
+                for line in res.notes:
+                    note(f"estimate: {res.source}: {line}")
+                done.append(res)
+                if res.metrics is not None:
+                    click.echo(f"{res.source} (C_i = {res.torque_constant:.4f}: "
+                               f"{res.torque_constant_source}; derivatives {res.derivative})")
+                    click.echo(res.metrics.table())
+        if parts is not None and done:
+            from clutchcal.outputs import concat_frames
+
+            concat_frames([Path(r.output) for r in done], output, force=force)
+    finally:
+        if parts is not None:
+            parts.cleanup()
+    if not done:
+        raise ClutchcalError(f"every log failed ({len(failed)} of {len(items)})",
+                             hint=failed[0] if len(failed) == 1 else "see above")
+    note(f"wrote {output}" if parts is not None or len(tasks) == 1 else
+         f"wrote {len(done)} estimate files to {Path(tasks[0].output).parent}")
     if metrics_path:
+        metrics = [r for r in done if r.metrics is not None]
         if not metrics:
             raise ClutchcalError("no reference torque in the log, no metrics", path=metrics_path,
                                  hint="metrics need clutch_torque_true or flywheel_torque_raw")
-        if len(metrics) == 1:
-            text = metrics[0].to_json()
+        if len(items) == 1:
+            text = metrics[0].metrics.to_json()
         else:  # one entry per log, named
             import json
 
             from clutchcal.metrics import json_safe
 
             text = json.dumps([{"log": r.source, **json_safe(r.metrics.to_dict())}
-                               for r in results if r.metrics is not None], indent=2) + "\n"
+                               for r in metrics], indent=2) + "\n"
         write_text_atomic(metrics_path, text, force=force)
         note(f"wrote {metrics_path}")
+    fleet_exit("estimate", failed, len(items))
+
+
+def _plan_outputs(items, output: str, *, force: bool):
+    """The task of each log and, for one file over several logs, the temporary folder
+    of its parts (beside the output, so the workers of a cluster can write there too).
+    Every output is checked before any work."""
+    import tempfile
+
+    from clutchcal.batch import LogTask, output_names
+    from clutchcal.outputs import check_frame_path, check_writable
+
+    out = Path(output)
+    if "{log}" in output or out.is_dir():
+        pattern = output if "{log}" in output else str(out / "{log}.csv")
+        names = output_names([str(t) for t in
+                              (LogTask(i) for i in items)])
+        paths = [Path(pattern.replace("{log}", n)) for n in names]
+        for p in paths:
+            check_frame_path(p)
+            check_writable(p, force=force)
+        return [LogTask(i, str(p)) for i, p in zip(items, paths)], None
+    check_frame_path(out)
+    check_writable(out, force=force)
+    if len(items) == 1:
+        return [LogTask(items[0], str(out))], None
+    parts = tempfile.TemporaryDirectory(prefix=f".{out.name}.parts-", dir=out.parent)
+    return [LogTask(item, str(Path(parts.name) / f"{i:06d}{out.suffix.lower()}"),
+                    log_column=True) for i, item in enumerate(items)], parts

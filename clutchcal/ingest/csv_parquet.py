@@ -24,9 +24,48 @@ from clutchcal.ingest.canonical import file_sha256
 from clutchcal.ingest.sources import Series, Sources
 
 
-def _parse_options(p: Path) -> pacsv.ParseOptions:
-    """Tab-separated for ``.tsv``, else comma-separated."""
-    return pacsv.ParseOptions(delimiter="\t" if p.suffix.lower() == ".tsv" else ",")
+def _parse_options(p: Path, skipped: list | None = None) -> pacsv.ParseOptions:
+    """Tab-separated for ``.tsv``, else comma-separated; with ``skipped``, rows with
+    the wrong number of fields (a truncated last line, garbage lines) are skipped and
+    their line numbers appended to it."""
+    def skip(row) -> str:
+        skipped.append(row.number)
+        return "skip"
+
+    return pacsv.ParseOptions(delimiter="\t" if p.suffix.lower() == ".tsv" else ",",
+                              invalid_row_handler=skip if skipped is not None else None)
+
+
+def _salvage_csv(p: Path, source, error: pa.ArrowInvalid, options: pacsv.ConvertOptions
+                 ) -> pa.Table:
+    """A CSV whose rows do not all have the header's fields (cut off mid-line, garbage
+    lines), read again without those rows, with a warning; re-raises ``error`` when
+    that is not what is wrong, when fewer than two rows are left, or when the file is
+    not UTF-8 text (its rows could not be reported)."""
+    if "Expected" not in str(error) or "columns" not in str(error):
+        raise error
+    if source is not None:
+        source.seek(0)
+        data = source.read()
+        source.seek(0)
+    else:
+        data = p.read_bytes()
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise error from None
+    skipped: list = []
+    table = pacsv.read_csv(pa.BufferReader(data), parse_options=_parse_options(p, skipped),
+                           convert_options=options)
+    if table.num_rows < 2:  # nothing worth salvaging
+        raise error
+    import warnings
+
+    lines = [n for n in skipped if n is not None and n >= 0]
+    where = f", the first at line {min(lines)}" if lines else ""
+    warnings.warn(f"{p}: skipped {len(skipped)} malformed CSV row(s){where}: read the "
+                  "whole rows", stacklevel=3)
+    return table
 
 
 def _read_arrow(p: Path, fmt: str, source=None,
@@ -50,11 +89,15 @@ def _read_arrow(p: Path, fmt: str, source=None,
                     include = []
                 if source is not None:
                     source.seek(0)
-            return pacsv.read_csv(source if source is not None else p,
-                                  parse_options=_parse_options(p),
-                                  convert_options=pacsv.ConvertOptions(
-                                      strings_can_be_null=True, include_columns=include)
-                                  ), bool(include)
+            options = pacsv.ConvertOptions(strings_can_be_null=True,
+                                           include_columns=include)
+            try:
+                table = pacsv.read_csv(source if source is not None else p,
+                                       parse_options=_parse_options(p),
+                                       convert_options=options)
+            except pa.ArrowInvalid as e:
+                table = _salvage_csv(p, source, e, options)
+            return table, bool(include)
         return pq.read_table(source if source is not None else p), False
     except (pa.ArrowException, OSError, ValueError, TypeError, IndexError) as e:
         raise LogFormatError(f"cannot read {fmt.upper()}: {first_line(e)}",
