@@ -112,6 +112,51 @@ def read_logs_guarded(items: Sequence[str | Path], *, channel_map=None, dbc=(), 
         return list(fleet.imap(job, list(items)))
 
 
+def calibration_data(item: str | Path | Log, *, params: Params, channel_map=None, dbc=(),
+                     rate: float | None = None):
+    """Read one log and compute its part of the J_s and C_i fits
+    (:func:`~clutchcal.calibration.run.log_calibration_data`): the job of
+    ``clutchcal calibrate`` on a fleet; only the windows come back."""
+    from clutchcal.calibration.run import log_calibration_data
+
+    log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
+    return log_calibration_data(log, params)
+
+
+def calibration_data_fleet(items: Sequence[str | Path | Log], *, fleet: Fleet, params: Params,
+                           channel_map=None, dbc=(), rate: float | None = None):
+    """:func:`calibration_data` over ``items`` on ``fleet``: an
+    :class:`~clutchcal.fleet.Outcome` per log, in input order."""
+    cmap, dbc = prepare_inputs(channel_map, dbc)
+    job = partial(calibration_data, params=params, channel_map=cmap, dbc=dbc, rate=rate)
+    return fleet.imap(job, list(items))
+
+
+def report_analysis(task: tuple[int, str | Path | Log], *, count: int, params: Params,
+                    calibration: Calibration | None = None, kalman: bool | None = None,
+                    channel_map=None, dbc=(), rate: float | None = None):
+    """Read the log of ``task`` (its index among ``count`` logs, and the log) and
+    analyse it for the report (:func:`clutchcal.report.compute.analyse_log`): the
+    job of ``clutchcal report`` on a fleet. The result holds the log and its
+    estimates (the report's figures draw them)."""
+    from clutchcal.report.compute import analyse_log, log_name
+
+    i, item = task
+    log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
+    return analyse_log(log, params, calibration, name=log_name(log, i, count), kalman=kalman)
+
+
+def report_analysis_fleet(items: Sequence[str | Path | Log], *, fleet: Fleet, params: Params,
+                          calibration: Calibration | None = None, kalman: bool | None = None,
+                          channel_map=None, dbc=(), rate: float | None = None):
+    """:func:`report_analysis` over ``items`` on ``fleet``: an
+    :class:`~clutchcal.fleet.Outcome` per log, in input order."""
+    cmap, dbc = prepare_inputs(channel_map, dbc)
+    job = partial(report_analysis, count=len(items), params=params, calibration=calibration,
+                  kalman=kalman, channel_map=cmap, dbc=dbc, rate=rate)
+    return fleet.imap(job, list(enumerate(items)))
+
+
 # -- the workers' start and the streaming estimate job --------------------------------
 
 def _warm_up_log() -> Log:

@@ -24,6 +24,9 @@ Choose where it runs with ``workers`` and ``scheduler``:
 
 Every worker runs its numerical libraries single-threaded (BLAS, OpenMP, numba): the
 parallelism is one log per worker, and K workers on K cores must not start K² threads.
+Jobs run in this process get the same limit, because a multithreaded BLAS sums in
+another order: without it a calibration differed in the last digits between serial
+and parallel runs.
 
 The job must be picklable (a module-level function, or a :func:`functools.partial` of
 one). :func:`map_logs` re-raises the first job's :class:`~clutchcal.errors.ClutchcalError`
@@ -222,9 +225,13 @@ class Fleet:
         """``fn(item)`` for each item, in order, at most :func:`in_flight` ahead."""
         n = len(items)
         if not self.parallel or n == 0 or (n == 1 and not self.scheduler):
+            from threadpoolctl import threadpool_limits
+
             for i, item in enumerate(items):
-                yield fn(item)
+                with threadpool_limits(limits=1):  # as on a worker: the same bytes
+                    result = fn(item)
                 _progress(i + 1, n, self.show)
+                yield result
             return
         if self.scheduler:
             client = self._dask_client()

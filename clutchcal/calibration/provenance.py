@@ -59,7 +59,8 @@ def command_line(argv: Sequence[str]) -> str:
 
 def build_provenance(logs: Sequence[Log], params: Params, *, command: str,
                      settings: dict[str, Any] | None = None,
-                     files: Sequence[tuple[str, str | Path]] = ()) -> dict[str, Any]:
+                     files: Sequence[tuple[str, str | Path]] = (),
+                     records: Sequence[dict[str, Any]] | None = None) -> dict[str, Any]:
     """The ``[provenance]`` table.
 
     Parameters
@@ -75,6 +76,8 @@ def build_provenance(logs: Sequence[Log], params: Params, *, command: str,
     files
         Other input files as ``(role, path)``: the parameter file, channel map, DBC
         files; each is recorded with its SHA-256.
+    records
+        The logs' :func:`input_record`, made where they were read, instead of ``logs``.
     """
     out: dict[str, Any] = {
         "clutchcal_version": __version__,
@@ -83,7 +86,8 @@ def build_provenance(logs: Sequence[Log], params: Params, *, command: str,
     }
     if settings:
         out["settings"] = dict(settings)
-    out["inputs"] = [input_record(lg) for lg in logs]
+    out["inputs"] = (list(records) if records is not None
+                     else [input_record(lg) for lg in logs])
     if files:
         out["files"] = [{"role": role, "path": str(path), "sha256": file_sha256(path)}
                         for role, path in files]

@@ -5,6 +5,11 @@
 both. A fit that cannot be made (no usable window) does not stop the others: it is
 recorded with its reason, and its quantity keeps its default. Only when nothing at all
 could be calibrated is it an error.
+
+The J_s and C_i fits pool windows that each depend on one log only:
+:func:`log_calibration_data` computes them (and the log's provenance record) where
+the log is read, e.g. on the workers of a fleet, and :func:`calibrate` takes them as
+``data=`` instead of the logs. The gain tuning needs the whole logs.
 """
 
 from __future__ import annotations
@@ -15,9 +20,10 @@ from typing import Any
 
 from clutchcal.calibration.file import Calibration
 from clutchcal.calibration.result import FitResult
-from clutchcal.calibration.sensor import fit_sensor_inertia
-from clutchcal.calibration.torque_constant import (ScalingReplay, fit_torque_constant,
-                                                   idle_spans, replay_scaling_law)
+from clutchcal.calibration.sensor import SensorWindows, fit_sensor_inertia, sensor_windows
+from clutchcal.calibration.torque_constant import (NEEDS, ScalingReplay, fit_torque_constant,
+                                                   idle_spans, log_idle_spans,
+                                                   replay_scaling_law)
 from clutchcal.errors import CalibrationError
 from clutchcal.params import Params
 from clutchcal.signals import Log
@@ -109,8 +115,41 @@ class CalibrationRun:
         return "\n".join(line.rstrip() for line in lines)
 
 
+@dataclass(frozen=True)
+class LogCalibrationData:
+    """One log's part of a calibration: what the J_s and C_i fits need of it.
+
+    Attributes
+    ----------
+    source : the log
+    record : its provenance record (:func:`~clutchcal.calibration.provenance.input_record`)
+    sensor : its clutch-open windows (:func:`~clutchcal.calibration.sensor.sensor_windows`),
+        None without a flywheel sensor
+    idle : its idle-charging windows and their origin
+        (:func:`~clutchcal.calibration.torque_constant.log_idle_spans`), None when it
+        lacks a signal of the C_i fit
+    missing : those signals
+    """
+
+    source: str
+    record: dict[str, Any]
+    sensor: SensorWindows | None
+    idle: tuple[list, str] | None
+    missing: tuple[str, ...] = ()
+
+
+def log_calibration_data(log: Log, params: Params) -> LogCalibrationData:
+    """The per-log part of :func:`calibrate` (small: the fit windows, not the log)."""
+    from clutchcal.calibration.provenance import input_record
+
+    return LogCalibrationData(str(log.source), input_record(log), sensor_windows(log),
+                              log_idle_spans(log, params),
+                              tuple(n for n in NEEDS if n not in log))
+
+
 def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
-              holdout: int = 0, reference: str = "auto", **gain_options: Any
+              holdout: int = 0, reference: str = "auto",
+              data: Sequence[LogCalibrationData] | None = None, **gain_options: Any
               ) -> CalibrationRun:
     """Calibrate J_s, C_i and (optionally) the observer gains from ``logs``.
 
@@ -128,6 +167,10 @@ def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
     reference
         The reference torque the gains are fitted to (see
         :func:`~clutchcal.calibration.gains.tune_gains`).
+    data
+        The logs' :func:`log_calibration_data`, computed elsewhere, for the J_s and
+        C_i fits (``logs`` is then only used by the gain tuning and may be empty
+        without it).
     gain_options
         Passed to :func:`~clutchcal.calibration.gains.tune_gains`.
 
@@ -136,21 +179,27 @@ def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
     CalibrationError
         If nothing could be calibrated, naming every reason.
     """
-    if not logs:
+    if not logs and not data:
         raise CalibrationError("no logs to calibrate from")
+    if tune_gains and not logs:
+        raise CalibrationError("gain tuning needs the logs themselves, not their windows")
     if holdout and not tune_gains:
         raise CalibrationError("--holdout applies to gain tuning", hint="add --tune-gains")
-    if holdout >= len(logs):
+    if tune_gains and holdout >= len(logs):
         raise CalibrationError(f"--holdout {holdout} leaves no log to fit ({len(logs)} "
                                "log(s) given)", hint="give more logs than held out")
     skipped: list[tuple[str, str]] = []
     sensor = ci = scaling = gains = None
     try:
-        sensor = fit_sensor_inertia(logs)
+        sensor = fit_sensor_inertia(logs, windows=None if data is None
+                                    else [d.sensor for d in data])
     except CalibrationError as e:
         skipped.append(("sensor_inertia", e.what))
     try:
-        spans = idle_spans(logs, params)        # once, for the fit and the replay
+        spans = idle_spans(logs, params, **({} if data is None else {
+            "per_log": [d.idle for d in data],
+            "missing": [n for n in NEEDS if any(n in d.missing for d in data)]}))
+        # once, for the fit and the replay
         ci = fit_torque_constant(logs, params, spans=spans)
         scaling = replay_scaling_law(logs, params, target=ci.value, spans=spans)
     except CalibrationError as e:

@@ -28,6 +28,7 @@ measured clutch torque of §5.2, the RMS reference for logs without ground truth
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -43,11 +44,64 @@ from clutchcal.signals import Log
 BOUNDS = (0.0, 0.5)
 
 
+@dataclass(frozen=True)
+class SensorWindows:
+    """One log's data for the J_s fit: its clutch-open windows, filtered.
+
+    Attributes
+    ----------
+    source : the log
+    origin : where the clutch state came from (logged or derived)
+    spans : per window ``(time, ω̇_e, low-passed T_raw, k)``, ``k`` samples of edge
+        dropped from each end of the fit
+    lags : per window, the HAC bandwidth [samples]
+    windows : per window, what it spans (:class:`~clutchcal.calibration.result.Window`)
+    """
+
+    source: str
+    origin: str
+    spans: tuple[tuple[np.ndarray, np.ndarray, np.ndarray, int], ...]
+    lags: tuple[int, ...]
+    windows: tuple[Window, ...]
+
+
+def sensor_windows(lg: Log, *, cutoff_hz: float = CUTOFF_HZ, guard: float = 0.05,
+                   min_speed_change: float = 10.0, min_duration: float = 0.3,
+                   hac_lag_s: float = 0.5, estimate_lag: bool = True,
+                   max_lag: float = 0.03) -> SensorWindows | None:
+    """The clutch-open windows of one log for :func:`fit_sensor_inertia` (the keywords
+    are its own), or None when the log has no flywheel sensor. This is the per-log
+    part of the fit, so a fleet can compute it where each log is read."""
+    if "flywheel_torque_raw" not in lg or "engine_speed" not in lg:
+        return None
+    edge = max(0.5 / cutoff_hz, max_lag if estimate_lag else 0.0)
+    spans, origin = open_windows(lg, guard=guard, min_duration=min_duration + 2 * edge)
+    t, we, raw = lg.time, lg["engine_speed"], lg["flywheel_torque_raw"]
+    fs = 1.0 / lg.dt
+    k = int(np.ceil(edge * fs))
+    spans_data, lags, windows = [], [], []
+    for i0, i1 in spans:
+        if np.ptp(we[i0:i1]) < min_speed_change or i1 - i0 - 2 * k < 10:
+            continue
+        tt = t[i0:i1]
+        alpha = derivative(tt, we[i0:i1], cutoff_hz=cutoff_hz)
+        # contiguous copies: a reversed view (filtfilt's output) sums in another order
+        # than the copy a worker sends back, and the fit must not depend on where it ran
+        y = np.ascontiguousarray(lowpass(raw[i0:i1], fs, cutoff_hz=cutoff_hz)[k:i1 - i0 - k])
+        alpha = np.ascontiguousarray(alpha)
+        spans_data.append((tt, alpha, y, k))
+        lags.append(max(1, int(round(hac_lag_s * fs))))
+        windows.append(Window(lg.source, float(tt[k]), float(tt[-k - 1]), int(y.size)))
+    return SensorWindows(str(lg.source), origin, tuple(spans_data), tuple(lags),
+                         tuple(windows))
+
+
 def fit_sensor_inertia(logs: Sequence[Log], *, cutoff_hz: float = CUTOFF_HZ,
                        guard: float = 0.05, min_speed_change: float = 10.0,
                        min_duration: float = 0.3, fit_offset: bool = True,
                        hac_lag_s: float = 0.5, estimate_lag: bool = True,
-                       max_lag: float = 0.03) -> FitResult:
+                       max_lag: float = 0.03,
+                       windows: Sequence[SensorWindows | None] | None = None) -> FitResult:
     """Fit J_s by linear least squares over the clutch-open windows of ``logs``.
 
     Parameters
@@ -73,6 +127,9 @@ def fit_sensor_inertia(logs: Sequence[Log], *, cutoff_hz: float = CUTOFF_HZ,
         Also fit the lag of ``engine_speed`` behind ``flywheel_torque_raw`` [s].
     max_lag
         Bound of the lag search [s].
+    windows
+        The logs' :func:`sensor_windows` (made with the same keywords), computed
+        elsewhere, instead of ``logs`` (which is then not read).
 
     Returns
     -------
@@ -85,27 +142,20 @@ def fit_sensor_inertia(logs: Sequence[Log], *, cutoff_hz: float = CUTOFF_HZ,
     CalibrationError
         If no log has the sensor, or no log has a usable window.
     """
-    with_sensor = [lg for lg in logs if "flywheel_torque_raw" in lg and "engine_speed" in lg]
+    if windows is None:
+        windows = [sensor_windows(lg, cutoff_hz=cutoff_hz, guard=guard,
+                                  min_speed_change=min_speed_change,
+                                  min_duration=min_duration, hac_lag_s=hac_lag_s,
+                                  estimate_lag=estimate_lag, max_lag=max_lag)
+                   for lg in logs]
+    with_sensor = [w for w in windows if w is not None]
     if not with_sensor:
         raise CalibrationError("no flywheel_torque_raw in the logs: sensor inertia not "
                                "calibrated", hint="the §5.2 fit needs a flywheel torque sensor")
-    spans_data, lags, windows, origins = [], [], [], []
-    edge = max(0.5 / cutoff_hz, max_lag if estimate_lag else 0.0)
-    for lg in with_sensor:
-        spans, origin = open_windows(lg, guard=guard, min_duration=min_duration + 2 * edge)
-        origins.append(origin)
-        t, we, raw = lg.time, lg["engine_speed"], lg["flywheel_torque_raw"]
-        fs = 1.0 / lg.dt
-        k = int(np.ceil(edge * fs))
-        for i0, i1 in spans:
-            if np.ptp(we[i0:i1]) < min_speed_change or i1 - i0 - 2 * k < 10:
-                continue
-            tt = t[i0:i1]
-            alpha = derivative(tt, we[i0:i1], cutoff_hz=cutoff_hz)
-            y = lowpass(raw[i0:i1], fs, cutoff_hz=cutoff_hz)[k:i1 - i0 - k]
-            spans_data.append((tt, alpha, y, k))
-            lags.append(max(1, int(round(hac_lag_s * fs))))
-            windows.append(Window(lg.source, float(tt[k]), float(tt[-k - 1]), int(y.size)))
+    spans_data = [s for w in with_sensor for s in w.spans]
+    lags = [n for w in with_sensor for n in w.lags]
+    windows = [x for w in with_sensor for x in w.windows]
+    origins = [w.origin for w in with_sensor]
     if not spans_data:
         raise CalibrationError(
             "no window with the engine clutch open and the engine speed changing: "

@@ -58,35 +58,58 @@ class _Span:
     y: np.ndarray       # T_ec,m + J_d ω̇_e, low-passed [N m]
 
 
+def log_idle_spans(lg: Log, params: Params, *, cutoff_hz: float = CUTOFF_HZ,
+                   start_guard: float = 0.5, end_guard: float = 0.1,
+                   min_duration: float = 0.5, min_torque: float = 5.0
+                   ) -> tuple[list[_Span], str] | None:
+    """One log's idle-charging windows and where they came from (see
+    :func:`idle_spans`), or None when the log lacks a signal of :data:`NEEDS`: the
+    per-log part of the C_i fit, so a fleet can compute it where each log is read."""
+    if not all(n in lg for n in NEEDS):
+        return None
+    jd, jm = params.driveline.engine_inertia, params.driveline.motor_inertia
+    spans, origin = idle_charging_windows(lg, start_guard=start_guard,
+                                          end_guard=end_guard, min_duration=min_duration)
+    fs = 1.0 / lg.dt
+    out = []
+    for i0, i1 in spans:
+        t = lg.time[i0:i1]
+        x = lowpass(lg["engine_torque_nominal"][i0:i1], fs, cutoff_hz=cutoff_hz)
+        if float(np.mean(x)) < min_torque:
+            continue  # the engine is not driving the generator
+        jd_alpha = jd * derivative(t, lg["engine_speed"][i0:i1], cutoff_hz=cutoff_hz)
+        t_ecm = (-lowpass(lg["motor_torque"][i0:i1], fs, cutoff_hz=cutoff_hz)
+                 + jm * derivative(t, lg["motor_speed"][i0:i1], cutoff_hz=cutoff_hz))
+        # contiguous (see calibration.sensor): the same sums wherever the log was read
+        out.append(_Span(lg.source, np.ascontiguousarray(t), np.ascontiguousarray(x),
+                         np.ascontiguousarray(t_ecm + jd_alpha)))
+    return out, origin
+
+
 def idle_spans(logs: Sequence[Log], params: Params, *, cutoff_hz: float = CUTOFF_HZ,
                start_guard: float = 0.5, end_guard: float = 0.1, min_duration: float = 0.5,
-               min_torque: float = 5.0) -> tuple[list[_Span], list[str]]:
+               min_torque: float = 5.0,
+               per_log: Sequence[tuple[list[_Span], str] | None] | None = None,
+               missing: Sequence[str] = ()) -> tuple[list[_Span], list[str]]:
     """The idle-charging windows of ``logs`` with their filtered ``x``, ``y`` (the data of
     :func:`fit_torque_constant` and :func:`replay_scaling_law`, which take it as
-    ``spans=`` so that it is computed once), and where each log's windows came from."""
-    jd, jm = params.driveline.engine_inertia, params.driveline.motor_inertia
-    out, origins = [], []
-    usable = [lg for lg in logs if all(n in lg for n in NEEDS)]
-    if not usable:
+    ``spans=`` so that it is computed once), and where each log's windows came from.
+
+    ``per_log`` gives the logs' :func:`log_idle_spans` computed elsewhere (with the
+    same keywords; ``logs`` is then not read), and ``missing`` the signals of
+    :data:`NEEDS` some of them lack, for the error when none is usable.
+    """
+    if per_log is None:
+        per_log = [log_idle_spans(lg, params, cutoff_hz=cutoff_hz, start_guard=start_guard,
+                                  end_guard=end_guard, min_duration=min_duration,
+                                  min_torque=min_torque) for lg in logs]
         missing = [n for n in NEEDS if any(n not in lg for lg in logs)]
+    usable = [x for x in per_log if x is not None]
+    if not usable:
         raise CalibrationError(
             f"no log has {', '.join(missing)}: C_i not calibrated, kept {DEFAULT:.2f}",
             hint="the §3.3 fit needs engine torque, motor torque and both speeds")
-    for lg in usable:
-        spans, origin = idle_charging_windows(lg, start_guard=start_guard,
-                                              end_guard=end_guard, min_duration=min_duration)
-        origins.append(origin)
-        fs = 1.0 / lg.dt
-        for i0, i1 in spans:
-            t = lg.time[i0:i1]
-            x = lowpass(lg["engine_torque_nominal"][i0:i1], fs, cutoff_hz=cutoff_hz)
-            if float(np.mean(x)) < min_torque:
-                continue  # the engine is not driving the generator
-            jd_alpha = jd * derivative(t, lg["engine_speed"][i0:i1], cutoff_hz=cutoff_hz)
-            t_ecm = (-lowpass(lg["motor_torque"][i0:i1], fs, cutoff_hz=cutoff_hz)
-                     + jm * derivative(t, lg["motor_speed"][i0:i1], cutoff_hz=cutoff_hz))
-            out.append(_Span(lg.source, t, x, t_ecm + jd_alpha))
-    return out, origins
+    return [s for spans, _ in usable for s in spans], [origin for _, origin in usable]
 
 
 def fit_torque_constant(logs: Sequence[Log], params: Params, *,

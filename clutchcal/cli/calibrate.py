@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import click
 
-from clutchcal.cli.common import (canonical_command, dbc_option, force_option, load_inputs, load_params_option,
+from clutchcal.cli.common import (builtin_log, canonical_command, collect, dbc_option,
+                                  fleet_exit, force_option, load_inputs, load_params_option,
                                   logs_argument, map_option, note, params_option,
                                   rate_option, scheduler_option, workers_option)
 
@@ -34,7 +35,12 @@ REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
 def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, reference,
               output, rate, workers, scheduler, force) -> None:
     """Calibrate the torque-sensor inertia (§5.2), the engine torque constant C_i
-    (§3.3) and, with --tune-gains, the observer gains, and write CAL.toml."""
+    (§3.3) and, with --tune-gains, the observer gains, and write CAL.toml.
+
+    Over many LOGs the per-log part (reading, the fit windows) runs on the workers
+    and only the windows come back (--tune-gains needs the whole logs here). One bad
+    log is reported and left out, the others are used. Exit status: 0 all logs used,
+    1 some failed, 2 bad usage, every log failed or nothing could be calibrated."""
     from clutchcal.calibration.file import write_calibration
     from clutchcal.calibration.provenance import build_provenance
     from clutchcal.calibration.run import calibrate as run
@@ -42,9 +48,23 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
 
     check_writable(output, force=force)
     params = load_params_option(params_path)
-    inputs = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
-                         command="calibrate", rate=rate, workers=workers, scheduler=scheduler)
-    result = run(inputs, params, tune_gains=tune_gains, holdout=holdout, reference=reference)
+    if tune_gains:  # the gain fit runs the estimators over whole logs, here
+        inputs, failed = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths,
+                                     params=params, command="calibrate", rate=rate,
+                                     workers=workers, scheduler=scheduler)
+        data = None
+    else:
+        from clutchcal.batch import calibration_data_fleet
+        from clutchcal.fleet import Fleet
+
+        inputs = []
+        items = list(logs) or [builtin_log("calibrate")]
+        with Fleet(workers=workers, scheduler=scheduler) as fleet:
+            data, failed = collect(calibration_data_fleet(
+                items, fleet=fleet, params=params, channel_map=map_path, dbc=dbc_paths,
+                rate=rate), total=len(items))
+    result = run(inputs, params, tune_gains=tune_gains, holdout=holdout, reference=reference,
+                 data=data)
     for what, why in result.skipped:
         note(f"Warning: {what}: {why}")
     settings = {"tune_gains": bool(tune_gains), "holdout": int(holdout),
@@ -55,6 +75,7 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
     files += [("channel_map", map_path)] if map_path else []
     files += [("dbc", d) for d in dbc_paths]
     prov = build_provenance(inputs, params, settings=settings, files=files,
+                            records=None if data is None else [d.record for d in data],
                             command=canonical_command("calibrate", logs, [
                                 ("--params", params_path), ("--map", map_path),
                                 ("--dbc", dbc_paths), ("--tune-gains", tune_gains),
@@ -64,3 +85,4 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
     path = write_calibration(result.calibration(prov), output, force=force)
     click.echo(result.summary())
     note(f"wrote {path}")
+    fleet_exit("calibrate", failed, len(logs) or 1)

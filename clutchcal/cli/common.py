@@ -90,6 +90,28 @@ def builtin_log(command: str):
     return simulate("paper", seed=1)
 
 
+def collect(outcomes, *, total: int) -> tuple[list, list[str]]:
+    """The values of a fleet's :class:`~clutchcal.fleet.Outcome` stream and the error
+    lines of the logs that failed; each log's warnings are printed as they come. A
+    single log that failed, or every log failing, is an error (exit status 2)."""
+    good, failed = [], []
+    for outcome in outcomes:
+        for line in outcome.warnings:
+            note(f"Warning: {line}")
+        if outcome.ok:
+            good.append(outcome.value)
+        else:
+            failed.append(outcome.error)
+    if not good:
+        from clutchcal.errors import ClutchcalError
+
+        if total == 1:
+            raise ClutchcalError(failed[0])
+        raise ClutchcalError(f"every log failed ({len(failed)} of {total})",
+                             hint="; ".join(failed)[:300])
+    return good, failed
+
+
 def fleet_exit(command: str, failed: list[str], total: int) -> None:
     """End a command over ``total`` logs of which ``failed`` (their error lines) could
     not be done: each failure on one line of the summary and exit status 1 when some
@@ -118,21 +140,6 @@ def load_inputs(logs: tuple[str, ...], *, map_path: str | None, dbc_paths: tuple
         return [builtin_log(command)], []
     from clutchcal.batch import read_logs_guarded
 
-    good, failed = [], []
-    for outcome in read_logs_guarded(list(logs), channel_map=map_path, dbc=dbc_paths,
+    return collect(read_logs_guarded(list(logs), channel_map=map_path, dbc=dbc_paths,
                                      params=params, rate=rate, workers=workers,
-                                     scheduler=scheduler):
-        for line in outcome.warnings:
-            note(f"Warning: {line}")
-        if outcome.ok:
-            good.append(outcome.value)
-        else:
-            failed.append(outcome.error)
-    if not good:
-        from clutchcal.errors import ClutchcalError
-
-        if len(logs) == 1:
-            raise ClutchcalError(failed[0])
-        raise ClutchcalError(f"every log failed ({len(failed)} of {len(logs)})",
-                             hint="; ".join(failed)[:300])
-    return good, failed
+                                     scheduler=scheduler), total=len(logs))

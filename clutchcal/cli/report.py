@@ -6,7 +6,8 @@ import time
 
 import click
 
-from clutchcal.cli.common import (canonical_command, dbc_option, force_option, load_inputs, load_params_option,
+from clutchcal.cli.common import (builtin_log, canonical_command, collect, dbc_option,
+                                  fleet_exit, force_option, load_params_option,
                                   logs_argument, map_option, note, params_option,
                                   rate_option, scheduler_option, workers_option,
                                   progress_enabled, input_files)
@@ -43,7 +44,10 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
     rms.csv, rms.md, events.csv and every figure as PNG and, by --format, SVG
     (default) or PDF.
 
-    With no LOG, reports on the built-in paper scenario (simulated).
+    With no LOG, reports on the built-in paper scenario (simulated). Over many
+    LOGs each log is read and analysed on the workers; one bad log is reported and
+    left out. Exit status: 0 all logs reported, 1 some failed, 2 bad usage or every
+    log failed.
     """
     from clutchcal.calibration import load_calibration
     from clutchcal.report import build_report, prepare_dir, write_report
@@ -52,8 +56,15 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
     prepare_dir(output, force=force, create=False)  # refuse early, before the work
     params = load_params_option(params_path)
     calibration = load_calibration(calibration_path)
-    loaded = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
-                         command="report", rate=rate, workers=workers, scheduler=scheduler)
+    from clutchcal.batch import prepare_worker, report_analysis_fleet
+    from clutchcal.fleet import Fleet
+
+    items = list(logs) or [builtin_log("report")]
+    with Fleet(workers=workers, scheduler=scheduler, prepare=prepare_worker) as fleet:
+        # the per-log analysis on the workers; the pooling and the figures here
+        loaded, failed = collect(report_analysis_fleet(
+            items, fleet=fleet, params=params, calibration=calibration, kalman=kalman,
+            channel_map=map_path, dbc=dbc_paths, rate=rate), total=len(items))
     inputs = input_files(params=params_path, calibration=calibration_path, map=map_path,
                          dbc=tuple(dbc_paths))
     command = canonical_command("report", logs, [
@@ -72,3 +83,4 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
     n_fig = sum(1 for f in rep.files if f.startswith("figures/") and f.endswith(".png"))
     note(f"wrote {path}/index.html, rms.json, rms.csv, rms.md, events.csv and {n_fig} "
          f"figures ({time.perf_counter() - t0:.1f} s)")
+    fleet_exit("report", failed, len(items))

@@ -67,6 +67,12 @@ REQUIRES: Mapping[str, tuple[str, ...]] = MappingProxyType({
 COMBINATION_FORWARD = "forward"
 
 
+def _rebuild_estimates(values: dict) -> Estimates:
+    values = dict(values)
+    values["columns"] = MappingProxyType(values["columns"])
+    return Estimates(**values)
+
+
 @dataclass(frozen=True)
 class Estimates:
     """Estimated clutch torques of one log, and what they were computed from.
@@ -98,6 +104,15 @@ class Estimates:
     segments: tuple[tuple[int, int], ...]
     notes: tuple[str, ...] = ()
     meta: Mapping[str, Any] = field(default_factory=dict)
+
+    def __reduce__(self):
+        # read-only mapping views do not pickle: rebuild from plain dicts (for workers)
+        import dataclasses
+
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        values["columns"] = dict(self.columns)
+        values["meta"] = dict(self.meta)
+        return (_rebuild_estimates, (values,))
 
     @property
     def estimators(self) -> tuple[str, ...]:

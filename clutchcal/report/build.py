@@ -110,7 +110,8 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
 
     Parameters
     ----------
-    logs : the logs (canonical signals)
+    logs : the logs (canonical signals), or their
+        :func:`~clutchcal.report.compute.analyse_log` results computed elsewhere
     params : the vehicle model
     calibration : a :class:`~clutchcal.calibration.Calibration`, or None
     inputs : the parameter, calibration, channel-map and DBC files given, by
@@ -131,7 +132,7 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
     timings["analysis"] = time.perf_counter() - t0
     notes: list[str] = list(data.notes)
     files: dict[str, bytes] = {}
-    records = _input_records(logs)
+    records = _input_records([r.log for r in data.logs])
 
     files["rms.json"] = tables.rms_json(data, records).encode()
     files["rms.csv"] = tables.rms_csv(data).encode()

@@ -310,9 +310,14 @@ def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None 
 def analyse(logs: Sequence[Log], params: Params, calibration=None, *,
             kalman: bool | None = None,
             progress: Callable[[str], None] | None = None) -> ReportData:
-    """Analyse every log and pool the results (see the module docstring)."""
+    """Analyse every log and pool the results (see the module docstring); a
+    :class:`LogResult` among ``logs`` (from :func:`analyse_log` elsewhere) is taken
+    as it is."""
     results = []
     for i, log in enumerate(logs):
+        if isinstance(log, LogResult):  # analysed elsewhere (a fleet's workers)
+            results.append(log)
+            continue
         if progress:
             progress(f"estimating {i + 1}/{len(logs)}: {log.source}")
         results.append(analyse_log(log, params, calibration,
