@@ -49,7 +49,9 @@ def _is_log(p: Path) -> bool:
 def expand_logs(args: Iterable[str | Path]) -> list[Path]:
     """The log files named by ``args`` (files, folders, glob patterns), in order.
 
-    A file is taken as it is, whatever its extension (the reader decides). A folder
+    A file is taken as it is, whatever its extension (the reader decides), and so is a
+    path that names nothing and has no wildcard: it is a bad log of the fleet, reported
+    by the reader with the others completing (DESIGN.md, error policy). A folder
     stands for the log files below it (:data:`LOG_SUFFIXES`, hidden files skipped),
     sorted by path; a glob pattern for the files it matches, sorted. Each file is listed
     once, at its first mention.
@@ -57,8 +59,7 @@ def expand_logs(args: Iterable[str | Path]) -> list[Path]:
     Raises
     ------
     ClutchcalError
-        For an argument that names nothing: a missing file, a folder without logs, a
-        pattern that matches no file.
+        For a folder without logs, or a pattern that matches no file.
     """
     out: list[Path] = []
     seen: set[Path] = set()
@@ -89,7 +90,7 @@ def expand_logs(args: Iterable[str | Path]) -> list[Path]:
             for f in files:
                 add(f)
         else:
-            raise ClutchcalError("no such file or folder", path=p)
+            add(p)
     return out
 
 

@@ -23,12 +23,13 @@ def test_folders_and_globs_expand_sorted_once(tmp_path):
     # a file named twice, once in a glob, is listed once, at its first mention
     again = expand_logs([tmp_path / "b" / "drive2.csv", str(tmp_path / "b" / "*")])
     assert [p.name for p in again] == ["drive2.csv", "drive1.parquet"]
-    # a file is taken whatever its extension: the reader decides
-    assert expand_logs([tmp_path / "notes.txt"]) == [tmp_path / "notes.txt"]
+    # a file is taken whatever its extension, and a missing one as it is: the reader
+    # decides, and reports it as one bad log of the fleet
+    assert expand_logs([tmp_path / "notes.txt", tmp_path / "gone.csv"]) == [
+        tmp_path / "notes.txt", tmp_path / "gone.csv"]
 
 
-@pytest.mark.parametrize("arg, what", [("missing.csv", "no such file"),
-                                       ("empty", "no logs in this folder"),
+@pytest.mark.parametrize("arg, what", [("empty", "no logs in this folder"),
                                        ("*.nothing", "matches no file")])
 def test_arguments_that_name_nothing_are_errors(tmp_path, arg, what):
     (tmp_path / "empty").mkdir()

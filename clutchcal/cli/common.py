@@ -17,7 +17,13 @@ map_option = click.option("--map", "map_path", type=click.Path(dir_okay=False),
                           help="Channel map (TOML): the log's names -> canonical signals.")
 dbc_option = click.option("--dbc", "dbc_paths", multiple=True, type=click.Path(dir_okay=False),
                           help="DBC file for CAN logs (repeatable).")
-logs_argument = click.argument("logs", nargs=-1, type=click.Path())
+def _expand_logs(ctx, param, value):
+    from clutchcal.campaign import expand_logs
+
+    return tuple(str(p) for p in expand_logs(value)) if value else ()
+
+
+logs_argument = click.argument("logs", nargs=-1, type=click.Path(), callback=_expand_logs)
 workers_option = click.option(
     "--workers", type=click.IntRange(min=1), default=None,
     help="Process the logs on N local worker processes (default: one after the other).")
