@@ -20,7 +20,15 @@ dbc_option = click.option("--dbc", "dbc_paths", multiple=True, type=click.Path(d
                           help="DBC file for CAN logs (repeatable); BUS=FILE decodes only "
                           "that bus (can0, can1: candump interfaces, ASC/BLF/TRC/MDF4 "
                           "channels), whose sources are then BUS.MESSAGE.SIGNAL.")
-logs_argument = click.argument("logs", nargs=-1, type=click.Path())
+
+
+def _expand_logs(ctx, param, value):
+    from clutchcal.campaign import expand_logs
+
+    return tuple(str(p) for p in expand_logs(value)) if value else ()
+
+
+logs_argument = click.argument("logs", nargs=-1, type=click.Path(), callback=_expand_logs)
 workers_option = click.option(
     "--workers", type=click.IntRange(min=1), default=None,
     help="Process the logs on N local worker processes (default: one after the other).")
@@ -97,17 +105,56 @@ def builtin_log(command: str):
     return simulate("paper", seed=1)
 
 
+def collect(outcomes, *, total: int) -> tuple[list, list[str]]:
+    """The values of a fleet's :class:`~clutchcal.fleet.Outcome` stream and the error
+    lines of the logs that failed; each log's warnings are printed as they come. A
+    single log that failed, or every log failing, is an error (exit status 2)."""
+    good, failed = [], []
+    for outcome in outcomes:
+        for line in outcome.warnings:
+            note(f"Warning: {line}")
+        if outcome.ok:
+            good.append(outcome.value)
+        else:
+            failed.append(outcome.error)
+    if not good:
+        from clutchcal.errors import ClutchcalError
+
+        if total == 1:
+            raise ClutchcalError(failed[0])
+        raise ClutchcalError(f"every log failed ({len(failed)} of {total})",
+                             hint="; ".join(failed)[:300])
+    return good, failed
+
+
+def fleet_exit(command: str, failed: list[str], total: int) -> None:
+    """End a command over ``total`` logs of which ``failed`` (their error lines) could
+    not be done: each failure on one line of the summary and exit status 1 when some
+    failed (the others completed). Every log failing is an error (status 2), raised
+    by the command before it writes anything."""
+    if not failed:
+        return
+    note(f"{command}: {len(failed)} of {total} logs failed, the others are done:")
+    for line in failed:
+        note(f"  Error: {line}")
+    click.get_current_context().exit(1)
+
+
 def load_inputs(logs: tuple[str, ...], *, map_path: str | None, dbc_paths: tuple[str, ...],
                 params: Params, command: str, rate: float | None = None,
-                workers: int | None = None, scheduler: str | None = None) -> list:
+                workers: int | None = None, scheduler: str | None = None
+                ) -> tuple[list, list[str]]:
     """The logs named on the command line, read through the map; with none, the
     built-in paper scenario, simulated on the fly (said on stderr).
 
-    Returns a list of :class:`~clutchcal.signals.Log`.
+    Returns the :class:`~clutchcal.signals.Log` objects that could be read and the
+    error lines of those that could not (warnings, e.g. of a damaged log read as far
+    as it is good, are printed). A single log that cannot be read is an error.
     """
     if not logs:
-        return [builtin_log(command)]
-    from clutchcal.batch import read_logs
+        return [builtin_log(command)], []
+    from clutchcal.batch import read_logs_guarded
 
-    return read_logs(list(logs), channel_map=map_path, dbc=dbc_paths, params=params,
-                     rate=rate, workers=workers, scheduler=scheduler)
+    return collect(read_logs_guarded(list(logs), channel_map=map_path, dbc=dbc_paths,
+                                     params=params, rate=rate, workers=workers,
+                                     scheduler=scheduler), total=len(logs))

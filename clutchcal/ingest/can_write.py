@@ -124,10 +124,16 @@ def write_frames(frames: Frames, path: Path, fmt: str) -> None:
 
 def write_can_log(log, path: str | Path, *, force: bool = False, fmt: str = "candump",
                   dbc: Sequence = ()) -> Path:
-    """Write ``log`` as a CAN dump encoded with the project DBC (or ``dbc``)."""
+    """Write ``log`` as a CAN dump encoded with the project DBC (or ``dbc``).
+
+    Linear wheel speeds are encoded with the vehicle's own wheel radius where the log
+    knows it (a simulated log's ``meta["plant"]``, as its ESC would), else with the
+    built-in vehicle's."""
     from clutchcal.outputs import write_atomic
     from clutchcal.params import default_params
 
     db = dbcmod.resolve(dbc)
-    frames = frames_from_log(log, db, wheel_radius=default_params().vehicle.wheel_radius)
+    radius = (log.meta.get("plant") or {}).get("wheel_radius") \
+        or default_params().vehicle.wheel_radius
+    frames = frames_from_log(log, db, wheel_radius=radius)
     return write_atomic(path, lambda tmp: write_frames(frames, tmp, fmt), force=force)
