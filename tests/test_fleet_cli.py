@@ -49,7 +49,7 @@ def test_a_damaged_and_an_unreadable_log_do_not_sink_the_fleet(fleet, tmp_path, 
     # the unreadable log: its one line in the summary; the damaged one: a warning
     assert f"Error: {unreadable}:" in r.stderr
     assert "1 of 4 logs failed" in r.stderr
-    assert f"Warning: {damaged}: skipped 1 malformed CSV row" in r.stderr
+    assert f"Warning: {damaged}: skipped 1 row(s) with the wrong number of fields" in r.stderr
     df = pd.read_csv(out)
     assert list(dict.fromkeys(df["log"])) == [str(good[0]), str(damaged), str(good[1])]
     whole_rows = damaged.read_bytes().count(b"\n") - 1      # less the header
