@@ -50,6 +50,15 @@ class LogEstimate:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
+def params_of(item: str | Path | Log, params: Params | None) -> Params:
+    """The parameters of one log: ``params`` (``--params``) when given, else the
+    ``params.toml`` beside the log (the fleet layout, :mod:`clutchcal.campaign`), else
+    the built-in default."""
+    from clutchcal.campaign import params_for_log
+
+    return params_for_log(None if isinstance(item, Log) else item, params)
+
+
 def read_input(item: str | Path | Log, *, channel_map=None, dbc=(), params=None,
                rate: float | None = None) -> Log:
     """A log from a path (through the map) or as it is; errors name the file."""
@@ -57,7 +66,8 @@ def read_input(item: str | Path | Log, *, channel_map=None, dbc=(), params=None,
         return item
     from clutchcal.ingest import read_log_named
 
-    return read_log_named(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
+    return read_log_named(item, channel_map=channel_map, dbc=dbc,
+                          params=params_of(item, params), rate=rate)
 
 
 def estimate_log(item: str | Path | Log, *, params: Params,
@@ -68,6 +78,7 @@ def estimate_log(item: str | Path | Log, *, params: Params,
     from clutchcal.estimators import run_estimators
     from clutchcal.metrics import evaluate
 
+    params = params_of(item, params)
     log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
     est = run_estimators(log, params, calibration=calibration, only=only, offline=offline)
     metrics = evaluate(log, est) if est.reference_name is not None else None
@@ -119,6 +130,7 @@ def calibration_data(item: str | Path | Log, *, params: Params, channel_map=None
     ``clutchcal calibrate`` on a fleet; only the windows come back."""
     from clutchcal.calibration.run import log_calibration_data
 
+    params = params_of(item, params)
     log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
     return log_calibration_data(log, params)
 
@@ -142,6 +154,7 @@ def report_analysis(task: tuple[int, str | Path | Log], *, count: int, params: P
     from clutchcal.report.compute import analyse_log, log_name
 
     i, item = task
+    params = params_of(item, params)
     log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
     return analyse_log(log, params, calibration, name=log_name(log, i, count), kalman=kalman)
 

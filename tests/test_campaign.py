@@ -47,3 +47,36 @@ def test_a_log_takes_the_params_file_beside_it_unless_params_are_given(tmp_path)
     assert params_for_log(tmp_path / "v2" / "d.csv", None) == default_params()
     given = default_params()
     assert params_for_log(own / "drive1.csv", given) is given
+
+
+@pytest.fixture(scope="module")
+def small_fleet(tmp_path_factory):
+    from clutchcal.sim.fleet import simulate_fleet
+
+    root = tmp_path_factory.mktemp("fleet") / "f"
+    simulate_fleet(root, vehicles=2, seed=21, drives=1, duration=25.0, fmt="parquet")
+    return root
+
+
+def test_estimate_over_a_fleet_folder_uses_each_vehicles_params(small_fleet, tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from clutchcal.batch import estimate_log
+    from clutchcal.cli import main
+    from clutchcal.params import load_params
+
+    out, met = tmp_path / "e.csv", tmp_path / "m.json"
+    r = CliRunner().invoke(main, ["estimate", str(small_fleet), "-o", str(out),
+                                  "--metrics", str(met), "--only", "forward"])
+    assert r.exit_code == 0, r.output
+    got = {d["log"]: d["rms_nm"]["forward"] for d in json.loads(met.read_text())["logs"]}
+    for v in ("v000", "v001"):
+        log = small_fleet / v / "drive1.parquet"
+        own = estimate_log(log, params=load_params(small_fleet / v / "params.toml"),
+                           only=["forward"]).metrics.rms_nm["forward"]
+        builtin = estimate_log(log, params=default_params(), only=["forward"]
+                               ).metrics.rms_nm["forward"]
+        assert own != builtin
+        assert got[str(log)] == pytest.approx(own, rel=1e-12)

@@ -12,7 +12,8 @@ from clutchcal.params import Params, load_params
 force_option = click.option("--force", is_flag=True, help="Overwrite existing outputs.")
 params_option = click.option(
     "--params", "params_path", type=click.Path(dir_okay=False),
-    help="Vehicle parameter file (TOML); default: the built-in simulated vehicle.")
+    help="Vehicle parameter file (TOML) for every log; default: each log's own "
+    "params.toml beside it (the fleet layout), else the built-in simulated vehicle.")
 map_option = click.option("--map", "map_path", type=click.Path(dir_okay=False),
                           help="Channel map (TOML): the log's names -> canonical signals.")
 dbc_option = click.option("--dbc", "dbc_paths", multiple=True, type=click.Path(dir_okay=False),
@@ -44,6 +45,12 @@ rate_option = click.option("--rate", type=float, default=None,
 def load_params_option(path: str | None) -> Params:
     """The parameter file named on the command line, or the built-in default."""
     return load_params(Path(path) if path else None)
+
+
+def given_params(path: str | None) -> Params | None:
+    """The parameter file named on the command line, or None: then each log takes its
+    own (:func:`clutchcal.batch.params_of`)."""
+    return load_params(Path(path)) if path else None
 
 
 def canonical_command(command: str, logs, options) -> str:

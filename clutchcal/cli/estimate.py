@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from clutchcal.cli.common import (builtin_log, dbc_option, fleet_exit, force_option,
-                                  load_params_option,
+                                  given_params,
                                   logs_argument, map_option, note, params_option, rate_option,
                                   scheduler_option, workers_option)
 from clutchcal.errors import ClutchcalError
@@ -52,7 +52,7 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
     tasks, parts = _plan_outputs(items, output, force=force)  # checked before the work
     if metrics_path:
         check_writable(metrics_path, force=force)
-    params = load_params_option(params_path)
+    params = given_params(params_path)  # None: each log's own params.toml
     calibration = load_calibration(calibration_path)
     names = [s.strip() for s in only.split(",") if s.strip()] if only else None
     done, failed = [], []
