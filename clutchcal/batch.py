@@ -35,6 +35,7 @@ class LogEstimate:
     torque_constant, torque_constant_source : C_i used, and where it came from
     derivative : how the reverse path differentiated ("causal" or offline)
     notes : what the estimators said about this log
+    left_out : estimator -> why it was not run (without ``only``)
     """
 
     source: str
@@ -44,6 +45,7 @@ class LogEstimate:
     torque_constant_source: str
     derivative: str
     notes: tuple[str, ...] = field(default_factory=tuple)
+    left_out: dict[str, str] = field(default_factory=dict)
 
 
 def read_input(item: str | Path | Log, *, channel_map=None, dbc=(), params=None,
@@ -60,16 +62,29 @@ def estimate_log(item: str | Path | Log, *, params: Params,
                  calibration: Calibration | None = None, only: Sequence[str] | None = None,
                  offline: bool = False, channel_map=None, dbc=(),
                  rate: float | None = None) -> LogEstimate:
-    """Read one log, run :func:`~clutchcal.estimators.run_estimators`, evaluate."""
+    """Read one log, run the estimators, evaluate.
+
+    Without ``only``: every estimator the log's signals allow
+    (:func:`~clutchcal.estimators.available.run_available`; the others are named in
+    ``notes`` and ``left_out``); with ``only``: those
+    (:func:`~clutchcal.estimators.run_estimators`; a missing signal is an error).
+    """
     from clutchcal.estimators import run_estimators
     from clutchcal.metrics import evaluate
 
     log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
-    est = run_estimators(log, params, calibration=calibration, only=only, offline=offline)
+    if only is None:     # what the log allows, the rest named with the reason
+        from clutchcal.estimators.available import run_available
+
+        est, notes = run_available(log, params, calibration, offline=offline)
+    else:                # asked for explicitly: a missing signal is an error
+        est, notes = run_estimators(log, params, calibration=calibration, only=only,
+                                    offline=offline), []
     metrics = evaluate(log, est) if est.reference_name is not None else None
     return LogEstimate(log.source, est.to_dataframe(), metrics, float(est.torque_constant),
                        str(est.torque_constant_source), str(est.derivative),
-                       tuple(est.notes))
+                       tuple(notes) + tuple(est.notes),
+                       dict(est.meta.get("left_out", {})))
 
 
 def estimate_logs(items: Sequence[str | Path | Log], *, params: Params,

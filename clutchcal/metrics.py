@@ -19,7 +19,7 @@ import json
 import math
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -129,6 +129,7 @@ class Metrics:
     rms_nm : estimator -> RMS error [N m]
     improvement_pct : estimator -> % lower RMS than ``nominal_scaled``
     source : the log
+    left_out : estimator -> why it did not run (absent from ``rms_nm``)
     """
 
     reference: str
@@ -138,13 +139,15 @@ class Metrics:
     rms_nm: dict[str, float]
     improvement_pct: dict[str, float]
     source: str = ""
+    left_out: Mapping[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """The ``--metrics`` JSON of DESIGN.md."""
         return {"reference": self.reference,
                 "window": {"description": self.window_description, "samples": self.samples,
                            "seconds": self.seconds},
-                "rms_nm": dict(self.rms_nm), "improvement_pct": dict(self.improvement_pct)}
+                "rms_nm": dict(self.rms_nm), "improvement_pct": dict(self.improvement_pct),
+                "left_out": dict(self.left_out)}
 
     def to_json(self) -> str:
         """:meth:`to_dict` as indented JSON (NaN as null)."""
@@ -210,5 +213,66 @@ def evaluate(log: Log, estimates, *, window: np.ndarray | None = None,
         rms[k] = float(np.sqrt(np.mean(err * err))) if err.size else float("nan")
     imp = improvement(rms)
     seconds = float(window.sum()) * log_dt(log)     # the gaps between segments excluded
+    left_out = dict(getattr(estimates, "meta", {}).get("left_out", {}))
     return Metrics(estimates.reference_name, desc, int(window.sum()),
-                   seconds, rms, imp, log.source)
+                   seconds, rms, imp, log.source, left_out)
+
+
+def pool_rms(parts) -> float:
+    """RMS over spans given as ``(samples, rms)``: ``sqrt(Σ n_i rms_i² / Σ n_i)``, the
+    RMS of all their samples together (NaN without samples)."""
+    parts = [(n, v) for n, v in parts if n > 0 and np.isfinite(v)]
+    tot = sum(n for n, _ in parts)
+    return float(math.sqrt(sum(n * v * v for n, v in parts) / tot)) if tot else math.nan
+
+
+def pool_metrics(dicts) -> dict[str, Any]:
+    """Several logs' :meth:`Metrics.to_dict` pooled into one of the same keys (for one
+    log, that log's). Logs without a reference torque (empty ``rms_nm``) have no errors
+    and are pooled only when no log has one. ``left_out`` keeps the estimators that ran
+    on no log, with their reasons."""
+    dicts = list(dicts)
+    with_ref = [d for d in dicts if d["rms_nm"]] or dicts[:1]
+    if len(with_ref) == 1:
+        out = dict(with_ref[0])
+    else:
+        refs = sorted({d["reference"] for d in with_ref})
+        names: list[str] = []
+        for d in with_ref:
+            names += [k for k in d["rms_nm"] if k not in names]
+        rms = {k: pool_rms([(d["window"]["samples"], d["rms_nm"][k]) for d in with_ref
+                            if k in d["rms_nm"]]) for k in names}
+        descs = sorted({d["window"]["description"] for d in with_ref})
+        out = {
+            "reference": refs[0] if len(refs) == 1 else " / ".join(refs),
+            "window": {"description": descs[0] if len(descs) == 1 else " / ".join(descs),
+                       "samples": int(sum(d["window"]["samples"] for d in with_ref)),
+                       "seconds": float(sum(d["window"]["seconds"] for d in with_ref))},
+            "rms_nm": rms,
+            "improvement_pct": improvement(rms),
+        }
+    left: dict[str, list[str]] = {}
+    for d in dicts:
+        for k, why in d.get("left_out", {}).items():
+            if k not in out["rms_nm"] and why not in left.setdefault(k, []):
+                left[k].append(why)
+    out["left_out"] = {k: "; ".join(v) for k, v in left.items()}
+    return out
+
+
+def metrics_document(per_log) -> dict[str, Any]:
+    """The ``--metrics`` JSON of DESIGN.md for one or several logs, one shape whatever
+    their number: the top-level keys are the one log's figures or, for several, pooled
+    over them (:func:`pool_metrics`); ``"logs"`` holds one such object per log, each
+    with ``"log"`` (its source) first and ``"notes"`` (what was left out, fall-backs)
+    last; the top-level ``"notes"`` are all of them, prefixed with their log.
+
+    Parameters
+    ----------
+    per_log : ``(source, Metrics.to_dict(), notes)`` triples, in input order
+    """
+    per_log = [(str(src), d, list(notes)) for src, d, notes in per_log]
+    out = pool_metrics([d for _, d, _ in per_log])
+    out["notes"] = [f"{src}: {n}" for src, _, notes in per_log for n in notes]
+    out["logs"] = [{"log": src, **d, "notes": notes} for src, d, notes in per_log]
+    return json_safe(out)

@@ -39,8 +39,7 @@ not independent) and mapped to the gains by the delta method.
 from __future__ import annotations
 
 import math
-import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
@@ -50,7 +49,7 @@ from scipy.optimize import least_squares
 
 from clutchcal.calibration.file import Calibration
 from clutchcal.calibration.result import _f
-from clutchcal.errors import CalibrationError, ClutchcalError
+from clutchcal.errors import CalibrationError
 from clutchcal.params import Params
 from clutchcal.signals import Log
 
@@ -109,6 +108,10 @@ class GainFit:
         or ``smoother``)
     evaluator : ``"fast"`` (cached reverse path) or ``"run_estimators"``
     no_effect : gains whose Jacobian column was zero (kept at their initial value)
+    at_bound : gains that ended at a bound of :data:`BOUNDS` (a bound, not a minimum:
+        no standard error; the table says "at bound" and the CLI warns)
+    notes : fall-backs taken (e.g. a log evaluated by ``run_estimators`` because the
+        fast evaluator disagreed with it), one line each
     seconds : wall time of the fit [s] (not written to the calibration file)
     """
 
@@ -127,6 +130,8 @@ class GainFit:
     reference: str
     evaluator: str
     no_effect: tuple[str, ...] = ()
+    at_bound: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
     seconds: float = field(default=float("nan"), compare=False)
 
     def report(self) -> dict[str, Any]:
@@ -137,13 +142,25 @@ class GainFit:
             "rms_before": _f(self.rms_before), "rms_after": _f(self.rms_after),
             "holdout_rms_before": _f(self.holdout_rms_before),
             "holdout_rms_after": _f(self.holdout_rms_after),
-            "no_effect": list(self.no_effect),
+            "no_effect": list(self.no_effect), "at_bound": list(self.at_bound),
+            "notes": list(self.notes),
             "initial": {k: _f(v) for k, v in self.initial.items()},
             "bounds": {k: [_f(a), _f(b)] for k, (a, b) in self.bounds.items()},
             "logs": [{"source": r.source, "role": r.role, "samples": r.samples,
                       "rms_before": _f(r.before), "rms_after": _f(r.after)}
                      for r in self.per_log],
         }
+
+    def warnings(self) -> list[str]:
+        """What a user should hear about this fit: gains at a bound, fall-backs."""
+        out = []
+        if self.at_bound:
+            out.append("gain tuning: " + ", ".join(
+                f"[observer] {k} = {self.values[k]:.4g} is at its bound "
+                f"({self.bounds[k][0]:g}..{self.bounds[k][1]:g})" for k in self.at_bound)
+                + ": a bound, not a fitted optimum (the data may not determine it, or "
+                "the reference disagrees with the model)")
+        return out + list(self.notes)
 
     def summary_rows(self) -> list[tuple[str, str, str, str, str]]:
         """Rows for :meth:`CalibrationRun.summary`."""
@@ -152,9 +169,12 @@ class GainFit:
             se = self.stderr.get(k, math.nan)
             rows.append((f"[observer] {k}", f"{self.values[k]:.4g}",
                          "" if not math.isfinite(se) else f"{se:.2g}",
-                         "ok" if self.success else "FAILED",
+                         "FAILED" if not self.success
+                         else ("at bound" if k in self.at_bound else "ok"),
                          f"from {self.initial[k]:.4g}"
-                         + (" (no effect)" if k in self.no_effect else "")))
+                         + (" (no effect)" if k in self.no_effect else "")
+                         + (f" (bounds {self.bounds[k][0]:g}..{self.bounds[k][1]:g})"
+                            if k in self.at_bound else "")))
         rows.append(("combined RMS, fitted logs [N m]", f"{self.rms_after:.2f}", "",
                      "info", f"before {self.rms_before:.2f}; {self.nfev} evaluations, "
                      f"{self.seconds:.1f} s, reference {self.reference}"))
@@ -240,19 +260,19 @@ class _Problem:
         self.window, self.ref_w = window, ref[window]
         self._forward_cache: dict[tuple, np.ndarray] = {}
         self.mode = "run_estimators"
+        self.note: str | None = None
         if fast:
-            try:
-                self._prepare()
-                check = self._slow(params.observer)
-                mine = self._fast(params.observer)
-                scale = max(1.0, float(np.nanmax(np.abs(check))))
-                if np.allclose(mine, check, rtol=0, atol=1e-6 * scale, equal_nan=True):
-                    self.mode = "fast"
-            except ClutchcalError:
-                raise
-            except Exception as e:  # internals changed: stay correct, be slower
-                warnings.warn(f"gain tuning: fast evaluator unavailable ({e}); "
-                              "using run_estimators", stacklevel=2)
+            self._prepare()
+            check = self._slow(params.observer)
+            mine = self._fast(params.observer)
+            scale = max(1.0, float(np.nanmax(np.abs(check))))
+            dev = float(np.nanmax(np.abs(mine - check))) if mine.size else 0.0
+            if np.allclose(mine, check, rtol=0, atol=1e-6 * scale, equal_nan=True):
+                self.mode = "fast"
+            else:   # stay correct, be slower; said in the result's notes
+                self.note = (f"gain tuning: {log.source}: the fast evaluator differs from "
+                             f"run_estimators by up to {dev:.3g} N m at the initial gains; "
+                             "this log is evaluated by run_estimators (slower)")
         self._forward_cache.clear()
 
     # the public path
@@ -376,7 +396,8 @@ def _autocorr_time(e: np.ndarray, max_lag: int = 2000) -> float:
 def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration | None = None,
                holdout: int = 0, reference: str = "auto", keys: Sequence[str] = KEYS,
                bounds: Mapping[str, tuple[float, float]] | None = None,
-               max_nfev: int = 12, fast: bool = True) -> GainFit:
+               max_nfev: int = 12, fast: bool = True,
+               progress: Callable[[int], None] | None = None) -> GainFit:
     """Tune observer gains so that the combined estimate (eq. 28) fits ``reference``.
 
     Parameters
@@ -401,7 +422,11 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
         Iterations of the trust-region solver (each costs one evaluation plus a
         Jacobian; :attr:`GainFit.nfev` counts every evaluation).
     fast
-        Use the cached evaluator (checked against ``run_estimators``).
+        Use the cached evaluator (checked against ``run_estimators`` on each log; a
+        log where they disagree is evaluated by ``run_estimators``, said in
+        :attr:`GainFit.notes`).
+    progress
+        Called with the number of evaluations so far, at each evaluation.
 
     Returns
     -------
@@ -448,6 +473,8 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
 
         def residuals(u: np.ndarray) -> np.ndarray:
             nfev[0] += 1
+            if progress is not None:
+                progress(nfev[0])
             obs = observer_at(u)
             return np.concatenate([p.error(obs) for p in probs]) * norm
 
@@ -541,6 +568,7 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
     if at_bound:
         msg += f"; at a bound: {', '.join(at_bound)}"
     modes_used = sorted({p.mode for p in problems + held_problems})
+    notes = tuple(dict.fromkeys(p.note for p in problems + held_problems if p.note))
     return GainFit(
         values=MappingProxyType(values), stderr=MappingProxyType(stderr),
         initial=MappingProxyType(x0), bounds=MappingProxyType(bnds),
@@ -549,4 +577,4 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
         holdout_rms_before=_rms(h_before) if held_problems else math.nan,
         holdout_rms_after=_rms(h_after) if held_problems else math.nan,
         per_log=per_log, reference=", ".join(ref_names), evaluator=", ".join(modes_used),
-        no_effect=no_effect, seconds=_time.perf_counter() - t_start)
+        no_effect=no_effect, at_bound=tuple(at_bound), notes=notes, seconds=_time.perf_counter() - t_start)

@@ -84,6 +84,21 @@ class FitResult:
     def __post_init__(self) -> None:
         object.__setattr__(self, "extra", _frozen(self.extra))
 
+    @property
+    def at_bound(self) -> bool:
+        """Whether the value sits at one of its bounds (within 1e-6 of their span):
+        a bound, not a fitted optimum."""
+        lo, hi = self.bounds
+        if not (math.isfinite(self.value) and math.isfinite(lo) and math.isfinite(hi)):
+            return False
+        tol = 1e-6 * max(hi - lo, abs(hi), abs(lo), 1e-300)
+        return abs(self.value - lo) <= tol or abs(self.value - hi) <= tol
+
+    @property
+    def status(self) -> str:
+        """``"ok"``, ``"at bound"`` or ``"FAILED"``, for tables."""
+        return "FAILED" if not self.success else ("at bound" if self.at_bound else "ok")
+
     def report(self) -> dict[str, Any]:
         """TOML-ready table of the fit (deterministic, floats rounded sensibly)."""
         out: dict[str, Any] = {

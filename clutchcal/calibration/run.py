@@ -73,19 +73,32 @@ class CalibrationRun:
             observer=observer, observer_stderr=observer_stderr,
             provenance=dict(provenance or {}), extra={"fit": fits} if fits else {})
 
+    def warnings(self) -> list[str]:
+        """Fits a user should look at: values at a bound, fall-backs taken."""
+        out = []
+        for what, fit in (("sensor inertia J_s", self.sensor),
+                          ("torque constant C_i", self.torque_constant)):
+            if fit is not None and fit.success and fit.at_bound:
+                out.append(f"{what} = {fit.value:.5g} is at its bound "
+                           f"({fit.bounds[0]:g}..{fit.bounds[1]:g}): a bound, not a "
+                           "fitted optimum")
+        if self.gains is not None:
+            out += self.gains.warnings()
+        return out
+
     def summary(self) -> str:
         """A short table: what was calibrated, to what, and how well."""
         rows = [("quantity", "value", "stderr", "fit", "detail")]
         if self.sensor is not None:
             s = self.sensor
             rows.append(("sensor inertia J_s [kg m²]", f"{s.value:.5g}", f"{s.stderr:.2g}",
-                         "ok" if s.success else "FAILED",
+                         s.status,
                          f"R² {s.r_squared:.3f}, rms {s.residual_rms:.2f} N m, "
                          f"{len(s.windows)} windows, lag {s.extra.get('lag_s', 0) * 1e3:.1f} ms"))
         if self.torque_constant is not None:
             c = self.torque_constant
             rows.append(("torque constant C_i [-]", f"{c.value:.4f}", f"{c.stderr:.2g}",
-                         "ok" if c.success else "FAILED",
+                         c.status,
                          f"rms {c.residual_rms:.2f} N m, {len(c.windows)} windows, "
                          f"{c.extra.get('seconds', 0):.1f} s"))
         if self.scaling is not None:

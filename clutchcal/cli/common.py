@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import click
@@ -17,6 +18,10 @@ map_option = click.option("--map", "map_path", type=click.Path(dir_okay=False),
                           help="Channel map (TOML): the log's names -> canonical signals.")
 dbc_option = click.option("--dbc", "dbc_paths", multiple=True, type=click.Path(dir_okay=False),
                           help="DBC file for CAN logs (repeatable).")
+calibration_option = click.option(
+    "--calibration", "calibration_path", type=click.Path(dir_okay=False),
+    help="Calibration file (TOML) from `clutchcal calibrate` (checked like --params: "
+    "unknown tables or keys and wrong types are errors).")
 logs_argument = click.argument("logs", nargs=-1, type=click.Path())
 workers_option = click.option(
     "--workers", type=click.IntRange(min=1), default=None,
@@ -25,9 +30,89 @@ scheduler_option = click.option(
     "--scheduler", default=None, metavar="ADDRESS",
     help="Process the logs on a dask.distributed cluster (tcp://host:8786), or 'local' "
     "for a local one with --workers processes; needs clutchcal[cluster].")
-rate_option = click.option("--rate", type=float, default=None,
-                           help="Resample logs onto this raster [Hz]; default: the fastest "
-                           "signal the map uses.")
+#: ``--rate`` of the commands that read logs [Hz]: below MIN_RATE the observers' poles
+#: (forward ω_o = 20 rad/s ≈ 3.2 Hz by default, the eq. (28) crossover, the reverse
+#: filter, the Kalman model) are no longer well inside the Nyquist band, and the
+#: discretized models become ill-conditioned; above MAX_RATE nothing a vehicle bus
+#: carries (1 kHz at most) or the 1 kHz plant gains detail, only output size.
+MIN_RATE = 10.0
+MAX_RATE = 10_000.0
+
+
+def _check_rate(ctx, param, value):
+    if value is None:
+        return None
+    if not value > 0:
+        raise click.BadParameter(f"{value:g} Hz: the rate must be positive (leave the "
+                                 "option out for the log's own rate)")
+    if value < MIN_RATE:
+        raise click.BadParameter(
+            f"{value:g} Hz is below {MIN_RATE:g} Hz, the slowest raster the estimators "
+            "run on: their observers (forward ω_o = 20 rad/s ≈ 3.2 Hz by default) and "
+            "the Kalman model need samples well faster than their dynamics")
+    if value > MAX_RATE:
+        raise click.BadParameter(f"{value:g} Hz is above {MAX_RATE:g} Hz (CAN signals come "
+                                 "at most every 1 ms; a finer raster only adds size)")
+    return float(value)
+
+
+rate_option = click.option(
+    "--rate", type=float, default=None, callback=_check_rate, metavar="HZ",
+    help=f"Resample logs onto this raster [Hz], {MIN_RATE:g} to {MAX_RATE:g}; default: "
+    "the fastest signal the map uses (a rate above 4x a log's own warns: upsampling "
+    "adds size, not information).")
+
+
+def _set_quiet(ctx, param, value):
+    if value:
+        ctx.meta["clutchcal.quiet"] = True
+    return value
+
+
+quiet_option = click.option(
+    "-q", "--quiet", is_flag=True, expose_value=False, callback=_set_quiet,
+    help="No notes and no progress on stderr (warnings and errors still).")
+
+
+def examples(*lines: str) -> str:
+    """An "Examples" section for a command's help (``epilog``), lines kept as given."""
+    return "\b\nExamples:\n" + "\n".join(f"  {x}" for x in lines)
+
+
+class LazyChoice(click.Choice):
+    """A :class:`click.Choice` whose choices come from a registry imported only when
+    they are needed (help, completion, conversion), so that the command line stays
+    quick to start."""
+
+    def __init__(self, load):
+        self._load = load
+        self._choices = None
+        super().__init__((), case_sensitive=True)
+
+    @property
+    def choices(self):
+        if self._choices is None:
+            self._choices = tuple(self._load())
+        return self._choices
+
+    @choices.setter
+    def choices(self, value):  # click.Choice.__init__ sets it
+        pass
+
+
+class LazyHelpOption(click.Option):
+    """An option whose help text is made when help is shown (``help`` may hold
+    ``{}``, filled by ``help_fill()``): to list a registry without importing it at
+    start-up."""
+
+    def __init__(self, *a, help_fill=None, **kw):
+        self._help_fill = help_fill
+        super().__init__(*a, **kw)
+
+    def get_help_record(self, ctx):
+        if self._help_fill is not None and self.help and "{}" in self.help:
+            self.help = self.help.replace("{}", self._help_fill())
+        return super().get_help_record(ctx)
 
 
 def load_params_option(path: str | None) -> Params:
@@ -71,14 +156,64 @@ def input_files(**paths) -> dict[str, str]:
     return out
 
 
+def quiet() -> bool:
+    """Whether ``--quiet`` was given to the running command."""
+    ctx = click.get_current_context(silent=True)
+    return bool(ctx is not None and ctx.meta.get("clutchcal.quiet"))
+
+
 def note(message: str) -> None:
-    """A line of information on stderr."""
-    click.echo(message, err=True)
+    """A line of information on stderr (not with ``--quiet``)."""
+    if not quiet():
+        click.echo(message, err=True)
+
+
+def warn(message: str) -> None:
+    """A ``Warning:`` line on stderr (also with ``--quiet``)."""
+    click.echo(f"Warning: {message}", err=True)
+
+
+def stderr_is_terminal() -> bool:
+    """Whether stderr is a terminal (tests force this to see the progress bars)."""
+    isatty = getattr(sys.stderr, "isatty", None)
+    return bool(isatty and isatty())
 
 
 def progress_enabled() -> bool:
-    """Show progress only when stderr is a terminal."""
-    return sys.stderr.isatty()
+    """Progress bars only on a terminal, and not with ``--quiet``."""
+    return not quiet() and stderr_is_terminal()
+
+
+class _NoBar:
+    """What :func:`progress_bar` yields when progress is off: every call a no-op."""
+
+    n = 0
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def set_description_str(self, s: str) -> None:
+        pass
+
+    def set_postfix_str(self, s: str) -> None:
+        pass
+
+
+@contextmanager
+def progress_bar(desc: str, *, total: float | None = None, unit: str = "it", **kw):
+    """A tqdm progress bar on stderr when :func:`progress_enabled`, else a no-op with
+    the same methods (``update``, ``set_description_str``, ``set_postfix_str``)."""
+    if not progress_enabled():
+        yield _NoBar()
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False,
+               dynamic_ncols=True, **kw)
+    try:
+        yield bar
+    finally:
+        bar.close()
 
 
 def builtin_log(command: str):

@@ -26,7 +26,6 @@ beforehand". The combination uses ``forward`` (eq. 15–16) as its slow path; se
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -230,11 +229,10 @@ def _kalman_rows(log, params, wanted, explicit, cols, notes, torque_constant) ->
         for name in ask:
             if got[name] is not None:
                 cols[name] = np.asarray(got[name], dtype=np.float64)
-    except ClutchcalError:
+    except (ClutchcalError, np.linalg.LinAlgError) as e:
+        # the errors that mean "cannot run on this log" (a signal it lacks, a model the
+        # log's parameters make singular); anything else is a bug and propagates
         if explicit:
             raise
-        notes.append("kalman, smoother: not computed (missing signals)")
-    except Exception as e:  # another module's bug must not stop the paper's rows
-        if explicit:
-            raise
-        warnings.warn(f"kalman estimators failed and are left out: {e}", stacklevel=2)
+        why = e.what if isinstance(e, ClutchcalError) else f"numerical failure: {e}"
+        notes.append(f"kalman, smoother: left out, cannot run on this log ({why})")

@@ -25,7 +25,8 @@ from clutchcal.events import EVENT_KINDS, Event, detect_events
 from clutchcal.params import Params
 from clutchcal.report import _api
 from clutchcal.estimators import degraded_mask
-from clutchcal.metrics import default_window, evaluate, improvement
+from clutchcal.metrics import default_window, evaluate, improvement, pool_rms
+from clutchcal.metrics import pool_metrics as _pool_metric_dicts
 from clutchcal.report.style import short
 from clutchcal.signals import Log
 
@@ -196,35 +197,10 @@ def event_stats(ev: Event, estimates, window: np.ndarray, dt: float,
     return EventStats(ev, n, rms, peak, lag, proxy)
 
 
-def pool_rms(parts: Sequence[tuple[int, float]]) -> float:
-    """RMS over spans given as ``(samples, rms)``."""
-    parts = [(n, v) for n, v in parts if n > 0 and np.isfinite(v)]
-    tot = sum(n for n, _ in parts)
-    return float(math.sqrt(sum(n * v * v for n, v in parts) / tot)) if tot else math.nan
-
-
 def pool_metrics(results: Sequence[LogResult]) -> dict[str, Any]:
-    """The ``--metrics`` dictionary over all logs (identical to it for one log)."""
-    dicts = [r.metrics.to_dict() for r in results]
-    # logs without a reference torque have no errors: pool the others (if any)
-    dicts = [d for d in dicts if d["rms_nm"]] or dicts[:1]
-    if len(dicts) == 1:
-        return dicts[0]
-    refs = sorted({d["reference"] for d in dicts})
-    names: list[str] = []
-    for d in dicts:
-        names += [k for k in d["rms_nm"] if k not in names]
-    rms = {k: pool_rms([(d["window"]["samples"], d["rms_nm"][k]) for d in dicts
-                        if k in d["rms_nm"]]) for k in names}
-    descs = sorted({d["window"]["description"] for d in dicts})
-    return {
-        "reference": refs[0] if len(refs) == 1 else " / ".join(refs),
-        "window": {"description": descs[0] if len(descs) == 1 else " / ".join(descs),
-                   "samples": int(sum(d["window"]["samples"] for d in dicts)),
-                   "seconds": float(sum(d["window"]["seconds"] for d in dicts))},
-        "rms_nm": rms,
-        "improvement_pct": improvement(rms),
-    }
+    """The ``--metrics`` dictionary over all logs (identical to it for one log; see
+    :func:`clutchcal.metrics.pool_metrics`)."""
+    return _pool_metric_dicts([r.metrics.to_dict() for r in results])
 
 
 def pool_events(results: Sequence[LogResult]) -> dict[str, dict[str, Any]]:

@@ -26,7 +26,7 @@ def rms_dict(data: ReportData, inputs: list[dict[str, Any]] | None = None) -> di
     out = dict(data.overall)
     logs = []
     for i, r in enumerate(data.logs):
-        d = {"source": str(r.log.source), "name": r.name}
+        d = {"log": str(r.log.source), "source": str(r.log.source), "name": r.name}
         if inputs and i < len(inputs) and "sha256" in inputs[i]:
             d["sha256"] = inputs[i]["sha256"]
         d.update(r.metrics.to_dict())

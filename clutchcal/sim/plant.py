@@ -23,6 +23,8 @@ makes a shaft's speed jump (the synchroniser's work, logged as a loss).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +37,10 @@ from clutchcal.sim.truth import ModelErrors, TrueVehicle
 
 H = 1e-3  # integration step [s]
 _STEPS_PER_TICK = round(DT_CONTROL / H)
+#: Called as ``hook(t, duration)`` [s] about every simulated second while
+#: :func:`integrate` runs (the command line's progress bar); None: nothing is called.
+INTEGRATION_PROGRESS: ContextVar[Callable[[float, float], None] | None] = \
+    ContextVar("INTEGRATION_PROGRESS", default=None)
 
 
 @dataclass(frozen=True)
@@ -161,6 +167,8 @@ def integrate(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors) -> Tr
     sync_loss = 0.0
     bounds_ec = 0.0
 
+    hook = INTEGRATION_PROGRESS.get()
+    hook_every = max(_STEPS_PER_TICK, round(1.0 / H) // _STEPS_PER_TICK * _STEPS_PER_TICK)
     for i in range(n):
         t = i * H
         th, br, vw = throttle[i], brake[i], wind[i]
@@ -172,6 +180,8 @@ def integrate(scenario: Scenario, truth: TrueVehicle, errors: ModelErrors) -> Tr
                 cruise_i += 0.01 * (v_set - v) * H
                 th = min(max(th + 0.03 * (v_set - v) + cruise_i, 0.0), 1.0)
         if i % _STEPS_PER_TICK == 0:
+            if hook is not None and i % hook_every == 0:
+                hook(t, scenario.duration)
             cmd = sup.step(Measurements(t, we, wm, wt, ww, v, soc, th, br,
                                         ec_locked, c1_locked, c2_locked))
             for k in (0, 1):
