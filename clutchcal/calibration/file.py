@@ -154,37 +154,89 @@ def write_calibration(cal: Calibration, path: str | Path, *, force: bool = False
     return write_text_atomic(path, dumps_nested_toml(cal.to_tables()), force=force)
 
 
-def _float(table: dict, key: str, path: Path) -> float | None:
+def _float(table: dict, key: str, path: Path, section: str = "") -> float | None:
     if key not in table:
         return None
     v = table[key]
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ParameterError(f"{key} must be a finite number, got {v!r}", path=path)
+        name = f"[{section}] {key}" if section else key
+        raise ParameterError(f"{name} must be a finite number, got {v!r}", path=path)
     return float(v)
 
 
+#: The tables of a calibration file and the keys of its value tables (``[fit]`` and
+#: ``[provenance]`` are reports: free-form tables).
+TABLES = ("sensor", "engine", "observer", "fit", "provenance")
+_KEYS = {"sensor": ("inertia", "inertia_stderr"),
+         "engine": ("torque_constant", "torque_constant_stderr")}
+#: Tables that mark a file as something else, and what to use it as.
+_OTHER_FILES = {"driveline": "a parameter file: give it with --params",
+                "vehicle": "a parameter file: give it with --params",
+                "signals": "a channel map: give it with --map",
+                "plant": "a simulator plant file: give it to simulate --plant",
+                "errors": "a simulator plant file: give it to simulate --plant"}
+
+
+def _check_layout(data: dict, p: Path) -> None:
+    """Unknown tables or keys and values of the wrong type are errors naming them,
+    as in a parameter file (:func:`clutchcal.params.load_params`)."""
+    unknown = [k for k in data if k not in TABLES]
+    if unknown:
+        k = unknown[0]
+        what = "key" if not isinstance(data[k], dict) else "table"
+        hint = _OTHER_FILES.get(k, "a calibration file from `clutchcal calibrate` has "
+                                   "[sensor], [engine], [observer], [fit], [provenance]")
+        if k in _OTHER_FILES:
+            hint = f"this looks like {hint}"
+        raise ParameterError(f"unknown {what} [{k}]" if what == "table" else
+                             f"unknown top-level key {k!r}", path=p, hint=hint)
+    for k in TABLES:
+        if k in data and not isinstance(data[k], dict):
+            raise ParameterError(f"[{k}] must be a table, got {type(data[k]).__name__}",
+                                 path=p)
+    for tab, keys in _KEYS.items():
+        bad = [k for k in data.get(tab, {}) if k not in keys]
+        if bad:
+            raise ParameterError(f"unknown key [{tab}] {bad[0]}", path=p,
+                                 hint=f"known: {', '.join(keys)}")
+    if not any(data.get(t) for t in ("sensor", "engine", "observer")):
+        raise ParameterError("no calibrated quantity in the calibration file", path=p,
+                             hint="it needs [sensor] inertia, [engine] torque_constant or "
+                             "[observer] gains, as `clutchcal calibrate` writes")
+
+
 def load_calibration(path: str | Path | None) -> Calibration | None:
-    """Read a calibration file; ``None`` gives ``None``."""
+    """Read a calibration file; ``None`` gives ``None``.
+
+    Raises
+    ------
+    ParameterError
+        For unknown tables or keys, values of the wrong type or out of range, and a
+        file without any calibrated quantity (an empty file, a channel map, a
+        parameter file), naming the key.
+    """
     if path is None:
         return None
     p = Path(path)
     data = read_toml(p, what="calibration file")
+    _check_layout(data, p)
     sensor, engine = data.get("sensor", {}), data.get("engine", {})
     obs_table = data.get("observer", {})
     unknown = [k for k in obs_table if k.removesuffix("_stderr") not in _OBSERVER_KEYS]
     if unknown:
         raise ParameterError(f"unknown key [observer] {unknown[0]}", path=p)
-    observer = {k: _float(obs_table, k, p) for k in _OBSERVER_KEYS if k in obs_table}
-    stderr = {k: _float(obs_table, f"{k}_stderr", p) for k in _OBSERVER_KEYS
+    observer = {k: _float(obs_table, k, p, "observer") for k in _OBSERVER_KEYS
+                if k in obs_table}
+    stderr = {k: _float(obs_table, f"{k}_stderr", p, "observer") for k in _OBSERVER_KEYS
               if f"{k}_stderr" in obs_table}
-    ji = _float(sensor, "inertia", p)
+    ji = _float(sensor, "inertia", p, "sensor")
     if ji is not None and ji < 0:
         raise ParameterError(f"[sensor] inertia must be >= 0, got {ji:g}", path=p)
-    ci = _float(engine, "torque_constant", p)
+    ci = _float(engine, "torque_constant", p, "engine")
     if ci is not None and ci <= 0:
         raise ParameterError(f"[engine] torque_constant must be > 0, got {ci:g}", path=p)
     extra = {k: v for k, v in data.items()
              if k not in ("sensor", "engine", "observer", "provenance") and isinstance(v, dict)}
-    return Calibration(ji, _float(sensor, "inertia_stderr", p), ci,
-                       _float(engine, "torque_constant_stderr", p), observer, stderr,
-                       dict(data.get("provenance", {})), extra)
+    return Calibration(ji, _float(sensor, "inertia_stderr", p, "sensor"), ci,
+                       _float(engine, "torque_constant_stderr", p, "engine"), observer,
+                       stderr, dict(data.get("provenance", {})), extra)

@@ -27,6 +27,11 @@ class _Group(click.Group):
                 raise
             click.echo(f"Error: {e.line()}", err=True)
             ctx.exit(2)
+        except click.BadParameter as e:   # a bad option value: one line too
+            if ctx.obj and ctx.obj.get("debug"):
+                raise
+            click.echo(f"Error: {e.format_message()}", err=True)
+            ctx.exit(2)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

@@ -4,14 +4,22 @@ from __future__ import annotations
 
 import click
 
-from clutchcal.cli.common import (canonical_command, dbc_option, force_option, load_inputs, load_params_option,
-                                  logs_argument, map_option, note, params_option,
-                                  rate_option, scheduler_option, workers_option)
+from clutchcal.cli.common import (canonical_command, dbc_option, examples, force_option,
+                                  load_inputs, load_params_option, logs_argument,
+                                  map_option, note, params_option, progress_bar,
+                                  quiet_option, rate_option, scheduler_option, warn,
+                                  workers_option)
 
 REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
 
 
-@click.command()
+@click.command(short_help="Calibrate J_s, C_i and the observer gains; write TOML.",
+               epilog=examples(
+                   "clutchcal calibrate -o cal.toml                (built-in scenario)",
+                   "clutchcal calibrate run1.mf4 run2.mf4 --map map.toml -o cal.toml",
+                   "clutchcal calibrate logs/*.csv --tune-gains --holdout 1 -o cal.toml",
+                   "clutchcal estimate run3.mf4 --map map.toml --calibration cal.toml "
+                   "-o est.csv"))
 @logs_argument
 @params_option
 @map_option
@@ -30,6 +38,7 @@ REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
 @rate_option
 @workers_option
 @scheduler_option
+@quiet_option
 @force_option
 def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, reference,
               output, rate, workers, scheduler, force) -> None:
@@ -44,9 +53,13 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
     params = load_params_option(params_path)
     inputs = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
                          command="calibrate", rate=rate, workers=workers, scheduler=scheduler)
-    result = run(inputs, params, tune_gains=tune_gains, holdout=holdout, reference=reference)
+    with progress_bar("tuning the observer gains", unit="evaluation",
+                      disable=not tune_gains) as bar:
+        extra = {"progress": lambda n: bar.update(n - bar.n)} if tune_gains else {}
+        result = run(inputs, params, tune_gains=tune_gains, holdout=holdout,
+                     reference=reference, **extra)
     for what, why in result.skipped:
-        note(f"Warning: {what}: {why}")
+        warn(f"{what}: {why}")
     settings = {"tune_gains": bool(tune_gains), "holdout": int(holdout),
                 "reference": reference}
     if result.gains is not None:
@@ -63,4 +76,6 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
                                 ("--rate", rate)]))
     path = write_calibration(result.calibration(prov), output, force=force)
     click.echo(result.summary())
+    for line in result.warnings():
+        warn(line)
     note(f"wrote {path}")

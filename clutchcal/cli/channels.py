@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import click
 
-from clutchcal.cli.common import dbc_option, map_option
+from clutchcal.cli.common import dbc_option, examples, map_option, quiet_option
 
 
-@click.command()
+@click.command(short_help="List a log's signals: units, rates, span, coverage.",
+               epilog=examples(
+                   "clutchcal channels sample_logs/paper.mf4",
+                   "clutchcal channels drive.log --dbc vehicle.dbc",
+                   "clutchcal channels drive.log --dbc vehicle.dbc --map map.toml"))
 @click.argument("log", type=click.Path())
 @map_option
 @dbc_option
+@quiet_option
 def channels(log: str, map_path: str | None, dbc_paths: tuple[str, ...]) -> None:
     """List the signals of LOG: units, sample rates, time span and coverage.
 

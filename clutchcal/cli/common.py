@@ -84,10 +84,20 @@ class LazyChoice(click.Choice):
     they are needed (help, completion, conversion), so that the command line stays
     quick to start."""
 
-    def __init__(self, load):
+    def __init__(self, load, what: str = "value"):
         self._load = load
         self._choices = None
+        self._what = what
         super().__init__((), case_sensitive=True)
+
+    def convert(self, value, param, ctx):
+        """The choice, or the library's one-line error naming the known ones."""
+        from clutchcal.errors import ClutchcalError
+
+        if value in self.choices:
+            return value
+        raise ClutchcalError(f"unknown {self._what} {value!r}",
+                             hint=f"known: {', '.join(self.choices)}")
 
     @property
     def choices(self):

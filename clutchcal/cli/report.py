@@ -6,20 +6,25 @@ import time
 
 import click
 
-from clutchcal.cli.common import (canonical_command, dbc_option, force_option, load_inputs, load_params_option,
-                                  logs_argument, map_option, note, params_option,
-                                  rate_option, scheduler_option, workers_option,
-                                  progress_enabled, input_files)
+from clutchcal.cli.common import (calibration_option, canonical_command, dbc_option,
+                                  examples, force_option, input_files, load_inputs,
+                                  load_params_option, logs_argument, map_option, note,
+                                  params_option, progress_bar, quiet_option, rate_option,
+                                  scheduler_option, workers_option)
 
 
-@click.command()
+@click.command(short_help="Write an HTML report: RMS tables, figures, events.",
+               epilog=examples(
+                   "clutchcal report -o report/                    (built-in scenario)",
+                   "clutchcal report sample_logs/proving-ground.csv -o pg-report/",
+                   "clutchcal report logs/*.mf4 --map map.toml --calibration cal.toml "
+                   "--format pdf -o fleet/"))
 @logs_argument
 @params_option
-@click.option("--calibration", "calibration_path", type=click.Path(dir_okay=False),
-              help="Calibration file (TOML) from `clutchcal calibrate`.")
+@calibration_option
 @map_option
 @dbc_option
-@click.option("-o", "--output", required=True, type=click.Path(file_okay=False),
+@click.option("-o", "--output", required=True, type=click.Path(),
               help="Output directory (created; must be empty unless --force).")
 @click.option("--max-event-figures", default=3, show_default=True,
               type=click.IntRange(0, 50),
@@ -33,6 +38,7 @@ from clutchcal.cli.common import (canonical_command, dbc_option, force_option, l
 @rate_option
 @workers_option
 @scheduler_option
+@quiet_option
 @force_option
 def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str | None,
            map_path: str | None, dbc_paths: tuple[str, ...], output: str,
@@ -62,12 +68,17 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
         ("--max-event-figures", None if max_event_figures == 3 else max_event_figures),
         ("--format", None if tuple(formats) == ("svg",) else tuple(formats)),
         ("--kalman", kalman is True), ("--no-kalman", kalman is False), ("--rate", rate)])
-    show = progress_enabled()
-    progress = (lambda msg: click.echo(f"report: {msg}", err=True)) if show else None
-    rep = build_report(loaded, params, calibration, inputs=inputs,
-                       command=command,
-                       max_event_figures=max_event_figures, formats=formats, kalman=kalman,
-                       progress=progress)
+    with progress_bar("report", unit="step") as bar:
+        def progress(msg: str) -> None:
+            bar.set_description_str(f"report: {msg}")
+            bar.update(1)
+
+        rep = build_report(loaded, params, calibration, inputs=inputs,
+                           command=command,
+                           max_event_figures=max_event_figures, formats=formats,
+                           kalman=kalman, progress=progress)
+    for line in rep.notes:
+        note(f"report: {line}")
     path = write_report(rep, output, force=True)
     n_fig = sum(1 for f in rep.files if f.startswith("figures/") and f.endswith(".png"))
     note(f"wrote {path}/index.html, rms.json, rms.csv, rms.md, events.csv and {n_fig} "

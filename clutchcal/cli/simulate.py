@@ -19,7 +19,7 @@ def _scenarios():
                    "clutchcal simulate -o paper.csv",
                    "clutchcal simulate --scenario proving-ground --seed 2 -o pg.mf4",
                    "clutchcal simulate --rate 50 --mcap-encoding protobuf -o paper.mcap"))
-@click.option("--scenario", default="paper", show_default=True, type=LazyChoice(_scenarios),
+@click.option("--scenario", default="paper", show_default=True, type=LazyChoice(_scenarios, "scenario"),
               help="Scenario: paper (§4.1, Fig. 3) or proving-ground (§5, Figs 7-12).")
 @click.option("--seed", default=1, show_default=True, type=int, help="Sensor-noise seed.")
 @click.option("--rate", default=100.0, show_default=True,

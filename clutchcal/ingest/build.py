@@ -235,6 +235,10 @@ def _nice_step(dt: float) -> float:
     return round(dt, 6) if dt >= 1e-4 else float(f"{dt:.6g}")
 
 
+#: A ``rate`` more than this many times the fastest used signal's median rate warns.
+UPSAMPLE_WARN = 4.0
+
+
 def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
               params: Any = None, rate: float | None = None,
               gap_factor: float = rs.GAP_FACTOR) -> Log:
@@ -295,6 +299,10 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     if not finite_steps:
         raise LogFormatError("too few samples to make a time base", path=path)
     dt = 1.0 / rate if rate else _nice_step(min(finite_steps))
+    if rate and min(finite_steps) > UPSAMPLE_WARN * dt:
+        warnings.warn(f"{path}: --rate {rate:g} Hz is {min(finite_steps) / dt:.0f}x the "
+                      f"fastest signal's own rate ({1 / min(finite_steps):.4g} Hz): "
+                      "upsampling adds samples, not information", stacklevel=3)
     start = max(clean[s].time[0] for s in used)
     stop = min(clean[s].time[-1] for s in used)
     if stop < start:
