@@ -225,8 +225,18 @@ def hybrid_modes(log: Log, *, torque_threshold: float = 10.0,
     clutch slipping, engine + motor, engine only, charge (clutch locked, motor absorbs
     more than ``torque_threshold`` [N m]), regen / coast (clutch open, moving, motor
     not driving).
+
+    A log without ``motor_torque`` (a conventional vehicle's J1939 or OBD2 log, or a
+    hybrid's with the motor not logged) says nothing about a motor: the mode is not
+    inferred from its absence. Moving with the engine running and delivering more than
+    ``torque_threshold`` (in gear, when ``gear`` is logged) is then "engine only",
+    moving with the engine running otherwise "regen / coast" (coasting or overrun),
+    and everything else standstill (not shaded: with the engine off, what moves the
+    vehicle is not in the log).
     """
     n = len(log)
+    if "motor_torque" not in log:
+        return _engine_side_modes(log, torque_threshold, standstill_speed, wheel_radius)
     ecs = clutch_state(log)
     tm = log.get("motor_torque", 0.0)
     te = log.get("engine_torque_nominal", 0.0)
@@ -242,6 +252,26 @@ def hybrid_modes(log: Log, *, torque_threshold: float = 10.0,
     out[locked & (np.abs(tm) <= torque_threshold)] = MODE_ENGINE
     out[locked & (tm < -torque_threshold) & (te > 0)] = MODE_CHARGE
     out[locked & (tm < -torque_threshold) & (te <= 0)] = MODE_REGEN
+    return out
+
+
+def _engine_side_modes(log: Log, torque_threshold: float, standstill_speed: float,
+                       wheel_radius: float) -> np.ndarray:
+    """:func:`hybrid_modes` of a log without motor torque (see there)."""
+    from clutchcal.estimators.modes import ENGINE_RUNNING_SPEED
+
+    n = len(log)
+    v = vehicle_speed(log, wheel_radius=wheel_radius)
+    moving = np.ones(n, dtype=bool) if v is None else v > standstill_speed
+    we = log.get("engine_speed")
+    running = np.ones(n, dtype=bool) if we is None else we > ENGINE_RUNNING_SPEED
+    te = log.get("engine_torque_nominal")
+    driving = running if te is None else running & (te > torque_threshold)
+    if "gear" in log:
+        driving &= np.rint(log["gear"]) != 0
+    out = np.full(n, MODE_STANDSTILL, dtype=np.int8)
+    out[moving & running] = MODE_REGEN
+    out[moving & driving] = MODE_ENGINE
     return out
 
 

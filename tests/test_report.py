@@ -322,8 +322,11 @@ def test_event_figure_without_reference_is_labelled():
     assert "no measured reference" in fig._suptitle.get_text()
     assert any("NO MEASURED REFERENCE" in t for t in texts)
     assert any("stand-in reference" in lab for lab in labels)
-    assert not any(re.search(r"\(RMS \d", lab) for lab in labels)  # not errors
-    assert any("(RMS dev. " in lab for lab in labels)
+    titles = [ax.get_legend().get_title().get_text() for ax in fig.axes
+              if ax.get_legend()]
+    assert not any("error" in t for t in titles)  # deviations, not errors
+    assert any(t.startswith("RMS dev. over the event") for t in titles)
+    assert any(re.search(r": \d+\.\d N·m", lab) for lab in labels)
     assert "deviation" in fig.axes[1].get_ylabel()
 
 

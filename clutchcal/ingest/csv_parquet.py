@@ -110,6 +110,34 @@ def _hash_later(mm) -> Future:
     return fut
 
 
+def _check_text(p: Path, head: int = 8192) -> None:
+    """Refuse a binary file named like a CSV with a clean error (the CSV parser's
+    message would quote its raw bytes): NUL bytes in the first ``head`` bytes, or
+    bytes that are not UTF-8 with more than 2 % control characters."""
+    try:
+        with open(p, "rb") as f:
+            b = f.read(head)
+    except OSError:
+        return   # the reader below says what is wrong
+    if not b:
+        return
+    binary = b"\0" in b
+    if not binary:
+        try:
+            b.decode("utf-8")
+        except UnicodeDecodeError as e:   # (a character cut at the end is text)
+            ctrl = 0 if e.start >= len(b) - 3 and len(b) == head else None
+        else:
+            ctrl = 0
+        if ctrl is None:
+            ctrl = sum(1 for c in b if c < 0x20 and c not in (9, 10, 12, 13) or c == 0x7F)
+            binary = ctrl > 0.02 * len(b)
+    if binary:
+        raise LogFormatError("not a text CSV file (binary content)", path=p,
+                             hint="a CSV log is text; give binary logs their own "
+                             "extension (.mf4, .blf, .mcap, .parquet, ...)")
+
+
 def read_table_sources(path: str | Path, *,
                        columns: Callable[[list[str]], list[str] | None] | None = None,
                        lazy_hash: bool = False) -> Sources:
@@ -131,6 +159,7 @@ def read_table_sources(path: str | Path, *,
             table, _ = _read_arrow(p, fmt)
             sha = digest.result()
     else:
+        _check_text(p)
         try:
             mm = pa.memory_map(str(p))
         except (pa.ArrowException, OSError) as e:
