@@ -36,6 +36,26 @@ _TOP_LEGEND = {"loc": "lower right", "bbox_to_anchor": (1.0, 1.0), "borderaxespa
                "labelspacing": 0.25, "fontsize": 6.8}
 
 
+def legend_columns(labels, *, max_chars: int = 125, most: int = 4) -> int:
+    """The most legend columns (up to ``most``) whose labels fit the figure's width.
+
+    matplotlib fills columns top to bottom, the first ``n % ncol`` of them one entry
+    longer, each as wide as its longest label plus the handle (about 5 characters);
+    ``max_chars`` is what the 7.5 in width holds at 6.4 pt.
+    """
+    n = len(labels)
+    for ncol in range(min(most, max(n, 1)), 1, -1):
+        rows, big = divmod(n, ncol)
+        sizes = [rows + 1] * big + [rows] * (ncol - big)
+        cols, a = [], 0
+        for k in sizes:
+            cols.append(labels[a:a + k])
+            a += k
+        if sum(max((len(x) for x in c), default=0) + 5 for c in cols) <= max_chars:
+            return ncol
+    return 1
+
+
 def _figure(h: float) -> Figure:
     with matplotlib.rc_context(_RC):
         return Figure(figsize=(WIDTH, h), layout="constrained")

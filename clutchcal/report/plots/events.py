@@ -13,7 +13,8 @@ from matplotlib.patches import Patch
 
 from clutchcal.events import Event
 from clutchcal.report.compute import EventStats, ReportData, LogResult
-from clutchcal.report.plots.base import _RC, _bands, _figure, _line, segments_in
+from clutchcal.report.plots.base import (_RC, _bands, _figure, _line, legend_columns,
+                                         segments_in)
 from clutchcal.report.style import LINESTYLES, REFERENCE_LABELS, color, short
 
 
@@ -76,7 +77,7 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
             for a_ in (ax, axe):
                 _bands(a_, t, degraded.astype(np.int8), (None, "#ececec"))
             extra_handles.append(Patch(facecolor="#ececec",
-                                       label="degraded gains of eq. (28) ($L_{ff}=0$)"))
+                                       label="degraded gains, eq. (28)"))
         for a_ in (ax, axe):
             a_.axvspan(ev.t_start, ev.t_end, facecolor="none", edgecolor="#888888",
                        lw=0.6, ls=(0, (2, 2)), zorder=0.5)
@@ -137,7 +138,7 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
         h, l_ = ax.get_legend_handles_labels()
         h, l_ = h + extra_handles, l_ + [p.get_label() for p in extra_handles]
         ax.legend(h, l_, loc="lower left", bbox_to_anchor=(0, 1.0), borderaxespad=0.1,
-                  ncol=min(len(h), 4), fontsize=6.4, handlelength=1.5, handletextpad=0.4,
+                  ncol=legend_columns(l_), fontsize=6.4, handlelength=1.5, handletextpad=0.4,
                   columnspacing=0.9, labelspacing=0.2,
                   title=f"{what} {'error' if proxy is None else ''} over the event "
                   "[N·m], lag [ms]".replace("  ", " "), title_fontsize=6.4,
