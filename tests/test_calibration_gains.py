@@ -90,3 +90,50 @@ def test_coarse_to_fine_on_long_logs(monkeypatch):
     fit = gains.tune_gains([log], PARAMS, calibration=CAL, max_nfev=6)
     assert "coarse on" in fit.message and "fine:" in fit.message
     assert fit.rms_after < fit.rms_before
+
+
+def test_a_gain_at_its_bound_says_so_and_progress_counts_evaluations():
+    """issue 13: a fit that ends at a bound is "at bound" in the table and warned
+    about, not "ok"."""
+    from clutchcal.calibration.run import CalibrationRun
+
+    log = simulate("paper", seed=1)
+    start = replace(PARAMS, observer=replace(PARAMS.observer, feedback_gain=50.0))
+    calls = []
+    fit = tune_gains([log], start, calibration=CAL, keys=["feedback_gain"],
+                     bounds={"feedback_gain": (30.0, 60.0)}, max_nfev=4,
+                     progress=calls.append)
+    assert fit.rms_after < fit.rms_before          # moved towards the optimum near 8 ...
+    assert fit.values["feedback_gain"] == pytest.approx(30.0, rel=1e-3)  # ... to the bound
+    assert fit.at_bound == ("feedback_gain",)
+    row = next(r for r in fit.summary_rows() if r[0] == "[observer] feedback_gain")
+    assert row[3] == "at bound" and "bounds 30..60" in row[4]
+    assert any("feedback_gain" in w and "bound" in w for w in fit.warnings())
+    assert fit.report()["at_bound"] == ["feedback_gain"]
+    assert calls == list(range(1, fit.nfev + 1))
+    run = CalibrationRun(None, None, None, fit, ())
+    assert "at bound" in run.summary() and run.warnings() == fit.warnings()
+
+
+def test_the_fast_evaluators_fall_back_is_a_note(monkeypatch):
+    from clutchcal.calibration import gains
+
+    log = simulate("paper", seed=1).slice(0, 1500)
+    real = gains._Problem._fast
+    monkeypatch.setattr(gains._Problem, "_fast", lambda self, obs: real(self, obs) + 1.0)
+    fit = tune_gains([log], PARAMS, calibration=CAL, keys=["feedback_gain"], max_nfev=2)
+    assert fit.evaluator == "run_estimators"
+    assert len(fit.notes) == 1 and "fast evaluator differs" in fit.notes[0]
+    assert "by up to 1 N m" in fit.notes[0] and fit.notes[0] in fit.warnings()
+
+
+def test_a_bug_in_the_fast_evaluator_is_not_hidden(monkeypatch):
+    from clutchcal.calibration import gains
+
+    def broken(self):
+        raise TypeError("a bug")
+
+    monkeypatch.setattr(gains._Problem, "_prepare", broken)
+    with pytest.raises(TypeError, match="a bug"):
+        tune_gains([simulate("paper", seed=1).slice(0, 1500)], PARAMS, calibration=CAL,
+                   keys=["feedback_gain"], max_nfev=2)

@@ -257,3 +257,51 @@ def test_a_gap_between_segments_changes_nothing_in_them(paper):
         np.testing.assert_allclose(b.columns[k], a.columns[k], rtol=0, atol=1e-9, err_msg=k)
     ma, mb = evaluate(one, a), evaluate(gap, b)
     assert mb.seconds == pytest.approx(ma.seconds) and ma.seconds < 1.01 * ma.samples * one.dt
+
+
+def test_kalman_rows_are_dropped_only_when_they_cannot_run_on_the_log(monkeypatch):
+    """issue 13: a numerical failure on this log is a note (the paper's rows stay);
+    any other exception is a bug and propagates."""
+    import numpy as np
+
+    from clutchcal.estimators import kalman, run_estimators
+    from clutchcal.params import default_params
+    from clutchcal.sim import simulate
+
+    log = simulate("paper", seed=1).slice(0, 1500)
+
+    def singular(*a, **k):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(kalman, "kalman_estimate", singular)
+    est = run_estimators(log, default_params())
+    assert "combined" in est.columns and "kalman" not in est.columns
+    assert any("kalman, smoother: left out" in n and "Singular matrix" in n
+               for n in est.notes), est.notes
+
+    def bug(*a, **k):
+        raise KeyError("a bug")
+
+    monkeypatch.setattr(kalman, "kalman_estimate", bug)
+    import pytest
+
+    with pytest.raises(KeyError):
+        run_estimators(log, default_params())
+
+
+def test_run_available_names_each_left_out_estimator_with_its_reason(paper_log):
+    from clutchcal.estimators.available import run_available
+    from clutchcal.params import default_params
+    from clutchcal.signals import Log
+
+    keep = ("engine_speed", "engine_torque_nominal", "wheel_speed", "gear")
+    log = Log(paper_log.time, {k: paper_log[k] for k in keep}, {}, "engine-only",
+              paper_log.segments, {})
+    est, notes = run_available(log, default_params())
+    assert set(est.estimators) == {"nominal_raw", "nominal_scaled", "forward"}
+    left = est.meta["left_out"]
+    assert left["forward_feedforward"] == "missing clutch_torque_nominal"
+    assert "motor_torque" in left["reverse"] and "motor_torque" in left["kalman"]
+    assert set(left) == {"forward_feedforward", "reverse", "combined", "kalman",
+                         "smoother"}
+    assert any(n.startswith("left out forward_feedforward") for n in notes)

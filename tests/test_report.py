@@ -444,3 +444,26 @@ def test_a_failed_report_leaves_no_empty_directory(tmp_path):
     out = tmp_path / "rep"
     r = CliRunner().invoke(main, ["report", str(tmp_path / "missing.csv"), "-o", str(out)])
     assert r.exit_code == 2 and not out.exists()
+
+
+def test_report_lists_the_observer_gains_that_were_used():
+    from clutchcal.calibration.file import Calibration
+    from clutchcal.report import build_report
+    from clutchcal.report.page import observer_gains
+
+    log = simulate("paper", seed=1).slice(0, 1500)
+    cal = Calibration(torque_constant=1.2, observer={"feedback_gain": 3.0})
+    rep = build_report([log], default_params(), cal, max_event_figures=0,
+                       formats=("png",), kalman=False)
+    rows = {k: (v, src) for k, v, src in observer_gains(rep.data)}
+    assert rows["[observer] feedback_gain"] == ("3", "calibration file")
+    default = default_params().observer
+    assert rows["[observer] forward_bandwidth"] == (f"{default.forward_bandwidth:.5g}",
+                                                    "built-in default")
+    page = rep.files["index.html"].decode()
+    assert "Observer gains used" in page and "1 from the calibration file" in page
+    # the estimators ran with exactly these
+    assert rep.data.logs[0].estimates.meta["observer"]["feedback_gain"] == 3.0
+    rep = build_report([log], default_params(), None, max_event_figures=0,
+                       formats=("png",), kalman=False)
+    assert {src for _, _, src in observer_gains(rep.data)} == {"built-in default"}
