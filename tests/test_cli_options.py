@@ -194,3 +194,22 @@ def _plant_args():
     from clutchcal.sim import MODEL_ERRORS, TRUE_VEHICLE
 
     return TRUE_VEHICLE, MODEL_ERRORS
+
+
+def test_report_and_gain_tuning_show_progress_on_a_terminal(tmp_path, short_csv,
+                                                            monkeypatch):
+    monkeypatch.setattr(common, "stderr_is_terminal", lambda: True)
+    r = run("report", short_csv, "--no-kalman", "--max-event-figures", "0", "--format",
+            "svg", "-o", tmp_path / "rep")
+    assert r.exit_code == 0, r.output
+    assert "report: estimating 1/1" in r.stderr and "\r" in r.stderr
+    assert "step" in r.stderr                       # the tqdm counter
+    r = run("calibrate", short_csv, "--tune-gains", "-o", tmp_path / "cal.toml")
+    assert r.exit_code == 0, r.output
+    assert "tuning the observer gains" in r.stderr and " evaluations/s" in r.stderr
+    # this short log does not determine the degraded gain: at its bound, said so
+    assert "at bound" in r.stdout
+    assert "Warning: gain tuning: [observer] feedback_gain_degraded" in r.stderr
+    r = run("report", short_csv, "--no-kalman", "--max-event-figures", "0", "-q",
+            "-o", tmp_path / "rep2")
+    assert r.exit_code == 0 and r.stderr == "", r.stderr

@@ -53,7 +53,7 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
     params = load_params_option(params_path)
     inputs = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths, params=params,
                          command="calibrate", rate=rate, workers=workers, scheduler=scheduler)
-    with progress_bar("tuning the observer gains", unit="evaluation",
+    with progress_bar("tuning the observer gains", unit=" evaluations",
                       disable=not tune_gains) as bar:
         extra = {"progress": lambda n: bar.update(n - bar.n)} if tune_gains else {}
         result = run(inputs, params, tune_gains=tune_gains, holdout=holdout,
