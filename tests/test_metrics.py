@@ -23,7 +23,8 @@ def test_metrics_keys_window_and_ordering(paper):
     est = run_estimators(paper, default_params())
     m = evaluate(paper, est)
     d = json.loads(m.to_json())
-    assert set(d) == {"reference", "window", "rms_nm", "improvement_pct"}
+    assert set(d) == {"reference", "window", "rms_nm", "improvement_pct", "left_out"}
+    assert d["left_out"] == {}              # every estimator ran on this log
     assert d["reference"] == "clutch_torque_true"
     assert set(d["window"]) == {"description", "samples", "seconds"}
     assert "engine clutch not open" in d["window"]["description"]

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from types import MappingProxyType
 from typing import Any
 
@@ -48,7 +48,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from clutchcal.calibration.file import Calibration
-from clutchcal.calibration.result import _f
+from clutchcal.calibration.result import GainFit, LogRms  # noqa: F401 (public here)
 from clutchcal.errors import CalibrationError
 from clutchcal.params import Params
 from clutchcal.signals import Log
@@ -75,114 +75,6 @@ COARSE_SAMPLES = 500_000
 #: Iterations of the fine stage after a coarse one.
 FINE_ITERATIONS = 3
 REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
-
-
-@dataclass(frozen=True)
-class LogRms:
-    """RMS of the combined estimate on one log, before and after tuning [N m]."""
-
-    source: str
-    role: str          # "fit" or "holdout"
-    samples: int
-    before: float
-    after: float
-
-
-@dataclass(frozen=True)
-class GainFit:
-    """Result of :func:`tune_gains`.
-
-    Attributes
-    ----------
-    values : tuned gains by ``[observer]`` key
-    stderr : their standard errors (NaN where a gain had no effect)
-    initial : the gains started from
-    bounds : the bounds used
-    success, message : from :func:`scipy.optimize.least_squares`, plus checks here
-    nfev : evaluations of the estimators (Jacobian columns included)
-    rms_before, rms_after : pooled RMS over the fitted logs [N m]
-    holdout_rms_before, holdout_rms_after : pooled RMS over the held-out logs [N m]
-        (NaN without holdout)
-    per_log : RMS per log
-    reference : the reference used (``clutch_torque_true``, ``flywheel_torque_calibrated``
-        or ``smoother``)
-    evaluator : ``"fast"`` (cached reverse path) or ``"run_estimators"``
-    no_effect : gains whose Jacobian column was zero (kept at their initial value)
-    at_bound : gains that ended at a bound of :data:`BOUNDS` (a bound, not a minimum:
-        no standard error; the table says "at bound" and the CLI warns)
-    notes : fall-backs taken (e.g. a log evaluated by ``run_estimators`` because the
-        fast evaluator disagreed with it), one line each
-    seconds : wall time of the fit [s] (not written to the calibration file)
-    """
-
-    values: Mapping[str, float]
-    stderr: Mapping[str, float]
-    initial: Mapping[str, float]
-    bounds: Mapping[str, tuple[float, float]]
-    success: bool
-    message: str
-    nfev: int
-    rms_before: float
-    rms_after: float
-    holdout_rms_before: float
-    holdout_rms_after: float
-    per_log: tuple[LogRms, ...]
-    reference: str
-    evaluator: str
-    no_effect: tuple[str, ...] = ()
-    at_bound: tuple[str, ...] = ()
-    notes: tuple[str, ...] = ()
-    seconds: float = field(default=float("nan"), compare=False)
-
-    def report(self) -> dict[str, Any]:
-        """TOML-ready table (deterministic: no timing)."""
-        return {
-            "success": bool(self.success), "message": self.message, "nfev": int(self.nfev),
-            "reference": self.reference, "evaluator": self.evaluator,
-            "rms_before": _f(self.rms_before), "rms_after": _f(self.rms_after),
-            "holdout_rms_before": _f(self.holdout_rms_before),
-            "holdout_rms_after": _f(self.holdout_rms_after),
-            "no_effect": list(self.no_effect), "at_bound": list(self.at_bound),
-            "notes": list(self.notes),
-            "initial": {k: _f(v) for k, v in self.initial.items()},
-            "bounds": {k: [_f(a), _f(b)] for k, (a, b) in self.bounds.items()},
-            "logs": [{"source": r.source, "role": r.role, "samples": r.samples,
-                      "rms_before": _f(r.before), "rms_after": _f(r.after)}
-                     for r in self.per_log],
-        }
-
-    def warnings(self) -> list[str]:
-        """What a user should hear about this fit: gains at a bound, fall-backs."""
-        out = []
-        if self.at_bound:
-            out.append("gain tuning: " + ", ".join(
-                f"[observer] {k} = {self.values[k]:.4g} is at its bound "
-                f"({self.bounds[k][0]:g}..{self.bounds[k][1]:g})" for k in self.at_bound)
-                + ": a bound, not a fitted optimum (the data may not determine it, or "
-                "the reference disagrees with the model)")
-        return out + list(self.notes)
-
-    def summary_rows(self) -> list[tuple[str, str, str, str, str]]:
-        """Rows for :meth:`CalibrationRun.summary`."""
-        rows = []
-        for k in self.values:
-            se = self.stderr.get(k, math.nan)
-            rows.append((f"[observer] {k}", f"{self.values[k]:.4g}",
-                         "" if not math.isfinite(se) else f"{se:.2g}",
-                         "FAILED" if not self.success
-                         else ("at bound" if k in self.at_bound else "ok"),
-                         f"from {self.initial[k]:.4g}"
-                         + (" (no effect)" if k in self.no_effect else "")
-                         + (f" (bounds {self.bounds[k][0]:g}..{self.bounds[k][1]:g})"
-                            if k in self.at_bound else "")))
-        rows.append(("combined RMS, fitted logs [N m]", f"{self.rms_after:.2f}", "",
-                     "info", f"before {self.rms_before:.2f}; {self.nfev} evaluations, "
-                     f"{self.seconds:.1f} s, reference {self.reference}"))
-        if math.isfinite(self.holdout_rms_before):
-            rows.append(("combined RMS, held-out logs [N m]",
-                         f"{self.holdout_rms_after:.2f}", "", "info",
-                         f"before {self.holdout_rms_before:.2f}"))
-        return rows
 
 
 # -- the reference -------------------------------------------------------------------
