@@ -469,4 +469,5 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
         holdout_rms_before=_rms(h_before) if held_problems else math.nan,
         holdout_rms_after=_rms(h_after) if held_problems else math.nan,
         per_log=per_log, reference=", ".join(ref_names), evaluator=", ".join(modes_used),
-        no_effect=no_effect, at_bound=tuple(at_bound), notes=notes, seconds=_time.perf_counter() - t_start)
+        no_effect=no_effect, at_bound=tuple(at_bound), notes=notes,
+        seconds=_time.perf_counter() - t_start)

@@ -19,7 +19,8 @@ def _scenarios():
                    "clutchcal simulate -o paper.csv",
                    "clutchcal simulate --scenario proving-ground --seed 2 -o pg.mf4",
                    "clutchcal simulate --rate 50 --mcap-encoding protobuf -o paper.mcap"))
-@click.option("--scenario", default="paper", show_default=True, type=LazyChoice(_scenarios, "scenario"),
+@click.option("--scenario", default="paper", show_default=True,
+              type=LazyChoice(_scenarios, "scenario"),
               help="Scenario: paper (§4.1, Fig. 3) or proving-ground (§5, Figs 7-12).")
 @click.option("--seed", default=1, show_default=True, type=int, help="Sensor-noise seed.")
 @click.option("--rate", default=100.0, show_default=True,
@@ -47,13 +48,12 @@ def simulate(scenario: str, seed: int, rate: float, output: str, mcap_encoding: 
     from clutchcal.sim import MODEL_ERRORS, TRUE_VEHICLE
     from clutchcal.sim import simulate as run
     from clutchcal.sim.plant import INTEGRATION_PROGRESS
+    from clutchcal.sim.scenarios import get_scenario
     from clutchcal.sim.truth import load_plant
 
     truth, errors = load_plant(plant_path) if plant_path else (TRUE_VEHICLE, MODEL_ERRORS)
     check_writable(output, force=force)  # fail before the work, not after
     check_log_path(output, mcap_encoding)
-    from clutchcal.sim.scenarios import get_scenario
-
     with progress_bar(f"simulating {scenario}", unit="s",
                       total=get_scenario(scenario).duration,
                       bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} "
