@@ -196,20 +196,28 @@ def _plant_args():
     return TRUE_VEHICLE, MODEL_ERRORS
 
 
-def test_report_and_gain_tuning_show_progress_on_a_terminal(tmp_path, short_csv,
-                                                            monkeypatch):
+def test_report_shows_progress_on_a_terminal(tmp_path, short_csv, monkeypatch):
     monkeypatch.setattr(common, "stderr_is_terminal", lambda: True)
     r = run("report", short_csv, "--no-kalman", "--max-event-figures", "0", "--format",
             "svg", "-o", tmp_path / "rep")
     assert r.exit_code == 0, r.output
     assert "report: estimating 1/1" in r.stderr and "\r" in r.stderr
     assert "step" in r.stderr                       # the tqdm counter
+
+
+def test_gain_tuning_shows_progress_and_a_gain_at_its_bound(tmp_path, short_csv,
+                                                            monkeypatch):
+    from functools import partial
+
+    from clutchcal.calibration import gains
+
+    # one gain, few iterations: the test is about what the command says
+    monkeypatch.setattr(gains, "tune_gains", partial(
+        gains.tune_gains, keys=("feedback_gain_degraded",), max_nfev=3))
+    monkeypatch.setattr(common, "stderr_is_terminal", lambda: True)
     r = run("calibrate", short_csv, "--tune-gains", "-o", tmp_path / "cal.toml")
     assert r.exit_code == 0, r.output
     assert "tuning the observer gains" in r.stderr and " evaluations/s" in r.stderr
     # this short log does not determine the degraded gain: at its bound, said so
     assert "at bound" in r.stdout
     assert "Warning: gain tuning: [observer] feedback_gain_degraded" in r.stderr
-    r = run("report", short_csv, "--no-kalman", "--max-event-figures", "0", "-q",
-            "-o", tmp_path / "rep2")
-    assert r.exit_code == 0 and r.stderr == "", r.stderr

@@ -443,12 +443,13 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
         for role, ps, bs, as_ in (("fit", problems, e_before, e_after),
                                   ("holdout", held_problems, h_before, h_after))
         for p, b, a in zip(ps, bs, as_))
-    at_bound = [k for k, v in zip(keys, sol.x) if k not in no_effect
-                and (abs(v - math.log(bnds[k][0])) < 1e-3 or abs(v - math.log(bnds[k][1])) < 1e-3)]
+    # the gains returned (sol.x, or the initial ones when the fit did not improve)
+    at_bound = [k for k in keys if k not in no_effect
+                and (values[k] <= bnds[k][0] * 1.001 or values[k] >= bnds[k][1] / 1.001)]
+    if not improved:   # the Jacobian describes sol.x, not the kept gains
+        stderr = {k: math.nan for k in keys}
     for k in at_bound:
         stderr[k] = math.nan  # a bound, not a minimum: no curvature to speak of
-    if not improved:   # the Jacobian and the bounds describe sol.x, not the kept gains
-        stderr, at_bound = {k: math.nan for k in keys}, []
     msg = sol.message.rstrip(".")
     if stages:
         msg += f" ({'; '.join(stages)})"
