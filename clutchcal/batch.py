@@ -39,6 +39,7 @@ class LogEstimate:
     torque_constant, torque_constant_source : C_i used, and where it came from
     derivative : how the reverse path differentiated ("causal" or offline)
     notes : what the estimators said about this log
+    left_out : estimator -> why it was not run (without ``only``)
     """
 
     source: str
@@ -48,6 +49,7 @@ class LogEstimate:
     torque_constant_source: str
     derivative: str
     notes: tuple[str, ...] = field(default_factory=tuple)
+    left_out: dict[str, str] = field(default_factory=dict)
 
 
 def params_of(item: str | Path | Log, params: Params | None) -> Params:
@@ -74,17 +76,30 @@ def estimate_log(item: str | Path | Log, *, params: Params,
                  calibration: Calibration | None = None, only: Sequence[str] | None = None,
                  offline: bool = False, channel_map=None, dbc=(),
                  rate: float | None = None) -> LogEstimate:
-    """Read one log, run :func:`~clutchcal.estimators.run_estimators`, evaluate."""
+    """Read one log, run the estimators, evaluate.
+
+    Without ``only``: every estimator the log's signals allow
+    (:func:`~clutchcal.estimators.available.run_available`; the others are named in
+    ``notes`` and ``left_out``); with ``only``: those
+    (:func:`~clutchcal.estimators.run_estimators`; a missing signal is an error).
+    """
     from clutchcal.estimators import run_estimators
     from clutchcal.metrics import evaluate
 
     params = params_of(item, params)
     log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
-    est = run_estimators(log, params, calibration=calibration, only=only, offline=offline)
+    if only is None:     # what the log allows, the rest named with the reason
+        from clutchcal.estimators.available import run_available
+
+        est, notes = run_available(log, params, calibration, offline=offline)
+    else:                # asked for explicitly: a missing signal is an error
+        est, notes = run_estimators(log, params, calibration=calibration, only=only,
+                                    offline=offline), []
     metrics = evaluate(log, est) if est.reference_name is not None else None
     return LogEstimate(log.source, est.to_dataframe(), metrics, float(est.torque_constant),
                        str(est.torque_constant_source), str(est.derivative),
-                       tuple(est.notes))
+                       tuple(notes) + tuple(est.notes),
+                       dict(est.meta.get("left_out", {})))
 
 
 def estimate_logs(items: Sequence[str | Path | Log], *, params: Params,
@@ -222,6 +237,7 @@ class LogTask:
     log: str | Log
     output: str | None = None
     log_column: bool = False     # prepend a ``log`` column naming the source
+    progress: bool = False       # show the writing on stderr (in the user's process)
 
     def __str__(self) -> str:
         return str(self.log.source if isinstance(self.log, Log) else self.log)
@@ -254,7 +270,7 @@ def estimate_to_file(task: LogTask, *, force: bool = False, **options) -> LogSum
     if task.log_column:
         df.insert(0, "log", res.source)
     if task.output is not None:
-        write_frame(df, task.output, force=force)
+        write_frame(df, task.output, force=force, progress=task.progress)
     return LogSummary(res.source, task.output, res.metrics, res.torque_constant,
                       res.torque_constant_source, res.derivative, res.notes,
                       tuple(map(str, df.columns)), len(df))

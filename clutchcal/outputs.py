@@ -89,13 +89,41 @@ def check_frame_path(path: str | Path) -> Path:
     return p
 
 
-def write_frame(df, path: str | Path, *, force: bool) -> Path:
-    """Write a frame of estimates as CSV or Parquet (by suffix), atomically."""
+#: Rows written per step of the progress bar.
+_CHUNK_ROWS = 200_000
+
+
+def write_frame(df, path: str | Path, *, force: bool, progress: bool = False) -> Path:
+    """Write a frame of estimates as CSV or Parquet (by suffix), atomically.
+
+    ``progress`` shows a tqdm bar on stderr (the caller decides: on a terminal, in the
+    process the user watches); a CSV is then written in chunks, the same bytes."""
     p = check_frame_path(path)
-    if p.suffix.lower() == ".csv":
-        return write_atomic(p, lambda t: df.to_csv(t, index=False,
-                                                   float_format=CSV_FLOAT_FORMAT), force=force)
-    return write_atomic(p, lambda t: df.to_parquet(t, index=False), force=force)
+    csv = p.suffix.lower() == ".csv"
+    if not progress:
+        if csv:
+            return write_atomic(p, lambda t: df.to_csv(t, index=False,
+                                                       float_format=CSV_FLOAT_FORMAT),
+                                force=force)
+        return write_atomic(p, lambda t: df.to_parquet(t, index=False), force=force)
+    import sys
+
+    from tqdm import tqdm
+
+    with tqdm(total=len(df), desc=f"writing {p.name}", unit="row", unit_scale=True,
+              file=sys.stderr, leave=False, dynamic_ncols=True) as bar:
+        def write(t: Path) -> None:
+            if not csv:
+                df.to_parquet(t, index=False)
+                bar.update(len(df))
+                return
+            with open(t, "w", newline="") as f:
+                for a in range(0, max(len(df), 1), _CHUNK_ROWS):
+                    part = df.iloc[a:a + _CHUNK_ROWS]
+                    part.to_csv(f, index=False, header=a == 0, float_format=CSV_FLOAT_FORMAT)
+                    bar.update(len(part))
+
+        return write_atomic(p, write, force=force)
 
 
 def concat_frames(parts: list[Path], path: str | Path, *, force: bool) -> Path:

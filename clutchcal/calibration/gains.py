@@ -39,9 +39,8 @@ not independent) and mapped to the gains by the delta method.
 from __future__ import annotations
 
 import math
-import warnings
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from types import MappingProxyType
 from typing import Any
 
@@ -49,8 +48,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from clutchcal.calibration.file import Calibration
-from clutchcal.calibration.result import _f
-from clutchcal.errors import CalibrationError, ClutchcalError
+from clutchcal.calibration.result import GainFit, LogRms  # noqa: F401 (public here)
+from clutchcal.errors import CalibrationError
 from clutchcal.params import Params
 from clutchcal.signals import Log
 
@@ -76,93 +75,6 @@ COARSE_SAMPLES = 500_000
 #: Iterations of the fine stage after a coarse one.
 FINE_ITERATIONS = 3
 REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
-
-
-@dataclass(frozen=True)
-class LogRms:
-    """RMS of the combined estimate on one log, before and after tuning [N m]."""
-
-    source: str
-    role: str          # "fit" or "holdout"
-    samples: int
-    before: float
-    after: float
-
-
-@dataclass(frozen=True)
-class GainFit:
-    """Result of :func:`tune_gains`.
-
-    Attributes
-    ----------
-    values : tuned gains by ``[observer]`` key
-    stderr : their standard errors (NaN where a gain had no effect)
-    initial : the gains started from
-    bounds : the bounds used
-    success, message : from :func:`scipy.optimize.least_squares`, plus checks here
-    nfev : evaluations of the estimators (Jacobian columns included)
-    rms_before, rms_after : pooled RMS over the fitted logs [N m]
-    holdout_rms_before, holdout_rms_after : pooled RMS over the held-out logs [N m]
-        (NaN without holdout)
-    per_log : RMS per log
-    reference : the reference used (``clutch_torque_true``, ``flywheel_torque_calibrated``
-        or ``smoother``)
-    evaluator : ``"fast"`` (cached reverse path) or ``"run_estimators"``
-    no_effect : gains whose Jacobian column was zero (kept at their initial value)
-    seconds : wall time of the fit [s] (not written to the calibration file)
-    """
-
-    values: Mapping[str, float]
-    stderr: Mapping[str, float]
-    initial: Mapping[str, float]
-    bounds: Mapping[str, tuple[float, float]]
-    success: bool
-    message: str
-    nfev: int
-    rms_before: float
-    rms_after: float
-    holdout_rms_before: float
-    holdout_rms_after: float
-    per_log: tuple[LogRms, ...]
-    reference: str
-    evaluator: str
-    no_effect: tuple[str, ...] = ()
-    seconds: float = field(default=float("nan"), compare=False)
-
-    def report(self) -> dict[str, Any]:
-        """TOML-ready table (deterministic: no timing)."""
-        return {
-            "success": bool(self.success), "message": self.message, "nfev": int(self.nfev),
-            "reference": self.reference, "evaluator": self.evaluator,
-            "rms_before": _f(self.rms_before), "rms_after": _f(self.rms_after),
-            "holdout_rms_before": _f(self.holdout_rms_before),
-            "holdout_rms_after": _f(self.holdout_rms_after),
-            "no_effect": list(self.no_effect),
-            "initial": {k: _f(v) for k, v in self.initial.items()},
-            "bounds": {k: [_f(a), _f(b)] for k, (a, b) in self.bounds.items()},
-            "logs": [{"source": r.source, "role": r.role, "samples": r.samples,
-                      "rms_before": _f(r.before), "rms_after": _f(r.after)}
-                     for r in self.per_log],
-        }
-
-    def summary_rows(self) -> list[tuple[str, str, str, str, str]]:
-        """Rows for :meth:`CalibrationRun.summary`."""
-        rows = []
-        for k in self.values:
-            se = self.stderr.get(k, math.nan)
-            rows.append((f"[observer] {k}", f"{self.values[k]:.4g}",
-                         "" if not math.isfinite(se) else f"{se:.2g}",
-                         "ok" if self.success else "FAILED",
-                         f"from {self.initial[k]:.4g}"
-                         + (" (no effect)" if k in self.no_effect else "")))
-        rows.append(("combined RMS, fitted logs [N m]", f"{self.rms_after:.2f}", "",
-                     "info", f"before {self.rms_before:.2f}; {self.nfev} evaluations, "
-                     f"{self.seconds:.1f} s, reference {self.reference}"))
-        if math.isfinite(self.holdout_rms_before):
-            rows.append(("combined RMS, held-out logs [N m]",
-                         f"{self.holdout_rms_after:.2f}", "", "info",
-                         f"before {self.holdout_rms_before:.2f}"))
-        return rows
 
 
 # -- the reference -------------------------------------------------------------------
@@ -240,19 +152,19 @@ class _Problem:
         self.window, self.ref_w = window, ref[window]
         self._forward_cache: dict[tuple, np.ndarray] = {}
         self.mode = "run_estimators"
+        self.note: str | None = None
         if fast:
-            try:
-                self._prepare()
-                check = self._slow(params.observer)
-                mine = self._fast(params.observer)
-                scale = max(1.0, float(np.nanmax(np.abs(check))))
-                if np.allclose(mine, check, rtol=0, atol=1e-6 * scale, equal_nan=True):
-                    self.mode = "fast"
-            except ClutchcalError:
-                raise
-            except Exception as e:  # internals changed: stay correct, be slower
-                warnings.warn(f"gain tuning: fast evaluator unavailable ({e}); "
-                              "using run_estimators", stacklevel=2)
+            self._prepare()
+            check = self._slow(params.observer)
+            mine = self._fast(params.observer)
+            scale = max(1.0, float(np.nanmax(np.abs(check))))
+            dev = float(np.nanmax(np.abs(mine - check))) if mine.size else 0.0
+            if np.allclose(mine, check, rtol=0, atol=1e-6 * scale, equal_nan=True):
+                self.mode = "fast"
+            else:   # stay correct, be slower; said in the result's notes
+                self.note = (f"gain tuning: {log.source}: the fast evaluator differs from "
+                             f"run_estimators by up to {dev:.3g} N m at the initial gains; "
+                             "this log is evaluated by run_estimators (slower)")
         self._forward_cache.clear()
 
     # the public path
@@ -376,7 +288,8 @@ def _autocorr_time(e: np.ndarray, max_lag: int = 2000) -> float:
 def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration | None = None,
                holdout: int = 0, reference: str = "auto", keys: Sequence[str] = KEYS,
                bounds: Mapping[str, tuple[float, float]] | None = None,
-               max_nfev: int = 12, fast: bool = True) -> GainFit:
+               max_nfev: int = 12, fast: bool = True,
+               progress: Callable[[int], None] | None = None) -> GainFit:
     """Tune observer gains so that the combined estimate (eq. 28) fits ``reference``.
 
     Parameters
@@ -401,7 +314,11 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
         Iterations of the trust-region solver (each costs one evaluation plus a
         Jacobian; :attr:`GainFit.nfev` counts every evaluation).
     fast
-        Use the cached evaluator (checked against ``run_estimators``).
+        Use the cached evaluator (checked against ``run_estimators`` on each log; a
+        log where they disagree is evaluated by ``run_estimators``, said in
+        :attr:`GainFit.notes`).
+    progress
+        Called with the number of evaluations so far, at each evaluation.
 
     Returns
     -------
@@ -448,6 +365,8 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
 
         def residuals(u: np.ndarray) -> np.ndarray:
             nfev[0] += 1
+            if progress is not None:
+                progress(nfev[0])
             obs = observer_at(u)
             return np.concatenate([p.error(obs) for p in probs]) * norm
 
@@ -524,12 +443,13 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
         for role, ps, bs, as_ in (("fit", problems, e_before, e_after),
                                   ("holdout", held_problems, h_before, h_after))
         for p, b, a in zip(ps, bs, as_))
-    at_bound = [k for k, v in zip(keys, sol.x) if k not in no_effect
-                and (abs(v - math.log(bnds[k][0])) < 1e-3 or abs(v - math.log(bnds[k][1])) < 1e-3)]
+    # the gains returned (sol.x, or the initial ones when the fit did not improve)
+    at_bound = [k for k in keys if k not in no_effect
+                and (values[k] <= bnds[k][0] * 1.001 or values[k] >= bnds[k][1] / 1.001)]
+    if not improved:   # the Jacobian describes sol.x, not the kept gains
+        stderr = {k: math.nan for k in keys}
     for k in at_bound:
         stderr[k] = math.nan  # a bound, not a minimum: no curvature to speak of
-    if not improved:   # the Jacobian and the bounds describe sol.x, not the kept gains
-        stderr, at_bound = {k: math.nan for k in keys}, []
     msg = sol.message.rstrip(".")
     if stages:
         msg += f" ({'; '.join(stages)})"
@@ -541,6 +461,7 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
     if at_bound:
         msg += f"; at a bound: {', '.join(at_bound)}"
     modes_used = sorted({p.mode for p in problems + held_problems})
+    notes = tuple(dict.fromkeys(p.note for p in problems + held_problems if p.note))
     return GainFit(
         values=MappingProxyType(values), stderr=MappingProxyType(stderr),
         initial=MappingProxyType(x0), bounds=MappingProxyType(bnds),
@@ -549,4 +470,5 @@ def tune_gains(logs: Sequence[Log], params: Params, *, calibration: Calibration 
         holdout_rms_before=_rms(h_before) if held_problems else math.nan,
         holdout_rms_after=_rms(h_after) if held_problems else math.nan,
         per_log=per_log, reference=", ".join(ref_names), evaluator=", ".join(modes_used),
-        no_effect=no_effect, seconds=_time.perf_counter() - t_start)
+        no_effect=no_effect, at_bound=tuple(at_bound), notes=notes,
+        seconds=_time.perf_counter() - t_start)

@@ -6,18 +6,34 @@ from pathlib import Path
 
 import click
 
-from clutchcal.cli.common import (builtin_log, dbc_option, fleet_exit, force_option,
-                                  given_params,
-                                  logs_argument, map_option, note, params_option, rate_option,
-                                  scheduler_option, workers_option)
+from clutchcal.cli.common import (LazyHelpOption, builtin_log, calibration_option,
+                                  dbc_option, examples, fleet_exit, force_option,
+                                  given_params, logs_argument, map_option, note,
+                                  params_option, progress_enabled, quiet_option, rate_option,
+                                  scheduler_option, warn, workers_option)
 from clutchcal.errors import ClutchcalError
 
+#: Above this size an output is announced with a warning [bytes].
+LARGE_OUTPUT = 256 * 2**20
 
-@click.command()
+
+def _only_names() -> str:
+    from clutchcal.estimators import ESTIMATORS
+    from clutchcal.estimators.available import KALMAN_ROWS
+
+    return ", ".join(ESTIMATORS + KALMAN_ROWS)
+
+
+@click.command(short_help="Run the paper's estimators over logs; RMS table, CSV.",
+               epilog=examples(
+                   "clutchcal estimate -o est.csv                  (built-in scenario)",
+                   "clutchcal estimate run.mf4 --map map.toml -o est.parquet --metrics m.json",
+                   "clutchcal estimate logs/*.csv --calibration cal.toml -o est.csv",
+                   "clutchcal estimate truck.log --dbc j1939.dbc --map truck.toml "
+                   "--only forward -o fwd.csv"))
 @logs_argument
 @params_option
-@click.option("--calibration", "calibration_path", type=click.Path(dir_okay=False),
-              help="Calibration file (TOML) from `clutchcal calibrate`.")
+@calibration_option
 @map_option
 @dbc_option
 @click.option("-o", "--output", required=True, type=click.Path(),
@@ -25,13 +41,19 @@ from clutchcal.errors import ClutchcalError
               "An existing folder, or a name with {log} in it (e.g. out/{log}.parquet): "
               "one file per log, each written as soon as its log is done.")
 @click.option("--metrics", "metrics_path", type=click.Path(dir_okay=False),
-              help="Write the RMS table as JSON (needs a reference torque in the log).")
-@click.option("--only", help="Comma-separated estimators to run, e.g. forward,combined.")
+              help="Write the RMS table as JSON (needs a reference torque in the log): "
+              "the one log's figures or, for several, pooled, with a \"logs\" list of "
+              "each log's.")
+@click.option("--only", cls=LazyHelpOption, help_fill=_only_names, metavar="NAMES",
+              help="Comma-separated estimators to run ({}); a signal they need that the "
+              "log lacks is then an error. Default: every estimator the log allows, the "
+              "others listed with the reason.")
 @click.option("--offline", is_flag=True,
               help="Zero-phase (non-causal) derivatives in the reverse path.")
 @rate_option
 @workers_option
 @scheduler_option
+@quiet_option
 @force_option
 def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, metrics_path,
              only, offline, rate, workers, scheduler, force):
@@ -39,7 +61,10 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
 
     With no LOG, runs on the built-in paper scenario. With several LOGs, their
     estimates are written one after the other (column ``log`` tells which), or, with
-    -o FOLDER or -o 'out/{log}.csv', one file per log. One bad log is reported and
+    -o FOLDER or -o 'out/{log}.csv', one file per log. Without --params, a log with a
+    params.toml beside it (the fleet layout) is estimated with that file. A log that
+    lacks the signals of some estimators (an engine-only truck or OBD2 log) gets the
+    others, with a note naming what was left out and why. One bad log is reported and
     skipped, the others complete. Exit status: 0 all logs done, 1 some failed, 2 bad
     usage or every log failed.
     """
@@ -50,6 +75,10 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
 
     items = list(logs) or [builtin_log("estimate")]
     tasks, parts = _plan_outputs(items, output, force=force)  # checked before the work
+    if progress_enabled() and not scheduler and (workers or 1) == 1:  # here: show writing
+        import dataclasses
+
+        tasks = [dataclasses.replace(t, progress=True) for t in tasks]
     if metrics_path:
         check_writable(metrics_path, force=force)
     params = given_params(params_path)  # None: each log's own params.toml
@@ -87,6 +116,11 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
     if not done:
         raise ClutchcalError(f"every log failed ({len(failed)} of {len(items)})",
                              hint=failed[0] if len(failed) == 1 else "see above")
+    size = sum(r.rows * len(r.columns) for r in done) * (
+        14 if str(output).lower().endswith(".csv") else 8)
+    if size > LARGE_OUTPUT:
+        warn(f"{output}: wrote {sum(r.rows for r in done)} rows, about "
+             f"{size / 2**20:.0f} MB" + (f" (--rate {rate:g} Hz)" if rate else ""))
     note(f"wrote {output}" if parts is not None or len(tasks) == 1 else
          f"wrote {len(done)} estimate files to {Path(tasks[0].output).parent}")
     if metrics_path:
@@ -94,15 +128,12 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
         if not metrics:
             raise ClutchcalError("no reference torque in the log, no metrics", path=metrics_path,
                                  hint="metrics need clutch_torque_true or flywheel_torque_raw")
-        if len(items) == 1:
-            text = metrics[0].metrics.to_json()
-        else:  # one entry per log, named
-            import json
+        import json
 
-            from clutchcal.metrics import json_safe
+        from clutchcal.metrics import metrics_document
 
-            text = json.dumps([{"log": r.source, **json_safe(r.metrics.to_dict())}
-                               for r in metrics], indent=2) + "\n"
+        doc = metrics_document([(r.source, r.metrics.to_dict(), r.notes) for r in metrics])
+        text = json.dumps(doc, indent=2) + "\n"
         write_text_atomic(metrics_path, text, force=force)
         note(f"wrote {metrics_path}")
     fleet_exit("estimate", failed, len(items))
