@@ -184,7 +184,7 @@ def test_report_shows_progress_on_a_terminal(tmp_path, short_csv, monkeypatch):
     r = run("report", short_csv, "--no-kalman", "--max-event-figures", "0", "--format",
             "svg", "-o", tmp_path / "rep")
     assert r.exit_code == 0, r.output
-    assert "report: estimating 1/1" in r.stderr and "\r" in r.stderr
+    assert "report: figure 1/" in r.stderr and "\r" in r.stderr
     assert "step" in r.stderr                       # the tqdm counter
 
 

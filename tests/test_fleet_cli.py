@@ -55,7 +55,7 @@ def test_a_damaged_and_an_unreadable_log_do_not_sink_the_fleet(fleet, tmp_path, 
     whole_rows = damaged.read_bytes().count(b"\n") - 1      # less the header
     assert int((df["log"] == str(damaged)).sum()) == whole_rows  # read as far as whole
     m = json.loads(met.read_text())
-    assert [x["log"] for x in m] == [str(good[0]), str(damaged), str(good[1])]
+    assert [x["log"] for x in m["logs"]] == [str(good[0]), str(damaged), str(good[1])]
     # the same logs alone give the same rows (the bad ones change nothing else)
     alone = tmp_path / "alone.csv"
     assert run("estimate", good[0], good[1], "-o", alone, "--only", "forward,combined",
@@ -131,4 +131,4 @@ def test_serial_workers_and_a_local_cluster_give_identical_bytes(fleet, tmp_path
                          ("e.csv", "m.json", "cal.toml", "report/rms.json",
                           "report/rms.csv")}
     assert outputs["serial"] == outputs["workers"] == outputs["cluster"]
-    assert len(json.loads(outputs["serial"]["m.json"])) == 4
+    assert len(json.loads(outputs["serial"]["m.json"])["logs"]) == 4

@@ -265,7 +265,7 @@ def collect(outcomes, *, total: int) -> tuple[list, list[str]]:
     good, failed = [], []
     for outcome in outcomes:
         for line in outcome.warnings:
-            note(f"Warning: {line}")
+            warn(line)
         if outcome.ok:
             good.append(outcome.value)
         else:

@@ -92,7 +92,7 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
                     calibration=calibration, only=names, offline=offline,
                     channel_map=map_path, dbc=dbc_paths, rate=rate):
                 for line in outcome.warnings:
-                    note(f"Warning: {line}")
+                    warn(line)
                 if not outcome.ok:
                     failed.append(outcome.error)
                     if len(items) == 1:
@@ -116,11 +116,12 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
     if not done:
         raise ClutchcalError(f"every log failed ({len(failed)} of {len(items)})",
                              hint=failed[0] if len(failed) == 1 else "see above")
-    size = sum(r.rows * len(r.columns) for r in done) * (
-        14 if str(output).lower().endswith(".csv") else 8)
+    rows = sum(r.rows for r in done)
+    columns = max(len(r.columns) for r in done)
+    size = rows * columns * (14 if str(output).lower().endswith(".csv") else 8)
     if size > LARGE_OUTPUT:
-        warn(f"{output}: wrote {sum(r.rows for r in done)} rows, about "
-             f"{size / 2**20:.0f} MB" + (f" (--rate {rate:g} Hz)" if rate else ""))
+        warn(f"{output}: wrote {rows} rows x {columns} columns, about "
+             f"{size / 2**20:.1f} MB" + (f" (--rate {rate:g} Hz)" if rate else ""))
     note(f"wrote {output}" if parts is not None or len(tasks) == 1 else
          f"wrote {len(done)} estimate files to {Path(tasks[0].output).parent}")
     if metrics_path:
