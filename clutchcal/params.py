@@ -1,10 +1,12 @@
 """The estimator's model of the vehicle: frozen dataclasses loaded from TOML.
 
-A parameter file has three tables (DESIGN.md, "Parameters file"):
+A parameter file has three tables (DESIGN.md, "Parameters file") and an optional
+fourth, ``[kalman]``, the noise model of the driveline Kalman filter and smoother
+(:class:`Kalman`):
 
 ``[driveline]`` and ``[vehicle]`` must be complete: a vehicle half-given and silently
-completed from another vehicle's numbers is worse than an error. ``[observer]`` may be
-partial or absent; its defaults apply. Unknown tables and keys, wrong types and
+completed from another vehicle's numbers is worse than an error. ``[observer]`` and
+``[kalman]`` may be partial or absent; their defaults apply. Unknown tables and keys, wrong types and
 non-physical values are :class:`~clutchcal.errors.ParameterError` naming the key and
 the file.
 
@@ -154,6 +156,101 @@ class Observer:
 
 
 @dataclass(frozen=True)
+class Kalman:
+    """Noise model of the driveline Kalman filter and RTS smoother (``[kalman]``).
+
+    Everything here is optional with a generic default for the class of vehicle (a
+    front-driven P2 hybrid of 1.2-2.5 t with a ~150 N m engine and a ~200 N m motor),
+    derived as stated per key, never fitted to the built-in simulator. Process noise is
+    white, given in continuous time (the discrete variance per step is the intensity
+    squared times the step, so nothing depends on the log's rate); measurement noise is
+    per *measurement* (a new bus value), not per log sample
+    (:mod:`clutchcal.estimators.kalman_sensors`). The drive-shaft stiffness and damping
+    of the model are ``[driveline] shaft_stiffness``/``shaft_damping``; the wheel-speed
+    sensor's lag is ``[observer] wheel_speed_latency`` plus half of its
+    ``wheel_speed_period`` (a wheel speed is a pulse count over its period: its value
+    is the mean over that period, centred half a period back).
+
+    Attributes
+    ----------
+    engine_torque_noise : [N m √s] unmodelled torque on the engine (damper and
+        friction ripple): a few N m at the observer's ~1-3 Hz bandwidth
+    motor_torque_noise : [N m √s] the same on the motor (its torque report's ripple)
+    wheel_torque_noise : [N m √s] unmodelled torque at the wheel (tyre, road
+        unevenness, differential): ~20 N m at the shafts' ~4 Hz mode
+    clutch_torque_rate : [N m /√s] random walk of a slipping clutch's torque: an
+        actuator closes from kiss point to ~400 N m capacity in ~0.5 s
+    locked_clutch_noise : [N m √s] on the algebraic clutch torque while locked
+    engine_error_std : [N m] stationary σ of the engine torque report's error: the
+        ±10 % steady-state accuracy of an ECU's torque map (DESIGN.md) on ~150 N m,
+        taken as ±2σ with transients
+    engine_error_time : [s] its correlation time: the ECU torque model's transient
+        error (fuel film, manifold filling) lasts a few tenths of a second
+    road_load_std : [N m] stationary σ of the road load beyond eq. (13) at the wheel:
+        ~3 % grade or a strong headwind on a 2 t car at r_w 0.33 m, or a 10 % J_v error
+        at 1 m/s²
+    road_load_time : [s] its correlation time (grade and wind change over seconds)
+    shift_torque_rate : [N m /√s] random walk of a DCT clutch's torque in a shift
+        (~1000 N m at the wheel side within a 0.25 s shift)
+    shift_start_std : [N m] σ of that torque about the coupled shaft torque
+    damper_speed_noise : [rad/s] σ of the engine speed about the motor speed while
+        locked, at any instant (the torsional damper's twist rate; a deviation, not an
+        increment, so it does not scale with the step: ~0.02 rad/s, a tenth of a
+        2 rpm speed quantum)
+    dct_slip_threshold : [rad/s] motor against input-shaft speed beyond which an
+        engaged DCT clutch slips (mode *shift*); a few quanta of a TCU speed signal
+    degraded_deweight : wheel-speed variance factor while brake, ABS or TCS is active
+        (the wheel is braked or spinning: its speed says little about the driveline)
+    degraded_load_factor : road-load intensity factor while degraded (brake torque:
+        ~3000 N m within a second)
+    engine_speed_std, motor_speed_std, wheel_speed_std : [rad/s] σ of one
+        measurement; 0: from the log (quantisation step and white noise)
+    wheel_noise_factor : factor on the wheel speed's σ estimated from the log: its
+        quantisation error is not white (at a steady speed one quantum persists over
+        many updates), 4 is the σ of a quantum held over ~16 updates against q/√12
+    nis_gate : normalized innovation squared (χ², one degree of freedom) beyond which
+        a wheel-speed measurement is inconsistent with the model and is not used
+        (9: a 3σ gate, 0.3 % false rejections of consistent data); 0 disables
+    divergence_factor : the estimate counts as diverged where |T| exceeds this
+        multiple of the largest |C_i T'_e,n| + |T_m| in the log (plus 50 N m); the
+        forward observer's estimate stands in there (a clutch carries no more than
+        the engine and motor can drive)
+    """
+
+    engine_torque_noise: float = 4.0
+    motor_torque_noise: float = 4.0
+    wheel_torque_noise: float = 60.0
+    clutch_torque_rate: float = 600.0
+    locked_clutch_noise: float = 1.0
+    engine_error_std: float = 8.0
+    engine_error_time: float = 0.3
+    road_load_std: float = 200.0
+    road_load_time: float = 5.0
+    shift_torque_rate: float = 2000.0
+    shift_start_std: float = 0.5
+    damper_speed_noise: float = 0.02
+    dct_slip_threshold: float = 2.0
+    degraded_deweight: float = 1e4
+    degraded_load_factor: float = 3000.0
+    engine_speed_std: float = 0.0
+    motor_speed_std: float = 0.0
+    wheel_speed_std: float = 0.0
+    wheel_noise_factor: float = 4.0
+    nis_gate: float = 9.0
+    divergence_factor: float = 3.0
+
+    def replace(self, **changes: Any) -> Kalman:
+        """A copy with fields changed (validated)."""
+        k = replace(self, **changes)
+        _check_table(k, "kalman", "<replace>")
+        return k
+
+    def wheel_lag(self, observer: Observer) -> float:
+        """[s] first-order lag of the wheel-speed sensor: latency plus half a period."""
+        return max(observer.wheel_speed_latency + 0.5 * observer.wheel_speed_period, 1e-4)
+
+
+@dataclass(frozen=True)
 class Params:
     """The estimator's whole vehicle model; ``source`` says where it was read from."""
 
@@ -161,11 +258,12 @@ class Params:
     vehicle: Vehicle
     observer: Observer = field(default_factory=Observer)
     source: str = "built-in default"
+    kalman: Kalman = field(default_factory=Kalman)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
-        """The three tables as plain TOML-ready values (tuples become lists)."""
+        """The tables as plain TOML-ready values (tuples become lists)."""
         out = {}
-        for name in ("driveline", "vehicle", "observer"):
+        for name in ("driveline", "vehicle", "observer", "kalman"):
             d = asdict(getattr(self, name))
             out[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
         return out
@@ -210,11 +308,20 @@ _POSITIVE = {
     "engine_inertia", "motor_inertia", "mass", "wheel_radius", "equivalent_inertia",
     "air_density", "forward_bandwidth", "forward_damping", "derivative_time_constant",
     "reverse_filter_time_constant", "reverse_filter_order", "shaft_stiffness",
+    # [kalman]
+    "engine_torque_noise", "motor_torque_noise", "wheel_torque_noise",
+    "clutch_torque_rate", "locked_clutch_noise", "engine_error_std", "engine_error_time",
+    "road_load_std", "road_load_time", "shift_torque_rate", "shift_start_std",
+    "damper_speed_noise", "dct_slip_threshold", "degraded_deweight", "wheel_noise_factor",
+    "divergence_factor",
 }
 _NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
                 "feedback_gain_degraded", "scaling_gain", "wheel_speed_period",
                 "wheel_speed_latency", "degrade_in_shifts", "degraded_hold",
-                "shaft_damping"}
+                "shaft_damping",
+                # [kalman]
+                "degraded_load_factor", "engine_speed_std", "motor_speed_std",
+                "wheel_speed_std", "nis_gate"}
 
 
 def _number(value: Any, key: str, path: str) -> float:
@@ -279,10 +386,14 @@ def _check_driveline(d: Driveline, path: str) -> None:
         raise ParameterError("[driveline] input_inertia must be [J_e1, J_e2]", path=path)
 
 
-def _check_observer(o: Observer, path: str) -> None:
+def _check_table(o: Any, section: str, path: str) -> None:
     for f in fields(o):
-        _check_value(f.name, _number(getattr(o, f.name), f"[observer] {f.name}", path), path,
-                     "observer")
+        _check_value(f.name, _number(getattr(o, f.name), f"[{section}] {f.name}", path), path,
+                     section)
+
+
+def _check_observer(o: Observer, path: str) -> None:
+    _check_table(o, "observer", path)
 
 
 def params_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Params:
@@ -294,10 +405,10 @@ def params_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Para
         For unknown tables or keys, missing ``[driveline]``/``[vehicle]`` keys, wrong
         types and non-physical values; the message names the key and ``source``.
     """
-    unknown = sorted(set(data) - {"driveline", "vehicle", "observer"})
+    unknown = sorted(set(data) - {"driveline", "vehicle", "observer", "kalman"})
     if unknown:
         raise ParameterError(f"unknown table [{unknown[0]}]", path=source,
-                             hint="tables are [driveline], [vehicle], [observer]")
+                             hint="tables are [driveline], [vehicle], [observer], [kalman]")
     for section in ("driveline", "vehicle"):
         if section not in data:
             raise ParameterError(f"missing table [{section}]", path=source)
@@ -308,7 +419,8 @@ def params_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Para
     _check_driveline(driveline, source)
     vehicle = _build(Vehicle, data["vehicle"], "vehicle", source, True)
     observer = _build(Observer, data.get("observer", {}), "observer", source, False)
-    return Params(driveline, vehicle, observer, source)
+    kalman = _build(Kalman, data.get("kalman", {}), "kalman", source, False)
+    return Params(driveline, vehicle, observer, source, kalman)
 
 
 def read_toml(path: str | Path, *, what: str) -> dict[str, Any]:

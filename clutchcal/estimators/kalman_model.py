@@ -21,7 +21,8 @@ States (``STATES``; SI units)
                    walk while a shift runs; while coupled the algebraic shaft torque at
                    the motor T_s / R, so that a shift starts from it; 0 in neutral)
  8    ω_w,s        the wheel-speed sensor's view of ω_w [rad/s]: a first-order lag of
-                   ``wheel_lag`` standing for the bus latency and the 50 Hz hold
+                   ``[observer] wheel_speed_latency`` + ½ ``wheel_speed_period`` (a
+                   pulse count over its period, reported late)
 ====  ===========  =========================================================================
 
 Inputs ``u = [C_i T'_e,n, T_m, T_v]`` [N m] (T_v: eq. 13 evaluated at the measured wheel
@@ -36,7 +37,8 @@ Dynamics (continuous time, then zero-order-hold discretised with the log's step)
   torque is algebraic, ``T_ec = u0 + ΔT_e − J_d ω̇`` (the engine side of eq. 14; its
   engine-torque error is what the open phases, neutral idle charging and the wheel side
   pin down);
-- in gear: ``T_s = k_o θ + b_o (ω_m / R − ω_w)`` (eq. 12, R = i_t i_f) and
+- in gear: ``T_s = k_o θ + b_o (ω_m / R − ω_w)`` (eq. 12, R = i_t i_f; k_o, b_o are
+  ``[driveline] shaft_stiffness``, ``shaft_damping``) and
   ``J_v ω̇_w = T_s − u2 − T_L`` (eq. 6, 24); in neutral and during shifts the wheel is cut
   from the motor (T_s = 0, θ reset) and a shift's unknown torque is T_c.
 
@@ -44,21 +46,23 @@ Brake, ABS or TCS active (*degraded*): the wheel-speed measurement is de-weighte
 ``degraded_deweight`` (its variance multiplied) and the road-load disturbance may move
 ``degraded_load_factor`` times faster (brake torque).
 
-Noise: measurement standard deviations default to the signal's quantisation step over
-√12 combined with white noise estimated from the log (:func:`measurement_noise`);
-process noise intensities are :class:`KalmanTuning` fields, documented there.
+Noise: the ``[kalman]`` table of the parameter file (:class:`clutchcal.params.Kalman`,
+continuous-time process intensities). A measurement is a new bus value only
+(:mod:`.kalman_sensors`: held and interpolated samples are not measurements, ``mask``),
+its σ per measurement defaults to the signal's quantisation step over √12 combined
+with white noise, both estimated on the new samples.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Any
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
 
+from clutchcal.estimators.kalman_sensors import measurement_noise, new_samples, update_period
 from clutchcal.estimators.modes import DEGRADING_FLAGS
-from clutchcal.params import G, Params
+from clutchcal.params import G, Kalman, Params
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
 
 STATES = ("engine_speed", "motor_speed", "wheel_speed", "shaft_twist", "clutch_torque",
@@ -76,72 +80,9 @@ REQUIRED_SIGNALS = ("engine_speed", "motor_speed", "wheel_speed", "engine_torque
 _KPH = 1 / 3.6
 
 
-@dataclass(frozen=True)
-class KalmanTuning:
-    """Noise model and the parts of the driveline the parameter file lacks.
-
-    Process noise is white, given as a continuous intensity (the discrete variance
-    per step is the intensity times the step, so the tuning does not depend on the
-    log's rate).
-
-    Attributes
-    ----------
-    engine_torque_noise, motor_torque_noise, wheel_torque_noise : [N m √s]
-        unmodelled torque on the engine (damper oscillation, friction), the motor and
-        the wheel (tyre, differential)
-    clutch_torque_rate : [N m / √s] random-walk intensity of T_ec while slipping
-    locked_clutch_noise : [N m √s] on the algebraic T_ec while locked
-    engine_error_std, engine_error_time : stationary σ [N m] and correlation time [s]
-        of ΔT_e
-    road_load_std, road_load_time : stationary σ [N m] and correlation time [s] of T_L
-    shift_torque_rate : [N m / √s] random-walk intensity of T_c during a shift
-    shift_start_std : [N m] σ of T_c about T_s / R while coupled (the value a shift
-        starts from)
-    shaft_stiffness, shaft_damping : k_o [N m/rad], b_o [N m s/rad] of eq. (12), both
-        drive shafts at the wheel (not in the parameter file; the defaults are the
-        built-in vehicle's nominal values)
-    wheel_lag : [s] first-order lag standing for the wheel-speed bus latency plus half
-        its update period, less the half sample a lag overstates (20 ms latency, 20 ms
-        hold on the built-in vehicle's CAN; tuned on the simulator)
-    damper_speed_noise : [rad/s] per-step σ of the engine speed about the motor speed
-        while locked (the torsional damper's twist rate; keeps the two speeds separate
-        measurements of one body)
-    dct_slip_threshold : [rad/s] motor against input-shaft speed beyond which an
-        engaged DCT clutch counts as slipping (mode *shift*)
-    degraded_deweight : wheel-speed variance factor while brake/ABS/TCS is active
-    degraded_load_factor : road-load disturbance intensity factor while degraded
-    engine_speed_std, motor_speed_std, wheel_speed_std : [rad/s] measurement noise;
-        None: from the log (:func:`measurement_noise`)
-    wheel_noise_factor : factor on the estimated wheel-speed σ (the 50 Hz hold and
-        quantisation are not white)
-    """
-
-    engine_torque_noise: float = 4.0
-    motor_torque_noise: float = 4.0
-    wheel_torque_noise: float = 60.0
-    clutch_torque_rate: float = 600.0
-    locked_clutch_noise: float = 1.0
-    engine_error_std: float = 8.0
-    engine_error_time: float = 0.3
-    road_load_std: float = 200.0
-    road_load_time: float = 5.0
-    shift_torque_rate: float = 2000.0
-    shift_start_std: float = 0.5
-    shaft_stiffness: float = 12000.0
-    shaft_damping: float = 250.0
-    wheel_lag: float = 0.025
-    damper_speed_noise: float = 0.02
-    dct_slip_threshold: float = 2.0
-    degraded_deweight: float = 1e4
-    degraded_load_factor: float = 3000.0
-    engine_speed_std: float | None = None
-    motor_speed_std: float | None = None
-    wheel_speed_std: float | None = None
-    wheel_noise_factor: float = 4.0
-
-    def replace(self, **changes: Any) -> KalmanTuning:
-        """A copy with fields changed."""
-        return replace(self, **changes)
+#: The noise model: the ``[kalman]`` table of the parameter file (its class is
+#: :class:`clutchcal.params.Kalman`; this name is kept for callers that override it).
+KalmanTuning = Kalman
 
 
 @dataclass(frozen=True)
@@ -173,8 +114,12 @@ class ModelData:
     u : (n, 3) inputs [N m]; y : (n, 3) measurements [rad/s]
     x0, P0 : initial state and covariance
     torque_constant : C_i used to scale T'_e,n
-    noise : measurement σ [rad/s] used, by name
+    noise : σ of one measurement [rad/s], by name
     dt : step [s]
+    meta : ``runs`` (mode-run edges), ``periods`` (update period of each measured
+        speed [samples])
+    mask : (n,) uint8, bit j set where measurement j is new (a bus value, not a
+        held or interpolated sample); None: every sample
     """
 
     modes: list[Mode]
@@ -187,53 +132,10 @@ class ModelData:
     noise: dict[str, float]
     dt: float
     meta: dict = field(default_factory=dict)
+    mask: np.ndarray | None = None
 
 
-# -- noise --------------------------------------------------------------------------
-
-def _quantum_of_steps(d: np.ndarray) -> float:
-    d = np.abs(d)
-    d = d[d > 1e-12]
-    if d.size < 10:
-        return 0.0
-    small = np.quantile(d, 0.02)
-    cand = d[d <= small * 1.5 + 1e-15]
-    q = float(np.median(cand))
-    # a quantised signal has (nearly) every step a multiple of q
-    if q <= 0 or np.median(np.abs(d / q - np.rint(d / q))) > 0.05:
-        return 0.0
-    return q
-
-
-def measurement_noise(x: np.ndarray, *, max_samples: int = 1 << 18) -> float:
-    """Measurement-noise σ of a speed signal estimated from the log [its unit].
-
-    ``sqrt(q²/12 + σ_w²)`` with q the quantisation step (``_quantum_of_steps``) and σ_w the
-    white noise seen in the second differences (robust: 1.4826 MAD / √6), measured
-    over the samples where the signal changes (held bus values repeat). Logs longer
-    than ``max_samples`` are estimated on 64 evenly spaced contiguous stretches of
-    ``max_samples / 64`` samples (noise statistics do not need the whole hour).
-    """
-    x = np.asarray(x, dtype=np.float64)
-    if x.size > max_samples:
-        m = max_samples // 64
-        starts = np.linspace(0, x.size - m, 64).astype(np.int64)
-        parts = [x[s0:s0 + m] for s0 in starts]
-    else:
-        parts = [x]
-    d_all, dd_all = [], []
-    for xp in parts:
-        d = np.diff(xp)
-        d_all.append(d)
-        moving = np.flatnonzero(d != 0)
-        if moving.size > 2:
-            dd_all.append(np.diff(xp[np.r_[moving, moving[-1] + 1]], 2))
-    q = _quantum_of_steps(np.concatenate(d_all))
-    white = 0.0
-    dd = np.concatenate(dd_all) if dd_all else np.zeros(0)
-    if dd.size > 19:
-        white = 1.4826 * float(np.median(np.abs(dd - np.median(dd)))) / np.sqrt(6)
-    return float(np.sqrt(q * q / 12 + white * white)) or 1e-3
+# (measurement_noise and the new-sample detection: clutchcal.estimators.kalman_sensors)
 
 
 # -- torque constant ----------------------------------------------------------------
@@ -523,7 +425,7 @@ def road_load_model(log: Log, params: Params, sl: slice = slice(None), *,
     return out
 
 
-def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTuning,
+def build_mode(key: tuple[int, int, int, int], params: Params, tuning: Kalman,
                dt: float, sigma: np.ndarray) -> Mode:
     """The discrete system of one mode (see the module docstring)."""
     ec, gear, kind, deg = key
@@ -535,7 +437,8 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
         jm = dl.motor_inertia + dl.input_inertia[0 if gear % 2 == 1 else 1]
     else:
         ratio, jm = 1.0, dl.motor_inertia
-    k, b = tu.shaft_stiffness, tu.shaft_damping
+    k, b = dl.shaft_stiffness, dl.shaft_damping
+    wheel_lag = tu.wheel_lag(params.observer)
     # shaft torque T_s = ts @ x
     ts = np.zeros(n)
     if kind == COUPLED:
@@ -578,7 +481,7 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
         A[ITH, IWM], A[ITH, IWW] = 1.0 / ratio, -1.0
     A[IDE, IDE] = -1.0 / tu.engine_error_time
     A[ITL, ITL] = -1.0 / tu.road_load_time
-    A[IWS, IWW], A[IWS, IWS] = 1.0 / tu.wheel_lag, -1.0 / tu.wheel_lag
+    A[IWS, IWW], A[IWS, IWS] = 1.0 / wheel_lag, -1.0 / wheel_lag
     # zero-order hold
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = A * dt, B * dt
@@ -619,7 +522,7 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
     Q = np.diag(q * dt)
     if ec == CLUTCH_LOCKED:  # ω_e and ω_m are one body: one noise, plus the damper's
         Q[IWE, IWM] = Q[IWM, IWE] = Q[IWM, IWM]
-        Q[IWE, IWE] = Q[IWM, IWM] + tu.damper_speed_noise ** 2
+        Q[IWE, IWE] = Q[IWM, IWM] + tu.damper_speed_noise ** 2   # a deviation
     if kind == COUPLED:
         # consistent state at a switch into a shift: while coupled, T_c is the
         # algebraic T_s / R of the predicted state (F and G rows above, and its noise
@@ -639,24 +542,28 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
 
 
 def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
-            tuning: KalmanTuning | None = None, segment: tuple[int, int] | None = None,
-            noise: dict[str, float] | None = None,
+            tuning: Kalman | None = None, segment: tuple[int, int] | None = None,
+            noise: dict[str, float] | None = None, masks: dict | None = None,
             _starts: np.ndarray | None = None) -> ModelData:
     """The model data of one segment of ``log`` (the whole log by default).
 
-    ``torque_constant`` None: :func:`estimate_torque_constant` over the whole log
-    (1.0 when the log has no neutral idle charging).
+    ``tuning`` None: ``params.kalman``. ``torque_constant`` None:
+    :func:`estimate_torque_constant` over the whole log (1.0 when the log has no
+    neutral idle charging). ``masks``: the new samples of each measured speed over the
+    whole log (:func:`measurement_masks`; computed when None).
     """
     log.require(REQUIRED_SIGNALS, needed_by="the driveline Kalman filter")
-    tu = tuning or KalmanTuning()
+    tu = tuning or params.kalman
     a, b = segment if segment is not None else (0, len(log))
     sl = slice(a, b)
     ci = estimate_torque_constant(log, params) if torque_constant is None \
         else float(torque_constant)
     t = log.time[sl]
     dt = median_step(t) if t.size > 1 else log.dt
+    if masks is None:
+        masks = measurement_masks(log)
     if noise is None:
-        noise = noise_levels(log, tu)
+        noise = noise_levels(log, tu, masks)
     sigma = np.array([noise[k] for k in MEASUREMENTS])
     # the runs of equal mode keys (the keys are evaluated per run, not per sample)
     edges, rkeys = mode_runs(log, params, sl, slip_threshold=tu.dct_slip_threshold,
@@ -666,21 +573,20 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     run_idx = np.searchsorted(ucode, rcode)
     idx = np.repeat(run_idx.astype(np.int64), np.diff(edges))
     modes = [build_mode(tuple(rkeys[f]), params, tu, dt, sigma) for f in first]
-    # channels as rows of (3, n) buffers (u with a leading zero column so that
-    # u_{k-1} is a row view too); u and y are their (n, 3) transposed views
     m = b - a
-    ubuf = np.empty((3, m + 1))
-    ubuf[:, 0] = 0.0
-    np.multiply(log["engine_torque_nominal"][sl], ci, out=ubuf[0, 1:])
-    ubuf[1, 1:] = log["motor_torque"][sl]
-    road_load_model(log, params, sl, out=ubuf[2, 1:])
-    u = ubuf[:, 1:].T
-    ybuf = np.empty((3, m))
+    u = np.empty((m, 3))
+    np.multiply(log["engine_torque_nominal"][sl], ci, out=u[:, 0])
+    u[:, 1] = log["motor_torque"][sl]
+    u[:, 2] = road_load_model(log, params, sl)
+    y = np.empty((m, 3))
+    mask = np.zeros(m, dtype=np.uint8)
     for i, k in enumerate(MEASUREMENTS):
-        ybuf[i] = log[k][sl]
-    y = ybuf.T
+        y[:, i] = log[k][sl]
+        mask |= masks[k][sl].astype(np.uint8) << i
+    mask[0] |= np.uint8(sum(1 << i for i in range(3) if np.isfinite(y[0, i])))
+    y0 = np.where(np.isfinite(y[0]), y[0], 0.0)
     x0 = np.zeros(N_STATE)
-    x0[IWE], x0[IWM], x0[IWW], x0[IWS] = y[0, 0], y[0, 1], y[0, 2], y[0, 2]
+    x0[IWE], x0[IWM], x0[IWW], x0[IWS] = y0[0], y0[1], y0[2], y0[2]
     p0 = np.zeros(N_STATE)
     p0[[IWE, IWM, IWW, IWS]] = np.maximum(sigma[[0, 1, 2, 2]], 0.1) ** 2
     p0[ITH] = 1e-4
@@ -688,19 +594,27 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     p0[IDE] = tu.engine_error_std ** 2
     p0[ITL] = tu.road_load_std ** 2
     p0[ITC] = 1.0
+    periods = {k: update_period(masks[k][sl]) for k in MEASUREMENTS}
     return ModelData(modes, idx, u, y, x0, np.diag(p0), ci,
-                     dict(noise), dt, {"ubuf": ubuf, "runs": edges})
+                     dict(noise), dt, {"runs": edges, "periods": periods}, mask)
 
 
-def noise_levels(log: Log, tuning: KalmanTuning) -> dict[str, float]:
-    """Measurement σ [rad/s] per measured speed: the tuning's, else from the log."""
+def measurement_masks(log: Log) -> dict[str, np.ndarray]:
+    """The new samples (:func:`.kalman_sensors.new_samples`) of each measured speed."""
+    return {k: new_samples(log[k]) for k in MEASUREMENTS}
+
+
+def noise_levels(log: Log, tuning: Kalman, masks: dict | None = None) -> dict[str, float]:
+    """σ of one measurement [rad/s] per measured speed: the tuning's where given
+    (nonzero), else from the log's new samples (``masks``)."""
     given = {"engine_speed": tuning.engine_speed_std, "motor_speed": tuning.motor_speed_std,
              "wheel_speed": tuning.wheel_speed_std}
     out = {}
     for k, v in given.items():
-        if v is not None:
+        if v:
             out[k] = float(v)
         else:
-            s = measurement_noise(log[k])
+            x = log[k] if masks is None else log[k][masks[k]]
+            s = measurement_noise(x)
             out[k] = s * tuning.wheel_noise_factor if k == "wheel_speed" else s
     return out

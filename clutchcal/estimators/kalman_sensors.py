@@ -1,0 +1,127 @@
+"""Which log samples are measurements, and how noisy one measurement is.
+
+A log on a raster repeats a bus value until the next one arrives (sample and hold) or,
+resampled, draws straight lines between bus values (linear interpolation). Neither a
+held nor an interpolated sample is a new measurement: a filter that updates on every
+raster sample with the noise of one measurement counts one bus value many times over,
+and an upsampled log looks that many times more informative. So the Kalman filter
+updates a measured speed only at its *new samples* (:func:`new_samples`):
+
+- the *knots* of the signal, where its slope changes (the second difference is
+  nonzero: a held signal has a knot on each side of a step, an interpolated one at the
+  bus values it was drawn through), whose value differs from the previous knot's (the
+  last sample of a hold repeats the value before the step: not new);
+- and, where the signal stays constant (a car at rest, a speed within one quantum),
+  one measurement per *update period* (the most common interval between new samples,
+  in samples): a repeated value on schedule is a measurement of an unchanged speed.
+
+On a log that changes every sample this is every sample. The σ of one measurement
+(:func:`measurement_noise`) is estimated on the new samples alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["new_samples", "update_period", "measurement_noise"]
+
+
+def update_period(new: np.ndarray) -> int:
+    """The most common interval [samples] between the ``True`` samples of ``new``
+    (1 when there are fewer than three)."""
+    idx = np.flatnonzero(new)
+    if idx.size < 3:
+        return 1
+    d = np.diff(idx)
+    return int(np.argmax(np.bincount(d))) or 1
+
+
+def new_samples(x: np.ndarray, *, rel_tol: float = 1e-9) -> np.ndarray:
+    """(n,) bool: the samples of ``x`` that carry a new measurement (module docstring).
+
+    Non-finite samples are never measurements; the first finite sample always is.
+    ``rel_tol`` (times the signal's largest magnitude) separates a change from the
+    rounding of an interpolation.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    n = x.size
+    new = np.zeros(n, dtype=bool)
+    fin = np.isfinite(x)
+    if not fin.any():
+        return new
+    tol = rel_tol * max(float(np.max(np.abs(x[fin]))), 1e-12)
+    if n < 3:
+        new[fin] = True
+        return new
+    d = np.diff(x)
+    knot = np.ones(n, dtype=bool)
+    knot[1:-1] = np.abs(d[1:] - d[:-1]) > tol
+    knot &= fin
+    ki = np.flatnonzero(knot)
+    # a knot is new where its value differs from the previous knot's
+    diff_prev = np.ones(ki.size, dtype=bool)
+    diff_prev[1:] = np.abs(x[ki[1:]] - x[ki[:-1]]) > tol
+    first = int(np.flatnonzero(fin)[0])
+    new[ki[diff_prev]] = True
+    new[first] = True
+    # a constant stretch: one measurement per update period
+    p = update_period(new)
+    idx = np.flatnonzero(new)
+    gaps = np.diff(np.r_[idx, n])
+    reps = np.maximum(np.rint(gaps / p).astype(np.int64) - 1, 0)
+    long = np.flatnonzero(reps > 0)
+    if long.size:
+        r = reps[long]
+        start = np.repeat(idx[long], r)
+        step = np.repeat(gaps[long] / (r + 1.0), r)
+        j = np.arange(r.sum()) - np.repeat(np.cumsum(r) - r, r) + 1
+        extra = start + np.rint(j * step).astype(np.int64)
+        extra = extra[(extra < n)]
+        new[extra[fin[extra]]] = True
+    return new
+
+
+def _quantum_of_steps(d: np.ndarray) -> float:
+    d = np.abs(d)
+    d = d[d > 1e-12]
+    if d.size < 10:
+        return 0.0
+    small = np.quantile(d, 0.02)
+    cand = d[d <= small * 1.5 + 1e-15]
+    q = float(np.median(cand))
+    # a quantised signal has (nearly) every step a multiple of q
+    if q <= 0 or np.median(np.abs(d / q - np.rint(d / q))) > 0.05:
+        return 0.0
+    return q
+
+
+def measurement_noise(x: np.ndarray, *, max_samples: int = 1 << 18) -> float:
+    """σ of one measurement of a speed signal, estimated from the log [its unit].
+
+    ``sqrt(q²/12 + σ_w²)`` with q the quantisation step (``_quantum_of_steps``) and σ_w
+    the white noise seen in the second differences (robust: 1.4826 MAD / √6), over the
+    samples where the signal changes (pass the new samples, :func:`new_samples`, so
+    that an interpolated log is judged by its bus values). Longer signals are
+    estimated on 64 evenly spaced stretches of ``max_samples / 64`` samples.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    if x.size > max_samples:
+        m = max_samples // 64
+        starts = np.linspace(0, x.size - m, 64).astype(np.int64)
+        parts = [x[s0:s0 + m] for s0 in starts]
+    else:
+        parts = [x]
+    d_all, dd_all = [], []
+    for xp in parts:
+        d = np.diff(xp)
+        d_all.append(d)
+        moving = np.flatnonzero(d != 0)
+        if moving.size > 2:
+            dd_all.append(np.diff(xp[np.r_[moving, moving[-1] + 1]], 2))
+    q = _quantum_of_steps(np.concatenate(d_all)) if d_all else 0.0
+    white = 0.0
+    dd = np.concatenate(dd_all) if dd_all else np.zeros(0)
+    if dd.size > 19:
+        white = 1.4826 * float(np.median(np.abs(dd - np.median(dd)))) / np.sqrt(6)
+    return float(np.sqrt(q * q / 12 + white * white)) or 1e-3
