@@ -4,9 +4,10 @@ A synthetic one-hour log at 1 kHz (3.6 M samples) whose engine clutch, gear, DCT
 brake states switch every 2–20 s. Measured in the same run, medians of repeats:
 
 - the numpy floor: one ``a*b+c`` pass over the same number of samples;
-- ``kalman_filter`` (steady-state gains, exact LTI runs in blocks of 32 samples with
-  BLAS products, :mod:`clutchcal.estimators.kalman_block`) and ``rts_smoother``
-  (filter + backward pass) over the whole log;
+- the compiled filter and smoother kernels (:mod:`clutchcal.estimators._kalman_kernels`:
+  lazy covariance, covariance reuse on a periodic schedule, the Bryson–Frazier
+  smoother) on the prepared model, and the model preparation (new-sample masks, noise,
+  modes, ``prepare``) and ``kalman_estimate`` end to end (filter + smoother);
 - filterpy's ``KalmanFilter`` predict/update and ``rts_smoother`` and this module's
   exact per-sample path on a short slice, extrapolated to the hour.
 
@@ -25,8 +26,19 @@ import numpy as np
 from _timing import median_time
 
 
-def synthetic_log(hours: float = 1.0, rate: float = 1000.0, seed: int = 0):
-    """A log with plausible speeds and torques and a mode switch every 2–20 s."""
+def _hold(x: np.ndarray, every: int) -> np.ndarray:
+    """Sample and hold every ``every`` samples (a bus period on the log's raster)."""
+    return x[(np.arange(x.size) // every) * every] if every > 1 else x
+
+
+def synthetic_log(hours: float = 1.0, rate: float = 1000.0, seed: int = 0,
+                  bus: bool = True):
+    """A log with plausible speeds and torques and a mode switch every 2–20 s.
+
+    ``bus``: the speeds and torques as a CAN log has them on a 1 kHz raster (engine
+    and motor speed and the torques every 10 ms, the wheel speed every 20 ms, held in
+    between); else every signal new at every sample (the worst case of the
+    raster-free filter: an update at every sample)."""
     from clutchcal.params import default_params
     from clutchcal.signals import Log
 
@@ -54,12 +66,13 @@ def synthetic_log(hours: float = 1.0, rate: float = 1000.0, seed: int = 0):
     wm = ratio * ww
     we = np.where(ec == 2, wm, 90.0 + rng.standard_normal(n) * 0.05)
     q_w = 0.03125 / 3.6 / 0.33
+    p10, p20 = (int(round(0.01 * rate)), int(round(0.02 * rate))) if bus else (1, 1)
     sig = {
-        "engine_speed": np.round(we / 0.026) * 0.026,
-        "motor_speed": np.round(wm / 0.052) * 0.052,
-        "wheel_speed": np.round(ww / q_w) * q_w,
-        "engine_torque_nominal": 80 + 20 * np.sin(2 * np.pi * t / 7),
-        "motor_torque": 40 * np.sin(2 * np.pi * t / 11),
+        "engine_speed": _hold(np.round(we / 0.026) * 0.026, p10),
+        "motor_speed": _hold(np.round(wm / 0.052) * 0.052, p10),
+        "wheel_speed": _hold(np.round(ww / q_w) * q_w, p20),
+        "engine_torque_nominal": _hold(80 + 20 * np.sin(2 * np.pi * t / 7), p10),
+        "motor_torque": _hold(40 * np.sin(2 * np.pi * t / 11), p10),
         "gear": gear, "clutch1_engaged": c1, "clutch2_engaged": c2,
         "engine_clutch_state": ec, "brake_active": brake,
         "abs_active": np.zeros(n), "tcs_active": np.zeros(n),
@@ -101,6 +114,8 @@ def main() -> None:
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--slice", type=int, default=20000, help="samples for filterpy")
+    ap.add_argument("--every-sample", action="store_true",
+                    help="every signal new at every sample (no bus hold): the worst case")
     a = ap.parse_args()
 
     from clutchcal.estimators.kalman import (filter_exact, kalman_estimate, kalman_filter,
@@ -109,21 +124,33 @@ def main() -> None:
     from clutchcal.params import default_params
 
     params = default_params()
-    log, switches = synthetic_log(a.hours)
+    log, switches = synthetic_log(a.hours, bus=not a.every_sample)
     n = len(log)
-    print(f"{log.describe()}; {switches} mode switches; "
+    print(f"{log.describe()}; {'every sample new' if a.every_sample else 'CAN bus hold'}; "
+          f"{switches} mode switches; "
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
     x, y, z = (np.random.default_rng(1).standard_normal(n) for _ in range(3))
     t_floor = median_time(lambda: x * y + z, a.repeat)
-    kalman_filter(log, params)  # warm the per-mode gain cache like any second log would
-    r = kalman_estimate(log, params, smooth=False)
-    t_f = median_time(lambda: kalman_filter(log, params), a.repeat)
-    t_s = median_time(lambda: rts_smoother(log, params), a.repeat)
+    from clutchcal.estimators.kalman import filter_fast, smoother_fast
+    from clutchcal.estimators.kalman_model import measurement_masks
+
+    r = kalman_estimate(log, params)      # compiles (or loads) the kernels
+    masks = measurement_masks(log)
+    md_all = prepare(log, params, torque_constant=r.torque_constant, masks=masks)
+    gate = params.kalman.nis_gate
+    t_f = median_time(lambda: filter_fast(md_all, gate=gate), a.repeat)
+    tr = filter_fast(md_all, gate=gate)[2]
+    t_s = median_time(lambda: smoother_fast(md_all, tr), a.repeat)
+    t_p = median_time(lambda: prepare(log, params, torque_constant=r.torque_constant),
+                      a.repeat)
+    t_e = median_time(lambda: kalman_estimate(log, params), a.repeat)
+    events = tr[3].events
+    groups = int(np.count_nonzero(np.unique(tr[1][:events]) >= 0))
     sl = log.slice(0, a.slice)
     md = prepare(sl, params, torque_constant=r.torque_constant)
     fp_f, fp_s = filterpy_time(md, a.slice)
     t0 = time.perf_counter()
-    filter_exact(md)
+    filter_exact(md, gate=gate)
     ex_f = (time.perf_counter() - t0) / a.slice
 
     def row(name, sec):
@@ -131,13 +158,16 @@ def main() -> None:
               f"  {sec / t_floor:9.1f}x floor")
     print(f"samples {n}, medians of {a.repeat}")
     row("numpy a*b+c (floor)", t_floor)
-    row("kalman_filter (steady, blocked BLAS)", t_f)
-    row("rts_smoother (filter + backward pass)", t_s)
+    row("filter kernel (prepared model)", t_f)
+    row("smoother kernel (backward + forward pass)", t_s)
+    row("filter + smoother kernels", t_f + t_s)
+    row("model preparation (prepare)", t_p)
+    row("kalman_estimate (filter + smoother, all)", t_e)
     row(f"filterpy KalmanFilter (x{n / a.slice:.0f} of {a.slice})", fp_f * n)
     row(f"filterpy KF + rts_smoother (x{n / a.slice:.0f})", (fp_f + fp_s) * n)
     row(f"exact per-sample path (x{n / a.slice:.0f})", ex_f * n)
-    print(f"smoother / filter: {t_s / t_f:.2f}; filter speed-up over filterpy: "
-          f"{fp_f * n / t_f:.0f}x")
+    print(f"update events {events} ({groups} distinct gain groups); smoother / filter: "
+          f"{t_s / t_f:.2f}; filter speed-up over filterpy: {fp_f * n / t_f:.0f}x")
 
 
 if __name__ == "__main__":

@@ -1,29 +1,40 @@
 """Driveline Kalman filter and RTS smoother (clutchcal.estimators.kalman).
 
-- the exact time-varying path equals filterpy's KalmanFilter and rts_smoother (1e-9);
-- the modal LTI runner equals the per-sample recursion; the doubling DARE equals scipy's;
-- the steady-state path equals the exact one when its transient stretches cover every
-  run, and stays within a stated tolerance with none;
-- on the simulator's truth, the smoother beats the combined and forward observers and the
-  filter beats the combined observer.
+- the per-sample numpy reference equals filterpy's KalmanFilter and rts_smoother
+  (1e-9) when every sample is a measurement;
+- the compiled fast path equals the reference, filter and smoother, with held samples,
+  mode switches and NIS rejections (1e-6 N m), and over a whole drive (RMS);
+- raster-free: the same drive at 50 Hz to 1 kHz, on the built-in vehicle and on a
+  heavier one on softer shafts, and a log upsampled by linear interpolation, give
+  RMS errors within ±10 % of the 100 Hz figure;
+- robust: a wheel that spins without a TCS flag fails the NIS gate and leaves the
+  estimate where it was; a diverging estimate falls back to the forward one, bounded,
+  and says so;
+- the model takes its vehicle and sensor numbers from the parameter file.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
-import scipy.linalg as sla
 from filterpy.kalman import KalmanFilter
 from filterpy.kalman import rts_smoother as fp_rts
 
-from clutchcal.estimators import kalman_lti
-from clutchcal.estimators.kalman import (dare, filter_exact, kalman_estimate,
-                                         kalman_filter, rts_smoother, smoother_exact,
-                                         steady_gains)
-from clutchcal.estimators.kalman_model import N_STATE, KalmanTuning, prepare
-from clutchcal.params import default_params
+from clutchcal.estimators import kalman as K
+from clutchcal.estimators.kalman import (clutch_output, filter_exact, filter_fast,
+                                         kalman_estimate, kalman_filter, rts_smoother,
+                                         smoother_exact, smoother_fast)
+from clutchcal.estimators.kalman_model import N_STATE, prepare
+from clutchcal.estimators.kalman_sensors import new_samples, update_period
+from clutchcal.errors import ParameterError
+from clutchcal.params import default_params, params_from_dict
 from clutchcal.signals import Log
-from clutchcal.sim import simulate
+from clutchcal.sim import simulate, simulate_trace
+from clutchcal.sim.scenarios import get_scenario
+from clutchcal.sim.sensors import sense, to_log
+from clutchcal.sim.truth import MODEL_ERRORS, TRUE_VEHICLE, SensorSet
 
 
 @pytest.fixture(scope="module")
@@ -65,11 +76,12 @@ def _filterpy(md):
 
 @pytest.mark.parametrize("start", [200, 2300, 2600])
 def test_exact_equals_filterpy(paper, params, start):
-    """Slices with engagement/slip/lock/shift switches, neutral idle charging, braking."""
+    """Every sample a measurement and no gate: the reference is filterpy's filter."""
     log = paper.slice(start, start + 400)
-    md = prepare(log, params, torque_constant=1.25)
+    md = dataclasses.replace(prepare(log, params, torque_constant=1.25), mask=None)
     assert np.count_nonzero(np.diff(md.mode)) >= 2
-    xf, Pf = filter_exact(md)
+    xf, Pf, Pp, acc = filter_exact(md)
+    assert acc.all()
     fx, fP, Fs, Qs = _filterpy(md)
     assert _close(xf, fx) < 1e-9
     assert _close(Pf, fP) < 1e-9
@@ -80,56 +92,60 @@ def test_exact_equals_filterpy(paper, params, start):
         mo = md.modes[md.mode[k - 1]]
         xu[k] = mo.F @ xu[k - 1] + mo.G @ md.u[k - 1]
     sx, sP, _, _ = fp_rts(fx - xu, fP, Fs, Qs)
-    xs, Ps = smoother_exact(md, xf, Pf)
+    xs, Ps = smoother_exact(md, xf, Pf, Pp)
     assert _close(xs, sx + xu) < 1e-9
-    assert _close(Ps, sP) < 1e-9
+    assert _close(Ps, sP) < 1e-8      # (covariances: rounding of tiny entries)
 
 
-def test_modal_runner_equals_loop(paper, params):
-    md = prepare(paper, params)
-    rng = np.random.default_rng(7)
-    for mo in md.modes[::3]:
-        g = steady_gains(mo)
-        for M, mf in ((g.Phi, g.filt), (g.J, g.smooth)):
-            s = rng.standard_normal((257, N_STATE))
-            x0 = rng.standard_normal(N_STATE)
-            out = rng.standard_normal(N_STATE)
-            y, x_last, X = kalman_lti.run(mf, s, x0, out=out, full=True)
-            x, ref = x0.copy(), np.zeros_like(s)
-            for k in range(s.shape[0]):
-                x = M @ x + s[k]
-                ref[k] = x
-            # rounding amplified by the modal transforms' condition (up to ~1e5)
-            assert _close(X, ref) < 1e-6
-            assert np.allclose(y, ref @ out, rtol=1e-6, atol=1e-6 * np.abs(ref @ out).max())
-            assert np.allclose(x_last, ref[-1], rtol=1e-6, atol=1e-6 * np.abs(ref).max())
+def _spiked(log: Log, at: int, width: int, size: float) -> Log:
+    """The log with the wheel speed ``size`` rad/s high over ``width`` samples (a spin
+    with no TCS flag)."""
+    sig = dict(log.signals)
+    w = sig["wheel_speed"].copy()
+    w[at:at + width] += size
+    sig["wheel_speed"] = w
+    return Log(log.time, sig, dict(log.units), log.source, log.segments, log.meta)
 
 
-def test_doubling_dare_equals_scipy(paper, params):
-    md = prepare(paper, params)
-    for mo in md.modes[::4]:
-        P = dare(mo.F, mo.H, mo.Q, mo.R)
-        Pref = sla.solve_discrete_are(mo.F.T, mo.H.T, mo.Q, mo.R)
-        assert np.abs(P - Pref).max() <= 1e-7 * np.abs(Pref).max()
+@pytest.mark.parametrize("rate,start,length,spike", [
+    (100, 200, 600, False), (100, 2200, 900, True), (1000, 22000, 6000, False),
+    (1000, 2000, 5000, True), (50, 1000, 800, True)])
+def test_fast_equals_reference(params, rate, start, length, spike):
+    """The compiled kernels (lazy covariance, covariance reuse, Bryson–Frazier
+    smoother) equal the per-sample numpy filter and RTS smoother: held samples
+    (1 kHz: engine and motor speed new every 10th sample, wheel speed every 20th), mode
+    switches and wheel speeds rejected by the NIS gate. Measured: filter within
+    1e-9 N m, smoother within 1e-7 N m; bound 1e-5 N m (a gain one part in 10⁶ off
+    breaks it)."""
+    log = simulate("paper", seed=1, rate=rate).slice(start, start + length)
+    if spike:
+        log = _spiked(log, length // 2, max(2, length // 20), 3.0)
+    md = prepare(log, params, torque_constant=1.25)
+    assert np.count_nonzero(np.diff(md.mode)) >= 1
+    gate = params.kalman.nis_gate
+    xf, Pf, Pp, acc = filter_exact(md, gate=gate)
+    xs, _ = smoother_exact(md, xf, Pf, Pp)
+    yf, X, trace = filter_fast(md, gate=gate, keep_states=True)
+    ys = smoother_fast(md, trace)
+    if spike:
+        assert trace[3].rejected > 0
+    assert np.array_equal(trace[3].accepted, acc)
+    assert np.abs(yf - clutch_output(md, xf)).max() < 1e-5
+    assert np.abs(ys - clutch_output(md, xs)).max() < 1e-5
+    assert _close(X, xf) < 1e-8
 
 
-def test_steady_with_full_transients_is_exact(paper, params):
-    log = paper.slice(2200, 3200)
-    ex = kalman_estimate(log, params, method="exact", smooth=False)
-    st = kalman_estimate(log, params, transient_steps=10**9, smooth=False)
-    assert np.abs(st.clutch_torque - ex.clutch_torque).max() < 1e-8
-
-
-def test_steady_close_to_exact(paper, params):
-    """Stated tolerance of the steady-state path (no transient stretches): RMS
-    difference below 10 N m over the paper drive (measured 6.4 N m; the difference
-    lives in the first ~0.2 s after mode switches), and below 1 N m with 100 exact
-    steps after each switch (measured 0.09 N m)."""
-    ex = kalman_estimate(paper, params, method="exact", smooth=False).clutch_torque
-    st = kalman_estimate(paper, params, smooth=False).clutch_torque
-    st100 = kalman_estimate(paper, params, smooth=False, transient_steps=100).clutch_torque
-    assert np.sqrt(np.mean((st - ex) ** 2)) < 10.0
-    assert np.sqrt(np.mean((st100 - ex) ** 2)) < 1.0
+def test_fast_close_to_exact_over_a_drive(paper, params):
+    """Over the whole paper drive (50 mode switches and more) the fast path with its
+    covariance reuse stays within 1e-4 N m RMS of the exact per-sample filter and
+    smoother (measured: 1e-9 / 1e-8 N m; the filter's own error is ~10 N m, the old
+    steady-state path was 6.4 N m RMS away from the exact one)."""
+    ex = kalman_estimate(paper, params, method="exact")
+    fa = kalman_estimate(paper, params)
+    assert ex.switches > 50
+    for a, b in ((fa.clutch_torque, ex.clutch_torque),
+                 (fa.clutch_torque_smoothed, ex.clutch_torque_smoothed)):
+        assert np.sqrt(np.mean((a - b) ** 2)) < 1e-4
 
 
 def test_public_functions(paper, params):
@@ -144,6 +160,10 @@ def test_public_functions(paper, params):
     r = kalman_estimate(paper, params, torque_constant=1.1, smooth=False)
     assert r.torque_constant == 1.1
     assert abs(kalman_estimate(paper, params, smooth=False).torque_constant - 1.25) < 0.05
+    r = kalman_estimate(paper, params)
+    assert len(r.notes) == 2 and "engine side alone" in r.notes[0]
+    assert 0.05 < r.engine_only.mean() < 0.95
+    assert not r.fallback["kalman"].any() and not r.fallback["smoother"].any()
 
 
 def test_segments_restart(paper, params):
@@ -152,14 +172,11 @@ def test_segments_restart(paper, params):
     cut = 2500
     log = Log(paper.time, dict(paper.signals), dict(paper.units), paper.source,
               ((0, cut), (cut, n)), paper.meta)
-    tu = KalmanTuning(engine_speed_std=0.06, motor_speed_std=0.035, wheel_speed_std=0.14)
+    tu = params.kalman.replace(engine_speed_std=0.06, motor_speed_std=0.035,
+                               wheel_speed_std=0.14)
     y = kalman_filter(log, params, torque_constant=1.25, tuning=tu)
     alone = kalman_filter(paper.slice(cut, n), params, torque_constant=1.25, tuning=tu)
     assert np.allclose(y[cut:], alone, atol=1e-9)
-
-
-def _rms(est, ref, w):
-    return float(np.sqrt(np.mean((est[w] - ref[w]) ** 2)))
 
 
 @pytest.mark.parametrize("scenario", ["paper", "proving-ground"])
@@ -172,23 +189,170 @@ def test_beats_combined_on_truth(scenario, params):
     m = evaluate(log, est).rms_nm
     assert m["smoother"] < m["combined"] and m["smoother"] < m["forward"]
     assert m["kalman"] < m["combined"]
+    assert any("engine side alone" in nt for nt in est.notes)
 
 
-@pytest.mark.parametrize("transient_steps", [0, 1, 3])
-def test_blocked_equals_modal(paper, params, transient_steps):
-    """The blocked fast path (kalman_block) equals the modal runner, filter and smoother."""
-    from clutchcal.estimators.kalman import (_Trace, filter_steady, filter_steady_modal,
-                                             smoother_steady, smoother_steady_modal)
-    md = prepare(paper, params)
-    y0, X = filter_steady_modal(md, full=True, transient_steps=transient_steps)
-    s0 = smoother_steady_modal(md, X)
-    tr = _Trace()
-    y1, _ = filter_steady(md, transient_steps=transient_steps, trace=tr, block=16)
-    s1 = smoother_steady(md, tr, block=16)
-    scale = np.abs(y0).max()
-    assert np.abs(y1 - y0).max() < 1e-6 * scale
-    assert np.abs(s1 - s0).max() < 1e-6 * scale
+# -- raster-free ------------------------------------------------------------------
 
+PLANTS = {
+    "built-in": (TRUE_VEHICLE, MODEL_ERRORS),
+    "heavy, soft shafts": (dataclasses.replace(TRUE_VEHICLE, mass=2300.0,
+                                               shaft_stiffness=7000.0, shaft_damping=150.0),
+                           dataclasses.replace(MODEL_ERRORS, engine_torque_scale=0.9)),
+}
+RATES = (50.0, 100.0, 200.0, 500.0, 1000.0)
+
+
+def _rms_at(log: Log, est: np.ndarray, step: float = 0.02) -> float:
+    """RMS against the truth at the instants every ``step`` [s] that every raster has."""
+    k = max(1, int(round(step / log.dt)))
+    ref = log["clutch_torque_true"][::k]
+    return float(np.sqrt(np.mean((est[::k] - ref) ** 2)))
+
+
+@pytest.mark.parametrize("plant", list(PLANTS))
+def test_raster_free(params, plant):
+    """The same drive logged at 50, 100, 200, 500 and 1000 Hz: filter and smoother RMS
+    within ±10 % of the 100 Hz figure (measured on the built-in vehicle 8.7-10.5 N m
+    filter, 6.6-7.3 smoother; the old filter went 8.1 -> 28 N m from 100 Hz to 1 kHz).
+    The 50 Hz log drops every other bus value of the 100 Hz speeds and torques, so it
+    is held to ±20 %."""
+    truth, errors = PLANTS[plant]
+    trace = simulate_trace(get_scenario("paper"), truth=truth, errors=errors)
+    out = {}
+    for r in RATES:
+        sig = sense(trace, truth, errors, SensorSet(), r, np.random.default_rng(1))
+        log = to_log(sig, source=f"{plant} at {r:g} Hz", meta={})
+        res = kalman_estimate(log, params)
+        out[r] = (_rms_at(log, res.clutch_torque), _rms_at(log, res.clutch_torque_smoothed))
+    base = out[100.0]
+    for r, v in out.items():
+        band = 0.2 if r == 50.0 else 0.1
+        for got, ref in zip(v, base):
+            assert abs(got / ref - 1) <= band, (r, out)
+
+
+def test_upsampled_log_not_more_informative(params, tmp_path):
+    """A 100 Hz log resampled to 1 kHz (``--rate``: linear interpolation) measures as
+    often as the 100 Hz log and gives the same RMS within 10 % (the old filter: 12.9 ->
+    88.6 N m on a resampled log)."""
+    from pathlib import Path
+
+    from clutchcal.batch import read_input
+    path = Path(__file__).parent.parent / "sample_logs" / "paper.csv"
+    if not path.exists():
+        pytest.skip("sample_logs/paper.csv absent")
+    got = []
+    for rate in (None, 1000.0):
+        log = read_input(path, rate=rate)
+        log = log[0] if isinstance(log, tuple) else log
+        new = new_samples(log["wheel_speed"])
+        got.append((new.sum() / (log.time[-1] - log.time[0]), log))
+    (n100, l100), (n1k, l1k) = got
+    assert abs(n1k / n100 - 1) < 0.05
+    r100 = _rms_at(l100, kalman_estimate(l100, params).clutch_torque)
+    r1k = _rms_at(l1k, kalman_estimate(l1k, params).clutch_torque)
+    assert abs(r1k / r100 - 1) < 0.1, (r100, r1k)
+
+
+def test_new_samples():
+    """Held and interpolated samples are not measurements; a constant signal is
+    measured once per update period."""
+    rng = np.random.default_rng(4)
+    bus = np.round(np.cumsum(rng.standard_normal(200)) * 3) / 3     # one per 10 ms
+    held = np.repeat(bus, 10)                                        # 1 kHz, held
+    new = new_samples(held)
+    changed = np.r_[True, bus[1:] != bus[:-1]]
+    # every bus value: the changed ones, and a repeat on schedule is a measurement too
+    assert np.array_equal(np.flatnonzero(new), np.arange(0, 2000, 10))
+    assert update_period(new) == 10
+    # a log with every other sample held (a 50 Hz signal on a 100 Hz raster)
+    h2 = np.repeat(np.cumsum(rng.standard_normal(300)) + 100.0, 2)
+    assert np.array_equal(np.flatnonzero(new_samples(h2)), np.arange(0, 600, 2))
+    t = np.arange(200) * 0.01
+    grid = np.arange(1991) * 0.001
+    interp = np.interp(grid, t, bus)                                 # upsampled
+    ni = new_samples(interp)
+    assert set(np.flatnonzero(ni)) <= set(range(0, 1991, 10))
+    assert abs(int(ni.sum()) - int(new.sum())) <= 2     # as many as the held log has
+    flat = np.r_[np.repeat(bus[:20], 10), np.full(500, bus[19]), np.repeat(bus[20:40], 10)]
+    nf = new_samples(flat)
+    assert 45 <= nf[200:700].sum() <= 51          # once per period while constant
+    full = rng.standard_normal(300)
+    assert new_samples(full).all()
+
+
+# -- robust ----------------------------------------------------------------------
+
+def test_nis_gate_rejects_wheel_spin(params):
+    """A wheel spinning 4 rad/s above the car for 0.6 s, no TCS flag: the gate rejects
+    those wheel speeds and the estimate stays within a few N m of the clean one;
+    without the gate it is pulled away by far more."""
+    log = simulate("paper", seed=1, rate=100)
+    a = 1000                                  # locked, in gear, cruising (832-1404)
+    bad = _spiked(log, a, 60, 4.0)
+    clean = kalman_estimate(log, params)
+    gated = kalman_estimate(bad, params)
+    ungated = kalman_estimate(bad, dataclasses.replace(
+        params, kalman=params.kalman.replace(nis_gate=0.0)))
+    w = slice(a - 10, a + 100)
+    d_g = np.abs(gated.clutch_torque[w] - clean.clutch_torque[w]).max()
+    d_u = np.abs(ungated.clutch_torque[w] - clean.clutch_torque[w]).max()
+    assert gated.wheel_rejected >= 25 > ungated.wheel_rejected
+    assert d_g < 0.25 * d_u, (d_g, d_u)
+    assert gated.engine_only[a + 10:a + 60].all()
+
+
+def test_divergence_falls_back_bounded(params):
+    """A wheel speed gone wild (a sensor fault, gate off) drives the estimate far past
+    what engine and motor can give: there the forward estimate stands in, the result
+    is bounded and the note says where."""
+    log = simulate("paper", seed=1, rate=100)
+    bad = _spiked(log, 1000, 300, 400.0)
+    p = dataclasses.replace(params, kalman=params.kalman.replace(nis_gate=0.0))
+    raw = kalman_estimate(bad, dataclasses.replace(
+        p, kalman=p.kalman.replace(divergence_factor=1e9)))
+    bound = K._torque_bound(bad, raw.torque_constant, p.kalman.divergence_factor)
+    assert np.abs(raw.clutch_torque_smoothed).max() > bound
+    res = kalman_estimate(bad, p)
+    for name, y in (("kalman", res.clutch_torque), ("smoother", res.clutch_torque_smoothed)):
+        assert np.abs(y).max() <= bound
+    assert res.fallback["smoother"].any()
+    assert "forward estimate on 0.0 %" not in res.notes[1]
+    # where it did not diverge, the estimate is its own
+    keep = ~res.fallback["smoother"]
+    assert np.array_equal(res.clutch_torque_smoothed[keep], raw.clutch_torque_smoothed[keep])
+
+
+# -- the parameter file --------------------------------------------------------------
+
+def test_model_numbers_from_the_parameter_file(params):
+    """Shaft stiffness and damping come from [driveline], the wheel-speed lag from the
+    [observer] sensor keys, the noise model from [kalman]; unknown or non-physical
+    [kalman] keys are errors naming the key."""
+    from clutchcal.estimators.kalman_model import ITH, IWS, IWW, build_mode
+    key, sig = (0, 3, 1, 0), np.array([0.2, 0.05, 0.07])
+    m0 = build_mode(key, params, params.kalman, 0.01, sig)
+    soft = dataclasses.replace(params, driveline=dataclasses.replace(
+        params.driveline, shaft_stiffness=5000.0))
+    m1 = build_mode(key, soft, params.kalman, 0.01, sig)
+    assert not np.allclose(m0.F[IWW, ITH], m1.F[IWW, ITH])
+    lag = params.kalman.wheel_lag(params.observer)
+    assert lag == pytest.approx(params.observer.wheel_speed_latency
+                                + 0.5 * params.observer.wheel_speed_period)
+    assert m0.F[IWS, IWS] == pytest.approx(np.exp(-0.01 / lag), rel=1e-9)
+    d = default_params().to_dict()
+    d["kalman"] = {"nis_gate": 4.0, "road_load_std": 120.0}
+    p = params_from_dict(d)
+    assert p.kalman.nis_gate == 4.0 and p.kalman.road_load_std == 120.0
+    for bad, what in (({"wheel_lag": 0.02}, "wheel_lag"), ({"road_load_std": -1.0},
+                                                            "road_load_std")):
+        d["kalman"] = bad
+        with pytest.raises(ParameterError, match=what):
+            params_from_dict(d)
+
+
+# -- modes ---------------------------------------------------------------------------
 
 @pytest.mark.parametrize("drop", [(), ("input_shaft1_speed", "input_shaft2_speed"),
                                   ("engine_clutch_state",), ("brake_active", "gear")])
@@ -208,49 +372,13 @@ def test_mode_runs_equal_sample_modes(paper, params, drop):
     assert km.median_step(t) == float(np.median(np.diff(t)))
 
 
-@pytest.mark.parametrize("nan_at", [None, 40, 95])
-def test_zero_output_blocks(paper, params, nan_at):
-    """Modes without a clutch-torque output (clutch open) skip the output products;
-    the boundary states are those of the full products, and non-finite data still
-    gives NaN outputs."""
-    import dataclasses
-
-    from clutchcal.estimators import kalman_block as kb
-    from clutchcal.estimators.kalman import block_form, steady_gains
-    md = prepare(paper, params)
-    mo = next(m for m in md.modes if not np.any(m.h) and not np.any(m.d))
-    bf = block_form(mo, 16)
-    assert bf.Wfx is not None and bf.Wsx is not None
-    full = dataclasses.replace(bf, Wfx=None, Wsx=None)
-    rng = np.random.default_rng(5)
-    n = 16 * 8 + 1
-    chans = [rng.standard_normal(n) for _ in range(6)]
-    if nan_at is not None:
-        chans[4][nan_at] = np.nan
-    u = np.vstack(chans[:3])[:, 1:]
-    u = np.hstack([u, np.zeros((3, 1))])
-    x0 = rng.standard_normal(N_STATE)
-    g = steady_gains(mo)
-    out = []
-    for f in (bf, full):
-        y = np.full(n, 7.0)
-        Xb = kb.filter_blocks(f, chans, 1, 8, x0, y, u)
-        ys = np.full(n, 7.0)
-        v = kb.smoother_blocks(f, chans, 1, 8, Xb, g.J @ x0, ys, u)
-        out.append((y, Xb, ys, v))
-    for p, q in zip(*out):
-        np.testing.assert_allclose(p, q, rtol=1e-12, atol=1e-9)
-    if nan_at is not None:
-        assert np.isnan(out[0][0][1:]).any()
-
-
 @pytest.mark.parametrize("source", ["sim", "sample_log"])
 def test_no_spike_at_shift_start(paper, params, source):
     """A DCT shift starts with the torque the motor was transmitting (T_c = T_s / R
     carried across the switch, kalman_model.build_mode), not 0: at every switch from
     coupled into a shift, the filter's one-sample jump exceeds the truth's own jump by
-    less than 25 N m (was 70–145 N m, single-sample spikes of about −100 N m; now at
-    most 15 N m), and the smoother's too."""
+    less than 25 N m (was 70–145 N m, single-sample spikes of about −100 N m), and the
+    smoother's too."""
     from pathlib import Path
 
     from clutchcal.batch import read_input
@@ -273,23 +401,18 @@ def test_no_spike_at_shift_start(paper, params, source):
         assert max(excess) < 25.0, excess
 
 
-def test_mode_change_on_the_last_sample():
-    """A one-sample last run (e.g. a flag that changes on the last sample) neither
-    breaks the smoother nor predicts twice in the filter: it equals the modal path."""
-    import dataclasses
-
-    from clutchcal.estimators.kalman import (_Trace, filter_steady, filter_steady_modal,
-                                             smoother_steady)
-
-    md = prepare(simulate("paper", seed=1), default_params())
+def test_mode_change_on_the_last_sample(params):
+    """A one-sample last run (a flag that changes on the last sample) breaks neither
+    path: the fast filter and smoother equal the reference."""
+    md = prepare(simulate("paper", seed=1).slice(0, 800), params)
     n = md.u.shape[0]
     mode = md.mode.copy()
     mode[-1] = (mode[-1] + 1) % len(md.modes)
     edges = np.r_[0, np.flatnonzero(np.diff(mode)) + 1, n]
     md2 = dataclasses.replace(md, mode=mode, meta={**md.meta, "runs": edges})
-    y0, _ = filter_steady_modal(md2, full=True)
-    tr = _Trace()
-    y1, _ = filter_steady(md2, trace=tr)
-    np.testing.assert_allclose(y1, y0, rtol=0, atol=1e-6 * np.abs(y0).max())
-    ys = smoother_steady(md2, tr)
-    assert np.all(np.isfinite(ys))
+    xf, Pf, Pp, _ = filter_exact(md2, gate=9.0)
+    xs, _ = smoother_exact(md2, xf, Pf, Pp)
+    yf, _, tr = filter_fast(md2, gate=9.0)
+    ys = smoother_fast(md2, tr)
+    assert np.abs(yf - clutch_output(md2, xf)).max() < 1e-5
+    assert np.abs(ys - clutch_output(md2, xs)).max() < 1e-5

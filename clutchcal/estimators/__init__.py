@@ -225,7 +225,8 @@ def _kalman_rows(log, params, wanted, explicit, cols, notes, torque_constant) ->
         return
     try:
         res = kalman.kalman_estimate(log, params, torque_constant=torque_constant,
-                                     smooth="smoother" in ask)
+                                     smooth="smoother" in ask, fallback=cols.get("forward"))
+        notes.extend(nt for nt in res.notes if nt.split(":")[0] in ask)
         got = {"kalman": res.clutch_torque, "smoother": res.clutch_torque_smoothed}
         for name in ask:
             if got[name] is not None:

@@ -84,8 +84,7 @@ def _close(A, B, tol):
 
 
 def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x0, P0,
-               gate_ch, gate, tol, out, xout, ev_k, ev_gid, ev_w, g_k, g_s, g_mask,
-               accepted):
+               gate_ch, gate, tol, out, xout, ev_k, ev_gid, ev_w, cap, accepted):
     """Run the filter over one segment.
 
     Parameters
@@ -99,16 +98,19 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
     out : (n,) clutch torque; xout : (n, 9) states or (0, 9)
     ev_k, ev_gid, ev_w : per update event (capacity ≥ number of events): sample,
         gain group, ν/s per channel
-    g_k, g_s, g_mask : gain groups (capacity C): K (3, 9), s (3), applied channels
+    cap : initial capacity of the gain groups (grown as needed)
     accepted : (n,) uint8, 1 where the gated channel was measured and used
 
     Returns
     -------
-    (events, groups, rejected, status): status 0 ok, 1 out of gain-group capacity
+    events, rejected, and the gain groups: K (G, 3, 9), s (G, 3), applied channels (G,)
     """
     n = mode.shape[0]
     L = pow_f.shape[1] - 1
-    cap = g_k.shape[0]
+    cap = max(cap, 16)
+    g_k = np.empty((cap, 3, NS))
+    g_s = np.empty((cap, 3))
+    g_mask = np.empty(cap, dtype=np.uint8)
     full = xout.shape[0] == n
     x = x0.copy()
     xn = np.empty(NS)
@@ -251,8 +253,15 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                 else:
                     # a rewritten slot no longer follows from its old self
                     link = j != prev or j < 0
-                    if ngr >= cap:
-                        return nev, ngr, rej, 1
+                    if ngr >= cap:     # grow the gain groups
+                        cap *= 2
+                        nk = np.empty((cap, 3, NS))
+                        ns_ = np.empty((cap, 3))
+                        nm = np.empty(cap, dtype=np.uint8)
+                        nk[:ngr] = g_k[:ngr]
+                        ns_[:ngr] = g_s[:ngr]
+                        nm[:ngr] = g_mask[:ngr]
+                        g_k, g_s, g_mask = nk, ns_, nm
                     gid = ngr
                     ngr += 1
                     for ch in range(3):
@@ -293,7 +302,7 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
         if full:
             for a in range(NS):
                 xout[k, a] = x[a]
-    return nev, ngr, rej, 0
+    return nev, rej, g_k[:ngr], g_s[:ngr], g_mask[:ngr]
 
 
 def _kf_smoother(F, G, Q, hh, dd, mode, u, x0, P0, meas_state, ev_k, ev_gid, ev_w,

@@ -46,9 +46,11 @@ filter.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from clutchcal.estimators.kalman_model import (
     COUPLED, IWE, IWM, IWS, MEASUREMENTS, N_STATE, STATES, KalmanTuning, ModelData,
@@ -64,7 +66,7 @@ __all__ = ["kalman_filter", "rts_smoother", "kalman_estimate", "KalmanResult",
 MEAS_STATE = np.array([IWE, IWM, IWS], dtype=np.int64)
 GATED = 2
 #: Relative agreement of two prior covariances for the fast path to reuse gains.
-REUSE_TOL = 1e-10
+REUSE_TOL = 1e-8
 
 
 @dataclass(frozen=True)
@@ -247,18 +249,10 @@ def filter_fast(md: ModelData, *, gate: float = 0.0, out: np.ndarray | None = No
     ev_k = np.empty(nev_cap, np.int64)
     ev_gid = np.empty(nev_cap, np.int64)
     ev_w = np.empty((nev_cap, 3))
-    cap = min(nev_cap, 4096)
-    while True:
-        g_k = np.empty((cap, 3, N_STATE))
-        g_s = np.empty((cap, 3))
-        g_m = np.empty(cap, np.uint8)
-        acc = np.zeros(n, np.uint8)
-        nev, ngr, rej, status = kk.kf_filter(
-            F, G, Q, R, h, d, pf, pq, mode, u, y, mask, MEAS_STATE, md.x0, md.P0,
-            GATED, float(gate), REUSE_TOL, yf, X, ev_k, ev_gid, ev_w, g_k, g_s, g_m, acc)
-        if status == 0:
-            break
-        cap = min(nev_cap, cap * 4)
+    acc = np.zeros(n, np.uint8)
+    nev, rej, g_k, g_s, g_m = kk.kf_filter(
+        F, G, Q, R, h, d, pf, pq, mode, u, y, mask, MEAS_STATE, md.x0, md.P0,
+        GATED, float(gate), REUSE_TOL, yf, X, ev_k, ev_gid, ev_w, 4096, acc)
     run = _Run((F, G, Q, h, d, mode, u), nev, (g_k, g_m), acc.view(bool), rej)
     return yf, (X if keep_states else None), (ev_k, ev_gid, ev_w, run)
 
@@ -308,6 +302,17 @@ def _frac(x: np.ndarray) -> str:
     return f"{100.0 * np.count_nonzero(x) / max(x.size, 1):.1f} %"
 
 
+def _one_blas_thread(fn):
+    """Run ``fn`` with BLAS limited to one thread: the model's matrices are tiny, and
+    OpenBLAS's threads cost many times the work itself on them (expm of 18×18)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+    return wrapper
+
+
+@_one_blas_thread
 def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None = None,
                     tuning: KalmanTuning | None = None, method: str = "fast",
                     smooth: bool = True, keep_states: bool = False,

@@ -502,27 +502,53 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: Kalman,
         F[ITC], Gm[ITC] = ts @ F / ratio, ts @ Gm / ratio
     elif kind != SHIFT:
         F[ITC], Gm[ITC] = 0.0, 0.0
-    # process noise (intensity × step)
-    q = np.zeros(n)
-    q[IWE] = (tu.engine_torque_noise / jd) ** 2
-    q[IWM] = (tu.motor_torque_noise / jm) ** 2
+    # process noise: white continuous intensities of the dynamic states, integrated
+    # exactly over the step (Van Loan), so that a log at 1 kHz and one at 50 Hz carry
+    # the same noise between two measurements
+    qc = np.zeros(n)
+    qc[IWE] = (tu.engine_torque_noise / jd) ** 2
+    qc[IWM] = (tu.motor_torque_noise / jm) ** 2
     if ec == CLUTCH_LOCKED:
-        q[IWE] = q[IWM] = (np.hypot(tu.engine_torque_noise, tu.motor_torque_noise)
-                           / (jd + jm)) ** 2
-    q[IWW] = (tu.wheel_torque_noise / jv) ** 2
-    q[ITH] = 1e-8 if kind == COUPLED else 1e-6 / dt   # reset: 1 mrad per step
-    q[IEC] = {CLUTCH_SLIPPING: tu.clutch_torque_rate ** 2,
-              CLUTCH_LOCKED: tu.locked_clutch_noise ** 2}.get(ec, 1e-6)
-    q[IDE] = 2 * tu.engine_error_std ** 2 / tu.engine_error_time
-    q[ITL] = 2 * tu.road_load_std ** 2 / tu.road_load_time
+        qc[IWE] = qc[IWM] = (np.hypot(tu.engine_torque_noise, tu.motor_torque_noise)
+                             / (jd + jm)) ** 2
+    qc[IWW] = (tu.wheel_torque_noise / jv) ** 2
+    if kind == COUPLED:
+        qc[ITH] = 1e-8
+    if ec == CLUTCH_SLIPPING:
+        qc[IEC] = tu.clutch_torque_rate ** 2
+    qc[IDE] = 2 * tu.engine_error_std ** 2 / tu.engine_error_time
+    qc[ITL] = 2 * tu.road_load_std ** 2 / tu.road_load_time
     if deg:
-        q[ITL] *= tu.degraded_load_factor
-    q[ITC] = tu.shift_torque_rate ** 2 if kind == SHIFT else 0.25 / dt  # reset: 0.5 N m
-    q[IWS] = 1e-6
-    Q = np.diag(q * dt)
-    if ec == CLUTCH_LOCKED:  # ω_e and ω_m are one body: one noise, plus the damper's
-        Q[IWE, IWM] = Q[IWM, IWE] = Q[IWM, IWM]
-        Q[IWE, IWE] = Q[IWM, IWM] + tu.damper_speed_noise ** 2   # a deviation
+        qc[ITL] *= tu.degraded_load_factor
+    if kind == SHIFT:
+        qc[ITC] = tu.shift_torque_rate ** 2
+    qc[IWS] = 1e-6
+    Qc = np.diag(qc)
+    if ec == CLUTCH_LOCKED:  # ω_e and ω_m are one body: one noise
+        Qc[IWE, IWM] = Qc[IWM, IWE] = qc[IWM]
+    V = np.zeros((2 * n, 2 * n))
+    V[:n, :n], V[:n, n:], V[n:, n:] = -A * dt, Qc * dt, A.T * dt
+    EV = sla.expm(V)
+    Q = EV[n:, n:].T @ EV[:n, n:]
+    Q = 0.5 * (Q + Q.T)
+    # algebraic and reset states: a deviation per step, not an increment
+    step = {}
+    if kind != COUPLED:
+        step[ITH] = 1e-6                  # 1 mrad
+    if ec == CLUTCH_LOCKED:
+        step[IEC] = tu.locked_clutch_noise ** 2
+    elif ec == CLUTCH_OPEN:
+        step[IEC] = 1e-6
+    if kind == NEUTRAL:
+        step[ITC] = 0.25                  # 0.5 N m
+    for i, v in step.items():
+        Q[i, :] = 0.0
+        Q[:, i] = 0.0
+        Q[i, i] = v
+    if ec == CLUTCH_LOCKED:  # plus the damper's twist rate
+        Q[IWE, :] = Q[IWM, :]
+        Q[:, IWE] = Q[:, IWM]
+        Q[IWE, IWE] = Q[IWM, IWM] + tu.damper_speed_noise ** 2
     if kind == COUPLED:
         # consistent state at a switch into a shift: while coupled, T_c is the
         # algebraic T_s / R of the predicted state (F and G rows above, and its noise
