@@ -97,7 +97,11 @@ def test_rms_table_survives_every_format(tmp_path, paper, paper_rms, ext):
     for row, ref in paper_rms.rms_nm.items():
         # the §3 rows move by ~0.02 N m through CAN's steps; the Kalman smoother, which
         # sees wheel-speed steps and BLF's rounded timestamps, by up to ~0.3 N m
-        tol = (0.6 if row in ("kalman", "smoother") else 0.1) if can else 1e-6 * ref
+        # (the Kalman rows take discrete decisions, which new samples are measurements,
+        # the NIS gate, the reuse of a converged covariance, that a format's last digit
+        # can tip: 1e-5 of the RMS; measured 1.4e-6 through CSV)
+        kal = row in ("kalman", "smoother")
+        tol = (0.6 if kal else 0.1) if can else (1e-5 if kal else 1e-6) * ref
         assert abs(m.rms_nm[row] - ref) <= tol, (row, m.rms_nm[row], ref)
     assert paper_rms.rms_nm["combined"] < paper_rms.rms_nm["nominal_scaled"]
 

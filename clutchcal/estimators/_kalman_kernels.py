@@ -115,6 +115,11 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
     x = x0.copy()
     xn = np.empty(NS)
     xp = np.empty(NS)
+    FG = np.empty((F.shape[0], NS, NS + 3))      # [F | G], rows contiguous
+    FG[:, :, :NS] = F
+    FG[:, :, NS:] = G
+    xu = np.zeros(NS + 3)
+    xu[:NS] = x0
     P = P0.copy()
     tmp = np.empty((NS, NS))
     Pp = np.empty((NS, NS))
@@ -137,15 +142,16 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
         m = mode[k]
         if k > 0:
             mk = mode[k - 1]
+            for c in range(3):
+                xu[NS + c] = u[k - 1, c]
             for a in range(NS):
                 s = 0.0
-                for b in range(NS):
-                    s += F[mk, a, b] * x[b]
-                for c in range(3):
-                    s += G[mk, a, c] * u[k - 1, c]
+                for b in range(NS + 3):
+                    s += FG[mk, a, b] * xu[b]
                 xn[a] = s
             for a in range(NS):
                 x[a] = xn[a]
+                xu[a] = xn[a]
             if mk != pm:       # a mode change between updates: materialise
                 if pg > 0:
                     if cur >= 0:
@@ -293,6 +299,9 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                     ev_w[nev, ch] = wt[ch]
                 nev += 1
                 pg = 0
+        if mb != 0:
+            for a in range(NS):
+                xu[a] = x[a]
         s = 0.0
         for a in range(NS):
             s += hh[m, a] * x[a]
@@ -312,6 +321,14 @@ def _kf_smoother(F, G, Q, hh, dd, mode, u, x0, P0, meas_state, ev_k, ev_gid, ev_
     ``lam`` (n, 9) scratch receives λ_k; ``out`` (n,) the smoothed clutch torque.
     """
     n = mode.shape[0]
+    M = F.shape[0]
+    Ft = np.empty((M, NS, NS))
+    FQG = np.empty((M, NS, 2 * NS + 3))     # [F | Q | G], rows contiguous
+    for i in range(M):
+        Ft[i] = F[i].T
+        FQG[i, :, :NS] = F[i]
+        FQG[i, :, NS:2 * NS] = Q[i]
+        FQG[i, :, 2 * NS:] = G[i]
     lt = np.zeros(NS)
     ln = np.empty(NS)
     e = nev - 1
@@ -321,7 +338,7 @@ def _kf_smoother(F, G, Q, hh, dd, mode, u, x0, P0, meas_state, ev_k, ev_gid, ev_
             for a in range(NS):
                 s = 0.0
                 for b in range(NS):
-                    s += F[mk, b, a] * lt[b]
+                    s += Ft[mk, a, b] * lt[b]
                 ln[a] = s
             for a in range(NS):
                 lt[a] = ln[a]
@@ -339,11 +356,13 @@ def _kf_smoother(F, G, Q, hh, dd, mode, u, x0, P0, meas_state, ev_k, ev_gid, ev_
             lam[k, a] = lt[a]
     xs = np.empty(NS)
     xn = np.empty(NS)
+    v = np.empty(2 * NS + 3)
     for a in range(NS):
         s = x0[a]
         for b in range(NS):
             s += P0[a, b] * lam[0, b]
         xs[a] = s
+        v[a] = s
     for k in range(n):
         m = mode[k]
         s = 0.0
@@ -354,13 +373,16 @@ def _kf_smoother(F, G, Q, hh, dd, mode, u, x0, P0, meas_state, ev_k, ev_gid, ev_
         out[k] = s
         if k == n - 1:
             break
+        for b in range(NS):
+            v[NS + b] = lam[k + 1, b]
+        for c in range(3):
+            v[2 * NS + c] = u[k, c]
         for a in range(NS):
             s = 0.0
-            for b in range(NS):
-                s += F[m, a, b] * xs[b] + Q[m, a, b] * lam[k + 1, b]
-            for c in range(3):
-                s += G[m, a, c] * u[k, c]
+            for b in range(2 * NS + 3):
+                s += FQG[m, a, b] * v[b]
             xn[a] = s
         for a in range(NS):
             xs[a] = xn[a]
+            v[a] = xn[a]
     return out
