@@ -141,8 +141,10 @@ def main() -> None:
     t_f = median_time(lambda: filter_fast(md_all, gate=gate), a.repeat)
     tr = filter_fast(md_all, gate=gate)[2]
     t_s = median_time(lambda: smoother_fast(md_all, tr), a.repeat)
-    t_p = median_time(lambda: prepare(log, params, torque_constant=r.torque_constant),
-                      a.repeat)
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1, user_api="blas"):    # as kalman_estimate runs it
+        t_p = median_time(lambda: prepare(log, params, torque_constant=r.torque_constant),
+                          a.repeat)
     t_e = median_time(lambda: kalman_estimate(log, params), a.repeat)
     events = tr[3].events
     groups = int(np.count_nonzero(np.unique(tr[1][:events]) >= 0))

@@ -194,7 +194,9 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
     cols = {**fwd.columns, **out}
     cols = {k: cols[k] for k in ESTIMATORS if k in cols}
     c0, c0_source = fwd.torque_constant, fwd.torque_constant_source
-    _kalman_rows(log, params, wanted, only is not None, cols, notes, c0)
+    # (C_i not found for the rows above, e.g. --only kalman: the Kalman rows fit their own)
+    _kalman_rows(log, params, wanted, only is not None, cols, notes,
+                 None if c0_source.startswith("none") else c0)
     if ci is not None:
         cols["torque_constant"] = ci
 
