@@ -417,3 +417,15 @@ def test_mode_change_on_the_last_sample(params):
     ys = smoother_fast(md2, tr)
     assert np.abs(yf - clutch_output(md2, xf)).max() < 1e-5
     assert np.abs(ys - clutch_output(md2, xs)).max() < 1e-5
+
+
+def test_only_kalman_learns_its_torque_constant(paper, params):
+    """``--only kalman`` (no forward rows, so no batch C_i above it) fits C_i from the
+    log's idle charging instead of running with C_i = 1 (was 26.8 N m RMS against
+    13.4 with the forward rows; now 14.7)."""
+    from clutchcal.estimators import run_estimators
+    from clutchcal.metrics import evaluate
+
+    alone = evaluate(paper, run_estimators(paper, params, only=("kalman",))).rms_nm
+    full = evaluate(paper, run_estimators(paper, params, only=("forward", "kalman"))).rms_nm
+    assert alone["kalman"] < 1.2 * full["kalman"]
