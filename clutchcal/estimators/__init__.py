@@ -208,7 +208,9 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
     cols = {**fwd.columns, **out}
     cols = {k: cols[k] for k in ESTIMATORS if k in cols}
     c0, c0_source = fwd.torque_constant, fwd.torque_constant_source
-    _kalman_rows(log, params, wanted, only is not None, cols, notes, c0)
+    # (C_i not found for the rows above, e.g. --only kalman: the Kalman rows fit their own)
+    _kalman_rows(log, params, wanted, only is not None, cols, notes,
+                 None if c0_source.startswith("none") else c0)
     if ci is not None:
         cols["torque_constant"] = ci
 
@@ -239,7 +241,8 @@ def _kalman_rows(log, params, wanted, explicit, cols, notes, torque_constant) ->
         return
     try:
         res = kalman.kalman_estimate(log, params, torque_constant=torque_constant,
-                                     smooth="smoother" in ask)
+                                     smooth="smoother" in ask, fallback=cols.get("forward"))
+        notes.extend(nt for nt in res.notes if nt.split(":")[0] in ask)
         got = {"kalman": res.clutch_torque, "smoother": res.clutch_torque_smoothed}
         for name in ask:
             if got[name] is not None:

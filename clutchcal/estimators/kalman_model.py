@@ -21,7 +21,8 @@ States (``STATES``; SI units)
                    walk while a shift runs; while coupled the algebraic shaft torque at
                    the motor T_s / R, so that a shift starts from it; 0 in neutral)
  8    ω_w,s        the wheel-speed sensor's view of ω_w [rad/s]: a first-order lag of
-                   ``wheel_lag`` standing for the bus latency and the 50 Hz hold
+                   ``[observer] wheel_speed_latency`` + ½ ``wheel_speed_period`` (a
+                   pulse count over its period, reported late)
 ====  ===========  =========================================================================
 
 Inputs ``u = [C_i T'_e,n, T_m, T_v]`` [N m] (T_v: eq. 13 evaluated at the measured wheel
@@ -36,7 +37,8 @@ Dynamics (continuous time, then zero-order-hold discretised with the log's step)
   torque is algebraic, ``T_ec = u0 + ΔT_e − J_d ω̇`` (the engine side of eq. 14; its
   engine-torque error is what the open phases, neutral idle charging and the wheel side
   pin down);
-- in gear: ``T_s = k_o θ + b_o (ω_m / R − ω_w)`` (eq. 12, R = i_t i_f) and
+- in gear: ``T_s = k_o θ + b_o (ω_m / R − ω_w)`` (eq. 12, R = i_t i_f; k_o, b_o are
+  ``[driveline] shaft_stiffness``, ``shaft_damping``) and
   ``J_v ω̇_w = T_s − u2 − T_L`` (eq. 6, 24); in neutral and during shifts the wheel is cut
   from the motor (T_s = 0, θ reset) and a shift's unknown torque is T_c.
 
@@ -44,21 +46,26 @@ Brake, ABS or TCS active (*degraded*): the wheel-speed measurement is de-weighte
 ``degraded_deweight`` (its variance multiplied) and the road-load disturbance may move
 ``degraded_load_factor`` times faster (brake torque).
 
-Noise: measurement standard deviations default to the signal's quantisation step over
-√12 combined with white noise estimated from the log (:func:`measurement_noise`);
-process noise intensities are :class:`KalmanTuning` fields, documented there.
+Noise: the ``[kalman]`` table of the parameter file (:class:`clutchcal.params.Kalman`,
+continuous-time process intensities). A measurement is a new bus value only
+(:mod:`.kalman_sensors`: held and interpolated samples are not measurements, ``mask``),
+its σ per measurement defaults to the signal's quantisation step over √12 combined
+with white noise, both estimated on the new samples.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Any
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
 
-from clutchcal.estimators.modes import DEGRADING_FLAGS
-from clutchcal.params import G, Params
+from clutchcal.estimators.kalman_modes import (  # noqa: F401 (re-exported)
+    COUPLED, DISCRETE, NEUTRAL, SHIFT, _code, _dense_runs, change_starts,
+    estimate_torque_constant, median_step, mode_runs, sample_modes)
+from clutchcal.estimators.kalman_sensors import (  # noqa: F401 (re-exported)
+    measurement_noise, new_samples, update_period)
+from clutchcal.params import G, Kalman, Params
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
 
 STATES = ("engine_speed", "motor_speed", "wheel_speed", "shaft_twist", "clutch_torque",
@@ -68,80 +75,15 @@ MEASUREMENTS = ("engine_speed", "motor_speed", "wheel_speed")
 N_STATE, N_INPUT, N_MEAS = len(STATES), len(INPUTS), len(MEASUREMENTS)
 IWE, IWM, IWW, ITH, IEC, IDE, ITL, ITC, IWS = range(N_STATE)
 
-NEUTRAL, COUPLED, SHIFT = 0, 1, 2
-
 #: Canonical signals the Kalman filter and smoother cannot run without.
 REQUIRED_SIGNALS = ("engine_speed", "motor_speed", "wheel_speed", "engine_torque_nominal",
                     "motor_torque")
 _KPH = 1 / 3.6
 
 
-@dataclass(frozen=True)
-class KalmanTuning:
-    """Noise model and the parts of the driveline the parameter file lacks.
-
-    Process noise is white, given as a continuous intensity (the discrete variance
-    per step is the intensity times the step, so the tuning does not depend on the
-    log's rate).
-
-    Attributes
-    ----------
-    engine_torque_noise, motor_torque_noise, wheel_torque_noise : [N m √s]
-        unmodelled torque on the engine (damper oscillation, friction), the motor and
-        the wheel (tyre, differential)
-    clutch_torque_rate : [N m / √s] random-walk intensity of T_ec while slipping
-    locked_clutch_noise : [N m √s] on the algebraic T_ec while locked
-    engine_error_std, engine_error_time : stationary σ [N m] and correlation time [s]
-        of ΔT_e
-    road_load_std, road_load_time : stationary σ [N m] and correlation time [s] of T_L
-    shift_torque_rate : [N m / √s] random-walk intensity of T_c during a shift
-    shift_start_std : [N m] σ of T_c about T_s / R while coupled (the value a shift
-        starts from)
-    shaft_stiffness, shaft_damping : k_o [N m/rad], b_o [N m s/rad] of eq. (12), both
-        drive shafts at the wheel (not in the parameter file; the defaults are the
-        built-in vehicle's nominal values)
-    wheel_lag : [s] first-order lag standing for the wheel-speed bus latency plus half
-        its update period, less the half sample a lag overstates (20 ms latency, 20 ms
-        hold on the built-in vehicle's CAN; tuned on the simulator)
-    damper_speed_noise : [rad/s] per-step σ of the engine speed about the motor speed
-        while locked (the torsional damper's twist rate; keeps the two speeds separate
-        measurements of one body)
-    dct_slip_threshold : [rad/s] motor against input-shaft speed beyond which an
-        engaged DCT clutch counts as slipping (mode *shift*)
-    degraded_deweight : wheel-speed variance factor while brake/ABS/TCS is active
-    degraded_load_factor : road-load disturbance intensity factor while degraded
-    engine_speed_std, motor_speed_std, wheel_speed_std : [rad/s] measurement noise;
-        None: from the log (:func:`measurement_noise`)
-    wheel_noise_factor : factor on the estimated wheel-speed σ (the 50 Hz hold and
-        quantisation are not white)
-    """
-
-    engine_torque_noise: float = 4.0
-    motor_torque_noise: float = 4.0
-    wheel_torque_noise: float = 60.0
-    clutch_torque_rate: float = 600.0
-    locked_clutch_noise: float = 1.0
-    engine_error_std: float = 8.0
-    engine_error_time: float = 0.3
-    road_load_std: float = 200.0
-    road_load_time: float = 5.0
-    shift_torque_rate: float = 2000.0
-    shift_start_std: float = 0.5
-    shaft_stiffness: float = 12000.0
-    shaft_damping: float = 250.0
-    wheel_lag: float = 0.025
-    damper_speed_noise: float = 0.02
-    dct_slip_threshold: float = 2.0
-    degraded_deweight: float = 1e4
-    degraded_load_factor: float = 3000.0
-    engine_speed_std: float | None = None
-    motor_speed_std: float | None = None
-    wheel_speed_std: float | None = None
-    wheel_noise_factor: float = 4.0
-
-    def replace(self, **changes: Any) -> KalmanTuning:
-        """A copy with fields changed."""
-        return replace(self, **changes)
+#: The noise model: the ``[kalman]`` table of the parameter file (its class is
+#: :class:`clutchcal.params.Kalman`; this name is kept for callers that override it).
+KalmanTuning = Kalman
 
 
 @dataclass(frozen=True)
@@ -173,8 +115,12 @@ class ModelData:
     u : (n, 3) inputs [N m]; y : (n, 3) measurements [rad/s]
     x0, P0 : initial state and covariance
     torque_constant : C_i used to scale T'_e,n
-    noise : measurement σ [rad/s] used, by name
+    noise : σ of one measurement [rad/s], by name
     dt : step [s]
+    meta : ``runs`` (mode-run edges), ``periods`` (update period of each measured
+        speed [samples])
+    mask : (n,) uint8, bit j set where measurement j is new (a bus value, not a
+        held or interpolated sample); None: every sample
     """
 
     modes: list[Mode]
@@ -187,302 +133,7 @@ class ModelData:
     noise: dict[str, float]
     dt: float
     meta: dict = field(default_factory=dict)
-
-
-# -- noise --------------------------------------------------------------------------
-
-def _quantum_of_steps(d: np.ndarray) -> float:
-    d = np.abs(d)
-    d = d[d > 1e-12]
-    if d.size < 10:
-        return 0.0
-    small = np.quantile(d, 0.02)
-    cand = d[d <= small * 1.5 + 1e-15]
-    q = float(np.median(cand))
-    # a quantised signal has (nearly) every step a multiple of q
-    if q <= 0 or np.median(np.abs(d / q - np.rint(d / q))) > 0.05:
-        return 0.0
-    return q
-
-
-def measurement_noise(x: np.ndarray, *, max_samples: int = 1 << 18) -> float:
-    """Measurement-noise σ of a speed signal estimated from the log [its unit].
-
-    ``sqrt(q²/12 + σ_w²)`` with q the quantisation step (``_quantum_of_steps``) and σ_w the
-    white noise seen in the second differences (robust: 1.4826 MAD / √6), measured
-    over the samples where the signal changes (held bus values repeat). Logs longer
-    than ``max_samples`` are estimated on 64 evenly spaced contiguous stretches of
-    ``max_samples / 64`` samples (noise statistics do not need the whole hour).
-    """
-    x = np.asarray(x, dtype=np.float64)
-    if x.size > max_samples:
-        m = max_samples // 64
-        starts = np.linspace(0, x.size - m, 64).astype(np.int64)
-        parts = [x[s0:s0 + m] for s0 in starts]
-    else:
-        parts = [x]
-    d_all, dd_all = [], []
-    for xp in parts:
-        d = np.diff(xp)
-        d_all.append(d)
-        moving = np.flatnonzero(d != 0)
-        if moving.size > 2:
-            dd_all.append(np.diff(xp[np.r_[moving, moving[-1] + 1]], 2))
-    q = _quantum_of_steps(np.concatenate(d_all))
-    white = 0.0
-    dd = np.concatenate(dd_all) if dd_all else np.zeros(0)
-    if dd.size > 19:
-        white = 1.4826 * float(np.median(np.abs(dd - np.median(dd)))) / np.sqrt(6)
-    return float(np.sqrt(q * q / 12 + white * white)) or 1e-3
-
-
-# -- torque constant ----------------------------------------------------------------
-
-def estimate_torque_constant(log: Log, params: Params, *, min_samples: int = 50,
-                             _starts: np.ndarray | None = None) -> float:
-    """C_i of eq. (26) by least squares over neutral idle charging (eq. 25).
-
-    With the engine clutch locked and the transmission in neutral, ``(J_d + J_m) ω̇ =
-    C_i T'_e,n + T_m``; the speeds are differentiated centrally (offline) after a
-    light smoothing. Returns 1.0 when the log has fewer than ``min_samples`` such
-    samples or the fit is not physical (outside 0.5–2).
-    """
-    need = ("engine_speed", "motor_speed", "engine_torque_nominal", "motor_torque")
-    if any(n not in log for n in need) or len(log) < 10:
-        return 1.0
-    dt = median_step(log.time)
-    n = len(log)
-    k = max(1, int(round(0.02 / dt)))
-    gear = log.get("gear", 0.0)
-    c1, c2 = log.get("clutch1_engaged", 0.0), log.get("clutch2_engaged", 0.0)
-    state = log.get("engine_clutch_state", np.nan)
-    # the window mask is a function of the discrete signals: evaluated once per
-    # stretch between their change points
-    if _starts is None:
-        _starts = change_starts(log)
-    e = np.r_[0, _starts, n].astype(np.int64)
-    at = e[:-1]
-    raw = ((gear[at] == 0) | ((c1[at] == 0) & (c2[at] == 0))) & (state[at] == CLUTCH_LOCKED)
-    rp = np.r_[False, raw, False]
-    w0 = np.flatnonzero(rp[1:-1] & ~rp[:-2])
-    w1 = np.flatnonzero(rp[1:-1] & ~rp[2:])
-    # keep away from the edges of the windows (the derivative straddles them): a
-    # sample counts when its ±2k neighbourhood is inside one window (run erosion)
-    starts, stops = e[w0] + 2 * k, e[w1 + 1] - 2 * k
-    keep = stops > starts
-    starts, stops = starts[keep], stops[keep]
-    if int(np.sum(stops - starts)) < min_samples:
-        return 1.0
-    te_all = log["engine_torque_nominal"]
-    idx_l, acc_l = [], []
-    ker = np.ones(2 * k + 1) / (2 * k + 1)
-    for s0, s1 in zip(starts.tolist(), stops.tolist()):
-        # the smoothed speed and its gradient, computed on a margin wide enough
-        # that the values at s0..s1-1 equal those over the whole log
-        lo, hi = max(0, s0 - k - 2), min(n, s1 + k + 2)
-        w = 0.5 * (log["engine_speed"][lo:hi] + log["motor_speed"][lo:hi])
-        ws = np.convolve(w, ker, mode="same")
-        acc = np.gradient(ws, log.time[lo:hi])
-        idx_l.append(np.arange(s0, s1))
-        acc_l.append(acc[s0 - lo:s1 - lo])
-    idx = np.concatenate(idx_l)
-    acc_sel = np.concatenate(acc_l)
-    te_sel = te_all[idx]
-    big = np.abs(te_sel) > 5.0
-    idx, acc_sel, te_sel = idx[big], acc_sel[big], te_sel[big]
-    if idx.size < min_samples:
-        return 1.0
-    jt = params.driveline.engine_inertia + params.driveline.motor_inertia
-    rhs = jt * acc_sel - log["motor_torque"][idx]
-    c = float(np.dot(te_sel, rhs) / np.dot(te_sel, te_sel))
-    return c if 0.5 <= c <= 2.0 else 1.0
-
-
-# -- modes --------------------------------------------------------------------------
-
-def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
-                 slip_threshold: float = 2.0) -> np.ndarray:
-    """(n, 4) int mode keys of each sample: engine clutch state, gear, kind, degraded.
-
-    kind is neutral (gear 0 or no DCT clutch engaged), coupled (the gear's clutch alone
-    engaged and not slipping by more than ``slip_threshold`` [rad/s]) or shift (a DCT
-    clutch transmits an unknown torque: clutch-to-clutch shifts, launch slip).
-    """
-    n = len(log.time[sl])
-    gear = np.rint(log.get("gear", 0.0)[sl]).astype(np.int64)
-    c1 = log.get("clutch1_engaged", 0.0)[sl] > 0.5
-    c2 = log.get("clutch2_engaged", 0.0)[sl] > 0.5
-    if "engine_clutch_state" in log:
-        ec = np.rint(log["engine_clutch_state"][sl]).astype(np.int64)
-    else:  # derived from the speeds
-        slip = np.abs(log["engine_speed"][sl] - log["motor_speed"][sl])
-        ec = np.where(slip < 2.0, CLUTCH_LOCKED, CLUTCH_SLIPPING)
-    ec = np.clip(ec, CLUTCH_OPEN, CLUTCH_LOCKED)
-    odd = gear % 2 == 1
-    own = np.where(odd, c1 & ~c2, c2 & ~c1)
-    # a DCT clutch that is engaged but slips (launch, shifts) transmits an unknown
-    # torque: detected from the motor speed against its input shaft (else the wheel)
-    wm = log["motor_speed"][sl]
-    if "input_shaft1_speed" in log and "input_shaft2_speed" in log:
-        wc = np.where(odd, log["input_shaft1_speed"][sl], log["input_shaft2_speed"][sl])
-    else:
-        ratios = np.array((1.0,) + tuple(params.driveline.total_ratio(g)
-                                         for g in range(1, len(params.driveline.gear_ratios) + 1)))
-        wc = ratios[np.clip(gear, 0, ratios.size - 1)] * log["wheel_speed"][sl]
-    own &= np.abs(wm - wc) < slip_threshold
-    kind = np.where((gear <= 0) | (~c1 & ~c2), NEUTRAL, np.where(own, COUPLED, SHIFT))
-    # a shift's inertia phase: only the other clutch is engaged; its torque reaches
-    # the wheel through the gear preselected on its shaft, the one whose ratio fits
-    # that shaft's speed over the wheel speed (else the next gear up)
-    other_only = (kind == SHIFT) & np.where(odd, c2 & ~c1, c1 & ~c2)
-    if other_only.any():
-        ng = len(params.driveline.gear_ratios)
-        ww = log["wheel_speed"][sl]
-        if "input_shaft1_speed" in log and "input_shaft2_speed" in log:
-            ws_other = np.where(odd, log["input_shaft2_speed"][sl],
-                                log["input_shaft1_speed"][sl])
-        else:
-            ws_other = wm
-        alt = np.clip(gear + 1, 1, ng)
-        for cand in (gear - 1, gear + 1):
-            ok = (cand >= 1) & (cand <= ng)
-            rc = np.array([params.driveline.total_ratio(int(g)) if 1 <= g <= ng else np.nan
-                           for g in range(0, ng + 2)])[np.clip(cand, 0, ng + 1)]
-            ra = np.array([params.driveline.total_ratio(int(g)) for g in range(1, ng + 1)]
-                          )[alt - 1]
-            better = ok & (ww > 1.0) & (np.abs(ws_other - rc * ww) < np.abs(ws_other - ra * ww))
-            alt = np.where(better, cand, alt)
-        gear = np.where(other_only, np.clip(alt, 1, ng), gear)
-    deg = np.zeros(n, dtype=bool)
-    for f in DEGRADING_FLAGS:
-        if f in log:
-            deg |= log[f][sl] > 0.5
-    gear = np.where(kind == NEUTRAL, 0, gear)
-    return np.stack([ec, gear, kind, deg.astype(np.int64)], axis=1)
-
-
-DISCRETE = ("gear", "clutch1_engaged", "clutch2_engaged", "engine_clutch_state",
-            *DEGRADING_FLAGS)
-
-
-def median_step(t: np.ndarray) -> float:
-    """``np.median(np.diff(t))``, exactly, without the sort on (nearly) uniform time:
-    the median of a subsample is checked to be both middle order statistics by two
-    counts; otherwise the full median."""
-    d = np.diff(np.asarray(t, dtype=np.float64))
-    m = d.size
-    if m < 256:
-        return float(np.median(d))
-    c = np.median(d[::max(1, m // 4096)])
-    below = int(np.count_nonzero(d < c))
-    upto = int(np.count_nonzero(d <= c))
-    if below <= (m - 1) // 2 and m // 2 < upto:
-        return float(c)
-    return float(np.median(d))
-
-
-def change_starts(log: Log, sl: slice = slice(None), names=DISCRETE) -> np.ndarray:
-    """Indices (into ``sl``, > 0) where any of the signals ``names`` the log has
-    changes value (NaN counts as a change)."""
-    present = [k for k in names if k in log]
-    n = len(log.time[sl])
-    if n < 2 or not present:
-        return np.zeros(0, np.int64)
-    ne = np.zeros(n - 1, dtype=bool)
-    tmp = np.empty(n - 1, dtype=bool)
-    for k in present:
-        x = log[k][sl]
-        np.not_equal(x[1:], x[:-1], out=tmp)
-        ne |= tmp
-    return np.flatnonzero(ne) + 1
-
-
-def _code(keys: np.ndarray) -> np.ndarray:
-    return ((keys[..., 0] * 64 + keys[..., 1]) * 4 + keys[..., 2]) * 2 + keys[..., 3]
-
-
-def _dense_runs(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    code = _code(keys)
-    starts = np.r_[0, np.flatnonzero(np.diff(code)) + 1] if code.size else np.zeros(0, int)
-    return np.r_[starts, code.size].astype(np.int64), keys[starts]
-
-
-def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
-              slip_threshold: float = 2.0, starts: np.ndarray | None = None
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """The runs of equal :func:`sample_modes` keys: ``edges`` (r+1,) and ``keys``
-    (r, 4), without the per-sample keys.
-
-    The discrete signals (:data:`DISCRETE`) are constant between their change points
-    (``starts``, :func:`change_starts` when None); within such a stretch only the DCT
-    slip test (in gear, own clutch engaged) and a shift's preselected gear depend on
-    the sample, and only those are evaluated per sample. Equal to
-    ``sample_modes`` run-length encoded (tests/test_kalman.py).
-    """
-    n = len(log.time[sl])
-    s0 = sl.start or 0
-    if "engine_clutch_state" not in log or n < 2:
-        return _dense_runs(sample_modes(log, params, sl, slip_threshold=slip_threshold))
-    if starts is None:
-        starts = change_starts(log, sl)
-    if starts.size > n // 64:
-        return _dense_runs(sample_modes(log, params, sl, slip_threshold=slip_threshold))
-    e = np.r_[0, starts, n].astype(np.int64)
-    at = e[:-1] + s0
-    gear = np.rint(log.get("gear", 0.0)[at]).astype(np.int64)
-    c1 = log.get("clutch1_engaged", 0.0)[at] > 0.5
-    c2 = log.get("clutch2_engaged", 0.0)[at] > 0.5
-    ec = np.clip(np.rint(log["engine_clutch_state"][at]).astype(np.int64),
-                 CLUTCH_OPEN, CLUTCH_LOCKED)
-    deg = np.zeros(at.size, dtype=bool)
-    for f in DEGRADING_FLAGS:
-        if f in log:
-            deg |= log[f][at] > 0.5
-    odd = gear % 2 == 1
-    neutral = (gear <= 0) | (~c1 & ~c2)
-    own = np.where(odd, c1 & ~c2, c2 & ~c1)
-    other = np.where(odd, c2 & ~c1, c1 & ~c2)
-    shafts = "input_shaft1_speed" in log and "input_shaft2_speed" in log
-    if not shafts:
-        ratios = np.array((1.0,) + tuple(params.driveline.total_ratio(g)
-                                         for g in range(1, len(params.driveline.gear_ratios) + 1)))
-    wm_all = log["motor_speed"]
-    out_s: list[int] = []
-    out_k: list[tuple] = []
-
-    def put(st: int, key: tuple) -> None:
-        if not out_k or out_k[-1] != key:
-            out_s.append(st)
-            out_k.append(key)
-
-    for j in range(at.size):
-        a, b = int(e[j]), int(e[j + 1])
-        ecj, dj = int(ec[j]), int(deg[j])
-        if neutral[j]:
-            put(a, (ecj, 0, NEUTRAL, dj))
-            continue
-        g = int(gear[j])
-        if own[j]:
-            lo, hi = s0 + a, s0 + b
-            if shafts:
-                wc = log["input_shaft1_speed" if odd[j] else "input_shaft2_speed"][lo:hi]
-                t = np.subtract(wm_all[lo:hi], wc)
-            else:
-                t = np.multiply(log["wheel_speed"][lo:hi], ratios[min(max(g, 0), ratios.size - 1)])
-                np.subtract(wm_all[lo:hi], t, out=t)
-            np.abs(t, out=t)
-            ok = t < slip_threshold
-            cut = np.flatnonzero(ok[1:] != ok[:-1]) + 1
-            for i in np.r_[0, cut].tolist():
-                put(a + i, (ecj, g, COUPLED if ok[i] else SHIFT, dj))
-        elif other[j]:
-            ed, ks = _dense_runs(sample_modes(log, params, slice(s0 + a, s0 + b),
-                                              slip_threshold=slip_threshold))
-            for i, kk in zip(ed[:-1].tolist(), ks.tolist()):
-                put(a + i, tuple(kk))
-        else:
-            put(a, (ecj, g, SHIFT, dj))
-    return np.array(out_s + [n], dtype=np.int64), np.array(out_k, dtype=np.int64)
+    mask: np.ndarray | None = None
 
 
 def road_load_model(log: Log, params: Params, sl: slice = slice(None), *,
@@ -523,7 +174,7 @@ def road_load_model(log: Log, params: Params, sl: slice = slice(None), *,
     return out
 
 
-def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTuning,
+def build_mode(key: tuple[int, int, int, int], params: Params, tuning: Kalman,
                dt: float, sigma: np.ndarray) -> Mode:
     """The discrete system of one mode (see the module docstring)."""
     ec, gear, kind, deg = key
@@ -535,7 +186,8 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
         jm = dl.motor_inertia + dl.input_inertia[0 if gear % 2 == 1 else 1]
     else:
         ratio, jm = 1.0, dl.motor_inertia
-    k, b = tu.shaft_stiffness, tu.shaft_damping
+    k, b = dl.shaft_stiffness, dl.shaft_damping
+    wheel_lag = tu.wheel_lag(params.observer)
     # shaft torque T_s = ts @ x
     ts = np.zeros(n)
     if kind == COUPLED:
@@ -578,7 +230,7 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
         A[ITH, IWM], A[ITH, IWW] = 1.0 / ratio, -1.0
     A[IDE, IDE] = -1.0 / tu.engine_error_time
     A[ITL, ITL] = -1.0 / tu.road_load_time
-    A[IWS, IWW], A[IWS, IWS] = 1.0 / tu.wheel_lag, -1.0 / tu.wheel_lag
+    A[IWS, IWW], A[IWS, IWS] = 1.0 / wheel_lag, -1.0 / wheel_lag
     # zero-order hold
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = A * dt, B * dt
@@ -599,26 +251,52 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
         F[ITC], Gm[ITC] = ts @ F / ratio, ts @ Gm / ratio
     elif kind != SHIFT:
         F[ITC], Gm[ITC] = 0.0, 0.0
-    # process noise (intensity × step)
-    q = np.zeros(n)
-    q[IWE] = (tu.engine_torque_noise / jd) ** 2
-    q[IWM] = (tu.motor_torque_noise / jm) ** 2
+    # process noise: white continuous intensities of the dynamic states, integrated
+    # exactly over the step (Van Loan), so that a log at 1 kHz and one at 50 Hz carry
+    # the same noise between two measurements
+    qc = np.zeros(n)
+    qc[IWE] = (tu.engine_torque_noise / jd) ** 2
+    qc[IWM] = (tu.motor_torque_noise / jm) ** 2
     if ec == CLUTCH_LOCKED:
-        q[IWE] = q[IWM] = (np.hypot(tu.engine_torque_noise, tu.motor_torque_noise)
-                           / (jd + jm)) ** 2
-    q[IWW] = (tu.wheel_torque_noise / jv) ** 2
-    q[ITH] = 1e-8 if kind == COUPLED else 1e-6 / dt   # reset: 1 mrad per step
-    q[IEC] = {CLUTCH_SLIPPING: tu.clutch_torque_rate ** 2,
-              CLUTCH_LOCKED: tu.locked_clutch_noise ** 2}.get(ec, 1e-6)
-    q[IDE] = 2 * tu.engine_error_std ** 2 / tu.engine_error_time
-    q[ITL] = 2 * tu.road_load_std ** 2 / tu.road_load_time
+        qc[IWE] = qc[IWM] = (np.hypot(tu.engine_torque_noise, tu.motor_torque_noise)
+                             / (jd + jm)) ** 2
+    qc[IWW] = (tu.wheel_torque_noise / jv) ** 2
+    if kind == COUPLED:
+        qc[ITH] = 1e-8
+    if ec == CLUTCH_SLIPPING:
+        qc[IEC] = tu.clutch_torque_rate ** 2
+    qc[IDE] = 2 * tu.engine_error_std ** 2 / tu.engine_error_time
+    qc[ITL] = 2 * tu.road_load_std ** 2 / tu.road_load_time
     if deg:
-        q[ITL] *= tu.degraded_load_factor
-    q[ITC] = tu.shift_torque_rate ** 2 if kind == SHIFT else 0.25 / dt  # reset: 0.5 N m
-    q[IWS] = 1e-6
-    Q = np.diag(q * dt)
-    if ec == CLUTCH_LOCKED:  # ω_e and ω_m are one body: one noise, plus the damper's
-        Q[IWE, IWM] = Q[IWM, IWE] = Q[IWM, IWM]
+        qc[ITL] *= tu.degraded_load_factor
+    if kind == SHIFT:
+        qc[ITC] = tu.shift_torque_rate ** 2
+    qc[IWS] = 1e-6
+    Qc = np.diag(qc)
+    if ec == CLUTCH_LOCKED:  # ω_e and ω_m are one body: one noise
+        Qc[IWE, IWM] = Qc[IWM, IWE] = qc[IWM]
+    V = np.zeros((2 * n, 2 * n))
+    V[:n, :n], V[:n, n:], V[n:, n:] = -A * dt, Qc * dt, A.T * dt
+    EV = sla.expm(V)
+    Q = EV[n:, n:].T @ EV[:n, n:]
+    Q = 0.5 * (Q + Q.T)
+    # algebraic and reset states: a deviation per step, not an increment
+    step = {}
+    if kind != COUPLED:
+        step[ITH] = 1e-6                  # 1 mrad
+    if ec == CLUTCH_LOCKED:
+        step[IEC] = tu.locked_clutch_noise ** 2
+    elif ec == CLUTCH_OPEN:
+        step[IEC] = 1e-6
+    if kind == NEUTRAL:
+        step[ITC] = 0.25                  # 0.5 N m
+    for i, v in step.items():
+        Q[i, :] = 0.0
+        Q[:, i] = 0.0
+        Q[i, i] = v
+    if ec == CLUTCH_LOCKED:  # plus the damper's twist rate
+        Q[IWE, :] = Q[IWM, :]
+        Q[:, IWE] = Q[:, IWM]
         Q[IWE, IWE] = Q[IWM, IWM] + tu.damper_speed_noise ** 2
     if kind == COUPLED:
         # consistent state at a switch into a shift: while coupled, T_c is the
@@ -639,24 +317,28 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: KalmanTun
 
 
 def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
-            tuning: KalmanTuning | None = None, segment: tuple[int, int] | None = None,
-            noise: dict[str, float] | None = None,
+            tuning: Kalman | None = None, segment: tuple[int, int] | None = None,
+            noise: dict[str, float] | None = None, masks: dict | None = None,
             _starts: np.ndarray | None = None) -> ModelData:
     """The model data of one segment of ``log`` (the whole log by default).
 
-    ``torque_constant`` None: :func:`estimate_torque_constant` over the whole log
-    (1.0 when the log has no neutral idle charging).
+    ``tuning`` None: ``params.kalman``. ``torque_constant`` None:
+    :func:`estimate_torque_constant` over the whole log (1.0 when the log has no
+    neutral idle charging). ``masks``: the new samples of each measured speed over the
+    whole log (:func:`measurement_masks`; computed when None).
     """
     log.require(REQUIRED_SIGNALS, needed_by="the driveline Kalman filter")
-    tu = tuning or KalmanTuning()
+    tu = tuning or params.kalman
     a, b = segment if segment is not None else (0, len(log))
     sl = slice(a, b)
     ci = estimate_torque_constant(log, params) if torque_constant is None \
         else float(torque_constant)
     t = log.time[sl]
     dt = median_step(t) if t.size > 1 else log.dt
+    if masks is None:
+        masks = measurement_masks(log)
     if noise is None:
-        noise = noise_levels(log, tu)
+        noise = noise_levels(log, tu, masks)
     sigma = np.array([noise[k] for k in MEASUREMENTS])
     # the runs of equal mode keys (the keys are evaluated per run, not per sample)
     edges, rkeys = mode_runs(log, params, sl, slip_threshold=tu.dct_slip_threshold,
@@ -666,21 +348,20 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     run_idx = np.searchsorted(ucode, rcode)
     idx = np.repeat(run_idx.astype(np.int64), np.diff(edges))
     modes = [build_mode(tuple(rkeys[f]), params, tu, dt, sigma) for f in first]
-    # channels as rows of (3, n) buffers (u with a leading zero column so that
-    # u_{k-1} is a row view too); u and y are their (n, 3) transposed views
     m = b - a
-    ubuf = np.empty((3, m + 1))
-    ubuf[:, 0] = 0.0
-    np.multiply(log["engine_torque_nominal"][sl], ci, out=ubuf[0, 1:])
-    ubuf[1, 1:] = log["motor_torque"][sl]
-    road_load_model(log, params, sl, out=ubuf[2, 1:])
-    u = ubuf[:, 1:].T
-    ybuf = np.empty((3, m))
+    u = np.empty((m, 3))
+    np.multiply(log["engine_torque_nominal"][sl], ci, out=u[:, 0])
+    u[:, 1] = log["motor_torque"][sl]
+    u[:, 2] = road_load_model(log, params, sl)
+    y = np.empty((m, 3))
+    mask = np.zeros(m, dtype=np.uint8)
     for i, k in enumerate(MEASUREMENTS):
-        ybuf[i] = log[k][sl]
-    y = ybuf.T
+        y[:, i] = log[k][sl]
+        mask |= masks[k][sl].astype(np.uint8) << i
+    mask[0] |= np.uint8(sum(1 << i for i in range(3) if np.isfinite(y[0, i])))
+    y0 = np.where(np.isfinite(y[0]), y[0], 0.0)
     x0 = np.zeros(N_STATE)
-    x0[IWE], x0[IWM], x0[IWW], x0[IWS] = y[0, 0], y[0, 1], y[0, 2], y[0, 2]
+    x0[IWE], x0[IWM], x0[IWW], x0[IWS] = y0[0], y0[1], y0[2], y0[2]
     p0 = np.zeros(N_STATE)
     p0[[IWE, IWM, IWW, IWS]] = np.maximum(sigma[[0, 1, 2, 2]], 0.1) ** 2
     p0[ITH] = 1e-4
@@ -688,19 +369,27 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     p0[IDE] = tu.engine_error_std ** 2
     p0[ITL] = tu.road_load_std ** 2
     p0[ITC] = 1.0
+    periods = {k: update_period(masks[k][sl]) for k in MEASUREMENTS}
     return ModelData(modes, idx, u, y, x0, np.diag(p0), ci,
-                     dict(noise), dt, {"ubuf": ubuf, "runs": edges})
+                     dict(noise), dt, {"runs": edges, "periods": periods}, mask)
 
 
-def noise_levels(log: Log, tuning: KalmanTuning) -> dict[str, float]:
-    """Measurement σ [rad/s] per measured speed: the tuning's, else from the log."""
+def measurement_masks(log: Log) -> dict[str, np.ndarray]:
+    """The new samples (:func:`.kalman_sensors.new_samples`) of each measured speed."""
+    return {k: new_samples(log[k]) for k in MEASUREMENTS}
+
+
+def noise_levels(log: Log, tuning: Kalman, masks: dict | None = None) -> dict[str, float]:
+    """σ of one measurement [rad/s] per measured speed: the tuning's where given
+    (nonzero), else from the log's new samples (``masks``)."""
     given = {"engine_speed": tuning.engine_speed_std, "motor_speed": tuning.motor_speed_std,
              "wheel_speed": tuning.wheel_speed_std}
     out = {}
     for k, v in given.items():
-        if v is not None:
+        if v:
             out[k] = float(v)
         else:
-            s = measurement_noise(log[k])
+            x = log[k] if masks is None else log[k][masks[k]]
+            s = measurement_noise(x)
             out[k] = s * tuning.wheel_noise_factor if k == "wheel_speed" else s
     return out
