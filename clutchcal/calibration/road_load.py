@@ -1,0 +1,195 @@
+"""Vehicle equivalent inertia J_v and road load (eq. 6, 13), grade as a nuisance.
+
+With the engine clutch open and one gear locked (ratio ``R = i_t i_f``), the motor
+drives transmission and vehicle together; summing eq. (10)–(13) over both sides of the
+drive shafts, their torque cancels:
+
+    R T_m = J_t ω̇_t + J_v ω̇_w + r_w (K_rr m g cos γ + m g sin γ + ½ ρ C_dA v²)
+
+Below the drive-shaft mode ``ω̇_w = ω̇_t`` (the twist follows the torque), so with
+both sides through one zero-phase low-pass (:data:`CUTOFF_HZ`) and the acceleration
+taken from the motor speed (well resolved, unlike the quantized wheel speed):
+
+    R T_m − J_t ω̇_t = J_v ω̇_t + C_dA (½ ρ r_w³ ω_t²) + c_w                (fit)
+
+``J_t = (J_m + J_e,k) R²`` is the parameter file's transmission side (gear on shaft
+k), so the ``J_v`` found is the one that closes the estimator's own balance. The grade
+γ and the wind are unknown: each window ``w`` gets its own constant
+``c_w = r_w m g (K_rr + sin γ_w)`` (windows at most ``max_window`` long, so a grade
+that varies slowly is constant within one). J_v is then identified from the torque
+changing *within* windows (tip-ins, tip-outs, regenerative coasting steps), C_dA from
+the speed changing within them, and K_rr from the constants, assuming the road is
+level on most of the windows: ``K_rr`` is the duration-weighted median of
+``c_w / (r_w m g)``. Samples with a brake, ABS or TCS active are left out (friction
+brake torque and wheel spin are not in the balance).
+
+What the logs do not determine (relative standard error above the limits, or outside
+the physical bounds) is reported as not identifiable, with no value.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from clutchcal.calibration.derivative import lowpass
+from clutchcal.calibration.in_gear import gear_spans
+from clutchcal.calibration.lsq import linear_fit
+from clutchcal.calibration.result import FitResult, Window
+from clutchcal.calibration.sensor_timing import held_free, update_grid
+from clutchcal.calibration.windows import clutch_state
+from clutchcal.errors import CalibrationError
+from clutchcal.params import G, Params
+from clutchcal.signals import CLUTCH_OPEN, Log
+
+#: Low-pass cutoff of the balance [Hz], below drive-shaft modes.
+CUTOFF_HZ = 1.0
+#: Physical bounds.
+INERTIA_BOUNDS = (10.0, 2000.0)
+ROLLING_BOUNDS = (0.0, 0.05)
+DRAG_BOUNDS = (0.0, 3.0)
+#: Largest relative standard errors for J_v and C_dA to count as identified [-].
+MAX_INERTIA_RSE = 0.03
+MAX_DRAG_RSE = 0.3
+#: Fewest windows for K_rr (the median of per-window constants) [-].
+MIN_ROLLING_WINDOWS = 3
+
+NEEDS = ("motor_speed", "wheel_speed", "motor_torque", "gear")
+_EXCLUDE_FLAGS = ("brake_active", "abs_active", "tcs_active")
+
+
+def _shaft_inertia(params: Params, gear: int) -> float:
+    """J_t = (J_m + J_e,k) R² of the parameter file, at the transmission output."""
+    d = params.driveline
+    je = d.input_inertia[0] if gear % 2 == 1 else d.input_inertia[1]
+    return (d.motor_inertia + je) * d.total_ratio(gear) ** 2
+
+
+def fit_road_load(logs: Sequence[Log], params: Params, *, cutoff_hz: float = CUTOFF_HZ,
+                  min_span: float = 2.0, max_window: float = 15.0, edge_s: float = 0.5,
+                  hac_lag_s: float = 1.0) -> tuple[FitResult, FitResult, FitResult]:
+    """Fit J_v, K_rr and C_dA over the in-gear, engine-clutch-open spans.
+
+    Parameters
+    ----------
+    logs
+        Logs with ``motor_speed``, ``wheel_speed``, ``motor_torque`` and ``gear`` (the
+        clutch states and brake/ABS/TCS flags where logged).
+    params
+        Gear ratios, J_m, J_e (the transmission side), m, r_w, ρ.
+    cutoff_hz
+        Zero-phase low-pass of both sides [Hz].
+    min_span
+        Shortest window used [s] (before the edges are cut).
+    max_window
+        Longest window with one grade constant [s]; longer spans are split.
+    edge_s
+        Time cut at both ends of a window after filtering [s].
+    hac_lag_s
+        Bandwidth of the autocorrelation-consistent standard errors [s].
+
+    Returns
+    -------
+    (equivalent_inertia, rolling_resistance, drag_area) : three FitResult
+        Each ``success`` False with a "not identifiable" message and a NaN value when
+        the logs do not determine it.
+
+    Raises
+    ------
+    CalibrationError
+        If no log has the signals or a usable window.
+    """
+    veh = params.vehicle
+    r, rho, m = veh.wheel_radius, veh.air_density, veh.mass
+    blocks, lags, windows, weights = [], [], [], []
+    for lg in logs:
+        if not all(n in lg for n in NEEDS):
+            continue
+        fs = 1.0 / lg.dt
+        k = int(np.ceil(edge_s * fs))
+        state, _ = clutch_state(lg)
+        ok = state == CLUTCH_OPEN
+        for flag in _EXCLUDE_FLAGS:
+            if flag in lg:
+                ok &= lg[flag] < 0.5
+        gm = update_grid(lg["motor_speed"], lg.segments)[:2]
+        t = lg.time
+        for sp in gear_spans(lg, params, mask=ok, min_duration=min_span + 2 * edge_s):
+            n_split = max(1, int(np.ceil((t[sp.i1 - 1] - t[sp.i0]) / max_window)))
+            bounds = np.linspace(sp.i0, sp.i1, n_split + 1).astype(int)
+            for i0, i1 in zip(bounds[:-1], bounds[1:]):
+                if i1 - i0 < 2 * k + 10:
+                    continue
+                tt = t[i0:i1]
+                wt = lowpass(held_free(t, lg["motor_speed"], i0, i1, gm) / sp.ratio, fs,
+                             cutoff_hz=cutoff_hz)
+                acc = np.gradient(wt, tt)
+                y = lowpass(sp.ratio * lg["motor_torque"][i0:i1], fs, cutoff_hz=cutoff_hz)
+                y = y - _shaft_inertia(params, sp.gear) * acc
+                drag = 0.5 * rho * r ** 3 * wt * np.abs(wt)
+                sl = slice(k, tt.size - k)
+                blocks.append((acc[sl], drag[sl], y[sl]))
+                lags.append(max(1, int(round(hac_lag_s * fs))))
+                windows.append(Window(lg.source, float(tt[k]), float(tt[-k - 1]),
+                                      sl.stop - sl.start))
+                weights.append(float(tt[-k - 1] - tt[k]))
+    if not blocks:
+        raise CalibrationError(
+            "no window with the engine clutch open, a gear locked and no brake: vehicle "
+            "inertia and road load not identifiable",
+            hint="needs motor-only driving with the torque changing (motor_torque, "
+            "motor_speed, wheel_speed, gear)")
+    nw = len(blocks)
+    mats = []
+    for j, (acc, drag, y) in enumerate(blocks):
+        X = np.zeros((y.size, 2 + nw))
+        X[:, 0], X[:, 1], X[:, 2 + j] = acc, drag, 1.0
+        mats.append((X, y))
+    fit = linear_fit(mats, hac_lags=lags, intercept_column=2)
+    jv, cda = float(fit.coef[0]), float(fit.coef[1])
+    jv_se, cda_se = float(fit.stderr[0]), float(fit.stderr[1])
+    krr_w = fit.coef[2:] / (r * m * G)
+    krr_se_w = fit.stderr[2:] / (r * m * G)
+    w = np.asarray(weights)
+    order = np.argsort(krr_w)
+    cum = np.cumsum(w[order]) / w.sum()
+    krr = float(krr_w[order][np.searchsorted(cum, 0.5)])
+    # the median's spread: the windows' scatter (grade) and their own errors
+    mad = float(np.median(np.abs(krr_w - krr))) * 1.4826
+    krr_se = float(np.sqrt((1.2533 * mad) ** 2 / nw + np.median(krr_se_w) ** 2 / nw))
+    common = dict(nfev=1, residual_rms=fit.residual_rms, r_squared=fit.r_squared,
+                  n_samples=fit.n, windows=tuple(windows))
+    src = (*NEEDS, "engine clutch state", "brake/ABS/TCS flags",
+           "params: gear ratios, J_m, J_e, r_w, rho")
+
+    def result(name, value, se, unit, bounds, rse_max, label, n_eff, extra=None,
+               ok_extra=True, why=""):
+        reasons = []
+        if not ok_extra:
+            reasons.append(why)
+        elif not (np.isfinite(value) and value != 0 and abs(se / value) <= rse_max):
+            reasons.append(f"{label} = {value:.4g} ± {se:.2g} is not determined to "
+                           f"{rse_max:.0%}")
+        elif not bounds[0] <= value <= bounds[1]:
+            reasons.append(f"{label} = {value:.4g} is outside {bounds}")
+        ok = not reasons
+        msg = (f"{label} = {value:.5g} ± {se:.2g} {unit} from {nw} window(s)" if ok
+               else "not identifiable: " + "; ".join(reasons))
+        return FitResult(name=name, value=value if ok else float("nan"), stderr=se,
+                         unit=unit, bounds=bounds, success=ok, message=msg,
+                         n_effective=float(n_eff), computed_from=src,
+                         extra=extra or {}, **common)
+
+    inertia = result("equivalent_inertia", jv, jv_se, "kg m^2", INERTIA_BOUNDS,
+                     MAX_INERTIA_RSE, "J_v", fit.n_effective[0],
+                     extra={"cutoff_hz": float(cutoff_hz), "windows_used": nw})
+    drag = result("drag_area", cda, cda_se, "m^2", DRAG_BOUNDS, MAX_DRAG_RSE, "C_d·A",
+                  fit.n_effective[1])
+    rolling = result("rolling_resistance", krr, krr_se, "-", ROLLING_BOUNDS, 0.5, "K_rr",
+                     nw, extra={"window_spread": mad, "assumes": "level road on most "
+                                "windows (median of per-window constants)"},
+                     ok_extra=nw >= MIN_ROLLING_WINDOWS,
+                     why=f"{nw} window(s), fewer than {MIN_ROLLING_WINDOWS}: the grade "
+                     "cannot be told from rolling resistance")
+    return inertia, rolling, drag

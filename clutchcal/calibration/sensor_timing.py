@@ -1,0 +1,353 @@
+"""Wheel-speed update period, resolution and latency, from the log itself.
+
+A bus signal is sampled and held: the logger records the last value on the bus, so a
+signal that updates every ``P`` seconds shows runs of repeated values in a log written
+faster, and a new value (a *fresh* sample) only every ``P``. A fresh sample is a
+measurement; a held one is not (issue 12, item 3).
+
+- **Update period** ``P``: the intervals between fresh samples are whole multiples of
+  ``P`` (several updates give the same quantized value while the speed hardly changes).
+  ``P`` is the longest multiple of the log's sample interval that divides at least
+  :data:`PERIOD_SHARE` of the short intervals, refined to the mean interval per update
+  (so a clock a little off the log's raster still gives the right period). A log
+  written no faster than the bus shows no holds: then every sample is fresh and the
+  period is at most the sample interval (reported so).
+- **Resolution** ``q``: the changes between fresh samples are whole multiples of the
+  quantization step; ``q`` is the smallest change that divides nearly all of them (0
+  when they do not look quantized).
+- **Latency** ``L``: the wheel speed at a fresh sample logged at ``t`` is the physical
+  speed at ``t − L``. With a gear locked, the transmission output turns at
+  ``ω_t = ω_m / (i_t i_f)`` and the driven wheels at ``ω_w = ω_t − θ̇`` (eq. 12: the
+  drive shafts twist by θ between them). Below the drive shafts' first mode the twist
+  follows the torque quasi-statically, ``θ ≈ T_o / k_o`` with ``T_o ≈ J_v ω̇``, so
+  ``θ̇ ≈ (J_v/k_o) ω̈``. Over the in-gear spans, both speeds held-free (linear between
+  fresh samples) and through the same zero-phase low-pass (below the shaft mode),
+
+      ω_w(t) = s ω_t(t − L) + e ω̈_t(t)
+
+  is fitted by least squares: ``L`` by a bounded 1-D search (a grid, then refined),
+  the scale ``s`` (a wheel-radius or ratio error) and the twist term ``e`` linearly
+  inside. The standard error of ``L`` is the autocorrelation-consistent one of the
+  fit linearized at the optimum (:mod:`clutchcal.calibration.lsq`).
+
+  The latency found is the wheel speed's delay *behind the motor speed* (whose own
+  delay no log can show): what the reverse path needs to line its inputs up
+  (``[observer] wheel_speed_latency``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from clutchcal.calibration.derivative import lowpass
+from clutchcal.calibration.in_gear import gear_spans
+from clutchcal.calibration.lsq import linear_fit
+from clutchcal.calibration.result import FitResult, Window
+from clutchcal.errors import CalibrationError
+from clutchcal.params import Params
+from clutchcal.calibration.windows import clutch_state
+from clutchcal.signals import CLUTCH_LOCKED, Log
+
+#: Share of the short fresh-sample intervals that must be multiples of the period [-].
+PERIOD_SHARE = 0.9
+#: Intervals longer than this many sample intervals say nothing about the period.
+_MAX_RUN = 40
+#: Physical bounds of a wheel-speed update period [s] and latency [s].
+PERIOD_BOUNDS = (0.0, 0.2)
+LATENCY_BOUNDS = (-0.05, 0.25)
+#: Low-pass cutoff of the latency fit [Hz]: below drive-shaft modes of 3–8 Hz.
+LATENCY_CUTOFF_HZ = 1.5
+
+
+def fresh(x: np.ndarray, segments: Sequence[tuple[int, int]] = ()) -> np.ndarray:
+    """True where a sample differs from the one before it (a new bus value), and at
+    the start of every segment."""
+    x = np.asarray(x)
+    out = np.empty(x.size, dtype=bool)
+    out[0] = True
+    out[1:] = x[1:] != x[:-1]
+    for a, _ in segments:
+        out[a] = True
+    return out
+
+
+def update_grid(x: np.ndarray, segments: Sequence[tuple[int, int]] = (), *,
+                share: float = PERIOD_SHARE) -> tuple[int, int, float]:
+    """Samples per bus update ``k``, the update phase and the share of fresh-sample
+    intervals that are multiples of ``k``.
+
+    The update instants are the samples ``i`` with ``i % k == phase`` (the most common
+    residue of the fresh samples): also those where the new value equals the old one,
+    so that a slowly changing, quantized signal is not read only where it steps (which
+    would put it ahead of itself by half a step over its rate of change).
+    """
+    x = np.asarray(x)
+    gaps, idx_all = [], []
+    for a, b in segments or ((0, x.size),):
+        f = fresh(x[a:b])
+        f[0] = False
+        idx = np.flatnonzero(f) + a
+        if idx.size >= 2:
+            g = np.diff(idx)
+            gaps.append(g[g <= _MAX_RUN])
+            idx_all.append(idx)
+    if not gaps or sum(g.size for g in gaps) < 10:
+        return 1, 0, float("nan")
+    g = np.concatenate(gaps)
+    k_best, frac_best = 1, 1.0
+    for k in range(2, _MAX_RUN // 2 + 1):
+        frac = float(np.mean(g % k == 0))
+        if frac >= share:
+            k_best, frac_best = k, frac
+    phase = int(np.bincount(np.concatenate(idx_all) % k_best).argmax()) if k_best > 1 else 0
+    return k_best, phase, frac_best
+
+
+def held_free(t: np.ndarray, x: np.ndarray, i0: int, i1: int, grid: tuple[int, int]
+              ) -> np.ndarray:
+    """``x[i0:i1]`` with held samples replaced by linear interpolation between the
+    update instants ``grid = (k, phase)`` of :func:`update_grid` (a held sample repeats
+    an old measurement; it is not one)."""
+    k, phase = grid
+    if k <= 1:
+        return np.asarray(x[i0:i1], dtype=np.float64).copy()
+    idx = np.arange(i0, i1)
+    knots = idx[(idx - phase) % k == 0]
+    if knots.size < 2:
+        return np.asarray(x[i0:i1], dtype=np.float64).copy()
+    return np.interp(t[i0:i1], t[knots], x[knots])
+
+
+def update_period(logs: Sequence[Log], name: str = "wheel_speed", *,
+                  share: float = PERIOD_SHARE) -> FitResult:
+    """Update period of ``name`` on the bus, from its held-sample pattern.
+
+    Parameters
+    ----------
+    logs
+        Logs with ``name`` (the others are skipped).
+    share
+        Share of the short intervals between fresh samples that must be whole
+        multiples of the period [-].
+
+    Returns
+    -------
+    FitResult
+        ``value`` P [s]; ``extra``: ``samples_per_update`` (P over the log's sample
+        interval), ``multiple_share`` (the share of intervals that are multiples of P),
+        ``resolution`` (the quantization step, 0 if none is seen) [unit of the signal],
+        ``held_share`` (the share of held samples), ``bound`` (1 when the log shows no
+        holds and P is only bounded above by its sample interval).
+
+    Raises
+    ------
+    CalibrationError
+        If no log has the signal, or it never changes.
+    """
+    intervals, deltas, windows = [], [], []
+    dts, held, total = [], 0, 0
+    for lg in logs:
+        if name not in lg or len(lg) < 3:
+            continue
+        x = lg[name]
+        dt = lg.dt
+        for a, b in lg.segments or ((0, len(lg)),):
+            f = fresh(x[a:b])
+            f[0] = False
+            idx = np.flatnonzero(f)
+            if idx.size < 3:
+                continue
+            held += int((~f[1:]).sum())
+            total += b - a - 1
+            gaps = np.diff(idx)
+            intervals.append(gaps[gaps <= _MAX_RUN])
+            deltas.append(np.abs(np.diff(x[a:b][np.r_[idx[0] - 1, idx]])))
+            dts.append(dt)
+            windows.append(Window(lg.source, float(lg.time[a]), float(lg.time[b - 1]),
+                                  int(idx.size)))
+    if not windows:
+        raise CalibrationError(f"no log has a changing {name}: its update period is not "
+                               "identifiable", hint=f"needs {name} logged while it changes")
+    gaps = np.concatenate(intervals)
+    dt = float(np.median(dts))
+    if gaps.size < 10:
+        raise CalibrationError(f"{name} changes too rarely ({gaps.size} times) for its "
+                               "update period: not identifiable")
+    k_best, frac_best = 1, 1.0
+    for k in range(2, _MAX_RUN // 2 + 1):      # as update_grid, over all the logs
+        frac = float(np.mean(gaps % k == 0))
+        if frac >= share:
+            k_best, frac_best = k, frac
+    # refine: mean interval per update, over the intervals that are multiples of k
+    m = gaps % k_best == 0
+    updates = gaps[m] // k_best
+    period = float(gaps[m].sum() / updates.sum()) * dt
+    jitter = gaps[m] / updates - k_best
+    stderr = float(np.std(jitter) * dt / np.sqrt(max(m.sum() - 1, 1))) if k_best > 1 \
+        else dt / np.sqrt(12.0)
+    q = _resolution(np.concatenate(deltas))
+    bound = k_best == 1 and held / max(total, 1) < 0.05
+    ok = PERIOD_BOUNDS[0] < period <= PERIOD_BOUNDS[1]
+    msg = (f"{name} updates every {period * 1e3:.3g} ms ({k_best} samples), "
+           f"{frac_best:.0%} of {gaps.size} intervals are multiples of it")
+    if bound:
+        msg = (f"{name} shows no held samples: it updates at least every sample "
+               f"({period * 1e3:.3g} ms); the period is only bounded")
+    return FitResult(
+        name=f"{name}_period", value=period, stderr=stderr, unit="s", bounds=PERIOD_BOUNDS,
+        success=bool(ok), message=msg, nfev=1, residual_rms=float(np.std(jitter) * dt),
+        r_squared=float("nan"), n_samples=int(gaps.size), n_effective=float(gaps.size),
+        windows=tuple(windows), computed_from=(name, "time"),
+        extra={"samples_per_update": float(k_best), "multiple_share": frac_best,
+               "resolution": q, "held_share": held / max(total, 1), "bound": int(bound)})
+
+
+def _resolution(deltas: np.ndarray) -> float:
+    """The quantization step of changes ``deltas`` (> 0), or 0 if not quantized."""
+    d = deltas[deltas > 0]
+    if d.size < 10:
+        return 0.0
+    q0 = float(np.quantile(d, 0.02))
+    near = d[(d > 0.5 * q0) & (d < 1.5 * q0)]
+    q = float(np.mean(near)) if near.size else q0
+    ratio = d / q
+    if np.mean(np.abs(ratio - np.rint(ratio)) < 0.1) < 0.9:
+        return 0.0
+    return float(np.sum(d) / np.sum(np.rint(ratio)))
+
+
+def drive_torque(log: Log, params: Params, i0: int, i1: int) -> np.ndarray:
+    """The torque driving the transmission input over ``[i0, i1)`` [N m]: the motor's,
+    plus the engine's (``C_i`` = 1: only its changes matter here) while the engine
+    clutch is locked."""
+    tq = np.asarray(log["motor_torque"][i0:i1], dtype=np.float64).copy() \
+        if "motor_torque" in log else np.zeros(i1 - i0)
+    if "engine_torque_nominal" in log:
+        state, _ = clutch_state(log.slice(i0, i1))
+        tq += np.where(state == CLUTCH_LOCKED, log["engine_torque_nominal"][i0:i1], 0.0)
+    return tq
+
+
+def fit_wheel_speed_latency(logs: Sequence[Log], params: Params, *,
+                            cutoff_hz: float = LATENCY_CUTOFF_HZ,
+                            bounds: tuple[float, float] = LATENCY_BOUNDS,
+                            min_span: float = 2.0, hac_lag_s: float = 1.0,
+                            min_acceleration: float = 0.5) -> FitResult:
+    """Latency of ``wheel_speed`` behind ``motor_speed`` (module docstring).
+
+    Parameters
+    ----------
+    logs
+        Logs with ``wheel_speed``, ``motor_speed`` and ``gear`` (the DCT clutch flags
+        where logged).
+    params
+        For the gear ratios.
+    cutoff_hz
+        Zero-phase low-pass applied to both speeds [Hz], below the shaft mode.
+    bounds
+        Search range of the latency [s].
+    min_span
+        Shortest in-gear span used [s].
+    hac_lag_s
+        Bandwidth of the autocorrelation-consistent standard error [s].
+    min_acceleration
+        The spans together must show the speed changing: the RMS low-passed
+        acceleration must reach this [rad/s²], else the latency is not identifiable.
+
+    Returns
+    -------
+    FitResult
+        ``value`` L [s]; ``extra``: ``scale`` s, ``twist_term`` e [s²].
+
+    Raises
+    ------
+    CalibrationError
+        If there is no in-gear span, or the speed does not change enough in them.
+    """
+    edge_s = max(0.6 / cutoff_hz, bounds[1] - bounds[0])
+    data, windows, lags = [], [], []
+    for lg in logs:
+        if not all(n in lg for n in ("wheel_speed", "motor_speed", "gear")):
+            continue
+        fs = 1.0 / lg.dt
+        k = int(np.ceil(edge_s * fs))
+        gw = update_grid(lg["wheel_speed"], lg.segments)[:2]
+        gm = update_grid(lg["motor_speed"], lg.segments)[:2]
+        calm = np.ones(len(lg), dtype=bool)      # wheel spin or lock: the twist is not
+        for flag in ("abs_active", "tcs_active"):    # quasi-static there
+            if flag in lg:
+                calm &= lg[flag] < 0.5
+        for sp in gear_spans(lg, params, min_duration=min_span + 2 * edge_s, mask=calm):
+            tt = lg.time[sp.i0:sp.i1]
+            ref = lowpass(held_free(lg.time, lg["motor_speed"], sp.i0, sp.i1, gm) / sp.ratio,
+                          fs, cutoff_hz=cutoff_hz)
+            ww = lowpass(held_free(lg.time, lg["wheel_speed"], sp.i0, sp.i1, gw), fs,
+                         cutoff_hz=cutoff_hz)
+            acc = np.gradient(ref, tt)
+            jerk = np.gradient(acc, tt)
+            t_in = sp.ratio * lowpass(drive_torque(lg, params, sp.i0, sp.i1), fs,
+                                      cutoff_hz=cutoff_hz)
+            data.append((tt, ref, acc, np.column_stack([jerk, np.gradient(t_in, tt)]), ww,
+                         k))
+            lags.append(max(1, int(round(hac_lag_s * fs))))
+            windows.append(Window(lg.source, float(tt[k]), float(tt[-k - 1]),
+                                  int(tt.size - 2 * k)))
+    if not data:
+        raise CalibrationError("no span with a gear locked and the wheels turning: "
+                               "wheel-speed latency not identifiable",
+                               hint="needs motor_speed, wheel_speed and gear while driving")
+    acc_rms = float(np.sqrt(np.mean(np.concatenate([a[k:-k] for _, _, a, _, _, k in data])
+                                    ** 2)))
+    if acc_rms < min_acceleration:
+        raise CalibrationError(f"the speed hardly changes in the in-gear spans (RMS "
+                               f"acceleration {acc_rms:.2g} rad/s²): wheel-speed latency "
+                               "not identifiable", hint="needs accelerations or braking")
+
+    def blocks(d: float, linearized: bool = False):
+        out = []
+        for tt, ref, acc, jerk, ww, k in data:
+            sl = slice(k, tt.size - k)
+            x = np.interp(tt - d, tt, ref)[sl]
+            cols = [x, *jerk[sl].T]
+            if linearized:
+                cols.append(-np.interp(tt - d, tt, acc)[sl])
+            out.append((np.column_stack(cols), ww[sl]))
+        return out
+
+    def sse(d: float) -> float:
+        xtx = xty = 0.0
+        yty = 0.0
+        for X, y in blocks(d):
+            xtx = xtx + X.T @ X
+            xty = xty + X.T @ y
+            yty += float(y @ y)
+        coef = np.linalg.lstsq(xtx, xty, rcond=None)[0]
+        return yty - float(coef @ xty)
+
+    grid = np.arange(bounds[0], bounds[1] + 1e-9, 0.002)
+    costs = [sse(d) for d in grid]
+    j = int(np.argmin(costs))
+    lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
+    res = minimize_scalar(sse, bounds=(lo, hi), method="bounded", options={"xatol": 2e-5})
+    lag = float(res.x)
+    fit = linear_fit(blocks(lag, linearized=True), hac_lags=lags)
+    scale, twist = float(fit.coef[0]), float(fit.coef[1])
+    stderr = float(fit.stderr[-1] / abs(scale)) if scale else float("inf")
+    at_bound = j in (0, grid.size - 1)
+    ok = bool(np.isfinite(lag) and not at_bound and bounds[0] < lag < bounds[1])
+    msg = (f"wheel speed {lag * 1e3:.1f} ± {stderr * 1e3:.1f} ms behind the motor speed, "
+           f"from {len(windows)} in-gear span(s)")
+    if not ok:
+        msg = f"wheel-speed latency at the search bound ({lag * 1e3:.1f} ms): not used"
+    return FitResult(
+        name="wheel_speed_latency", value=lag, stderr=stderr, unit="s", bounds=bounds,
+        success=ok, message=msg, nfev=grid.size + int(res.nfev),
+        residual_rms=fit.residual_rms, r_squared=fit.r_squared, n_samples=fit.n,
+        n_effective=float(fit.n_effective[-1]), windows=tuple(windows),
+        computed_from=("wheel_speed", "motor_speed", "gear", "params: gear ratios"),
+        extra={"scale": scale, "twist_term": twist,
+               "compliance_term": float(fit.coef[2]), "cutoff_hz": float(cutoff_hz),
+               "at_bound": int(at_bound), "relative_to": "motor_speed"})

@@ -1,0 +1,215 @@
+"""Drive-shaft stiffness k_o and damping b_o of eq. (12), from the driveline oscillation.
+
+Eq. (12) as printed twists the shaft by ``i_t θ_w`` (a notation slip, DESIGN.md "Paper
+notes"): the drive shafts twist between the transmission output, turning at
+``ω_t = ω_m / (i_t i_f)`` with a gear locked, and the driven wheels ``ω_w``:
+
+    T_o = k_o θ + b_o θ̇,     θ̇ = ω_t − ω_w                              (12)
+
+With the engine clutch open and one gear locked, the transmission side is one body
+driven by the motor alone (no engine torque map, no C_i in the way):
+
+    J_t ω̇_t = i_t i_f T_m − T_o                                        (10)–(12)
+
+where ``J_t`` is everything on that side seen at the transmission output (motor rotor,
+input shafts, gears; ``(J_m + J_e) (i_t i_f)²`` in the parameter file's terms, but
+fitted here, since a model's effective inertia is rarely right to the 10 % that would
+move k_o by as much). After a tip-in, a tip-out, a shift or a regenerative braking
+step that side rings against the vehicle at ``ω_n² ≈ k_o / J_t`` (the vehicle's J_v is
+ten times larger), 3–8 Hz, well seen in the motor speed and barely in the wheel speed.
+So over the in-gear, clutch-open spans
+
+    i_t i_f T_m = J_t ω̇_t + k_o θ + b_o θ̇                               (fit)
+
+is fitted by linear least squares, everything through one zero-phase band-pass (a
+linear relation survives a common linear filter): the high-pass removes θ's unknown
+origin and its slow drift of θ = ∫(ω_t − ω_w) (a
+wheel-speed scale error, the latency left over), the low-pass the quantization noise of
+the held wheel speed. The wheel speed is taken held-free and shifted by its identified
+latency behind the motor speed (:mod:`clutchcal.calibration.sensor_timing`), since a
+20 ms late wheel speed would add a twist rate of ``L ω̇`` of the size of the true one.
+``J_t`` is a separate coefficient per gear (it grows with i_t²); it is a nuisance
+here, poorly determined where a gear saw little ringing (reported, not used).
+
+Identifiable only when the spans ring: the band-passed ``θ`` must carry a minimum of
+energy and the fit's relative standard error on k_o must be small; otherwise the
+result says "not identifiable" and gives no value.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from clutchcal.calibration.in_gear import gear_spans
+from clutchcal.calibration.lsq import linear_fit
+from clutchcal.calibration.result import FitResult, Window
+from clutchcal.calibration.sensor_timing import held_free, update_grid
+from clutchcal.calibration.windows import clutch_state
+from clutchcal.errors import CalibrationError
+from clutchcal.params import Params
+from clutchcal.signals import CLUTCH_OPEN, Log
+
+#: Physical bounds of k_o [N m/rad] and b_o [N m s/rad] at the wheel.
+STIFFNESS_BOUNDS = (500.0, 200000.0)
+DAMPING_BOUNDS = (0.0, 5000.0)
+#: Band of the fit [Hz]: around drive-shaft modes of cars and light trucks (2–10 Hz).
+BAND_HZ = (0.7, 15.0)
+#: Largest relative standard error of an identified k_o [-].
+MAX_RELATIVE_STDERR = 0.1
+#: Smallest RMS band-passed twist over the spans for k_o to be identifiable [rad].
+MIN_TWIST_RMS = 2e-4
+
+NEEDS = ("motor_speed", "wheel_speed", "motor_torque", "gear")
+
+
+def _bandpass(x: np.ndarray, fs: float, band: tuple[float, float]) -> np.ndarray:
+    lo, hi = band
+    nyq = 0.5 * fs
+    if hi >= 0.95 * nyq:
+        sos = butter(2, lo / nyq, btype="highpass", output="sos")
+    else:
+        sos = butter(2, [lo / nyq, hi / nyq], btype="bandpass", output="sos")
+    padlen = min(3 * (2 * sos.shape[0] + 1), x.size - 1)
+    return sosfiltfilt(sos, x, padlen=padlen)
+
+
+def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
+              band_hz: tuple[float, float] = BAND_HZ, min_span: float = 1.0,
+              edge_s: float = 0.5, hac_lag_s: float = 0.3,
+              max_relative_stderr: float = MAX_RELATIVE_STDERR) -> tuple[FitResult,
+                                                                           FitResult]:
+    """Fit k_o and b_o of eq. (12) over the in-gear, engine-clutch-open spans.
+
+    Parameters
+    ----------
+    logs
+        Logs with ``motor_speed``, ``wheel_speed``, ``motor_torque``, ``gear`` (and the
+        engine clutch state or the speeds to derive it; the DCT clutch flags where
+        logged).
+    params
+        For the gear ratios.
+    latency
+        Wheel speed's latency behind the motor speed [s]
+        (:func:`~clutchcal.calibration.sensor_timing.fit_wheel_speed_latency`).
+    band_hz
+        Zero-phase band-pass of the fit [Hz].
+    min_span
+        Shortest span used [s] (before the edges are cut).
+    edge_s
+        Time cut at both ends of a span after filtering [s].
+    hac_lag_s
+        Bandwidth of the autocorrelation-consistent standard errors [s].
+    max_relative_stderr
+        Largest relative standard error of k_o for it to count as identified.
+
+    Returns
+    -------
+    (stiffness, damping) : FitResult, FitResult
+        ``success`` False with a "not identifiable" message (and NaN value) when the
+        logs do not ring enough; ``extra`` of the stiffness result has the fitted
+        transmission-side inertia per gear (``inertia_gear<g>`` [kg m²] at the
+        transmission output) and the damped natural frequency it implies.
+
+    Raises
+    ------
+    CalibrationError
+        If no log has the signals or a usable span.
+    """
+    blocks, lags, windows, gears_of = [], [], [], []
+    twist_energy, nsamp = 0.0, 0
+    for lg in logs:
+        if not all(n in lg for n in NEEDS):
+            continue
+        fs = 1.0 / lg.dt
+        k = int(np.ceil(edge_s * fs))
+        state, _ = clutch_state(lg)
+        calm = state == CLUTCH_OPEN
+        for flag in ("abs_active", "tcs_active"):
+            if flag in lg:
+                calm &= lg[flag] < 0.5
+        gw = update_grid(lg["wheel_speed"], lg.segments)[:2]
+        gm = update_grid(lg["motor_speed"], lg.segments)[:2]
+        t = lg.time
+        for sp in gear_spans(lg, params, mask=calm, min_duration=min_span + 2 * edge_s):
+            i0, i1 = sp.i0, sp.i1
+            tt = t[i0:i1]
+            wt = held_free(t, lg["motor_speed"], i0, i1, gm) / sp.ratio
+            ww = held_free(t, lg["wheel_speed"], i0, i1, gw)
+            ww = np.interp(tt + latency, tt, ww)          # back to its instant
+            rate = wt - ww
+            theta = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1])
+                                                     * np.diff(tt))])
+            acc = np.gradient(wt, tt)
+            y = sp.ratio * lg["motor_torque"][i0:i1]
+            cols = [acc, theta, rate]
+            f = [_bandpass(c, fs, band_hz) for c in (*cols, y)]
+            sl = slice(k, tt.size - k)
+            if sl.stop - sl.start < 10:
+                continue
+            blocks.append(([c[sl] for c in f[:3]], f[3][sl], sp.gear))
+            twist_energy += float(np.sum(f[1][sl] ** 2))
+            nsamp += sl.stop - sl.start
+            lags.append(max(1, int(round(hac_lag_s * fs))))
+            windows.append(Window(lg.source, float(tt[k]), float(tt[-k - 1]),
+                                  sl.stop - sl.start))
+            gears_of.append(sp.gear)
+    if not blocks:
+        raise CalibrationError(
+            "no span with the engine clutch open and a gear locked: drive-shaft "
+            "stiffness and damping not identifiable",
+            hint="needs motor-only driving (motor_torque, motor_speed, wheel_speed, gear)")
+    gears = sorted(set(gears_of))
+    ncol = len(gears) + 2
+    mats = []
+    for (acc, theta, rate), y, g in blocks:
+        X = np.zeros((y.size, ncol))
+        X[:, gears.index(g)] = acc
+        X[:, -2] = theta
+        X[:, -1] = rate
+        mats.append((X, y))
+    fit = linear_fit(mats, hac_lags=lags)
+    kv, bv = float(fit.coef[-2]), float(fit.coef[-1])
+    ks, bs = float(fit.stderr[-2]), float(fit.stderr[-1])
+    twist_rms = float(np.sqrt(twist_energy / max(nsamp, 1)))
+    inertias = {f"inertia_gear{g}": float(fit.coef[j]) for j, g in enumerate(gears)}
+    reasons = []
+    if twist_rms < MIN_TWIST_RMS:
+        reasons.append(f"the driveline hardly rings (RMS twist {twist_rms:.2g} rad in "
+                       f"{band_hz[0]:g}–{band_hz[1]:g} Hz)")
+    if not (kv > 0 and ks / kv <= max_relative_stderr):
+        reasons.append(f"k_o = {kv:.4g} ± {ks:.2g} N m/rad is not determined to "
+                       f"{max_relative_stderr:.0%}")
+    k_ok = not reasons and STIFFNESS_BOUNDS[0] <= kv <= STIFFNESS_BOUNDS[1]
+    if not reasons and not k_ok:
+        reasons.append(f"k_o = {kv:.4g} N m/rad is outside {STIFFNESS_BOUNDS}")
+    b_ok = k_ok and DAMPING_BOUNDS[0] <= bv <= DAMPING_BOUNDS[1] and bs < max(abs(bv), 1.0)
+    common = dict(nfev=1, residual_rms=fit.residual_rms, r_squared=fit.r_squared,
+                  n_samples=fit.n, windows=tuple(windows),
+                  computed_from=(*NEEDS, "engine clutch state", "params: gear ratios",
+                                 f"wheel-speed latency {latency * 1e3:.1f} ms"))
+    extra = {"band_low_hz": float(band_hz[0]), "band_high_hz": float(band_hz[1]),
+             "twist_rms": twist_rms,
+             "at_bound": int(bool(not reasons) and not k_ok), **inertias}
+    if k_ok:
+        kmsg = (f"k_o = {kv:.5g} ± {ks:.2g} N m/rad from {len(windows)} clutch-open "
+                f"in-gear span(s)")
+    else:
+        kmsg = "not identifiable: " + "; ".join(reasons)
+    stiffness = FitResult(
+        name="shaft_stiffness", value=kv if k_ok else float("nan"), stderr=ks,
+        unit="N m/rad", bounds=STIFFNESS_BOUNDS, success=k_ok, message=kmsg,
+        n_effective=float(fit.n_effective[-2]), extra=extra, **common)
+    bmsg = (f"b_o = {bv:.4g} ± {bs:.2g} N m s/rad" if b_ok else
+            "not identifiable: " + ("; ".join(reasons) if reasons else
+                                    f"b_o = {bv:.4g} ± {bs:.2g} N m s/rad is not physical "
+                                    "or not determined"))
+    damping = FitResult(
+        name="shaft_damping", value=bv if b_ok else float("nan"), stderr=bs,
+        unit="N m s/rad", bounds=DAMPING_BOUNDS, success=b_ok, message=bmsg,
+        n_effective=float(fit.n_effective[-1]),
+        extra={"band_low_hz": float(band_hz[0]), "band_high_hz": float(band_hz[1])},
+        **common)
+    return stiffness, damping
