@@ -1,8 +1,12 @@
 """The calibration file (TOML): what ``calibrate`` found, with provenance.
 
 Public keys (DESIGN.md): ``[sensor] inertia``, ``[engine] torque_constant``, the tuned
-``[observer]`` keys (names as in the parameter file), each with a ``*_stderr`` beside
-it where known, and ``[provenance]``. Written deterministically, so identical inputs
+``[observer]`` keys (names as in the parameter file; the identified
+``wheel_speed_period`` and ``wheel_speed_latency`` among them), the identified
+``[driveline] shaft_stiffness, shaft_damping`` and ``[vehicle] equivalent_inertia,
+rolling_resistance, drag_area`` (:mod:`clutchcal.calibration.identify`), each with a
+``*_stderr`` beside it where known, and ``[provenance]``. Applying a calibration
+(:meth:`Calibration.apply`) overrides those parameter-file keys. Written deterministically, so identical inputs
 give byte-identical files.
 
 Beside those, ``[fit.*]`` tables report each fit (success, message, evaluations,
@@ -14,15 +18,18 @@ writes such nested tables.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from clutchcal.errors import ParameterError
 from clutchcal.outputs import write_text_atomic
-from clutchcal.params import Observer, Params, read_toml
+from clutchcal.params import Observer, Params, _check_value, read_toml
 
 _OBSERVER_KEYS = tuple(Observer.__dataclass_fields__)
+#: The [driveline] and [vehicle] keys a calibration file may set (identified from logs).
+IDENTIFIED_KEYS = {"driveline": ("shaft_stiffness", "shaft_damping"),
+                   "vehicle": ("equivalent_inertia", "rolling_resistance", "drag_area")}
 
 
 @dataclass(frozen=True)
@@ -49,10 +56,19 @@ class Calibration:
     observer_stderr: dict[str, float] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, dict[str, Any]] = field(default_factory=dict)
+    driveline: dict[str, float] = field(default_factory=dict)
+    driveline_stderr: dict[str, float] = field(default_factory=dict)
+    vehicle: dict[str, float] = field(default_factory=dict)
+    vehicle_stderr: dict[str, float] = field(default_factory=dict)
 
     def apply(self, params: Params) -> Params:
-        """``params`` with the tuned observer gains."""
-        return params.with_observer(**self.observer) if self.observer else params
+        """``params`` with the tuned observer gains and the identified driveline and
+        vehicle keys (:data:`IDENTIFIED_KEYS`)."""
+        out = params.with_observer(**self.observer) if self.observer else params
+        if self.driveline or self.vehicle:
+            out = replace(out, driveline=replace(out.driveline, **self.driveline),
+                          vehicle=replace(out.vehicle, **self.vehicle))
+        return out
 
     def to_tables(self) -> dict[str, dict[str, Any]]:
         """TOML tables in the public layout."""
@@ -75,6 +91,14 @@ class Calibration:
                 if k in self.observer:
                     obs.update(pair(self.observer[k], self.observer_stderr.get(k), k))
             tables["observer"] = obs
+        for name in ("driveline", "vehicle"):
+            values, errs = getattr(self, name), getattr(self, f"{name}_stderr")
+            table = {}
+            for k in IDENTIFIED_KEYS[name]:
+                if k in values:
+                    table.update(pair(values[k], errs.get(k), k))
+            if table:
+                tables[name] = table
         tables.update(self.extra)
         tables["provenance"] = dict(self.provenance)
         return {k: v for k, v in tables.items() if v or k == "provenance"}
@@ -183,8 +207,26 @@ def load_calibration(path: str | Path | None) -> Calibration | None:
     ci = _float(engine, "torque_constant", p)
     if ci is not None and ci <= 0:
         raise ParameterError(f"[engine] torque_constant must be > 0, got {ci:g}", path=p)
+    for k, v in observer.items():
+        _check_value(k, v, str(p), "observer")
+    identified = {}
+    for name, keys in IDENTIFIED_KEYS.items():
+        table = data.get(name, {})
+        if not isinstance(table, dict):
+            raise ParameterError(f"[{name}] must be a table", path=p)
+        bad = [k for k in table if k.removesuffix("_stderr") not in keys]
+        if bad:
+            raise ParameterError(f"unknown key [{name}] {bad[0]}", path=p,
+                                 hint=f"a calibration file sets {', '.join(keys)}")
+        vals = {k: _float(table, k, p) for k in keys if k in table}
+        for k, v in vals.items():
+            _check_value(k, v, str(p), name)
+        identified[name] = vals
+        identified[f"{name}_stderr"] = {k: _float(table, f"{k}_stderr", p) for k in keys
+                                        if f"{k}_stderr" in table}
     extra = {k: v for k, v in data.items()
-             if k not in ("sensor", "engine", "observer", "provenance") and isinstance(v, dict)}
+             if k not in ("sensor", "engine", "observer", "provenance", *IDENTIFIED_KEYS)
+             and isinstance(v, dict)}
     return Calibration(ji, _float(sensor, "inertia_stderr", p), ci,
                        _float(engine, "torque_constant_stderr", p), observer, stderr,
-                       dict(data.get("provenance", {})), extra)
+                       dict(data.get("provenance", {})), extra, **identified)

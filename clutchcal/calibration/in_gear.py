@@ -4,9 +4,10 @@ The identifications of the drive shaft (eq. 12), the vehicle inertia and road lo
 (eq. 6, 13) and the wheel-speed timing all need the transmission side and the wheel
 side to be joined by one known ratio ``R = i_t i_f``: a gear engaged (``gear`` ≥ 1 and
 constant), exactly one DCT clutch engaged where the flags are logged, and the motor
-turning at ``R`` times the wheel speed (the clutch of that gear locked, not slipping).
-The last test is made on the span's median, since the drive shaft's oscillation makes
-the instantaneous ratio swing by several per cent in low gears.
+turning with the gear's input shaft (its DCT clutch locked, not slipping: from the
+input shaft speeds where logged, else from the wheel speed over the ratio, low-passed
+since the drive shaft's oscillation swings the instantaneous ratio by several per cent
+in low gears), and the span's median ratio matching the gear's.
 
 A span is a :class:`GearSpan`: index range, gear and ratio, and the transmission-output
 speed ``ω_t = ω_m / R`` that the fits use (the motor speed is the best-resolved speed
@@ -75,6 +76,7 @@ def gear_spans(log: Log, params: Params, *, guard: float = 0.3, min_duration: fl
         ok &= mask
     t = log.time
     wm, ww = log["motor_speed"], log["wheel_speed"]
+    ok &= _locked(log, g, params, tolerance)
     out = []
     # split where the gear changes, then by the mask
     change = np.r_[True, g[1:] != g[:-1]]
@@ -99,4 +101,27 @@ def gear_spans(log: Log, params: Params, *, guard: float = 0.3, min_duration: fl
             mismatch = np.median(np.abs(wm[j0:j1] / ratio - ww[j0:j1]) / ww[j0:j1])
             if mismatch <= tolerance:
                 out.append(GearSpan(j0, j1, gear, float(ratio)))
+    return out
+
+
+def _locked(log: Log, g: np.ndarray, params: Params, tolerance: float) -> np.ndarray:
+    """Per sample: the motor turns with the engaged gear's input shaft (no slip of its
+    DCT clutch). From the input shaft speeds where logged (|ω_m − ω_c| below 1 rad/s
+    plus ``tolerance``), else from the wheel speed over the ratio, low-passed at 1 Hz
+    (the drive shafts' oscillation swings the instantaneous ratio)."""
+    from clutchcal.calibration.derivative import lowpass
+
+    wm = log["motor_speed"]
+    ratios = np.asarray([params.driveline.total_ratio(i + 1)
+                         for i in range(len(params.driveline.gear_ratios))])
+    gi = np.clip(g, 1, ratios.size) - 1
+    if "input_shaft1_speed" in log and "input_shaft2_speed" in log:
+        shaft = np.where(g % 2 == 1, log["input_shaft1_speed"], log["input_shaft2_speed"])
+        return np.abs(wm - shaft) < 1.0 + tolerance * np.abs(wm)
+    out = np.zeros(g.size, dtype=bool)
+    ww = log["wheel_speed"]
+    fs = 1.0 / log.dt
+    for a, b in log.segments or ((0, g.size),):
+        mis = lowpass(wm[a:b] / ratios[gi[a:b]] - ww[a:b], fs, cutoff_hz=1.0)
+        out[a:b] = np.abs(mis) < 0.3 + tolerance * np.abs(ww[a:b])
     return out

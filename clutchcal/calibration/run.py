@@ -1,8 +1,9 @@
 """One calibration run over a set of logs: the fits in order, and what they give.
 
 :func:`calibrate` runs the torque-sensor inertia fit (§5.2), the torque-constant fit
-(§3.3) with the replay of eq. (27), and, if asked, the observer-gain tuning on top of
-both. A fit that cannot be made (no usable window) does not stop the others: it is
+(§3.3) with the replay of eq. (27), the identification of the drive shaft, vehicle
+inertia, road load and wheel-speed timing (:mod:`clutchcal.calibration.identify`),
+and, if asked, the observer-gain tuning on top of them all. A fit that cannot be made (no usable window) does not stop the others: it is
 recorded with its reason, and its quantity keeps its default. Only when nothing at all
 could be calibrated is it an error.
 """
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from clutchcal.calibration.file import Calibration
+from clutchcal.calibration.identify import Identification, identify
 from clutchcal.calibration.result import FitResult
 from clutchcal.calibration.sensor import fit_sensor_inertia
 from clutchcal.calibration.torque_constant import (ScalingReplay, fit_torque_constant,
@@ -35,6 +37,7 @@ class CalibrationRun:
     gains : the observer-gain tuning (:class:`~clutchcal.calibration.gains.GainFit`),
         or None
     skipped : (what, why) for every fit that could not be made
+    identification : drive shaft, J_v, road load, wheel-speed timing, noise, or None
     """
 
     sensor: FitResult | None
@@ -42,6 +45,7 @@ class CalibrationRun:
     scaling: ScalingReplay | None
     gains: Any | None
     skipped: tuple[tuple[str, str], ...]
+    identification: Identification | None = None
 
     def calibration(self, provenance: dict[str, Any] | None = None) -> Calibration:
         """The :class:`Calibration` to write: successful fits only, with fit reports."""
@@ -65,13 +69,20 @@ class CalibrationRun:
                 observer_stderr = {k: v for k, v in self.gains.stderr.items()}
         for what, why in self.skipped:
             fits.setdefault(what, {"success": False, "message": why})
+        ident = _identified(self.identification)
+        if self.identification is not None:
+            fits.update(self.identification.reports())
+        for k, (v, e) in ident.get("observer", {}).items():
+            observer.setdefault(k, v)          # a tuned value wins
+            observer_stderr.setdefault(k, e)
         return Calibration(
             sensor_inertia=js.value if js else None,
             sensor_inertia_stderr=js.stderr if js else None,
             torque_constant=ci.value if ci else None,
             torque_constant_stderr=ci.stderr if ci else None,
             observer=observer, observer_stderr=observer_stderr,
-            provenance=dict(provenance or {}), extra={"fit": fits} if fits else {})
+            provenance=dict(provenance or {}), extra={"fit": fits} if fits else {},
+            **_identified_tables(ident))
 
     def summary(self) -> str:
         """A short table: what was calibrated, to what, and how well."""
@@ -98,6 +109,8 @@ class CalibrationRun:
                          f"{r.gamma_to_settle:.2g} settles within 2 %)"))
         if self.gains is not None:
             rows.extend(self.gains.summary_rows())
+        if self.identification is not None:
+            rows.extend(self.identification.summary_rows())
         for what, why in self.skipped:
             rows.append((what, "-", "", "skipped", why))
         widths = [max(len(r[i]) for r in rows) for i in range(4)]
@@ -109,9 +122,24 @@ class CalibrationRun:
         return "\n".join(line.rstrip() for line in lines)
 
 
+def _identified(ident: Identification | None) -> dict[str, dict[str, tuple[float, float]]]:
+    return ident.values() if ident is not None else {}
+
+
+def _identified_tables(ident: dict[str, dict[str, tuple[float, float]]]) -> dict[str, dict]:
+    """The ``driveline``/``vehicle`` fields of :class:`Calibration` from
+    :meth:`Identification.values`."""
+    out: dict[str, dict] = {}
+    for name in ("driveline", "vehicle"):
+        vals = ident.get(name, {})
+        out[name] = {k: v for k, (v, _) in vals.items()}
+        out[f"{name}_stderr"] = {k: e for k, (_, e) in vals.items()}
+    return out
+
+
 def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
-              holdout: int = 0, reference: str = "auto", **gain_options: Any
-              ) -> CalibrationRun:
+              holdout: int = 0, reference: str = "auto", identify_vehicle: bool = True,
+              **gain_options: Any) -> CalibrationRun:
     """Calibrate J_s, C_i and (optionally) the observer gains from ``logs``.
 
     Parameters
@@ -128,6 +156,9 @@ def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
     reference
         The reference torque the gains are fitted to (see
         :func:`~clutchcal.calibration.gains.tune_gains`).
+    identify_vehicle
+        Identify the drive shaft, J_v, road load and wheel-speed timing
+        (:func:`~clutchcal.calibration.identify.identify`).
     gain_options
         Passed to :func:`~clutchcal.calibration.gains.tune_gains`.
 
@@ -155,19 +186,25 @@ def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
         scaling = replay_scaling_law(logs, params, target=ci.value, spans=spans)
     except CalibrationError as e:
         skipped.append(("torque_constant", e.what))
+    ident = identify(logs, params) if identify_vehicle else None
     if tune_gains:
         from clutchcal.calibration.gains import tune_gains as tune
 
+        found = _identified(ident)
         partial = Calibration(
             sensor_inertia=sensor.value if sensor is not None and sensor.success else None,
-            torque_constant=ci.value if ci is not None and ci.success else None)
+            torque_constant=ci.value if ci is not None and ci.success else None,
+            observer={k: v for k, (v, _) in found.get("observer", {}).items()},
+            **_identified_tables(found))
         try:
             gains = tune(logs, params, calibration=partial, holdout=holdout,
                          reference=reference, **gain_options)
         except CalibrationError as e:
             skipped.append(("observer", e.what))
-    usable = [f for f in (sensor, ci, gains) if f is not None and f.success]
+    usable = [f for f in (sensor, ci, gains, ident) if f is not None and f.success]
     if not usable:
         reasons = "; ".join(why for _, why in skipped) or "no fit succeeded"
+        if ident is not None:
+            reasons += "; " + "; ".join(f"{w}: {y}" for w, y in ident.skipped)
         raise CalibrationError(f"nothing could be calibrated: {reasons}")
-    return CalibrationRun(sensor, ci, scaling, gains, tuple(skipped))
+    return CalibrationRun(sensor, ci, scaling, gains, tuple(skipped), ident)

@@ -184,7 +184,7 @@ def update_period(logs: Sequence[Log], name: str = "wheel_speed", *,
     # refine: mean interval per update, over the intervals that are multiples of k
     m = gaps % k_best == 0
     updates = gaps[m] // k_best
-    period = float(gaps[m].sum() / updates.sum()) * dt
+    period = round(float(gaps[m].sum() / updates.sum()) * dt, 9)
     jitter = gaps[m] / updates - k_best
     stderr = float(np.std(jitter) * dt / np.sqrt(max(m.sum() - 1, 1))) if k_best > 1 \
         else dt / np.sqrt(12.0)

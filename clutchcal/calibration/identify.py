@@ -1,0 +1,160 @@
+"""Identification of the vehicle and its sensors from logs: one run, in order.
+
+:func:`identify` runs, over the same logs,
+
+1. the wheel-speed update period and resolution (:func:`~.sensor_timing.update_period`),
+2. the wheel-speed latency behind the motor speed (:func:`~.sensor_timing.
+   fit_wheel_speed_latency`),
+3. the drive-shaft stiffness and damping of eq. (12) (:func:`~.shaft.fit_shaft`, with
+   the wheel speed shifted by the latency of 2.),
+4. the vehicle's equivalent inertia, rolling resistance and drag area
+   (:func:`~.road_load.fit_road_load`),
+5. the noise of the speed signals (:func:`~.noise.speed_noise`).
+
+A fit that cannot be made is recorded with its reason and the others go on; a fit made
+but not determined by the logs is a result with ``success`` False and no value ("not
+identifiable"). :class:`Identification` says which parameter-file key each result
+sets: ``[driveline] shaft_stiffness, shaft_damping``, ``[vehicle] equivalent_inertia,
+rolling_resistance, drag_area``, ``[observer] wheel_speed_period,
+wheel_speed_latency``, each with ``*_stderr`` in the calibration file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from clutchcal.calibration.noise import speed_noise
+from clutchcal.calibration.result import FitResult
+from clutchcal.calibration.road_load import fit_road_load
+from clutchcal.calibration.sensor_timing import fit_wheel_speed_latency, update_period
+from clutchcal.calibration.shaft import fit_shaft
+from clutchcal.errors import CalibrationError
+from clutchcal.params import Params
+from clutchcal.signals import Log
+
+#: Which calibration-file table and key each identified fit sets.
+KEYS: dict[str, tuple[str, str]] = {
+    "shaft_stiffness": ("driveline", "shaft_stiffness"),
+    "shaft_damping": ("driveline", "shaft_damping"),
+    "equivalent_inertia": ("vehicle", "equivalent_inertia"),
+    "rolling_resistance": ("vehicle", "rolling_resistance"),
+    "drag_area": ("vehicle", "drag_area"),
+    "wheel_speed_period": ("observer", "wheel_speed_period"),
+    "wheel_speed_latency": ("observer", "wheel_speed_latency"),
+}
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What :func:`identify` found.
+
+    Attributes
+    ----------
+    fits : fit name (a key of :data:`KEYS`) -> FitResult, for the fits that ran
+    noise : speed signal -> FitResult of its noise σ per update
+    skipped : (what, why) for the fits that could not run
+    """
+
+    fits: dict[str, FitResult] = field(default_factory=dict)
+    noise: dict[str, FitResult] = field(default_factory=dict)
+    skipped: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def success(self) -> bool:
+        """Whether anything was identified."""
+        return any(f.success for f in self.fits.values())
+
+    def values(self) -> dict[str, dict[str, tuple[float, float]]]:
+        """``{table: {key: (value, stderr)}}`` of the identified (successful) fits."""
+        out: dict[str, dict[str, tuple[float, float]]] = {}
+        for name, fit in self.fits.items():
+            if fit.success and math.isfinite(fit.value):
+                table, key = KEYS[name]
+                out.setdefault(table, {})[key] = (float(fit.value), float(fit.stderr))
+        return out
+
+    def reports(self) -> dict[str, Any]:
+        """Fit reports for the calibration file's ``[fit.*]`` tables (a fit that did
+        not identify its quantity has no ``value``)."""
+        out: dict[str, Any] = {}
+        for name, fit in self.fits.items():
+            rep = fit.report()
+            if not fit.success or not math.isfinite(fit.value):
+                rep.pop("value", None)
+                rep["identified"] = False
+            out[name] = rep
+        if self.noise:
+            out["speed_noise"] = {n: {"sigma": f.report()["value"],
+                                      "sigma_stderr": f.report()["stderr"],
+                                      "unit": f.unit,
+                                      **{k: v for k, v in f.report().items()
+                                         if k in ("period", "resolution", "intensity",
+                                                  "quantization_limited", "samples")}}
+                                  for n, f in self.noise.items()}
+        for what, why in self.skipped:
+            out.setdefault(what, {"success": False, "identified": False, "message": why})
+        return out
+
+    def summary_rows(self) -> list[tuple[str, str, str, str, str]]:
+        """Rows for :meth:`~clutchcal.calibration.run.CalibrationRun.summary`."""
+        labels = {"shaft_stiffness": "shaft stiffness k_o [N m/rad]",
+                  "shaft_damping": "shaft damping b_o [N m s/rad]",
+                  "equivalent_inertia": "vehicle inertia J_v [kg m²]",
+                  "rolling_resistance": "rolling resistance K_rr [-]",
+                  "drag_area": "drag area C_d·A [m²]",
+                  "wheel_speed_period": "wheel-speed period [s]",
+                  "wheel_speed_latency": "wheel-speed latency [s]"}
+        rows = []
+        for name, fit in self.fits.items():
+            if fit.success:
+                rows.append((labels[name], f"{fit.value:.5g}", f"{fit.stderr:.2g}", "ok",
+                             fit.message))
+            else:
+                rows.append((labels[name], "-", "", "not identifiable", fit.message))
+        for n, f in self.noise.items():
+            rows.append((f"{n} noise σ [rad/s]", f"{f.value:.3g}", f"{f.stderr:.1g}",
+                         "info", f.message))
+        for what, why in self.skipped:
+            rows.append((labels.get(what, what), "-", "", "skipped", why))
+        return rows
+
+
+def identify(logs: Sequence[Log], params: Params) -> Identification:
+    """Identify drive shaft, vehicle inertia, road load, wheel-speed timing and speed
+    noise from ``logs`` (module docstring). Never raises for a fit that cannot be made;
+    see :attr:`Identification.skipped`."""
+    fits: dict[str, FitResult] = {}
+    skipped: list[tuple[str, str]] = []
+    try:
+        fits["wheel_speed_period"] = update_period(logs, "wheel_speed")
+    except CalibrationError as e:
+        skipped.append(("wheel_speed_period", e.what))
+    latency = 0.0
+    try:
+        lat = fit_wheel_speed_latency(logs, params)
+        fits["wheel_speed_latency"] = lat
+        if lat.success:
+            latency = lat.value
+    except CalibrationError as e:
+        skipped.append(("wheel_speed_latency", e.what))
+    try:
+        k, b = fit_shaft(logs, params, latency=latency)
+        fits["shaft_stiffness"], fits["shaft_damping"] = k, b
+    except CalibrationError as e:
+        skipped += [("shaft_stiffness", e.what), ("shaft_damping", e.what)]
+    try:
+        jv, krr, cda = fit_road_load(logs, params)
+        fits["equivalent_inertia"], fits["rolling_resistance"], fits["drag_area"] = \
+            jv, krr, cda
+    except CalibrationError as e:
+        skipped += [(n, e.what) for n in ("equivalent_inertia", "rolling_resistance",
+                                          "drag_area")]
+    noise: dict[str, FitResult] = {}
+    try:
+        noise = speed_noise(logs)
+    except CalibrationError as e:
+        skipped.append(("speed_noise", e.what))
+    return Identification(fits, noise, tuple(skipped))
