@@ -146,7 +146,7 @@ def identify(logs: Sequence[Log], params: Params) -> Identification:
     except CalibrationError as e:
         skipped += [("shaft_stiffness", e.what), ("shaft_damping", e.what)]
     try:
-        jv, krr, cda = fit_road_load(logs, params)
+        jv, krr, cda = fit_road_load(logs, params, latency=latency)
         fits["equivalent_inertia"], fits["rolling_resistance"], fits["drag_area"] = \
             jv, krr, cda
     except CalibrationError as e:

@@ -53,7 +53,7 @@ def speed_noise(logs: Sequence[Log], names: Sequence[str] = SPEEDS) -> dict[str,
             if name not in lg or len(lg) < 20:
                 continue
             x = lg[name]
-            k, phase, _ = update_grid(x, lg.segments)
+            k, phase, _ = update_grid(lg, name)
             for a, b in lg.segments or ((0, len(lg)),):
                 idx = np.arange(a, b)
                 idx = idx[(idx - phase) % k == 0] if k > 1 else idx

@@ -6,11 +6,12 @@ drive shafts, their torque cancels:
 
     R T_m = J_t ω̇_t + J_v ω̇_w + r_w (K_rr m g cos γ + m g sin γ + ½ ρ C_dA v²)
 
-Below the drive-shaft mode ``ω̇_w = ω̇_t`` (the twist follows the torque), so with
-both sides through one zero-phase low-pass (:data:`CUTOFF_HZ`) and the acceleration
-taken from the motor speed (well resolved, unlike the quantized wheel speed):
+With both sides through one zero-phase low-pass (:data:`CUTOFF_HZ`, which also
+averages the wheel speed's quantization away), the transmission side's acceleration
+from the motor speed and the vehicle's from the wheel speed (held-free, shifted back
+by its latency; not ω̇_t, which leads it by the twist's θ̈ in every tip-in):
 
-    R T_m − J_t ω̇_t = J_v ω̇_t + C_dA (½ ρ r_w³ ω_t²) + c_w                (fit)
+    R T_m − J_t ω̇_t = J_v ω̇_w + C_dA (½ ρ r_w³ ω_w²) + c_w                (fit)
 
 ``J_t = (J_m + J_e,k) R²`` is the parameter file's transmission side (gear on shaft
 k), so the ``J_v`` found is the one that closes the estimator's own balance. The grade
@@ -20,7 +21,10 @@ that varies slowly is constant within one). J_v is then identified from the torq
 changing *within* windows (tip-ins, tip-outs, regenerative coasting steps), C_dA from
 the speed changing within them, and K_rr from the constants, assuming the road is
 level on most of the windows: ``K_rr`` is the duration-weighted median of
-``c_w / (r_w m g)``. Samples with a brake, ABS or TCS active are left out (friction
+``c_w / (r_w m g)``. A headwind gust during a tip-in is a load the model cannot tell
+from inertia; windows whose own J_v disagree beyond their errors inflate the standard
+error (Birge ratio, :func:`_consistency`), so J_v is then not identifiable rather
+than wrong. Samples with a brake, ABS or TCS active are left out (friction
 brake torque and wheel spin are not in the balance).
 
 What the logs do not determine (relative standard error above the limits, or outside
@@ -50,7 +54,7 @@ INERTIA_BOUNDS = (10.0, 2000.0)
 ROLLING_BOUNDS = (0.0, 0.05)
 DRAG_BOUNDS = (0.0, 3.0)
 #: Largest relative standard errors for J_v and C_dA to count as identified [-].
-MAX_INERTIA_RSE = 0.03
+MAX_INERTIA_RSE = 0.05
 MAX_DRAG_RSE = 0.3
 #: Fewest windows for K_rr (the median of per-window constants) [-].
 MIN_ROLLING_WINDOWS = 3
@@ -66,9 +70,103 @@ def _shaft_inertia(params: Params, gear: int) -> float:
     return (d.motor_inertia + je) * d.total_ratio(gear) ** 2
 
 
-def fit_road_load(logs: Sequence[Log], params: Params, *, cutoff_hz: float = CUTOFF_HZ,
-                  min_span: float = 2.0, max_window: float = 15.0, edge_s: float = 0.5,
-                  hac_lag_s: float = 1.0) -> tuple[FitResult, FitResult, FitResult]:
+def _windows(lg: Log, params: Params, *, cutoff_hz: float, min_span: float,
+             max_window: float, edge_s: float, latency: float = 0.0):
+    """Per window of ``lg``: time, ω̇_w, ½ρ r_w³ ω_w², R T_m − J_t ω̇_t (low-passed,
+    the filter's edges cut; the wheel speed held-free and shifted back by its
+    ``latency`` behind the motor speed)."""
+    if not all(n in lg for n in NEEDS):
+        return
+    veh = params.vehicle
+    r, rho = veh.wheel_radius, veh.air_density
+    fs = 1.0 / lg.dt
+    k = int(np.ceil(edge_s * fs))
+    state, _ = clutch_state(lg)
+    ok = state == CLUTCH_OPEN
+    for flag in _EXCLUDE_FLAGS:
+        if flag in lg:
+            ok &= lg[flag] < 0.5
+    gm = update_grid(lg, "motor_speed")[:2]
+    gw = update_grid(lg, "wheel_speed")[:2]
+    t = lg.time
+    for sp in gear_spans(lg, params, mask=ok, min_duration=min_span + 2 * edge_s):
+        n_split = max(1, int(np.ceil((t[sp.i1 - 1] - t[sp.i0]) / max_window)))
+        bounds = np.linspace(sp.i0, sp.i1, n_split + 1).astype(int)
+        for i0, i1 in zip(bounds[:-1], bounds[1:]):
+            if i1 - i0 < 2 * k + 10:
+                continue
+            tt = t[i0:i1]
+            wt = lowpass(held_free(t, lg["motor_speed"], i0, i1, gm) / sp.ratio, fs,
+                         cutoff_hz=cutoff_hz)
+            ww = held_free(t, lg["wheel_speed"], i0, i1, gw)
+            ww = lowpass(np.interp(tt + latency, tt, ww), fs, cutoff_hz=cutoff_hz)
+            acc_w = np.gradient(ww, tt)
+            y = lowpass(sp.ratio * lg["motor_torque"][i0:i1], fs, cutoff_hz=cutoff_hz)
+            y = y - _shaft_inertia(params, sp.gear) * np.gradient(wt, tt)
+            drag = 0.5 * rho * r ** 3 * ww * np.abs(ww)
+            sl = slice(k, tt.size - k)
+            yield tt[sl], acc_w[sl], drag[sl], y[sl]
+
+
+def road_load_trace(log: Log, params: Params, inertia: FitResult, drag: FitResult, *,
+                    cutoff_hz: float = CUTOFF_HZ, min_span: float = 2.0,
+                    max_window: float = 15.0, edge_s: float = 0.8, latency: float = 0.0
+                    ) -> dict[str, np.ndarray] | None:
+    """The window of ``log`` where the drive torque varies most, measured
+    ``R T_m − J_t ω̇_t`` against the fitted ``J_v ω̇ + C_dA ½ρ r³ ω² + c`` [N m] (its
+    constant ``c`` the window's mean residual); None without a window."""
+    if not inertia.success:
+        return None
+    best = None
+    for tt, acc, dr, y in _windows(log, params, cutoff_hz=cutoff_hz, min_span=min_span,
+                                   max_window=max_window, edge_s=edge_s, latency=latency):
+        spread = float(np.ptp(y))
+        if best is None or spread > best[0]:
+            best = (spread, tt, acc, dr, y)
+    if best is None:
+        return None
+    _, tt, acc, dr, y = best
+    model = inertia.value * acc + (drag.value if drag.success else 0.0) * dr
+    return {"time": tt, "measured": y, "model": model + float(np.mean(y - model))}
+
+
+def _consistency(blocks, lags, jv: float, cda: float, *, max_rse: float = 0.2
+                 ) -> tuple[float, int]:
+    """Birge ratio ``sqrt(χ²/dof)`` of the per-window J_v estimates about the joint one,
+    over the windows that determine J_v on their own to ``max_rse`` and where the
+    drive torque swings by at least a quarter of the largest swing (10 N m at least),
+    and their number.
+
+    A load the model does not have (a gust of headwind during a tip-in, a grade that
+    changes within a window) biases the window it falls in; windows that disagree
+    beyond their standard errors say so, and the joint standard error is inflated by
+    the ratio (never deflated), so that such a J_v is reported as not identifiable
+    rather than as a precise wrong number.
+    """
+    est = []
+    swing = [float(np.ptp(y)) for _, _, y in blocks]
+    for (acc, drag, y), L, sw in zip(blocks, lags, swing):
+        if sw < max(0.25 * max(swing), 10.0):   # the drive torque hardly changes: the
+            continue                             # window's J_v is its unmodelled load's
+        X = np.column_stack([acc, np.ones_like(acc)])
+        try:
+            f = linear_fit([(X, y - cda * drag)], hac_lags=int(L), intercept_column=1)
+        except np.linalg.LinAlgError:
+            continue
+        v, se = float(f.coef[0]), float(f.stderr[0])
+        if np.isfinite(se) and se > 0 and abs(se / jv) <= max_rse:
+            est.append((v, se))
+    if len(est) < 2:
+        return 1.0, len(est)
+    v, se = np.array(est).T
+    chi2 = float(np.sum(((v - jv) / se) ** 2))
+    return float(np.sqrt(chi2 / (len(est) - 1))), len(est)
+
+
+def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
+                  cutoff_hz: float = CUTOFF_HZ, min_span: float = 2.0,
+                  max_window: float = 15.0, edge_s: float = 0.8, hac_lag_s: float = 1.0
+                  ) -> tuple[FitResult, FitResult, FitResult]:
     """Fit J_v, K_rr and C_dA over the in-gear, engine-clutch-open spans.
 
     Parameters
@@ -78,6 +176,8 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, cutoff_hz: float = CUT
         clutch states and brake/ABS/TCS flags where logged).
     params
         Gear ratios, J_m, J_e (the transmission side), m, r_w, ρ.
+    latency
+        Wheel speed's latency behind the motor speed [s].
     cutoff_hz
         Zero-phase low-pass of both sides [Hz].
     min_span
@@ -101,39 +201,17 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, cutoff_hz: float = CUT
         If no log has the signals or a usable window.
     """
     veh = params.vehicle
-    r, rho, m = veh.wheel_radius, veh.air_density, veh.mass
+    r, m = veh.wheel_radius, veh.mass
     blocks, lags, windows, weights = [], [], [], []
     for lg in logs:
-        if not all(n in lg for n in NEEDS):
-            continue
-        fs = 1.0 / lg.dt
-        k = int(np.ceil(edge_s * fs))
-        state, _ = clutch_state(lg)
-        ok = state == CLUTCH_OPEN
-        for flag in _EXCLUDE_FLAGS:
-            if flag in lg:
-                ok &= lg[flag] < 0.5
-        gm = update_grid(lg["motor_speed"], lg.segments)[:2]
-        t = lg.time
-        for sp in gear_spans(lg, params, mask=ok, min_duration=min_span + 2 * edge_s):
-            n_split = max(1, int(np.ceil((t[sp.i1 - 1] - t[sp.i0]) / max_window)))
-            bounds = np.linspace(sp.i0, sp.i1, n_split + 1).astype(int)
-            for i0, i1 in zip(bounds[:-1], bounds[1:]):
-                if i1 - i0 < 2 * k + 10:
-                    continue
-                tt = t[i0:i1]
-                wt = lowpass(held_free(t, lg["motor_speed"], i0, i1, gm) / sp.ratio, fs,
-                             cutoff_hz=cutoff_hz)
-                acc = np.gradient(wt, tt)
-                y = lowpass(sp.ratio * lg["motor_torque"][i0:i1], fs, cutoff_hz=cutoff_hz)
-                y = y - _shaft_inertia(params, sp.gear) * acc
-                drag = 0.5 * rho * r ** 3 * wt * np.abs(wt)
-                sl = slice(k, tt.size - k)
-                blocks.append((acc[sl], drag[sl], y[sl]))
-                lags.append(max(1, int(round(hac_lag_s * fs))))
-                windows.append(Window(lg.source, float(tt[k]), float(tt[-k - 1]),
-                                      sl.stop - sl.start))
-                weights.append(float(tt[-k - 1] - tt[k]))
+        fs = 1.0 / lg.dt if len(lg) > 1 else 1.0
+        for tt, acc, drag, y in _windows(lg, params, cutoff_hz=cutoff_hz, min_span=min_span,
+                                         max_window=max_window, edge_s=edge_s,
+                                         latency=latency):
+            blocks.append((acc, drag, y))
+            lags.append(max(1, int(round(hac_lag_s * fs))))
+            windows.append(Window(lg.source, float(tt[0]), float(tt[-1]), int(tt.size)))
+            weights.append(float(tt[-1] - tt[0]))
     if not blocks:
         raise CalibrationError(
             "no window with the engine clutch open, a gear locked and no brake: vehicle "
@@ -149,6 +227,8 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, cutoff_hz: float = CUT
     fit = linear_fit(mats, hac_lags=lags, intercept_column=2)
     jv, cda = float(fit.coef[0]), float(fit.coef[1])
     jv_se, cda_se = float(fit.stderr[0]), float(fit.stderr[1])
+    birge, n_inf = _consistency(blocks, lags, jv, cda)
+    jv_se *= max(1.0, birge)
     krr_w = fit.coef[2:] / (r * m * G)
     krr_se_w = fit.stderr[2:] / (r * m * G)
     w = np.asarray(weights)
@@ -183,7 +263,8 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, cutoff_hz: float = CUT
 
     inertia = result("equivalent_inertia", jv, jv_se, "kg m^2", INERTIA_BOUNDS,
                      MAX_INERTIA_RSE, "J_v", fit.n_effective[0],
-                     extra={"cutoff_hz": float(cutoff_hz), "windows_used": nw})
+                     extra={"cutoff_hz": float(cutoff_hz), "windows_used": nw,
+                            "informative_windows": n_inf, "birge_ratio": birge})
     drag = result("drag_area", cda, cda_se, "m^2", DRAG_BOUNDS, MAX_DRAG_RSE, "C_d·A",
                   fit.n_effective[1])
     rolling = result("rolling_resistance", krr, krr_se, "-", ROLLING_BOUNDS, 0.5, "K_rr",

@@ -53,8 +53,6 @@ from clutchcal.signals import CLUTCH_LOCKED, Log
 
 #: Share of the short fresh-sample intervals that must be multiples of the period [-].
 PERIOD_SHARE = 0.9
-#: Intervals longer than this many sample intervals say nothing about the period.
-_MAX_RUN = 40
 #: Physical bounds of a wheel-speed update period [s] and latency [s].
 PERIOD_BOUNDS = (0.0, 0.2)
 LATENCY_BOUNDS = (-0.05, 0.25)
@@ -74,8 +72,24 @@ def fresh(x: np.ndarray, segments: Sequence[tuple[int, int]] = ()) -> np.ndarray
     return out
 
 
-def update_grid(x: np.ndarray, segments: Sequence[tuple[int, int]] = (), *,
-                share: float = PERIOD_SHARE) -> tuple[int, int, float]:
+def _max_run(dt: float) -> int:
+    """Samples per update at the longest period (:data:`PERIOD_BOUNDS`)."""
+    return max(2, int(round(PERIOD_BOUNDS[1] / dt)))
+
+
+def _samples_per_update(gaps: np.ndarray, kmax: int, share: float) -> tuple[int, float]:
+    """The largest ``k ≤ kmax`` that divides at least ``share`` of ``gaps`` (in
+    samples), and that share (1 and 1.0 when no ``k > 1`` does)."""
+    k_best, frac_best = 1, 1.0
+    for k in range(2, kmax + 1):
+        frac = float(np.mean(gaps % k == 0))
+        if frac >= share:
+            k_best, frac_best = k, frac
+    return k_best, frac_best
+
+
+def update_grid(log: Log, name: str, *, share: float = PERIOD_SHARE
+                ) -> tuple[int, int, float]:
     """Samples per bus update ``k``, the update phase and the share of fresh-sample
     intervals that are multiples of ``k``.
 
@@ -84,24 +98,20 @@ def update_grid(x: np.ndarray, segments: Sequence[tuple[int, int]] = (), *,
     so that a slowly changing, quantized signal is not read only where it steps (which
     would put it ahead of itself by half a step over its rate of change).
     """
-    x = np.asarray(x)
+    x, segments = np.asarray(log[name]), log.segments
     gaps, idx_all = [], []
+    kmax = _max_run(log.dt)
     for a, b in segments or ((0, x.size),):
         f = fresh(x[a:b])
         f[0] = False
         idx = np.flatnonzero(f) + a
         if idx.size >= 2:
             g = np.diff(idx)
-            gaps.append(g[g <= _MAX_RUN])
+            gaps.append(g[g <= 2 * kmax])
             idx_all.append(idx)
     if not gaps or sum(g.size for g in gaps) < 10:
         return 1, 0, float("nan")
-    g = np.concatenate(gaps)
-    k_best, frac_best = 1, 1.0
-    for k in range(2, _MAX_RUN // 2 + 1):
-        frac = float(np.mean(g % k == 0))
-        if frac >= share:
-            k_best, frac_best = k, frac
+    k_best, frac_best = _samples_per_update(np.concatenate(gaps), kmax, share)
     phase = int(np.bincount(np.concatenate(idx_all) % k_best).argmax()) if k_best > 1 else 0
     return k_best, phase, frac_best
 
@@ -163,7 +173,7 @@ def update_period(logs: Sequence[Log], name: str = "wheel_speed", *,
             held += int((~f[1:]).sum())
             total += b - a - 1
             gaps = np.diff(idx)
-            intervals.append(gaps[gaps <= _MAX_RUN])
+            intervals.append(gaps[gaps <= 2 * _max_run(dt)])
             deltas.append(np.abs(np.diff(x[a:b][np.r_[idx[0] - 1, idx]])))
             dts.append(dt)
             windows.append(Window(lg.source, float(lg.time[a]), float(lg.time[b - 1]),
@@ -176,11 +186,7 @@ def update_period(logs: Sequence[Log], name: str = "wheel_speed", *,
     if gaps.size < 10:
         raise CalibrationError(f"{name} changes too rarely ({gaps.size} times) for its "
                                "update period: not identifiable")
-    k_best, frac_best = 1, 1.0
-    for k in range(2, _MAX_RUN // 2 + 1):      # as update_grid, over all the logs
-        frac = float(np.mean(gaps % k == 0))
-        if frac >= share:
-            k_best, frac_best = k, frac
+    k_best, frac_best = _samples_per_update(gaps, _max_run(dt), share)
     # refine: mean interval per update, over the intervals that are multiples of k
     m = gaps % k_best == 0
     updates = gaps[m] // k_best
@@ -274,8 +280,8 @@ def fit_wheel_speed_latency(logs: Sequence[Log], params: Params, *,
             continue
         fs = 1.0 / lg.dt
         k = int(np.ceil(edge_s * fs))
-        gw = update_grid(lg["wheel_speed"], lg.segments)[:2]
-        gm = update_grid(lg["motor_speed"], lg.segments)[:2]
+        gw = update_grid(lg, "wheel_speed")[:2]
+        gm = update_grid(lg, "motor_speed")[:2]
         calm = np.ones(len(lg), dtype=bool)      # wheel spin or lock: the twist is not
         for flag in ("abs_active", "tcs_active"):    # quasi-static there
             if flag in lg:

@@ -76,6 +76,84 @@ def _bandpass(x: np.ndarray, fs: float, band: tuple[float, float]) -> np.ndarray
     return sosfiltfilt(sos, x, padlen=padlen)
 
 
+def _derivative4(x: np.ndarray, dt: float) -> np.ndarray:
+    """Fourth-order central difference (second order at the two ends). A second-order
+    one (``np.gradient``) reads a 6 Hz mode 2.4 % low at 100 Hz, and k_o with it."""
+    d = np.gradient(x, dt)
+    if x.size >= 5:
+        d[2:-2] = (x[:-4] - 8 * x[1:-3] + 8 * x[3:-1] - x[4:]) / (12 * dt)
+    return d
+
+
+def _integral4(x: np.ndarray, dt: float) -> np.ndarray:
+    """Cumulative integral, fourth-order (the end-corrected trapezoid
+    ``Δ/24 (−x₋₁ + 13 x₀ + 13 x₁ − x₂)`` per step, trapezoid at the ends); the plain
+    trapezoid reads a 6 Hz mode 1.2 % low at 100 Hz."""
+    step = 0.5 * dt * (x[1:] + x[:-1])
+    if x.size >= 4:
+        step[1:-1] = dt / 24.0 * (-x[:-3] + 13 * x[1:-2] + 13 * x[2:-1] - x[3:])
+    return np.concatenate([[0.0], np.cumsum(step)])
+
+
+def _open_calm(log: Log) -> np.ndarray:
+    """Engine clutch open, no ABS or TCS intervention."""
+    state, _ = clutch_state(log)
+    calm = state == CLUTCH_OPEN
+    for flag in ("abs_active", "tcs_active"):
+        if flag in log:
+            calm &= log[flag] < 0.5
+    return calm
+
+
+def shaft_trace(log: Log, params: Params, stiffness: FitResult, damping: FitResult, *,
+                latency: float = 0.0, edge_s: float = 0.5, min_span: float = 1.0
+                ) -> dict[str, np.ndarray] | None:
+    """The span of ``log`` that rings most, measured against the fitted model (for the
+    report's figure): ``time``, band-passed ``measured`` R T_m and ``model``
+    J_t ω̇_t + k_o θ + b_o θ̇ [N m], ``twist`` θ [rad]; None without a span."""
+    if not (stiffness.success and all(n in log for n in NEEDS)):
+        return None
+    band = (stiffness.extra["band_low_hz"], stiffness.extra["band_high_hz"])
+    k = int(np.ceil(edge_s / log.dt))
+    best = None
+    for sp in gear_spans(log, params, mask=_open_calm(log), min_duration=min_span + 2 * edge_s):
+        f = span_columns(log, sp, latency=latency, band_hz=band)
+        energy = float(np.sum(f[1][k:-k] ** 2))
+        if best is None or energy > best[0]:
+            best = (energy, sp, f)
+    if best is None:
+        return None
+    _, sp, (acc, theta, rate, y) = best
+    jt = stiffness.extra.get(f"inertia_gear{sp.gear}", 0.0)
+    b = damping.value if damping.success else 0.0
+    sl = slice(k, acc.size - k)
+    return {"time": log.time[sp.i0:sp.i1][sl], "measured": y[sl],
+            "model": (jt * acc + stiffness.value * theta + b * rate)[sl],
+            "twist": theta[sl], "gear": np.asarray(sp.gear)}
+
+
+def span_columns(log: Log, sp, *, latency: float, band_hz: tuple[float, float] = BAND_HZ,
+                 grids: tuple | None = None) -> list[np.ndarray]:
+    """Band-passed ``[ω̇_t, θ, θ̇, R T_m]`` over one in-gear span (the columns of the
+    fit, whole span; the caller cuts the filter's edges)."""
+    if grids is None:
+        grids = (update_grid(log, "motor_speed")[:2],
+                 update_grid(log, "wheel_speed")[:2])
+    gm, gw = grids
+    t, i0, i1 = log.time, sp.i0, sp.i1
+    tt = t[i0:i1]
+    fs = 1.0 / log.dt
+    wt = held_free(t, log["motor_speed"], i0, i1, gm) / sp.ratio
+    ww = held_free(t, log["wheel_speed"], i0, i1, gw)
+    ww = np.interp(tt + latency, tt, ww)          # back to its instant
+    rate = wt - ww
+    dt = log.dt
+    theta = _integral4(rate, dt)
+    acc = _derivative4(wt, dt)
+    y = sp.ratio * log["motor_torque"][i0:i1]
+    return [_bandpass(c, fs, band_hz) for c in (acc, theta, rate, y)]
+
+
 def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
               band_hz: tuple[float, float] = BAND_HZ, min_span: float = 1.0,
               edge_s: float = 0.5, hac_lag_s: float = 0.3,
@@ -125,27 +203,13 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
             continue
         fs = 1.0 / lg.dt
         k = int(np.ceil(edge_s * fs))
-        state, _ = clutch_state(lg)
-        calm = state == CLUTCH_OPEN
-        for flag in ("abs_active", "tcs_active"):
-            if flag in lg:
-                calm &= lg[flag] < 0.5
-        gw = update_grid(lg["wheel_speed"], lg.segments)[:2]
-        gm = update_grid(lg["motor_speed"], lg.segments)[:2]
+        calm = _open_calm(lg)
+        gw = update_grid(lg, "wheel_speed")[:2]
+        gm = update_grid(lg, "motor_speed")[:2]
         t = lg.time
         for sp in gear_spans(lg, params, mask=calm, min_duration=min_span + 2 * edge_s):
-            i0, i1 = sp.i0, sp.i1
-            tt = t[i0:i1]
-            wt = held_free(t, lg["motor_speed"], i0, i1, gm) / sp.ratio
-            ww = held_free(t, lg["wheel_speed"], i0, i1, gw)
-            ww = np.interp(tt + latency, tt, ww)          # back to its instant
-            rate = wt - ww
-            theta = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1])
-                                                     * np.diff(tt))])
-            acc = np.gradient(wt, tt)
-            y = sp.ratio * lg["motor_torque"][i0:i1]
-            cols = [acc, theta, rate]
-            f = [_bandpass(c, fs, band_hz) for c in (*cols, y)]
+            tt = t[sp.i0:sp.i1]
+            f = span_columns(lg, sp, latency=latency, band_hz=band_hz, grids=(gm, gw))
             sl = slice(k, tt.size - k)
             if sl.stop - sl.start < 10:
                 continue

@@ -187,6 +187,9 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
     figs.append(("calibration", "torque-constant",
                  "Engine torque constant C_i learnt by eq. (27) during idle charging.",
                  lambda: plots.torque_constant_figure(data)))
+    from clutchcal.report import plots_ident    # drive shaft, J_v, wheel-speed timing
+    figs += [("calibration", stem, cap, fn) for stem, cap, fn in
+             plots_ident.identification_figures([r.log for r in data.logs], data.params)]
 
     rendered: list[tuple[str, str, str, bytes]] = []
     t1 = time.perf_counter()
