@@ -56,7 +56,7 @@ DRAG_BOUNDS = (0.0, 3.0)
 #: Largest relative standard errors for J_v and C_dA to count as identified [-].
 MAX_INERTIA_RSE = 0.05
 MAX_DRAG_RSE = 0.3
-#: Fewest windows for K_rr (the median of per-window constants) [-].
+#: Fewest windows for K_rr (the median of per-window constants) and C_d·A [-].
 MIN_ROLLING_WINDOWS = 3
 
 NEEDS = ("motor_speed", "wheel_speed", "motor_torque", "gear")
@@ -266,7 +266,9 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
                      extra={"cutoff_hz": float(cutoff_hz), "windows_used": nw,
                             "informative_windows": n_inf, "birge_ratio": birge})
     drag = result("drag_area", cda, cda_se, "m^2", DRAG_BOUNDS, MAX_DRAG_RSE, "C_d·A",
-                  fit.n_effective[1])
+                  fit.n_effective[1], ok_extra=nw >= MIN_ROLLING_WINDOWS,
+                  why=f"{nw} window(s), fewer than {MIN_ROLLING_WINDOWS}: within one "
+                  "window a grade or wind change looks like drag")
     rolling = result("rolling_resistance", krr, krr_se, "-", ROLLING_BOUNDS, 0.5, "K_rr",
                      nw, extra={"window_spread": mad, "assumes": "level road on most "
                                 "windows (median of per-window constants)"},
