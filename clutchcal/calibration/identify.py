@@ -5,10 +5,10 @@
 1. the wheel-speed update period and resolution (:func:`~.sensor_timing.update_period`),
 2. the wheel-speed latency behind the motor speed (:func:`~.sensor_timing.
    fit_wheel_speed_latency`),
-3. the drive-shaft stiffness and damping of eq. (12) (:func:`~.shaft.fit_shaft`, with
+3. the vehicle's equivalent inertia, rolling resistance and drag area
+   (:func:`~.road_load.fit_road_load`, the wheel speed shifted by the latency of 2.),
+4. the drive-shaft stiffness and damping of eq. (12) (:func:`~.shaft.fit_shaft`, with
    the wheel speed shifted by the latency of 2.),
-4. the vehicle's equivalent inertia, rolling resistance and drag area
-   (:func:`~.road_load.fit_road_load`),
 5. the noise of the speed signals (:func:`~.noise.speed_noise`).
 
 A fit that cannot be made is recorded with its reason and the others go on; a fit made
@@ -141,17 +141,17 @@ def identify(logs: Sequence[Log], params: Params) -> Identification:
     except CalibrationError as e:
         skipped.append(("wheel_speed_latency", e.what))
     try:
-        k, b = fit_shaft(logs, params, latency=latency)
-        fits["shaft_stiffness"], fits["shaft_damping"] = k, b
-    except CalibrationError as e:
-        skipped += [("shaft_stiffness", e.what), ("shaft_damping", e.what)]
-    try:
         jv, krr, cda = fit_road_load(logs, params, latency=latency)
         fits["equivalent_inertia"], fits["rolling_resistance"], fits["drag_area"] = \
             jv, krr, cda
     except CalibrationError as e:
         skipped += [(n, e.what) for n in ("equivalent_inertia", "rolling_resistance",
                                           "drag_area")]
+    try:
+        k, b = fit_shaft(logs, params, latency=latency)
+        fits["shaft_stiffness"], fits["shaft_damping"] = k, b
+    except CalibrationError as e:
+        skipped += [("shaft_stiffness", e.what), ("shaft_damping", e.what)]
     noise: dict[str, FitResult] = {}
     try:
         noise = speed_noise(logs)

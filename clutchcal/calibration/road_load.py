@@ -18,8 +18,10 @@ k), so the ``J_v`` found is the one that closes the estimator's own balance. The
 γ and the wind are unknown: each window ``w`` gets its own constant
 ``c_w = r_w m g (K_rr + sin γ_w)`` (windows at most ``max_window`` long, so a grade
 that varies slowly is constant within one). J_v is then identified from the torque
-changing *within* windows (tip-ins, tip-outs, regenerative coasting steps), C_dA from
-the speed changing within them, and K_rr from the constants, assuming the road is
+changing *within* windows (tip-ins, tip-outs, regenerative coasting steps), in a first
+fit with the parameter file's C_dA (drag changes little within a window; a free C_dA
+there picks up any wind gust and passes it to J_v); then C_dA from the speed changing
+within the windows, J_v given, and K_rr from the constants, assuming the road is
 level on most of the windows: ``K_rr`` is the duration-weighted median of
 ``c_w / (r_w m g)``. A headwind gust during a tip-in is a load the model cannot tell
 from inertia; windows whose own J_v disagree beyond their errors inflate the standard
@@ -132,15 +134,17 @@ def road_load_trace(log: Log, params: Params, inertia: FitResult, drag: FitResul
 
 def _consistency(blocks, lags, jv: float, cda: float, *, max_rse: float = 0.2
                  ) -> tuple[float, int]:
-    """Birge ratio ``sqrt(χ²/dof)`` of the per-window J_v estimates about the joint one,
+    """Birge ratio ``sqrt(χ²/dof)`` of the per-window J_v estimates about the joint one
+    and the standard error of their weighted mean,
     over the windows that determine J_v on their own to ``max_rse`` and where the
     drive torque swings by at least a quarter of the largest swing (10 N m at least),
     and their number.
 
     A load the model does not have (a gust of headwind during a tip-in, a grade that
     changes within a window) biases the window it falls in; windows that disagree
-    beyond their standard errors say so, and the joint standard error is inflated by
-    the ratio (never deflated), so that such a J_v is reported as not identifiable
+    beyond their standard errors say so, and the joint standard error becomes at least
+    the weighted mean's times the ratio (and at least the windows' scatter over √n), so
+    that such a J_v is reported as not identifiable
     rather than as a precise wrong number.
     """
     est = []
@@ -157,10 +161,12 @@ def _consistency(blocks, lags, jv: float, cda: float, *, max_rse: float = 0.2
         if np.isfinite(se) and se > 0 and abs(se / jv) <= max_rse:
             est.append((v, se))
     if len(est) < 2:
-        return 1.0, len(est)
+        return 1.0, len(est), 0.0
     v, se = np.array(est).T
     chi2 = float(np.sum(((v - jv) / se) ** 2))
-    return float(np.sqrt(chi2 / (len(est) - 1))), len(est)
+    birge = float(np.sqrt(chi2 / (len(est) - 1)))
+    return (birge, len(est), max(float(1.0 / np.sqrt(np.sum(se ** -2.0))),
+                                 float(np.std(v, ddof=1)) / np.sqrt(v.size) / birge))
 
 
 def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
@@ -219,18 +225,25 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
             hint="needs motor-only driving with the torque changing (motor_torque, "
             "motor_speed, wheel_speed, gear)")
     nw = len(blocks)
+    cda0 = veh.drag_area          # stage 1: J_v, with the parameter file's drag
     mats = []
     for j, (acc, drag, y) in enumerate(blocks):
-        X = np.zeros((y.size, 2 + nw))
-        X[:, 0], X[:, 1], X[:, 2 + j] = acc, drag, 1.0
-        mats.append((X, y))
-    fit = linear_fit(mats, hac_lags=lags, intercept_column=2)
-    jv, cda = float(fit.coef[0]), float(fit.coef[1])
-    jv_se, cda_se = float(fit.stderr[0]), float(fit.stderr[1])
-    birge, n_inf = _consistency(blocks, lags, jv, cda)
-    jv_se *= max(1.0, birge)
-    krr_w = fit.coef[2:] / (r * m * G)
-    krr_se_w = fit.stderr[2:] / (r * m * G)
+        X = np.zeros((y.size, 1 + nw))
+        X[:, 0], X[:, 1 + j] = acc, 1.0
+        mats.append((X, y - cda0 * drag))
+    fit1 = linear_fit(mats, hac_lags=lags, intercept_column=1)
+    jv, jv_se = float(fit1.coef[0]), float(fit1.stderr[0])
+    birge, n_inf, se_mean = _consistency(blocks, lags, jv, cda0)
+    jv_se = max(jv_se, birge * se_mean)
+    mats = []                     # stage 2: drag and the windows' constants, J_v given
+    for j, (acc, drag, y) in enumerate(blocks):
+        X = np.zeros((y.size, 1 + nw))
+        X[:, 0], X[:, 1 + j] = drag, 1.0
+        mats.append((X, y - jv * acc))
+    fit = linear_fit(mats, hac_lags=lags, intercept_column=1)
+    cda, cda_se = float(fit.coef[0]), float(fit.stderr[0])
+    krr_w = fit.coef[1:] / (r * m * G)
+    krr_se_w = fit.stderr[1:] / (r * m * G)
     w = np.asarray(weights)
     order = np.argsort(krr_w)
     cum = np.cumsum(w[order]) / w.sum()
@@ -262,11 +275,11 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
                          extra=extra or {}, **common)
 
     inertia = result("equivalent_inertia", jv, jv_se, "kg m^2", INERTIA_BOUNDS,
-                     MAX_INERTIA_RSE, "J_v", fit.n_effective[0],
+                     MAX_INERTIA_RSE, "J_v", fit1.n_effective[0],
                      extra={"cutoff_hz": float(cutoff_hz), "windows_used": nw,
                             "informative_windows": n_inf, "birge_ratio": birge})
     drag = result("drag_area", cda, cda_se, "m^2", DRAG_BOUNDS, MAX_DRAG_RSE, "C_d·A",
-                  fit.n_effective[1], ok_extra=nw >= MIN_ROLLING_WINDOWS,
+                  fit.n_effective[0], ok_extra=nw >= MIN_ROLLING_WINDOWS,
                   why=f"{nw} window(s), fewer than {MIN_ROLLING_WINDOWS}: within one "
                   "window a grade or wind change looks like drag")
     rolling = result("rolling_resistance", krr, krr_se, "-", ROLLING_BOUNDS, 0.5, "K_rr",

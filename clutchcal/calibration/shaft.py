@@ -31,9 +31,14 @@ latency behind the motor speed (:mod:`clutchcal.calibration.sensor_timing`), sin
 ``J_t`` is a separate coefficient per gear (it grows with i_t²); it is a nuisance
 here, poorly determined where a gear saw little ringing (reported, not used).
 
-Identifiable only when the spans ring: the band-passed ``θ`` must carry a minimum of
-energy and the fit's relative standard error on k_o must be small; otherwise the
-result says "not identifiable" and gives no value.
+Only spans that ring after a torque step enter the fit: each span is first fitted on
+its own, and kept when that fit explains the band-passed drive torque
+(:data:`MIN_SPAN_R2`) and determines k_o (:data:`MAX_SPAN_RSE`); in steady driving a
+span carries no information on k_o, only what the model leaves out. Kept spans that
+disagree beyond their errors inflate the standard error (Birge ratio). Identifiable
+only when the spans ring: the band-passed ``θ`` must carry a minimum of energy and the
+fit's relative standard error on k_o must be small; otherwise the result says "not
+identifiable" and gives no value.
 """
 
 from __future__ import annotations
@@ -61,6 +66,11 @@ BAND_HZ = (0.7, 15.0)
 MAX_RELATIVE_STDERR = 0.1
 #: Smallest RMS band-passed twist over the spans for k_o to be identifiable [rad].
 MIN_TWIST_RMS = 2e-4
+#: A span enters the fit when its own fit explains this share of the band-passed drive
+#: torque and determines k_o to :data:`MAX_SPAN_RSE` (it rings after a torque step);
+#: spans that agree less than their errors allow inflate the standard error (Birge).
+MIN_SPAN_R2 = 0.8
+MAX_SPAN_RSE = 0.2
 
 NEEDS = ("motor_speed", "wheel_speed", "motor_torque", "gear")
 
@@ -74,6 +84,16 @@ def _bandpass(x: np.ndarray, fs: float, band: tuple[float, float]) -> np.ndarray
         sos = butter(2, [lo / nyq, hi / nyq], btype="bandpass", output="sos")
     padlen = min(3 * (2 * sos.shape[0] + 1), x.size - 1)
     return sosfiltfilt(sos, x, padlen=padlen)
+
+
+def _solo(cols: list[np.ndarray], y: np.ndarray, lag: int) -> tuple[float, float, float]:
+    """One span's own fit: (R², k_o, its standard error)."""
+    X = np.column_stack(cols)
+    try:
+        f = linear_fit([(X, y)], hac_lags=int(lag))
+    except np.linalg.LinAlgError:
+        return float("nan"), float("nan"), float("inf")
+    return float(f.r_squared), float(f.coef[1]), float(f.stderr[1])
 
 
 def _derivative4(x: np.ndarray, dt: float) -> np.ndarray:
@@ -116,7 +136,8 @@ def shaft_trace(log: Log, params: Params, stiffness: FitResult, damping: FitResu
     band = (stiffness.extra["band_low_hz"], stiffness.extra["band_high_hz"])
     k = int(np.ceil(edge_s / log.dt))
     best = None
-    for sp in gear_spans(log, params, mask=_open_calm(log), min_duration=min_span + 2 * edge_s):
+    for sp in gear_spans(log, params, mask=_open_calm(log),
+                         min_duration=min_span + 2 * edge_s):
         f = span_columns(log, sp, latency=latency, band_hz=band)
         energy = float(np.sum(f[1][k:-k] ** 2))
         if best is None or energy > best[0]:
@@ -225,7 +246,18 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
             "no span with the engine clutch open and a gear locked: drive-shaft "
             "stiffness and damping not identifiable",
             hint="needs motor-only driving (motor_torque, motor_speed, wheel_speed, gear)")
-    gears = sorted(set(gears_of))
+    # spans whose own fit explains the band-passed drive torque: the ringing there is
+    # the model's; elsewhere (steady driving, constant torque) it carries no information
+    # on k_o and only the unmodelled rest
+    solo = [_solo(X3, y, L) for (X3, y, _), L in zip(blocks, lags)]
+    keep = [j for j, (r2, kj, sj) in enumerate(solo)
+            if r2 >= MIN_SPAN_R2 and kj > 0 and sj <= MAX_SPAN_RSE * kj]
+    if not keep:
+        keep = list(range(len(blocks)))      # the joint fit then says it is undetermined
+    blocks = [blocks[j] for j in keep]
+    lags = [lags[j] for j in keep]
+    used_windows = [windows[j] for j in keep]
+    gears = sorted({g for _, _, g in blocks})
     ncol = len(gears) + 2
     mats = []
     for (acc, theta, rate), y, g in blocks:
@@ -237,6 +269,16 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
     fit = linear_fit(mats, hac_lags=lags)
     kv, bv = float(fit.coef[-2]), float(fit.coef[-1])
     ks, bs = float(fit.stderr[-2]), float(fit.stderr[-1])
+    birge = 1.0
+    if len(keep) >= 2:
+        kj = np.array([solo[j][1] for j in keep])
+        sj = np.array([solo[j][2] for j in keep])
+        if np.all(np.isfinite(sj)) and np.all(sj > 0):
+            birge = float(np.sqrt(np.sum(((kj - kv) / sj) ** 2) / (len(keep) - 1)))
+            # the weighted mean's error, scaled by the spans' disagreement
+            ks = max(ks, birge * float(1.0 / np.sqrt(np.sum(sj ** -2.0))),
+                     float(np.std(kj, ddof=1) / np.sqrt(kj.size)))
+    windows = used_windows
     twist_rms = float(np.sqrt(twist_energy / max(nsamp, 1)))
     inertias = {f"inertia_gear{g}": float(fit.coef[j]) for j, g in enumerate(gears)}
     reasons = []
@@ -255,7 +297,8 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
                   computed_from=(*NEEDS, "engine clutch state", "params: gear ratios",
                                  f"wheel-speed latency {latency * 1e3:.1f} ms"))
     extra = {"band_low_hz": float(band_hz[0]), "band_high_hz": float(band_hz[1]),
-             "twist_rms": twist_rms,
+             "twist_rms": twist_rms, "spans_ringing": len(keep), "spans_seen": len(solo),
+             "birge_ratio": birge,
              "at_bound": int(bool(not reasons) and not k_ok), **inertias}
     if k_ok:
         kmsg = (f"k_o = {kv:.5g} ± {ks:.2g} N m/rad from {len(windows)} clutch-open "
