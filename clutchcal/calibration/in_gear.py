@@ -30,6 +30,13 @@ RATIO_TOLERANCE = 0.03
 SHAFT_SLIP_TOLERANCE = 0.005
 
 
+def decimation(fs: float, highest_hz: float) -> int:
+    """Step that keeps at least eight samples per period of ``highest_hz`` at rate
+    ``fs`` [Hz]: the fits over band-limited (low-passed) spans run on every step-th
+    sample, so a 1 kHz log costs what a 100 Hz one does."""
+    return max(1, int(fs / (8.0 * highest_hz)))
+
+
 @dataclass(frozen=True)
 class GearSpan:
     """One span ``[i0, i1)`` in gear ``gear`` with total ratio ``ratio`` [-]."""

@@ -17,7 +17,8 @@ by its latency; not ω̇_t, which leads it by the twist's θ̈ in every tip-in):
 k), so the ``J_v`` found is the one that closes the estimator's own balance. The grade
 γ and the wind are unknown: each window ``w`` gets its own constant
 ``c_w = r_w m g (K_rr + sin γ_w)`` (windows at most ``max_window`` long, so a grade
-that varies slowly is constant within one). J_v is then identified from the torque
+that varies slowly is constant within one), and, in the J_v fit, its own linear drift
+(a slowly varying offset: the road's grade and the wind changing within the window). J_v is then identified from the torque
 changing *within* windows (tip-ins, tip-outs, regenerative coasting steps), in a first
 fit with the parameter file's C_dA (drag changes little within a window; a free C_dA
 there picks up any wind gust and passes it to J_v); then C_dA from the speed changing
@@ -40,7 +41,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from clutchcal.calibration.derivative import lowpass
-from clutchcal.calibration.in_gear import gear_spans
+from clutchcal.calibration.in_gear import decimation, gear_spans
 from clutchcal.calibration.lsq import linear_fit
 from clutchcal.calibration.result import FitResult, Window
 from clutchcal.calibration.sensor_timing import held_free, update_grid
@@ -106,7 +107,7 @@ def _windows(lg: Log, params: Params, *, cutoff_hz: float, min_span: float,
             y = lowpass(sp.ratio * lg["motor_torque"][i0:i1], fs, cutoff_hz=cutoff_hz)
             y = y - _shaft_inertia(params, sp.gear) * np.gradient(wt, tt)
             drag = 0.5 * rho * r ** 3 * ww * np.abs(ww)
-            sl = slice(k, tt.size - k)
+            sl = slice(k, tt.size - k, decimation(fs, 5.0 * cutoff_hz))   # low-passed
             yield tt[sl], acc_w[sl], drag[sl], y[sl]
 
 
@@ -152,7 +153,7 @@ def _consistency(blocks, lags, jv: float, cda: float, *, max_rse: float = 0.2
     for (acc, drag, y), L, sw in zip(blocks, lags, swing):
         if sw < max(0.25 * max(swing), 10.0):   # the drive torque hardly changes: the
             continue                             # window's J_v is its unmodelled load's
-        X = np.column_stack([acc, np.ones_like(acc)])
+        X = np.column_stack([acc, np.ones_like(acc), np.linspace(-1.0, 1.0, acc.size)])
         try:
             f = linear_fit([(X, y - cda * drag)], hac_lags=int(L), intercept_column=1)
         except np.linalg.LinAlgError:
@@ -210,12 +211,11 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
     r, m = veh.wheel_radius, veh.mass
     blocks, lags, windows, weights = [], [], [], []
     for lg in logs:
-        fs = 1.0 / lg.dt if len(lg) > 1 else 1.0
         for tt, acc, drag, y in _windows(lg, params, cutoff_hz=cutoff_hz, min_span=min_span,
                                          max_window=max_window, edge_s=edge_s,
                                          latency=latency):
             blocks.append((acc, drag, y))
-            lags.append(max(1, int(round(hac_lag_s * fs))))
+            lags.append(max(1, int(round(hac_lag_s / float(np.median(np.diff(tt)))))))
             windows.append(Window(lg.source, float(tt[0]), float(tt[-1]), int(tt.size)))
             weights.append(float(tt[-1] - tt[0]))
     if not blocks:
@@ -228,8 +228,9 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
     cda0 = veh.drag_area          # stage 1: J_v, with the parameter file's drag
     mats = []
     for j, (acc, drag, y) in enumerate(blocks):
-        X = np.zeros((y.size, 1 + nw))
+        X = np.zeros((y.size, 1 + 2 * nw))
         X[:, 0], X[:, 1 + j] = acc, 1.0
+        X[:, 1 + nw + j] = np.linspace(-1.0, 1.0, y.size)   # the load's slow drift
         mats.append((X, y - cda0 * drag))
     fit1 = linear_fit(mats, hac_lags=lags, intercept_column=1)
     jv, jv_se = float(fit1.coef[0]), float(fit1.stderr[0])

@@ -25,7 +25,8 @@ measurement; a held one is not (issue 12, item 3).
 
       ω_w(t) = s ω_t(t − L) + e ω̈_t(t)
 
-  is fitted by least squares: ``L`` by a bounded 1-D search (a grid, then refined),
+  is fitted by least squares: ``L`` by a bounded 1-D search (a 5 ms grid, then refined
+between the grid points beside the best),
   the scale ``s`` (a wheel-radius or ratio error) and the twist term ``e`` linearly
   inside. The standard error of ``L`` is the autocorrelation-consistent one of the
   fit linearized at the optimum (:mod:`clutchcal.calibration.lsq`).
@@ -43,7 +44,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from clutchcal.calibration.derivative import lowpass
-from clutchcal.calibration.in_gear import gear_spans
+from clutchcal.calibration.in_gear import decimation, gear_spans
 from clutchcal.calibration.lsq import linear_fit
 from clutchcal.calibration.result import FitResult, Window
 from clutchcal.errors import CalibrationError
@@ -80,9 +81,11 @@ def _max_run(dt: float) -> int:
 def _samples_per_update(gaps: np.ndarray, kmax: int, share: float) -> tuple[int, float]:
     """The largest ``k ≤ kmax`` that divides at least ``share`` of ``gaps`` (in
     samples), and that share (1 and 1.0 when no ``k > 1`` does)."""
+    counts = np.bincount(np.asarray(gaps, dtype=np.int64))
+    total = max(int(counts.sum()), 1)
     k_best, frac_best = 1, 1.0
     for k in range(2, kmax + 1):
-        frac = float(np.mean(gaps % k == 0))
+        frac = float(counts[::k].sum()) / total
         if frac >= share:
             k_best, frac_best = k, frac
     return k_best, frac_best
@@ -296,9 +299,11 @@ def fit_wheel_speed_latency(logs: Sequence[Log], params: Params, *,
             jerk = np.gradient(acc, tt)
             t_in = sp.ratio * lowpass(drive_torque(lg, params, sp.i0, sp.i1), fs,
                                       cutoff_hz=cutoff_hz)
-            data.append((tt, ref, acc, np.column_stack([jerk, np.gradient(t_in, tt)]), ww,
-                         k))
-            lags.append(max(1, int(round(hac_lag_s * fs))))
+            q = decimation(fs, 12.5)                 # the shifts need ~100 Hz, not more
+            data.append((tt[::q], ref[::q], acc[::q],
+                         np.column_stack([jerk, np.gradient(t_in, tt)])[::q], ww[::q],
+                         max(1, k // q)))
+            lags.append(max(1, int(round(hac_lag_s * fs / q))))
             windows.append(Window(lg.source, float(tt[k]), float(tt[-k - 1]),
                                   int(tt.size - 2 * k)))
     if not data:
@@ -333,7 +338,7 @@ def fit_wheel_speed_latency(logs: Sequence[Log], params: Params, *,
         coef = np.linalg.lstsq(xtx, xty, rcond=None)[0]
         return yty - float(coef @ xty)
 
-    grid = np.arange(bounds[0], bounds[1] + 1e-9, 0.002)
+    grid = np.arange(bounds[0], bounds[1] + 1e-9, 0.005)
     costs = [sse(d) for d in grid]
     j = int(np.argmin(costs))
     lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]

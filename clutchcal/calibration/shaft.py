@@ -48,7 +48,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-from clutchcal.calibration.in_gear import gear_spans
+from clutchcal.calibration.in_gear import decimation, gear_spans
 from clutchcal.calibration.lsq import linear_fit
 from clutchcal.calibration.result import FitResult, Window
 from clutchcal.calibration.sensor_timing import held_free, update_grid
@@ -231,15 +231,16 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
         for sp in gear_spans(lg, params, mask=calm, min_duration=min_span + 2 * edge_s):
             tt = t[sp.i0:sp.i1]
             f = span_columns(lg, sp, latency=latency, band_hz=band_hz, grids=(gm, gw))
-            sl = slice(k, tt.size - k)
-            if sl.stop - sl.start < 10:
+            q = decimation(fs, band_hz[1])            # band-limited: no need for more
+            sl = slice(k, tt.size - k, q)
+            n_used = len(range(*sl.indices(tt.size)))
+            if n_used < 10:
                 continue
             blocks.append(([c[sl] for c in f[:3]], f[3][sl], sp.gear))
             twist_energy += float(np.sum(f[1][sl] ** 2))
-            nsamp += sl.stop - sl.start
-            lags.append(max(1, int(round(hac_lag_s * fs))))
-            windows.append(Window(lg.source, float(tt[k]), float(tt[-k - 1]),
-                                  sl.stop - sl.start))
+            nsamp += n_used
+            lags.append(max(1, int(round(hac_lag_s * fs / q))))
+            windows.append(Window(lg.source, float(tt[k]), float(tt[-k - 1]), n_used))
             gears_of.append(sp.gear)
     if not blocks:
         raise CalibrationError(
