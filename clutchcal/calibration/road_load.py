@@ -26,8 +26,9 @@ within the windows, J_v given, and K_rr from the constants, assuming the road is
 level on most of the windows: ``K_rr`` is the duration-weighted median of
 ``c_w / (r_w m g)``. A headwind gust during a tip-in is a load the model cannot tell
 from inertia; windows whose own J_v disagree beyond their errors inflate the standard
-error (Birge ratio, :func:`_consistency`), so J_v is then not identifiable rather
-than wrong. Samples with a brake, ABS or TCS active are left out (friction
+error (Birge ratio, :func:`_birge`); with three or more such windows the most deviant
+is set aside while they disagree (:data:`MAX_BIRGE`), with two the J_v is then not
+identifiable rather than wrong. Samples with a brake, ABS or TCS active are left out (friction
 brake torque and wheel spin are not in the balance).
 
 What the logs do not determine (relative standard error above the limits, or outside
@@ -59,6 +60,8 @@ DRAG_BOUNDS = (0.0, 3.0)
 #: Largest relative standard errors for J_v and C_dA to count as identified [-].
 MAX_INERTIA_RSE = 0.05
 MAX_DRAG_RSE = 0.3
+#: Birge ratio above which the most deviant of three or more windows is set aside [-].
+MAX_BIRGE = 2.0
 #: Fewest windows for K_rr (the median of per-window constants) and C_d·A [-].
 MIN_ROLLING_WINDOWS = 3
 
@@ -133,26 +136,16 @@ def road_load_trace(log: Log, params: Params, inertia: FitResult, drag: FitResul
     return {"time": tt, "measured": y, "model": model + float(np.mean(y - model))}
 
 
-def _consistency(blocks, lags, jv: float, cda: float, *, max_rse: float = 0.2
-                 ) -> tuple[float, int]:
-    """Birge ratio ``sqrt(χ²/dof)`` of the per-window J_v estimates about the joint one
-    and the standard error of their weighted mean,
-    over the windows that determine J_v on their own to ``max_rse`` and where the
-    drive torque swings by at least a quarter of the largest swing (10 N m at least),
-    and their number.
-
-    A load the model does not have (a gust of headwind during a tip-in, a grade that
-    changes within a window) biases the window it falls in; windows that disagree
-    beyond their standard errors say so, and the joint standard error becomes at least
-    the weighted mean's times the ratio (and at least the windows' scatter over √n), so
-    that such a J_v is reported as not identifiable
-    rather than as a precise wrong number.
-    """
+def _window_estimates(blocks, lags, jv: float, cda: float, *, max_rse: float = 0.2
+                      ) -> list[tuple[int, float, float]]:
+    """``(window, J_v, stderr)`` of each window that determines J_v on its own to
+    ``max_rse`` and where the drive torque swings by at least a quarter of the largest
+    swing (10 N m at least); elsewhere a window's J_v is its unmodelled load's."""
     est = []
     swing = [float(np.ptp(y)) for _, _, y in blocks]
-    for (acc, drag, y), L, sw in zip(blocks, lags, swing):
-        if sw < max(0.25 * max(swing), 10.0):   # the drive torque hardly changes: the
-            continue                             # window's J_v is its unmodelled load's
+    for j, ((acc, drag, y), L, sw) in enumerate(zip(blocks, lags, swing)):
+        if sw < max(0.25 * max(swing), 10.0):
+            continue
         X = np.column_stack([acc, np.ones_like(acc), np.linspace(-1.0, 1.0, acc.size)])
         try:
             f = linear_fit([(X, y - cda * drag)], hac_lags=int(L), intercept_column=1)
@@ -160,14 +153,37 @@ def _consistency(blocks, lags, jv: float, cda: float, *, max_rse: float = 0.2
             continue
         v, se = float(f.coef[0]), float(f.stderr[0])
         if np.isfinite(se) and se > 0 and abs(se / jv) <= max_rse:
-            est.append((v, se))
+            est.append((j, v, se))
+    return est
+
+
+def _birge(est: list[tuple[int, float, float]], jv: float) -> tuple[float, float]:
+    """Birge ratio ``sqrt(χ²/dof)`` of the window estimates about ``jv`` and the
+    standard error they give the mean (the weighted mean's, at least the scatter/√n),
+    times that ratio; (1, 0) for fewer than two windows."""
     if len(est) < 2:
-        return 1.0, len(est), 0.0
-    v, se = np.array(est).T
-    chi2 = float(np.sum(((v - jv) / se) ** 2))
-    birge = float(np.sqrt(chi2 / (len(est) - 1)))
-    return (birge, len(est), max(float(1.0 / np.sqrt(np.sum(se ** -2.0))),
-                                 float(np.std(v, ddof=1)) / np.sqrt(v.size) / birge))
+        return 1.0, 0.0
+    _, v, se = (np.array(c) for c in zip(*est))
+    birge = float(np.sqrt(np.sum(((v - jv) / se) ** 2) / (len(est) - 1)))
+    mean_se = max(float(1.0 / np.sqrt(np.sum(se ** -2.0))),
+                  float(np.std(v, ddof=1)) / np.sqrt(v.size) / birge)
+    return birge, birge * mean_se
+
+
+def _inertia_fit(blocks, lags, cda: float, exclude: set[int]):
+    """J_v over the windows not in ``exclude``, each with its own constant and linear
+    drift; drag from ``cda``. (Excluded windows are left out whole: their unexplained
+    residual would otherwise enter the white-noise floor of J_v's standard error.)"""
+    keep = [j for j in range(len(blocks)) if j not in exclude] or list(range(len(blocks)))
+    nw = len(keep)
+    mats = []
+    for i, j in enumerate(keep):
+        acc, drag, y = blocks[j]
+        X = np.zeros((y.size, 1 + 2 * nw))
+        X[:, 0], X[:, 1 + i] = acc, 1.0
+        X[:, 1 + nw + i] = np.linspace(-1.0, 1.0, y.size)   # the load's slow drift
+        mats.append((X, y - cda * drag))
+    return linear_fit(mats, hac_lags=[lags[j] for j in keep], intercept_column=1)
 
 
 def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
@@ -226,16 +242,26 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
             "motor_speed, wheel_speed, gear)")
     nw = len(blocks)
     cda0 = veh.drag_area          # stage 1: J_v, with the parameter file's drag
-    mats = []
-    for j, (acc, drag, y) in enumerate(blocks):
-        X = np.zeros((y.size, 1 + 2 * nw))
-        X[:, 0], X[:, 1 + j] = acc, 1.0
-        X[:, 1 + nw + j] = np.linspace(-1.0, 1.0, y.size)   # the load's slow drift
-        mats.append((X, y - cda0 * drag))
-    fit1 = linear_fit(mats, hac_lags=lags, intercept_column=1)
-    jv, jv_se = float(fit1.coef[0]), float(fit1.stderr[0])
-    birge, n_inf, se_mean = _consistency(blocks, lags, jv, cda0)
-    jv_se = max(jv_se, birge * se_mean)
+    fit1 = _inertia_fit(blocks, lags, cda0, set())
+    jv = float(fit1.coef[0])
+    est = _window_estimates(blocks, lags, jv, cda0)
+    n_inf, dropped = len(est), []
+    # only windows where the drive torque swings inform J_v (elsewhere the acceleration
+    # follows the loads the model lacks); the others keep their constants for K_rr
+    quiet = set(range(len(blocks))) - {e[0] for e in est} if est else set()
+    if quiet:
+        fit1 = _inertia_fit(blocks, lags, cda0, quiet)
+        jv = float(fit1.coef[0])
+    # a window that disagrees with the others beyond their errors (a headwind gust in
+    # its tip-in) is set aside while three or more remain and they still disagree
+    while len(est) >= 3 and _birge(est, jv)[0] > MAX_BIRGE:
+        v = np.array([e[1] for e in est])
+        worst = int(np.argmax(np.abs(v - np.median(v)) / np.array([e[2] for e in est])))
+        dropped.append(est.pop(worst)[0])
+        fit1 = _inertia_fit(blocks, lags, cda0, quiet | set(dropped))
+        jv = float(fit1.coef[0])
+    birge, spread_se = _birge(est, jv)
+    jv_se = max(float(fit1.stderr[0]), spread_se)
     mats = []                     # stage 2: drag and the windows' constants, J_v given
     for j, (acc, drag, y) in enumerate(blocks):
         X = np.zeros((y.size, 1 + nw))
@@ -278,7 +304,8 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
     inertia = result("equivalent_inertia", jv, jv_se, "kg m^2", INERTIA_BOUNDS,
                      MAX_INERTIA_RSE, "J_v", fit1.n_effective[0],
                      extra={"cutoff_hz": float(cutoff_hz), "windows_used": nw,
-                            "informative_windows": n_inf, "birge_ratio": birge})
+                            "informative_windows": n_inf, "set_aside_windows": len(dropped),
+                            "birge_ratio": birge})
     drag = result("drag_area", cda, cda_se, "m^2", DRAG_BOUNDS, MAX_DRAG_RSE, "C_d·A",
                   fit.n_effective[0], ok_extra=nw >= MIN_ROLLING_WINDOWS,
                   why=f"{nw} window(s), fewer than {MIN_ROLLING_WINDOWS}: within one "

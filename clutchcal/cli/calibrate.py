@@ -1,4 +1,5 @@
-"""``clutchcal calibrate``: sensor inertia, torque constant and observer gains."""
+"""``clutchcal calibrate``: sensor inertia, torque constant, the vehicle's drive shaft,
+inertia, road load and wheel-speed timing, and observer gains."""
 
 from __future__ import annotations
 
@@ -34,7 +35,10 @@ REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
 def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, reference,
               output, rate, workers, scheduler, force) -> None:
     """Calibrate the torque-sensor inertia (§5.2), the engine torque constant C_i
-    (§3.3) and, with --tune-gains, the observer gains, and write CAL.toml."""
+    (§3.3), identify the drive-shaft stiffness and damping (eq. 12), the vehicle's
+    equivalent inertia and road load and the wheel-speed update period and latency
+    (what the logs allow; the rest is reported as not identifiable) and, with
+    --tune-gains, the observer gains, and write CAL.toml."""
     from clutchcal.calibration.file import write_calibration
     from clutchcal.calibration.provenance import build_provenance
     from clutchcal.calibration.run import calibrate as run
