@@ -1,8 +1,12 @@
 """The calibration file (TOML): what ``calibrate`` found, with provenance.
 
 Public keys (DESIGN.md): ``[sensor] inertia``, ``[engine] torque_constant``, the tuned
-``[observer]`` keys (names as in the parameter file), each with a ``*_stderr`` beside
-it where known, and ``[provenance]``. Written deterministically, so identical inputs
+``[observer]`` keys (names as in the parameter file; the identified
+``wheel_speed_period`` and ``wheel_speed_latency`` among them), the identified
+``[driveline] shaft_stiffness, shaft_damping`` and ``[vehicle] equivalent_inertia,
+rolling_resistance, drag_area`` (:mod:`clutchcal.calibration.identify`), each with a
+``*_stderr`` beside it where known, and ``[provenance]``. Applying a calibration
+(:meth:`Calibration.apply`) overrides those parameter-file keys. Written deterministically, so identical inputs
 give byte-identical files.
 
 Beside those, ``[fit.*]`` tables report each fit (success, message, evaluations,
@@ -14,15 +18,22 @@ writes such nested tables.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from clutchcal.errors import ParameterError
 from clutchcal.outputs import write_text_atomic
-from clutchcal.params import Observer, Params, read_toml
+from clutchcal.params import Driveline, Observer, Params, Vehicle, _check_value, read_toml
 
 _OBSERVER_KEYS = tuple(Observer.__dataclass_fields__)
+#: The [driveline] and [vehicle] keys a calibration file may set (identified from logs).
+IDENTIFIED_KEYS = {"driveline": ("shaft_stiffness", "shaft_damping"),
+                   "vehicle": ("equivalent_inertia", "rolling_resistance", "drag_area")}
+#: Keys only a parameter file has in those tables (a parameter file given as a
+#: calibration is named as such).
+_PARAMETER_FILE_KEYS = frozenset(Driveline.__dataclass_fields__) | frozenset(
+    Vehicle.__dataclass_fields__)
 
 
 @dataclass(frozen=True)
@@ -49,10 +60,19 @@ class Calibration:
     observer_stderr: dict[str, float] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, dict[str, Any]] = field(default_factory=dict)
+    driveline: dict[str, float] = field(default_factory=dict)
+    driveline_stderr: dict[str, float] = field(default_factory=dict)
+    vehicle: dict[str, float] = field(default_factory=dict)
+    vehicle_stderr: dict[str, float] = field(default_factory=dict)
 
     def apply(self, params: Params) -> Params:
-        """``params`` with the tuned observer gains."""
-        return params.with_observer(**self.observer) if self.observer else params
+        """``params`` with the tuned observer gains and the identified driveline and
+        vehicle keys (:data:`IDENTIFIED_KEYS`)."""
+        out = params.with_observer(**self.observer) if self.observer else params
+        if self.driveline or self.vehicle:
+            out = replace(out, driveline=replace(out.driveline, **self.driveline),
+                          vehicle=replace(out.vehicle, **self.vehicle))
+        return out
 
     def to_tables(self) -> dict[str, dict[str, Any]]:
         """TOML tables in the public layout."""
@@ -75,6 +95,14 @@ class Calibration:
                 if k in self.observer:
                     obs.update(pair(self.observer[k], self.observer_stderr.get(k), k))
             tables["observer"] = obs
+        for name in ("driveline", "vehicle"):
+            values, errs = getattr(self, name), getattr(self, f"{name}_stderr")
+            table = {}
+            for k in IDENTIFIED_KEYS[name]:
+                if k in values:
+                    table.update(pair(values[k], errs.get(k), k))
+            if table:
+                tables[name] = table
         tables.update(self.extra)
         tables["provenance"] = dict(self.provenance)
         return {k: v for k, v in tables.items() if v or k == "provenance"}
@@ -166,13 +194,11 @@ def _float(table: dict, key: str, path: Path, section: str = "") -> float | None
 
 #: The tables of a calibration file and the keys of its value tables (``[fit]`` and
 #: ``[provenance]`` are reports: free-form tables).
-TABLES = ("sensor", "engine", "observer", "fit", "provenance")
+TABLES = ("sensor", "engine", "observer", "driveline", "vehicle", "fit", "provenance")
 _KEYS = {"sensor": ("inertia", "inertia_stderr"),
          "engine": ("torque_constant", "torque_constant_stderr")}
 #: Tables that mark a file as something else, and what to use it as.
-_OTHER_FILES = {"driveline": "a parameter file: give it with --params",
-                "vehicle": "a parameter file: give it with --params",
-                "signals": "a channel map: give it with --map",
+_OTHER_FILES = {"signals": "a channel map: give it with --map",
                 "plant": "a simulator plant file: give it to simulate --plant",
                 "errors": "a simulator plant file: give it to simulate --plant"}
 
@@ -185,7 +211,7 @@ def _check_layout(data: dict, p: Path) -> None:
         k = unknown[0]
         what = "key" if not isinstance(data[k], dict) else "table"
         hint = _OTHER_FILES.get(k, "a calibration file from `clutchcal calibrate` has "
-                                   "[sensor], [engine], [observer], [fit], [provenance]")
+                                   f"[{'], ['.join(TABLES)}]")
         if k in _OTHER_FILES:
             hint = f"this looks like {hint}"
         raise ParameterError(f"unknown {what} [{k}]" if what == "table" else
@@ -199,10 +225,11 @@ def _check_layout(data: dict, p: Path) -> None:
         if bad:
             raise ParameterError(f"unknown key [{tab}] {bad[0]}", path=p,
                                  hint=f"known: {', '.join(keys)}")
-    if not any(data.get(t) for t in ("sensor", "engine", "observer")):
+    if not any(data.get(t) for t in ("sensor", "engine", "observer", *IDENTIFIED_KEYS)):
         raise ParameterError("no calibrated quantity in the calibration file", path=p,
-                             hint="it needs [sensor] inertia, [engine] torque_constant or "
-                             "[observer] gains, as `clutchcal calibrate` writes")
+                             hint="it needs [sensor] inertia, [engine] torque_constant, "
+                             "[observer] gains or identified [driveline]/[vehicle] keys, as "
+                             "`clutchcal calibrate` writes")
 
 
 def load_calibration(path: str | Path | None) -> Calibration | None:
@@ -235,8 +262,28 @@ def load_calibration(path: str | Path | None) -> Calibration | None:
     ci = _float(engine, "torque_constant", p, "engine")
     if ci is not None and ci <= 0:
         raise ParameterError(f"[engine] torque_constant must be > 0, got {ci:g}", path=p)
+    for k, v in observer.items():
+        _check_value(k, v, str(p), "observer")
+    identified = {}
+    for name, keys in IDENTIFIED_KEYS.items():
+        table = data.get(name, {})
+        if not isinstance(table, dict):
+            raise ParameterError(f"[{name}] must be a table", path=p)
+        bad = [k for k in table if k.removesuffix("_stderr") not in keys]
+        if bad:
+            hint = f"a calibration file sets {', '.join(keys)}"
+            if bad[0] in _PARAMETER_FILE_KEYS:
+                hint = "this looks like a parameter file: give it with --params"
+            raise ParameterError(f"unknown key [{name}] {bad[0]}", path=p, hint=hint)
+        vals = {k: _float(table, k, p, name) for k in keys if k in table}
+        for k, v in vals.items():
+            _check_value(k, v, str(p), name)
+        identified[name] = vals
+        identified[f"{name}_stderr"] = {k: _float(table, f"{k}_stderr", p, name)
+                                        for k in keys if f"{k}_stderr" in table}
     extra = {k: v for k, v in data.items()
-             if k not in ("sensor", "engine", "observer", "provenance") and isinstance(v, dict)}
+             if k not in ("sensor", "engine", "observer", "provenance", *IDENTIFIED_KEYS)
+             and isinstance(v, dict)}
     return Calibration(ji, _float(sensor, "inertia_stderr", p, "sensor"), ci,
                        _float(engine, "torque_constant_stderr", p, "engine"), observer,
-                       stderr, dict(data.get("provenance", {})), extra)
+                       stderr, dict(data.get("provenance", {})), extra, **identified)

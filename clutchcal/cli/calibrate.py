@@ -6,7 +6,7 @@ import click
 
 from clutchcal.cli.common import (builtin_log, canonical_command, collect, dbc_option,
                                   examples, fleet_exit, force_option, load_inputs,
-                                  load_params_option, logs_argument, map_option, note,
+                                  logs_argument, map_option, note,
                                   params_option, progress_bar, quiet_option, rate_option,
                                   scheduler_option, warn, workers_option)
 
@@ -33,6 +33,10 @@ REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
               show_default=True,
               help="Torque the gains are fitted to: auto (ground truth if logged, else the "
               "calibrated flywheel sensor), clutch_torque_true, flywheel, smoother.")
+@click.option("--identify/--no-identify", default=True, show_default=True,
+              help="Identify the drive shaft (eq. 12), J_v, road load and the wheel-speed "
+              "period and latency (needs the whole logs in this process; without it the "
+              "J_s and C_i windows are computed on the workers).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Calibration file to write (TOML).")
 @rate_option
@@ -41,22 +45,25 @@ REFERENCES = ("auto", "clutch_torque_true", "flywheel", "smoother")
 @quiet_option
 @force_option
 def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, reference,
-              output, rate, workers, scheduler, force) -> None:
+              identify, output, rate, workers, scheduler, force) -> None:
     """Calibrate the torque-sensor inertia (§5.2), the engine torque constant C_i
-    (§3.3) and, with --tune-gains, the observer gains, and write CAL.toml.
+    (§3.3), identify the drive-shaft stiffness and damping (eq. 12), the vehicle's
+    equivalent inertia and road load and the wheel-speed update period and latency
+    (what the logs allow; the rest is reported as not identifiable) and, with
+    --tune-gains, the observer gains, and write CAL.toml.
 
-    Over many LOGs the per-log part (reading, the fit windows) runs on the workers
-    and only the windows come back (--tune-gains needs the whole logs here). One bad
-    log is reported and left out, the others are used. Exit status: 0 all logs used,
-    1 some failed, 2 bad usage, every log failed or nothing could be calibrated."""
+    The logs are of one vehicle: its --params, or the params.toml beside them (the
+    fleet layout). One bad log is reported and left out, the others are used. Exit
+    status: 0 all logs used, 1 some failed, 2 bad usage, every log failed or nothing
+    could be calibrated."""
     from clutchcal.calibration.file import write_calibration
     from clutchcal.calibration.provenance import build_provenance
     from clutchcal.calibration.run import calibrate as run
     from clutchcal.outputs import check_writable
 
     check_writable(output, force=force)
-    params = load_params_option(params_path)
-    if tune_gains:  # the gain fit runs the estimators over whole logs, here
+    params = _vehicle_params(logs, params_path)
+    if tune_gains or identify:  # these fit whole logs, here
         inputs, failed = load_inputs(logs, map_path=map_path, dbc_paths=dbc_paths,
                                      params=params, command="calibrate", rate=rate,
                                      workers=workers, scheduler=scheduler)
@@ -75,7 +82,7 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
                       disable=not tune_gains) as bar:
         extra = {"progress": lambda n: bar.update(n - bar.n)} if tune_gains else {}
         result = run(inputs, params, tune_gains=tune_gains, holdout=holdout,
-                     reference=reference, data=data, **extra)
+                     reference=reference, data=data, identify_vehicle=identify, **extra)
     for what, why in result.skipped:
         warn(f"{what}: {why}")
     settings = {"tune_gains": bool(tune_gains), "holdout": int(holdout),
@@ -92,10 +99,30 @@ def calibrate(logs, params_path, map_path, dbc_paths, tune_gains, holdout, refer
                                 ("--dbc", dbc_paths), ("--tune-gains", tune_gains),
                                 ("--holdout", holdout or None),
                                 ("--reference", None if reference == "auto" else reference),
-                                ("--rate", rate)]))
+                                ("--no-identify", not identify), ("--rate", rate)]))
     path = write_calibration(result.calibration(prov), output, force=force)
     click.echo(result.summary())
     for line in result.warnings():
         warn(line)
     note(f"wrote {path}")
     fleet_exit("calibrate", failed, len(logs) or 1)
+
+
+def _vehicle_params(logs, params_path):
+    """The one vehicle's parameters: --params, else the params.toml beside the logs
+    (all the same file), else the built-in default; logs of several vehicles are an
+    error (a calibration is of one vehicle)."""
+    from clutchcal.campaign import params_file_for_log
+    from clutchcal.cli.common import load_params_option
+    from clutchcal.errors import ClutchcalError
+
+    if params_path or not logs:
+        return load_params_option(params_path)
+    files = {str(params_file_for_log(p)) for p in logs}
+    if len(files) > 1:
+        raise ClutchcalError(f"the logs belong to {len(files)} vehicles (params.toml "
+                             "files): a calibration is of one vehicle",
+                             hint="calibrate each vehicle's folder on its own, or give "
+                             "--params")
+    only = files.pop()
+    return load_params_option(None if only == "None" else only)
