@@ -118,11 +118,11 @@ def _vehicle_params(logs, params_path):
 
     if params_path or not logs:
         return load_params_option(params_path)
-    files = {str(params_file_for_log(p)) for p in logs}
+    files = {params_file_for_log(p) for p in logs}
     if len(files) > 1:
         raise ClutchcalError(f"the logs belong to {len(files)} vehicles (params.toml "
                              "files): a calibration is of one vehicle",
                              hint="calibrate each vehicle's folder on its own, or give "
                              "--params")
     only = files.pop()
-    return load_params_option(None if only == "None" else only)
+    return load_params_option(str(only) if only else None)
