@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from clutchcal.params import Params  # noqa: E402
-from clutchcal.report.plots import _RC, _figure  # noqa: E402
+from clutchcal.report.plots.base import _RC, _figure  # noqa: E402
 from clutchcal.signals import Log  # noqa: E402
 
 
