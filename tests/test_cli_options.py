@@ -38,7 +38,8 @@ def short_csv(tmp_path_factory):
 @pytest.mark.parametrize("text, words", [
     ("", ["no calibrated quantity"]),
     ("[signals]\nengine_speed = 'EngSpeed'\n", ["unknown table [signals]", "--map"]),
-    ("[driveline]\nengine_inertia = 0.2\n", ["unknown table [driveline]", "--params"]),
+    ("[driveline]\nengine_inertia = 0.2\n", ["unknown key [driveline] engine_inertia",
+                                            "--params"]),
     ("[sensor]\ninertia = 0.01\nmass = 3\n", ["unknown key [sensor] mass"]),
     ("[engine]\ntorque_constant = 'high'\n", ["[engine] torque_constant", "number"]),
     ("sensor = 3\n", ["[sensor] must be a table"]),

@@ -136,14 +136,14 @@ def test_fast_equals_reference(params, rate, start, length, spike):
 
 
 def test_fast_close_to_exact_over_a_drive(paper, params):
-    """Over the whole paper drive (50 mode switches and more) the fast path with its
+    """Over the whole paper drive (some 50 mode switches) the fast path with its
     covariance reuse stays within 1e-4 N m RMS of the exact per-sample filter and
     smoother (measured: 5e-9 / 3.5e-7 N m RMS, at most 6e-8 / 5e-6 N m; the filter's
     own error is ~10 N m; the old steady-state path was 6.4 N m RMS away from its exact
     one and the old test allowed 10)."""
     ex = kalman_estimate(paper, params, method="exact")
     fa = kalman_estimate(paper, params)
-    assert ex.switches > 50
+    assert ex.switches > 40     # 47 with the TCU's engine-clutch flag
     for a, b in ((fa.clutch_torque, ex.clutch_torque),
                  (fa.clutch_torque_smoothed, ex.clutch_torque_smoothed)):
         assert np.sqrt(np.mean((a - b) ** 2)) < 1e-4
