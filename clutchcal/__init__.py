@@ -5,11 +5,19 @@ parallel-type hybrid electric vehicles" (the paper in ``shared/paper``); equatio
 numbers in docstrings refer to it.
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("clutchcal")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0+unknown"
-
 __all__ = ["__version__"]
+
+
+def __getattr__(name: str) -> str:
+    # ``__version__`` is looked up when asked for: importlib.metadata costs a command
+    # 30-60 ms at every start otherwise
+    if name != "__version__":
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("clutchcal")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        v = "0.0.0+unknown"
+    globals()["__version__"] = v
+    return v

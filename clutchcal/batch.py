@@ -13,14 +13,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from clutchcal.calibration.file import Calibration
 from clutchcal.fleet import map_logs
 from clutchcal.ingest import prepare_inputs
 from clutchcal.params import Params
 from clutchcal.signals import Log
+
+if TYPE_CHECKING:
+    import numpy as np
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -30,7 +33,9 @@ class LogEstimate:
     Attributes
     ----------
     source : the log
-    frame : time and one column per estimate (``Estimates.to_dataframe``)
+    columns : ``time`` then one (n,) array per column of ``Estimates.to_dataframe``
+      (write them with :func:`clutchcal.outputs.write_columns`; :attr:`frame` is the
+      same as a DataFrame)
     metrics : RMS table against the log's reference, or None without one
     torque_constant, torque_constant_source : C_i used, and where it came from
     derivative : how the reverse path differentiated ("causal" or offline)
@@ -38,12 +43,19 @@ class LogEstimate:
     """
 
     source: str
-    frame: pd.DataFrame
+    columns: dict[str, np.ndarray]
     metrics: object | None
     torque_constant: float
     torque_constant_source: str
     derivative: str
     notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def frame(self) -> pd.DataFrame:
+        """:attr:`columns` as a DataFrame (``Estimates.to_dataframe``)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns)
 
 
 def read_input(item: str | Path | Log, *, channel_map=None, dbc=(), params=None,
@@ -67,7 +79,7 @@ def estimate_log(item: str | Path | Log, *, params: Params,
     log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
     est = run_estimators(log, params, calibration=calibration, only=only, offline=offline)
     metrics = evaluate(log, est) if est.reference_name is not None else None
-    return LogEstimate(log.source, est.to_dataframe(), metrics, float(est.torque_constant),
+    return LogEstimate(log.source, {"time": est.time, **est.columns}, metrics, float(est.torque_constant),
                        str(est.torque_constant_source), str(est.derivative),
                        tuple(est.notes))
 

@@ -71,3 +71,98 @@ def write_text_atomic(path: str | Path, text: str, *, force: bool) -> Path:
 def write_bytes_atomic(path: str | Path, data: bytes, *, force: bool) -> Path:
     """Write ``data`` atomically."""
     return write_atomic(path, lambda t: t.write_bytes(data), force=force)
+
+
+# -- tables of estimates -------------------------------------------------------------
+
+#: Rows formatted per block when writing CSV (bounds the memory of the text).
+_CSV_BLOCK = 65536
+
+
+def write_columns(path: str | Path, parts, *, force: bool) -> Path:
+    """Write columns of float arrays as CSV or Parquet (by extension), atomically.
+
+    The bytes are those of ``pandas.DataFrame.to_csv(index=False, float_format="%.9g")``
+    and ``to_parquet(index=False)`` of the same frame (with several parts, of
+    ``pandas.concat``; the tests hold them equal), written without building the frame:
+    CSV rows are formatted by Python's ``%`` operator (``%.9g``, NaN as an empty field,
+    as pandas does) block by block, Parquet columns go to Arrow without a copy.
+
+    Parameters
+    ----------
+    path
+        ``.csv``, or ``.parquet``/``.pq``.
+    parts
+        Sequence of ``(name, columns)``: ``columns`` maps a column name to a (n,) float
+        array. With more than one part, a first column ``log`` holds each row's part
+        name; the columns are the union in order of appearance, NaN where a part
+        lacks one.
+    force
+        Overwrite an existing ``path``.
+    """
+    import numpy as np
+
+    parts = [(name, dict(cols)) for name, cols in parts]
+    names: list[str] = []
+    for _, cols in parts:
+        names += [c for c in cols if c not in names]
+    for _, cols in parts:
+        n = len(next(iter(cols.values())))
+        for c in names:
+            if c not in cols:
+                cols[c] = np.full(n, np.nan)
+    labelled = len(parts) > 1
+    if Path(path).suffix.lower() == ".csv":
+        return write_atomic(path, lambda t: _write_csv(t, names, parts, labelled),
+                            force=force)
+    return write_atomic(path, lambda t: _write_parquet(t, names, parts, labelled),
+                        force=force)
+
+
+def _csv_field(text: str) -> str:
+    """``text`` as one CSV field, quoted as :mod:`csv` (and so pandas) quotes it."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([text])
+    return buf.getvalue()[:-1]
+
+
+def _write_csv(tmp: Path, names: list[str], parts, labelled: bool) -> None:
+    row = ",".join(["%.9g"] * len(names)) + "\n"
+    header = (["log"] if labelled else []) + names
+    with open(tmp, "w", encoding="utf-8", newline="") as f:
+        f.write(",".join(_csv_field(h) for h in header) + "\n")
+        for name, cols in parts:
+            arrays = [cols[c] for c in names]
+            prefix = _csv_field(str(name)) + "," if labelled else ""
+            for s in range(0, len(arrays[0]), _CSV_BLOCK):
+                text = "".join(map(row.__mod__, zip(*[a[s:s + _CSV_BLOCK].tolist()
+                                                      for a in arrays])))
+                text = text.replace("nan", "")   # only numbers here: NaN -> empty field
+                if prefix:
+                    text = prefix + text[:-1].replace("\n", "\n" + prefix) + "\n"
+                f.write(text)
+
+
+def _write_parquet(tmp: Path, names: list[str], parts, labelled: bool) -> None:
+    import numpy as np
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    # the schema (and its pandas metadata) of the same frame, from its first row
+    first = {c: parts[0][1][c][:1] for c in names}
+    if labelled:
+        first = {"log": [str(parts[0][0])], **first}
+    schema = pa.Schema.from_pandas(pd.DataFrame(first), preserve_index=False)
+    arrays = []
+    if labelled:
+        lengths = [len(cols[names[0]]) for _, cols in parts]
+        labels = pa.array([str(name) for name, _ in parts], type=schema.field("log").type)
+        arrays.append(labels.take(pa.array(np.repeat(np.arange(len(parts)), lengths))))
+    for c in names:
+        v = parts[0][1][c] if len(parts) == 1 else np.concatenate([p[1][c] for p in parts])
+        arrays.append(pa.array(v, type=schema.field(c).type, from_pandas=True))  # NaN: null
+    pq.write_table(pa.Table.from_arrays(arrays, schema=schema), tmp, compression="snappy")

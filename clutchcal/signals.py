@@ -12,12 +12,14 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from clutchcal.errors import LogFormatError, MissingSignalsError
+
+if TYPE_CHECKING:
+    import pandas as pd   # imported where frames are made: 0.3-0.9 s a fresh process
 
 CONTINUOUS, FLAG, ENUM = "continuous", "flag", "enum"
 
@@ -221,6 +223,8 @@ class Log:
         order += [n for n in self.signals if n not in SIGNALS]
         cols = {"time": self.time}
         cols.update({n: self.signals[n] for n in order})
+        import pandas as pd
+
         return pd.DataFrame(cols)
 
     @classmethod
@@ -231,6 +235,8 @@ class Log:
         if "time" not in df.columns:
             raise LogFormatError("no 'time' column", path=source,
                                  hint="a canonical log has a column named time [s]")
+        import pandas as pd
+
         cols = {}
         for c in df.columns:
             try:

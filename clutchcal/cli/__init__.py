@@ -12,7 +12,6 @@ import warnings
 
 import click
 
-from clutchcal import __version__
 from clutchcal.errors import ClutchcalError
 
 
@@ -29,12 +28,24 @@ class _Group(click.Group):
             ctx.exit(2)
 
 
+def _print_version(ctx: click.Context, param, value: bool) -> None:
+    """``--version``, as click's own option prints it; the version is looked up only
+    here (importlib.metadata is slow to import)."""
+    if not value or ctx.resilient_parsing:
+        return
+    from clutchcal import __version__
+
+    click.echo(f"clutchcal, version {__version__}")
+    ctx.exit()
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     click.echo(f"Warning: {message}", err=True)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="clutchcal")
+@click.option("--version", is_flag=True, expose_value=False, is_eager=True,
+              callback=_print_version, help="Show the version and exit.")
 @click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
 @click.pass_context
 def main(ctx: click.Context, debug: bool) -> None:

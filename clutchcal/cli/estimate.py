@@ -20,15 +20,6 @@ def _check_frame_path(path: Path) -> None:
         raise ClutchcalError("unsupported output format", path=path, hint="use .csv or .parquet")
 
 
-def _write_frame(df, path: Path, force: bool) -> None:
-    from clutchcal.outputs import write_atomic
-
-    if path.suffix.lower() == ".csv":
-        write_atomic(path, lambda t: df.to_csv(t, index=False, float_format="%.9g"), force=force)
-    else:
-        write_atomic(path, lambda t: df.to_parquet(t, index=False), force=force)
-
-
 @click.command()
 @logs_argument
 @params_option
@@ -54,11 +45,9 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
     With no LOG, runs on the built-in paper scenario. With several LOGs, their
     estimates are written one after the other (column ``log`` tells which).
     """
-    import pandas as pd
-
     from clutchcal.batch import estimate_logs
     from clutchcal.calibration import load_calibration
-    from clutchcal.outputs import check_writable, write_text_atomic
+    from clutchcal.outputs import check_writable, write_columns, write_text_atomic
 
     out = Path(output)
     _check_frame_path(out)  # before the work, not after
@@ -72,21 +61,17 @@ def estimate(logs, params_path, calibration_path, map_path, dbc_paths, output, m
     results = estimate_logs(items, params=params, calibration=calibration, only=names,
                             offline=offline, channel_map=map_path, dbc=dbc_paths, rate=rate,
                             workers=workers, scheduler=scheduler)
-    frames, metrics = [], []
+    metrics = []
     for res in results:
         for line in res.notes:
             note(f"estimate: {res.source}: {line}")
-        df = res.frame
-        if len(results) > 1:
-            df.insert(0, "log", res.source)
-        frames.append(df)
         if res.metrics is not None:
             metrics.append(res.metrics)
             click.echo(f"{res.source} (C_i = {res.torque_constant:.4f}: "
                        f"{res.torque_constant_source}; derivatives {res.derivative})")
             click.echo(res.metrics.table())
-    _write_frame(pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0],
-                 out, force)
+    # several logs: a first column `log` (as pandas.concat of the frames would give)
+    write_columns(out, [(r.source, r.columns) for r in results], force=force)
     note(f"wrote {out}")
     if metrics_path:
         if not metrics:

@@ -30,15 +30,17 @@ import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from clutchcal.errors import ClutchcalError, MissingSignalsError
 from clutchcal.estimators import _buffers, chain, kalman_model
 from clutchcal.params import Params
 from clutchcal.signals import Log
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["Estimates", "run_estimators", "degraded_mask", "ESTIMATORS", "REQUIRES", "COMBINATION_FORWARD"]
 
@@ -112,6 +114,8 @@ class Estimates:
 
     def to_dataframe(self) -> pd.DataFrame:
         """``time`` then every column."""
+        import pandas as pd
+
         cols = {"time": self.time}
         cols.update(self.columns)
         return pd.DataFrame(cols)
@@ -218,11 +222,11 @@ def _kalman_rows(log, params, wanted, explicit, cols, notes, torque_constant) ->
     (``torque_constant``), so every row of the table starts from the same engine torque
     calibration; filter and smoother come from one :func:`~.kalman.kalman_estimate` call.
     """
-    from clutchcal.estimators import kalman
-
     ask = [k for k in ("kalman", "smoother") if k in wanted or not explicit]
     if not ask:
         return
+    from clutchcal.estimators import kalman   # (not imported when not asked for)
+
     try:
         res = kalman.kalman_estimate(log, params, torque_constant=torque_constant,
                                      smooth="smoother" in ask)

@@ -22,7 +22,9 @@ samples/s.
 - :func:`scaling_inputs` and :func:`torque_constant_law`: the filtered inputs of the
   C_i law of eq. (26)–(27) over the idle-charging windows, and the law itself, held
   between its window samples;
-- the per-sample states: :func:`reverse_mode_degraded`, :func:`idle_charging`.
+- the per-sample states: :func:`reverse_mode_degraded`, :func:`idle_charging`;
+- :func:`lfilter3`: ``scipy.signal.lfilter`` of 3 taps from rest, bit for bit (so the
+  estimate path need not import ``scipy.signal``).
 
 Tests hold every kernel to the per-sample Python references (1e-9 relative) or to
 the numpy definitions (exactly), on random inputs. Arguments are contiguous float64
@@ -43,7 +45,7 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 #: importing clutchcal does not import numba (~0.5 s with its first cache load).
 KERNELS = ("observer2", "engaged_ratio", "balance", "switched_first_order",
            "reverse_mode_degraded", "idle_charging", "torque_constant_law",
-           "feedforward_form", "scaling_inputs")
+           "feedforward_form", "scaling_inputs", "lfilter3")
 
 
 #: The "input not logged" arguments of the kernels (float64, bool).
@@ -392,6 +394,25 @@ def _feedforward_form(forward, torque, state, locked, num, den, tail, out):
         z0 = z1 + x * b1 - y * a1
         z1 = x * b2 - y * a2
         out[k] = forward[k] + y
+    return out
+
+
+def _lfilter3(num, den, x, out):
+    """``out = lfilter(num, den, x)`` from rest, ``num`` and ``den`` 3 taps each
+    (zero-padded): transposed direct form II in the order of operations of scipy's
+    ``lfilter`` (normalized by ``den[0]`` first), so the result is the same, bit for bit.
+    """
+    if out.shape[0] != x.shape[0]:
+        raise ValueError("arrays of different lengths")
+    b0, b1, b2 = num[0] / den[0], num[1] / den[0], num[2] / den[0]
+    a1, a2 = den[1] / den[0], den[2] / den[0]
+    z0 = z1 = 0.0
+    for k in range(x.shape[0]):
+        xk = x[k]
+        y = z0 + b0 * xk
+        z0 = z1 + xk * b1 - y * a1
+        z1 = xk * b2 - y * a2
+        out[k] = y
     return out
 
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy.signal import filtfilt, lfilter, lfilter_zi
 
 from clutchcal.estimators.lti import lowpass_pole
 
@@ -51,6 +50,8 @@ def derivative_plus_lowpass(q: np.ndarray, v: np.ndarray | None, dt: float, tau:
         d[0] = 0.0
         d[1:] = np.diff(q) / dt
         return d if v is None else d + v
+    from scipy.signal import lfilter  # (not on the estimate path: imported when used)
+
     a = lowpass_pole(tau, dt)
     w = q if v is None else q - tau * v
     x = lfilter([0.0, 1.0 - a], [1.0, -a], w, zi=[w[0]])[0]
@@ -80,6 +81,8 @@ def lowpass(v: np.ndarray, dt: float, tau: float, *, offline: bool = False) -> n
     a = lowpass_pole(tau, dt)
     if offline:
         return _filtfilt(v, a)
+    from scipy.signal import lfilter
+
     return lfilter([0.0, 1.0 - a], [1.0, -a], v, zi=[v[0]])[0]
 
 
@@ -98,6 +101,8 @@ def lowpass_reference(v: np.ndarray, dt: float, tau: float) -> np.ndarray:
 def _filtfilt(x: np.ndarray, a: float) -> np.ndarray:
     if x.shape[0] < 8:
         return np.array(x, dtype=np.float64)
+    from scipy.signal import filtfilt
+
     return filtfilt([1.0 - a], [1.0, -a], x, padtype="odd",
                     padlen=min(x.shape[0] - 1, 3 * max(1, int(round(1 / (1 - a))))))
 
@@ -146,6 +151,8 @@ def balance_filter(dq: np.ndarray, v: np.ndarray, dt: float, tau: float, order: 
         return u
     b, den, zi1 = _balance_coefficients(float(dt), float(tau), int(round(order)))
     zi = zi1 * float(v[0])
+    from scipy.signal import lfilter
+
     return lfilter(b, den, u, zi=zi)[0]
 
 
@@ -153,6 +160,8 @@ def balance_filter(dq: np.ndarray, v: np.ndarray, dt: float, tau: float, order: 
 def _balance_coefficients(dt: float, tau: float, order: int
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(b, den, zi)`` of :func:`balance_filter`, ``zi`` for a unit input at rest."""
+    from scipy.signal import lfilter_zi
+
     _, b, den = balance_poles(dt, tau, order)
     return b, den, lfilter_zi(b, den)
 

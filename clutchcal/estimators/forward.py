@@ -41,7 +41,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy.signal import lfilter
 
 from clutchcal.estimators import _kernels
 from clutchcal.estimators._kernels import EMPTY, f64
@@ -209,7 +208,7 @@ def _decay_length(engine_inertia: float, l1: float, l2: float, dt: float) -> int
         return None
     imp = np.zeros(100_000)
     imp[0] = 1.0
-    h = np.abs(lfilter(num, den, imp))
+    h = np.abs(_kernels.lfilter3(_taps3(num), _taps3(den), imp, np.empty_like(imp)))
     big = np.flatnonzero(h > 1e-16 * h.max())
     last = int(big[-1]) if big.size else 0
     if last > imp.shape[0] // 2:

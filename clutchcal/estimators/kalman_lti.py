@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.signal import lfilter
 
 _ZERO = 1e-3  # |λ| below this: the nilpotent block (checked exactly below)
 
@@ -116,6 +115,8 @@ def run(mf: ModalForm, s: np.ndarray, x0: np.ndarray, *, out: np.ndarray | None 
     X = np.zeros((L, n)) if full else None
     x_last = np.zeros(n)
     if p:
+        from scipy.signal import lfilter  # imported when used: 0.8-1.7 s in a fresh process
+
         sig = s @ mf.Tl1.T                       # (L, p) complex
         z0 = mf.Tl1 @ x0
         Z = np.empty((L, p), dtype=complex)

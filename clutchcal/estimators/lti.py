@@ -2,17 +2,22 @@
 
 Every estimator of §3 is linear time-invariant between gain switches. This module
 discretizes such systems exactly under a zero-order hold (ZOH) of the inputs
-(:func:`zoh`, through :func:`scipy.signal.cont2discrete`), turns them into the
-transfer-function coefficients ``lfilter`` takes (:func:`transfer_functions`,
-:func:`initial_zi`), and runs them with a plain per-sample loop over the same matrices
-(:func:`simulate_ss_reference`, the reference path, for tests). The fast paths run the
-same coefficients in the compiled kernels of :mod:`._kernels`.
+(:func:`zoh`), turns them into the transfer-function coefficients ``lfilter`` takes
+(:func:`transfer_functions`, :func:`initial_zi`), and runs them with a plain
+per-sample loop over the same matrices (:func:`simulate_ss_reference`, the reference
+path, for tests). The fast paths run the same coefficients in the compiled kernels of
+:mod:`._kernels`.
+
+:func:`zoh` and :func:`ss2tf` are the computations of ``scipy.signal.cont2discrete``
+(``method="zoh"``) and ``scipy.signal.ss2tf``, step for step (the tests hold them equal
+to scipy's, bit for bit): importing ``scipy.signal`` costs a fresh process 0.8–1.7 s
+(scipy 1.17 parses its docstrings at import), ten to a hundred times what a short log's
+estimates take.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import cont2discrete, ss2tf
 
 
 def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -25,9 +30,27 @@ def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     """
     a = np.atleast_2d(np.asarray(a, dtype=np.float64))
     b = np.asarray(b, dtype=np.float64).reshape(a.shape[0], -1)
+    from scipy.linalg import expm
+
     n, m = a.shape[0], b.shape[1]
-    ad, bd, *_ = cont2discrete((a, b, np.zeros((1, n)), np.zeros((1, m))), dt, method="zoh")
-    return ad, bd
+    em = np.vstack((np.hstack((a, b)), np.zeros((m, n + m))))
+    ms = expm(dt * em)[:n, :]       # exp([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]
+    return ms[:, :n], ms[:, n:]
+
+
+def ss2tf(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """``(num, den)`` of ``C (zI - A)^-1 B + D`` for one input (``b``: (n, 1)).
+
+    ``den = det(zI - A)`` and ``num = det(zI - A + B C) + (D - 1) den``, in descending
+    powers, as :func:`scipy.signal.ss2tf` computes them; ``num`` is (outputs, n + 1).
+    """
+    a, b, c, d = (np.atleast_2d(np.asarray(x, dtype=np.float64)) for x in (a, b, c, d))
+    den = np.poly(a)
+    num = np.empty((d.shape[0], a.shape[0] + 1))
+    for k in range(d.shape[0]):
+        num[k] = np.poly(a - np.dot(b, np.atleast_2d(c[k, :]))) + (d[k] - 1) * den
+    return num, den
 
 
 def lowpass_pole(tau: float, dt: float) -> float:

@@ -80,15 +80,23 @@ def table_sources(table: pa.Table, *, path: str, fmt: str, sha256="") -> Sources
         else:
             dropped.append(str(name))
             continue
-        values = col.to_numpy()  # nulls become nan for float64
-        series[str(name)] = Series(np.asarray(values, dtype=np.float64),
-                                   flag=pa.types.is_boolean(typ))
+        series[str(name)] = Series(_float64_values(col), flag=pa.types.is_boolean(typ))
     if not series:
         raise LogFormatError("no numeric columns", path=path)
     meta = {"format": fmt, "sha256": sha256, "rows": table.num_rows}
     if dropped:
         meta["dropped_columns"] = dropped
     return Sources(series, path, meta)
+
+
+def _float64_values(col: pa.ChunkedArray) -> np.ndarray:
+    """A float64 column as one array, nulls NaN: a chunk's own buffer when there is one
+    chunk (read-only), else one copy (``ChunkedArray.to_numpy`` would import pandas,
+    0.3-0.9 s in a fresh process, and copy through it)."""
+    chunks = [c.to_numpy(zero_copy_only=False) for c in col.chunks]
+    if len(chunks) == 1:
+        return chunks[0]
+    return np.concatenate(chunks) if chunks else np.empty(0)
 
 
 def _hash_later(mm) -> Future:
