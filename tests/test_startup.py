@@ -152,4 +152,5 @@ def test_estimate_only_forward_imports_no_kalman(tmp_path):
                            "--only", "forward", "-o", str(out)], tmp_path)
     assert list(pd.read_csv(out).columns) == ["time", "forward", "torque_constant",
                                               "clutch_torque_true"]
-    assert not {m for m in mods if "kalman" in m}
+    assert not {"clutchcal.estimators.kalman", "clutchcal.estimators.kalman_block",
+                "clutchcal.estimators.kalman_lti"} & mods

@@ -91,9 +91,12 @@ def table_sources(table: pa.Table, *, path: str, fmt: str, sha256="") -> Sources
 
 def _float64_values(col: pa.ChunkedArray) -> np.ndarray:
     """A float64 column as one array, nulls NaN: a chunk's own buffer when there is one
-    chunk (read-only), else one copy (``ChunkedArray.to_numpy`` would import pandas,
-    0.3-0.9 s in a fresh process, and copy through it)."""
-    chunks = [c.to_numpy(zero_copy_only=False) for c in col.chunks]
+    chunk (read-only), else one copy. (Arrow's ``to_numpy`` converts through its pandas
+    layer, which imports pandas: 0.3-0.9 s in a fresh process.)"""
+    if col.null_count:
+        col = pc.fill_null(col, np.nan)
+    chunks = [np.frombuffer(c.buffers()[1], dtype=np.float64, count=len(c),
+                            offset=8 * c.offset) for c in col.chunks]
     if len(chunks) == 1:
         return chunks[0]
     return np.concatenate(chunks) if chunks else np.empty(0)
