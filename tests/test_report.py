@@ -426,14 +426,13 @@ def test_report_provenance_names_the_dbc_and_a_canonical_command(tmp_path):
 
     log = write_log(simulate("paper", seed=1).slice(0, 800), tmp_path / "p.log")
     dbc = _P(clutchcal.__file__).parent / "data" / "clutchcal.dbc"
-    pages = []
-    for out in ("a", "b"):
-        r = CliRunner().invoke(main, ["report", str(log), "--dbc", str(dbc), "--no-kalman",
-                                      "-o", str(tmp_path / out)])
-        assert r.exit_code == 0, r.output
-        pages.append((tmp_path / out / "index.html").read_text())
-    page = pages[0]
-    assert f"clutchcal report {log} --dbc {dbc} --no-kalman" in page
+    # one report, no event figures: the provenance is what is checked (and the output
+    # folder not in it); rendering the figures was most of this test's time
+    r = CliRunner().invoke(main, ["report", str(log), "--dbc", str(dbc), "--no-kalman",
+                                  "--max-event-figures", "0", "-o", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    page = (tmp_path / "a" / "index.html").read_text()
+    assert f"clutchcal report {log} --dbc {dbc} --max-event-figures 0 --no-kalman" in page
     assert f"dbc {dbc}" in page and str(tmp_path / "a") not in page
 
 

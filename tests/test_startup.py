@@ -146,11 +146,12 @@ def test_estimate_imports_neither_scipy_signal_nor_pandas(tmp_path):
     assert not {"scipy.signal", "pandas", "matplotlib"} & mods
 
 
-def test_estimate_only_forward_imports_no_kalman(tmp_path):
+def test_estimate_only_forward_on_the_builtin_scenario_imports_only_what_it_needs(tmp_path):
     out = tmp_path / "f.csv"
-    mods = _modules_after(["estimate", str(ROOT / "sample_logs" / "paper.csv"),
-                           "--only", "forward", "-o", str(out)], tmp_path)
+    mods = _modules_after(["estimate", "--only", "forward", "-o", str(out)], tmp_path)
     assert list(pd.read_csv(out).columns) == ["time", "forward", "torque_constant",
                                               "clutch_torque_true"]
+    # no Kalman runner, no reader (nothing is read), no frame library
     assert not {"clutchcal.estimators.kalman", "clutchcal.estimators.kalman_block",
-                "clutchcal.estimators.kalman_lti"} & mods
+                "clutchcal.estimators.kalman_lti", "pyarrow", "pandas",
+                "scipy.signal"} & mods

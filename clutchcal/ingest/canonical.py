@@ -10,9 +10,6 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-import pyarrow as pa
-import pyarrow.parquet as pq
-
 from clutchcal.errors import LogFormatError
 from clutchcal.outputs import write_atomic
 from clutchcal.signals import Log
@@ -45,6 +42,9 @@ def write_canonical(log: Log, path: str | Path, *, force: bool = False) -> Path:
             df.to_csv(tmp, index=False, float_format="%.9g", lineterminator="\n")
     elif suffix in (".parquet", ".pq"):
         def write(tmp: Path) -> None:
+            import pyarrow as pa   # (not imported by the readers that do not need it)
+            import pyarrow.parquet as pq
+
             table = pa.Table.from_pandas(df, preserve_index=False)
             pq.write_table(table, tmp, compression="zstd")
     else:
