@@ -1,7 +1,7 @@
 """Wall time of whole ``clutchcal`` commands, fresh processes, against pandas in the same run.
 
-    python benchmarks/bench_end_to_end.py [--repeat 5] [--csv-repeat 1] [--log HOUR.parquet]
-                                          [--before TREE]
+    python benchmarks/bench_end_to_end.py [--repeat 5] [--hour-repeat N] [--csv-repeat 1]
+                                          [--log HOUR.parquet] [--before TREE]
 
 The 1 h log (3.6 M samples at 1 kHz, ``time`` and the 21 signals of the simulator, 22
 float64 columns, 65 MB of Parquet) is made once per run, unless ``--log`` names one
@@ -11,7 +11,9 @@ one uniform 1 ms raster (so the log is one segment; the signals jump where one c
 meets the next), written by ``pyarrow.parquet.write_table`` with its defaults.
 
 Timed, each as a fresh process (``python -m clutchcal`` from this tree), the rounds
-interleaved so that the machine's noise falls on all of them alike, medians:
+interleaved so that the machine's noise falls on all of them alike, medians (of
+``--repeat`` rounds; the 1 h Parquet jobs ``--hour-repeat`` rounds, the 1 h CSV ones
+``--csv-repeat``):
 
 - the references: ``python -c pass``; ``import numpy, pandas``; pandas reading the 1 h
   log and writing it back (``read_parquet`` + ``to_parquet``, and + ``to_csv`` with
@@ -75,6 +77,8 @@ def run(args: list[str], cwd: Path = ROOT) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--hour-repeat", type=int, default=None,
+                    help="rounds of the 1 h Parquet jobs (default: --repeat)")
     ap.add_argument("--csv-repeat", type=int, default=1,
                     help="rounds of the 1 h CSV outputs (pandas' takes minutes)")
     ap.add_argument("--log", type=Path, default=None,
@@ -128,17 +132,20 @@ def main() -> None:
             for tree, tag in trees if args[:3] == cc else trees[:1]:
                 yield name + tag, args, tree
 
-    rounds = [(a.repeat, list(variants(jobs))), (a.csv_repeat, list(variants(csv_jobs)))]
+    hour = {k: v for k, v in jobs.items() if "1 h" in k}
+    rest = {k: v for k, v in jobs.items() if k not in hour}
+    rounds = [(a.repeat, list(variants(rest))),
+              (a.repeat if a.hour_repeat is None else a.hour_repeat, list(variants(hour))),
+              (a.csv_repeat, list(variants(csv_jobs)))]
     times: dict[str, list[float]] = {n: [] for _, vs in rounds for n, _, _ in vs}
-    for i in range(max(a.repeat, a.csv_repeat)):
+    for i in range(max(count for count, _ in rounds)):
         for count, vs in rounds:
             for name, args, tree in vs:
                 if i < count:
                     times[name].append(run(args, tree))
         print(f"round {i + 1} done", file=sys.stderr)
     med = {k: statistics.median(v) for k, v in times.items() if v}
-    print(f"\nmedians of {a.repeat} (1 h CSV: of {a.csv_repeat}), wall seconds, fresh "
-          "processes:")
+    print("\nmedians, wall seconds, fresh processes:")
     for k, v in med.items():
         print(f"  {k:48s} {v:7.2f} s   ({len(times[k])} runs: "
               + ", ".join(f"{t:.2f}" for t in times[k]) + ")")
@@ -148,7 +155,7 @@ def main() -> None:
           f"{med['estimate 1 h -o .parquet'] / ref:.2f}x (all estimators)")
     print(f"  estimate 1 h -o .parquet --only six / pandas        "
           f"{med['estimate 1 h -o .parquet --only (six of §3)'] / ref:.2f}x")
-    if "pandas read_parquet + to_csv (1 h)" in med:
+    if "estimate 1 h -o .csv" in med:
         refc = med["pandas read_parquet + to_csv (1 h)"]
         print(f"  estimate 1 h -o .csv / pandas read+to_csv           "
               f"{med['estimate 1 h -o .csv'] / refc:.2f}x (all); --only six "

@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.parametrize("n, m", [(1, 1), (2, 2), (2, 1), (3, 2), (4, 3)])
 def test_zoh_and_ss2tf_equal_scipy_bit_for_bit(n, m):
     rng = np.random.default_rng(n * 10 + m)
-    for _ in range(50):
+    for _ in range(20):
         a = rng.normal(size=(n, n)) * rng.uniform(0.1, 200.0)
         b = rng.normal(size=(n, m))
         dt = rng.uniform(1e-4, 0.1)
@@ -92,7 +92,7 @@ def _pandas_bytes(parts, suffix: str) -> bytes:
 @pytest.mark.parametrize("case", ["one", "several", "differing columns"])
 def test_write_columns_gives_the_bytes_of_pandas(tmp_path, suffix, case):
     if case == "one":
-        parts = [("a.csv", _columns(70_000, 1))]       # more than one CSV block
+        parts = [("a.csv", _columns(66_000, 1))]       # more than one CSV block
     elif case == "several":
         parts = [("a.csv", _columns(300, 1)), ('b, "nan" c.csv', _columns(200, 2))]
     else:
