@@ -96,7 +96,7 @@ def _float64_values(col: pa.ChunkedArray) -> np.ndarray:
     if col.null_count:
         col = pc.fill_null(col, np.nan)
     chunks = [np.frombuffer(c.buffers()[1], dtype=np.float64, count=len(c),
-                            offset=8 * c.offset) for c in col.chunks]
+                            offset=8 * c.offset) for c in col.chunks if len(c)]
     if len(chunks) == 1:
         return chunks[0]
     return np.concatenate(chunks) if chunks else np.empty(0)
