@@ -17,14 +17,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from clutchcal.calibration.file import Calibration
 from clutchcal.fleet import Fleet, map_logs
 from clutchcal.ingest import prepare_inputs
 from clutchcal.params import Params
 from clutchcal.signals import Log
+
+if TYPE_CHECKING:
+    import numpy as np
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -34,7 +37,9 @@ class LogEstimate:
     Attributes
     ----------
     source : the log
-    frame : time and one column per estimate (``Estimates.to_dataframe``)
+    columns : ``time`` then one (n,) array per column of ``Estimates.to_dataframe``
+      (write them with :func:`clutchcal.outputs.write_columns`; :attr:`frame` is the
+      same as a DataFrame)
     metrics : RMS table against the log's reference, or None without one
     torque_constant, torque_constant_source : C_i used, and where it came from
     derivative : how the reverse path differentiated ("causal" or offline)
@@ -43,7 +48,7 @@ class LogEstimate:
     """
 
     source: str
-    frame: pd.DataFrame
+    columns: dict[str, np.ndarray]
     metrics: object | None
     torque_constant: float
     torque_constant_source: str
@@ -59,6 +64,13 @@ def params_of(item: str | Path | Log, params: Params | None) -> Params:
     from clutchcal.campaign import params_for_log
 
     return params_for_log(None if isinstance(item, Log) else item, params)
+
+    @property
+    def frame(self) -> pd.DataFrame:
+        """:attr:`columns` as a DataFrame (``Estimates.to_dataframe``)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns)
 
 
 def read_input(item: str | Path | Log, *, channel_map=None, dbc=(), params=None,
@@ -96,7 +108,7 @@ def estimate_log(item: str | Path | Log, *, params: Params,
         est, notes = run_estimators(log, params, calibration=calibration, only=only,
                                     offline=offline), []
     metrics = evaluate(log, est) if est.reference_name is not None else None
-    return LogEstimate(log.source, est.to_dataframe(), metrics, float(est.torque_constant),
+    return LogEstimate(log.source, {"time": est.time, **est.columns}, metrics, float(est.torque_constant),
                        str(est.torque_constant_source), str(est.derivative),
                        tuple(notes) + tuple(est.notes),
                        dict(est.meta.get("left_out", {})))
@@ -263,17 +275,16 @@ def estimate_to_file(task: LogTask, *, force: bool = False, **options) -> LogSum
     """:func:`estimate_log` on ``task.log`` (``options`` are its keywords), the frame
     written to ``task.output`` (CSV or Parquet, atomically; not over an existing file
     without ``force``) where the job runs."""
-    from clutchcal.outputs import write_frame
+    from clutchcal.outputs import write_columns
 
     res = estimate_log(task.log, **options)
-    df = res.frame
-    if task.log_column:
-        df.insert(0, "log", res.source)
     if task.output is not None:
-        write_frame(df, task.output, force=force, progress=task.progress)
+        write_columns(task.output, [(res.source, res.columns)], force=force,
+                      label=task.log_column, progress=task.progress)
+    names = (("log",) if task.log_column else ()) + tuple(map(str, res.columns))
     return LogSummary(res.source, task.output, res.metrics, res.torque_constant,
-                      res.torque_constant_source, res.derivative, res.notes,
-                      tuple(map(str, df.columns)), len(df))
+                      res.torque_constant_source, res.derivative, res.notes, names,
+                      len(res.columns["time"]))
 
 
 def output_names(items: Sequence[str | Path]) -> list[str]:

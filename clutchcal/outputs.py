@@ -89,43 +89,6 @@ def check_frame_path(path: str | Path) -> Path:
     return p
 
 
-#: Rows written per step of the progress bar.
-_CHUNK_ROWS = 200_000
-
-
-def write_frame(df, path: str | Path, *, force: bool, progress: bool = False) -> Path:
-    """Write a frame of estimates as CSV or Parquet (by suffix), atomically.
-
-    ``progress`` shows a tqdm bar on stderr (the caller decides: on a terminal, in the
-    process the user watches); a CSV is then written in chunks, the same bytes."""
-    p = check_frame_path(path)
-    csv = p.suffix.lower() == ".csv"
-    if not progress:
-        if csv:
-            return write_atomic(p, lambda t: df.to_csv(t, index=False,
-                                                       float_format=CSV_FLOAT_FORMAT),
-                                force=force)
-        return write_atomic(p, lambda t: df.to_parquet(t, index=False), force=force)
-    import sys
-
-    from tqdm import tqdm
-
-    with tqdm(total=len(df), desc=f"writing {p.name}", unit="row", unit_scale=True,
-              file=sys.stderr, leave=False, dynamic_ncols=True) as bar:
-        def write(t: Path) -> None:
-            if not csv:
-                df.to_parquet(t, index=False)
-                bar.update(len(df))
-                return
-            with open(t, "w", newline="") as f:
-                for a in range(0, max(len(df), 1), _CHUNK_ROWS):
-                    part = df.iloc[a:a + _CHUNK_ROWS]
-                    part.to_csv(f, index=False, header=a == 0, float_format=CSV_FLOAT_FORMAT)
-                    bar.update(len(part))
-
-        return write_atomic(p, write, force=force)
-
-
 def concat_frames(parts: list[Path], path: str | Path, *, force: bool) -> Path:
     """Join frames written by :func:`write_frame` (one per log, in order) into one
     file at ``path``, atomically, holding one part in memory at a time.
@@ -190,3 +153,130 @@ def concat_frames(parts: list[Path], path: str | Path, *, force: bool) -> Path:
                         else pa.nulls(table.num_rows, f.type) for f in schema]
                 writer.write_table(pa.Table.from_arrays(cols, schema=schema))
     return write_atomic(p, join_parquet, force=force)
+
+#: Rows formatted per block when writing CSV (bounds the memory of the text).
+_CSV_BLOCK = 65536
+
+
+def write_columns(path: str | Path, parts, *, force: bool, label: bool | None = None,
+                  progress: bool = False) -> Path:
+    """Write columns of float arrays as CSV or Parquet (by extension), atomically.
+
+    The bytes are those of ``pandas.DataFrame.to_csv(index=False, float_format="%.9g")``
+    and ``to_parquet(index=False)`` of the same frame (with several parts, of
+    ``pandas.concat``; the tests hold them equal), written without building the frame:
+    CSV rows are formatted by Python's ``%`` operator (``%.9g``, NaN as an empty field,
+    as pandas does) block by block, Parquet columns go to Arrow without a copy.
+
+    Parameters
+    ----------
+    path
+        ``.csv``, or ``.parquet``/``.pq``.
+    parts
+        Sequence of ``(name, columns)``: ``columns`` maps a column name to a (n,) float
+        array. With more than one part, a first column ``log`` holds each row's part
+        name; the columns are the union in order of appearance, NaN where a part
+        lacks one.
+    force
+        Overwrite an existing ``path``.
+    label
+        Write the ``log`` column (default: with more than one part).
+    progress
+        Show the rows written on stderr (a tqdm bar; the caller decides: on a terminal,
+        in the process the user watches).
+    """
+    import numpy as np
+
+    parts = [(name, dict(cols)) for name, cols in parts]
+    names: list[str] = []
+    for _, cols in parts:
+        names += [c for c in cols if c not in names]
+    for _, cols in parts:
+        n = len(next(iter(cols.values())))
+        for c in names:
+            if c not in cols:
+                cols[c] = np.full(n, np.nan)
+    labelled = len(parts) > 1 if label is None else label
+    check_frame_path(path)
+    bar = _progress_bar(path, sum(len(next(iter(c.values()))) for _, c in parts), progress)
+    try:
+        if Path(path).suffix.lower() == ".csv":
+            return write_atomic(path, lambda t: _write_csv(t, names, parts, labelled, bar),
+                                force=force)
+        out = write_atomic(path, lambda t: _write_parquet(t, names, parts, labelled),
+                           force=force)
+        bar.update(bar.total or 0)
+        return out
+    finally:
+        bar.close()
+
+
+class _NoBar:
+    total = 0
+
+    def update(self, n) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(path, rows: int, show: bool):
+    if not show:
+        return _NoBar()
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(total=rows, desc=f"writing {Path(path).name}", unit="row", unit_scale=True,
+                file=sys.stderr, leave=False, dynamic_ncols=True)
+
+
+def _csv_field(text: str) -> str:
+    """``text`` as one CSV field, quoted as :mod:`csv` (and so pandas) quotes it."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([text])
+    return buf.getvalue()[:-1]
+
+
+def _write_csv(tmp: Path, names: list[str], parts, labelled: bool, bar) -> None:
+    row = ",".join(["%.9g"] * len(names)) + "\n"
+    header = (["log"] if labelled else []) + names
+    with open(tmp, "w", encoding="utf-8", newline="") as f:
+        f.write(",".join(_csv_field(h) for h in header) + "\n")
+        for name, cols in parts:
+            arrays = [cols[c] for c in names]
+            prefix = _csv_field(str(name)) + "," if labelled else ""
+            for s in range(0, len(arrays[0]), _CSV_BLOCK):
+                text = "".join(map(row.__mod__, zip(*[a[s:s + _CSV_BLOCK].tolist()
+                                                      for a in arrays])))
+                text = text.replace("nan", "")   # only numbers here: NaN -> empty field
+                if prefix:
+                    text = prefix + text[:-1].replace("\n", "\n" + prefix) + "\n"
+                f.write(text)
+                bar.update(min(_CSV_BLOCK, len(arrays[0]) - s))
+
+
+def _write_parquet(tmp: Path, names: list[str], parts, labelled: bool) -> None:
+    import numpy as np
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    # the schema (and its pandas metadata) of the same frame, from its first row
+    first = {c: parts[0][1][c][:1] for c in names}
+    if labelled:
+        first = {"log": [str(parts[0][0])], **first}
+    schema = pa.Schema.from_pandas(pd.DataFrame(first), preserve_index=False)
+    arrays = []
+    if labelled:
+        lengths = [len(cols[names[0]]) for _, cols in parts]
+        labels = pa.array([str(name) for name, _ in parts], type=schema.field("log").type)
+        arrays.append(labels.take(pa.array(np.repeat(np.arange(len(parts)), lengths))))
+    for c in names:
+        v = parts[0][1][c] if len(parts) == 1 else np.concatenate([p[1][c] for p in parts])
+        arrays.append(pa.array(v, type=schema.field(c).type, from_pandas=True))  # NaN: null
+    pq.write_table(pa.Table.from_arrays(arrays, schema=schema), tmp, compression="snappy")
