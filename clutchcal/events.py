@@ -13,7 +13,10 @@ Everything here is a pure function of a :class:`~clutchcal.signals.Log`, vectori
 where that is sound (the engine-clutch state from the engine and motor speeds) and
 otherwise the events that need them are not reported.
 
-Definitions (thresholds are keyword arguments of :func:`detect_events`):
+The engine-clutch state, "engine running", neutral, standstill and idle charging are
+the one definitions of :mod:`clutchcal.estimators.modes`, with the ``[modes]``
+thresholds of the parameter file (``thresholds``); the other thresholds, which only
+delimit events, are keyword arguments of :func:`detect_events`:
 
 ``launch``
     The vehicle leaves standstill (speed rises above ``standstill_speed``) with the
@@ -34,8 +37,9 @@ Definitions (thresholds are keyword arguments of :func:`detect_events`):
     Charge mode while driving: clutch locked, in gear, the engine delivers torque and
     the motor absorbs more than ``torque_threshold`` (motor as generator).
 ``idle_charging``
-    Charge mode in neutral at standstill: the window where the engine torque
-    constant can be calibrated (§3.3, eq. 25).
+    :func:`clutchcal.estimators.modes.idle_charging` (neutral, engine clutch locked,
+    engine running and driving the generator): the window where the engine torque
+    constant is calibrated (§3.3, eq. 25).
 ``braking``
     The service brake is applied while the vehicle moves.
 ``tcs``, ``abs``
@@ -54,7 +58,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from clutchcal.estimators import modes as _modes
+from clutchcal.params import Modes
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
+
+_DEFAULT = Modes()
 
 #: Event kinds, in the order the report lists them, with a human-readable label.
 EVENT_KINDS: dict[str, str] = {
@@ -162,38 +170,12 @@ def _segment_breaks(log: Log, r: np.ndarray) -> np.ndarray:
 
 # -- derived states ----------------------------------------------------------------
 
-def clutch_state(log: Log, *, lock_speed: float = 2.0, engine_running: float = 40.0,
-                 capacity_open: float = 1.0) -> np.ndarray:
-    """The engine-clutch state per sample: 0 open, 1 slipping, 2 locked.
-
-    ``engine_clutch_state`` when the log has it; otherwise derived: locked where the
-    engine runs (ω_e > ``engine_running`` [rad/s]) and ω_e, ω_m agree within
-    ``lock_speed`` [rad/s] (and the nominal capacity, when logged, is not zero);
-    slipping where the nominal capacity exceeds ``capacity_open`` [N m] otherwise.
-    """
-    s = log.get("engine_clutch_state")
-    if s is not None:
-        return np.rint(s).astype(np.int8)
-    n = len(log)
-    we, wm = log.get("engine_speed"), log.get("motor_speed")
-    if we is None or wm is None:
-        return np.zeros(n, dtype=np.int8)
-    cap = log.get("clutch_torque_nominal")
-    locked = (we > engine_running) & (np.abs(we - wm) < lock_speed)
-    if cap is not None:
-        locked &= cap > capacity_open
-        slipping = ~locked & (cap > capacity_open)
-    else:
-        slipping = np.zeros(n, dtype=bool)
-    # a locked spell shorter than 0.1 s is a speed crossing, not a lock-up
-    t = log.time
-    for a, b in runs(locked):
-        if t[b - 1] - t[a] < 0.1:
-            locked[a:b] = False
-    out = np.full(n, CLUTCH_OPEN, dtype=np.int8)
-    out[slipping] = CLUTCH_SLIPPING
-    out[locked] = CLUTCH_LOCKED
-    return out
+def clutch_state(log: Log, *, thresholds: Modes = _DEFAULT) -> np.ndarray:
+    """The engine-clutch state per sample: 0 open, 1 slipping, 2 locked
+    (:func:`clutchcal.estimators.modes.log_clutch_state`; all open without the speeds
+    or the logged state)."""
+    s = _modes.log_clutch_state(log, thresholds)
+    return np.zeros(len(log), dtype=np.int8) if s is None else s
 
 
 def vehicle_speed(log: Log, *, wheel_radius: float = 0.33) -> np.ndarray | None:
@@ -218,20 +200,20 @@ def _flag(log: Log, name: str, fallback: str | None = None, level: float = 0.02
 
 
 def hybrid_modes(log: Log, *, torque_threshold: float = 10.0,
-                 standstill_speed: float = 0.2, wheel_radius: float = 0.33) -> np.ndarray:
+                 wheel_radius: float = 0.33, thresholds: Modes = _DEFAULT) -> np.ndarray:
     """Torque-flow mode of every sample, as codes into :data:`MODES` (int8).
 
     standstill (vehicle stopped, clutch open), electric (clutch open, motor drives),
     clutch slipping, engine + motor, engine only, charge (clutch locked, motor absorbs
     more than ``torque_threshold`` [N m]), regen / coast (clutch open, moving, motor
-    not driving).
+    not driving); standstill below ``[modes] standstill_speed``.
     """
     n = len(log)
-    ecs = clutch_state(log)
+    ecs = clutch_state(log, thresholds=thresholds)
     tm = log.get("motor_torque", 0.0)
     te = log.get("engine_torque_nominal", 0.0)
     v = vehicle_speed(log, wheel_radius=wheel_radius)
-    moving = np.ones(n, dtype=bool) if v is None else v > standstill_speed
+    moving = np.ones(n, dtype=bool) if v is None else v > thresholds.standstill_speed
     locked = ecs == CLUTCH_LOCKED
     out = np.full(n, MODE_STANDSTILL, dtype=np.int8)
     open_ = ~locked & (ecs != CLUTCH_SLIPPING)
@@ -248,12 +230,13 @@ def hybrid_modes(log: Log, *, torque_threshold: float = 10.0,
 # -- detection ---------------------------------------------------------------------
 
 def detect_events(log: Log, *, torque_threshold: float = 10.0,
-                  throttle_threshold: float = 0.05, standstill_speed: float = 0.2,
+                  throttle_threshold: float = 0.05,
                   launch_end_speed: float = 20 / 3.6, max_launch: float = 10.0,
-                  engine_start_speed: float = 20.0, max_engagement: float = 5.0,
+                  max_engagement: float = 5.0,
                   merge_gap: float = 0.3, min_duration: float = 0.3,
                   shift_settle: float = 0.3, wheel_radius: float = 0.33,
-                  kinds: Sequence[str] | None = None) -> tuple[Event, ...]:
+                  kinds: Sequence[str] | None = None,
+                  thresholds: Modes = _DEFAULT) -> tuple[Event, ...]:
     """Find the driving events of a log.
 
     Parameters
@@ -266,12 +249,8 @@ def detect_events(log: Log, *, torque_threshold: float = 10.0,
     throttle_threshold
         [-]: accelerator pedal pressed (when ``throttle`` is not logged, the nominal
         engine or motor torque above ``torque_threshold`` stands in for it).
-    standstill_speed
-        [m/s]: below this the vehicle is at a standstill.
     launch_end_speed, max_launch
         [m/s], [s]: a launch ends at this speed, or after this long.
-    engine_start_speed
-        [rad/s]: the engine counts as started above this speed.
     max_engagement
         [s]: an engagement starts at most this long before lock-up.
     merge_gap, min_duration
@@ -283,6 +262,10 @@ def detect_events(log: Log, *, torque_threshold: float = 10.0,
         [m]: for the vehicle speed when only ``wheel_speed`` is logged.
     kinds
         Only these kinds (default: all of :data:`EVENT_KINDS`).
+    thresholds
+        ``[modes]`` of the parameter file: clutch state, engine running (the engine
+        counts as started above ``engine_running_speed``), standstill
+        (``standstill_speed``), idle charging.
 
     Returns
     -------
@@ -298,7 +281,9 @@ def detect_events(log: Log, *, torque_threshold: float = 10.0,
     if unknown:
         raise ValueError(f"unknown event kinds: {', '.join(sorted(unknown))}")
 
-    ecs = clutch_state(log)
+    th = thresholds
+    standstill_speed = th.standstill_speed
+    ecs = clutch_state(log, thresholds=th)
     locked = ecs == CLUTCH_LOCKED
     v = vehicle_speed(log, wheel_radius=wheel_radius)
     moving = np.ones(n, dtype=bool) if v is None else v > standstill_speed
@@ -338,7 +323,7 @@ def detect_events(log: Log, *, torque_threshold: float = 10.0,
     if "engagement" in want and (log.get("engine_clutch_state") is not None
                                  or log.get("motor_speed") is not None):
         we = log.get("engine_speed")
-        r = _engagements(t, ecs, we, engine_start_speed, max_engagement, merge_gap)
+        r = _engagements(t, ecs, we, th.engine_running_speed, max_engagement, merge_gap)
         neutral = ~in_gear
         add("engagement", r, lambda a, b: "in neutral" if neutral[b - 1] else "driving")
 
@@ -351,8 +336,11 @@ def detect_events(log: Log, *, torque_threshold: float = 10.0,
         charging = locked & (tm < -torque_threshold) & (te > 0)
         if "charge" in want:
             add("charge", span(charging & in_gear))
-        if "idle_charging" in want:
-            add("idle_charging", span(charging & ~in_gear & ~moving))
+        idle_need = ("gear", "clutch1_engaged", "clutch2_engaged", "engine_speed")
+        if "idle_charging" in want and all(x in log for x in idle_need):
+            add("idle_charging", span(_modes.idle_charging(
+                log["gear"], log["clutch1_engaged"], log["clutch2_engaged"], ecs,
+                log["engine_speed"], te, thresholds=th)))
 
     if "braking" in want and brake is not None:
         add("braking", span(brake & moving))

@@ -1,10 +1,12 @@
 """The estimator's model of the vehicle: frozen dataclasses loaded from TOML.
 
-A parameter file has three tables (DESIGN.md, "Parameters file"):
+A parameter file has three tables (DESIGN.md, "Parameters file") and an optional
+fourth, ``[modes]``, the thresholds of the operating modes
+(:mod:`clutchcal.estimators.modes`):
 
 ``[driveline]`` and ``[vehicle]`` must be complete: a vehicle half-given and silently
-completed from another vehicle's numbers is worse than an error. ``[observer]`` may be
-partial or absent; its defaults apply. Unknown tables and keys, wrong types and
+completed from another vehicle's numbers is worse than an error. ``[observer]`` and
+``[modes]`` may be partial or absent; their defaults apply. Unknown tables and keys, wrong types and
 non-physical values are :class:`~clutchcal.errors.ParameterError` naming the key and
 the file.
 
@@ -117,8 +119,8 @@ class Observer:
     derivative_time_constant : τ [s] of the causal filtered derivative s/(τs+1) (the
         motor acceleration of the scaling law, eq. 25-27)
     reverse_filter_time_constant : τ_r [s], the total lag of the reverse path's causal
-        balance filter P^n (n stages of τ_r/n) on Δq/dt + v (eq. 22-25); default two
-        wheel-speed bus periods
+        balance filter P^n (n stages of τ_r/n) on Δq/dt + v (eq. 22-25), the shortest
+        used in any gear; default two wheel-speed bus periods
     reverse_filter_order : n [-], stages of that filter (rounded; 2: critically damped)
     wheel_speed_period : update period [s] of the wheel speed on the bus; the reverse
         path averages the wheel speed over one period, which removes the sample-and-hold
@@ -130,6 +132,16 @@ class Observer:
     wheel_speed_latency : age [s] of the wheel speed when it arrives; the reverse path
         delays its other inputs by this plus the averaging delay, so every term of the
         balance of eq. (21)-(24) refers to the same instant
+    wheel_speed_resolution : quantum [rad/s] of the logged wheel speed (one CAN step);
+        0: estimated from the log's own steps
+        (:func:`clutchcal.estimators.reverse.wheel_speed_quantum`). It sizes the reverse
+        path's filter per gear (see ``reverse_torque_noise``)
+    reverse_torque_noise : target [N m] for the clutch-torque noise that the wheel
+        speed's quantization leaves after the reverse path's filter; per gear the filter
+        lag is the shortest (at least ``reverse_filter_time_constant``) that keeps
+        ``J_v q sqrt(T / (6 τ³)) / (i_t i_f)`` below it (q the resolution, T the period;
+        :func:`clutchcal.estimators.reverse.filter_time_constants`). 0: one τ_r in every
+        gear
     shaft_acceleration : 1 to take the vehicle acceleration of eq. (24) from the engaged
         input shaft (ω̇_c / (i_t i_f), TCU speed, no wheel-speed latency), 0 for the
         paper's wheel speed (default: the input shaft sits on the light side of the drive
@@ -151,6 +163,56 @@ class Observer:
     shaft_acceleration: float = 0.0
     reverse_filter_time_constant: float = 0.04
     reverse_filter_order: float = 2.0
+    wheel_speed_resolution: float = 0.0
+    reverse_torque_noise: float = 6.0
+
+
+@dataclass(frozen=True)
+class Modes:
+    """Thresholds of the operating modes, defined once in
+    :mod:`clutchcal.estimators.modes` and used by the estimators, the calibration
+    windows, the events and the report (the ``[modes]`` table, optional).
+
+    The defaults are generic values for a passenger-car P2 hybrid (idle 700-900 rpm,
+    speed sensors of a few rpm), not the built-in simulator's.
+
+    Attributes
+    ----------
+    lock_speed_tolerance : |ω_e - ω_m| [rad/s] below which a running engine counts as
+        locked to the motor (when the log has no ``engine_clutch_state``)
+    min_lock_time : [s] a derived lock shorter than this is a speed crossing, not a
+        lock-up
+    open_capacity : nominal clutch capacity [N m] below which the clutch is open
+    engine_running_speed : ω_e [rad/s] above which the engine runs (500 rpm)
+    idle_min_torque : raw nominal engine torque [N m] above which the engine drives the
+        generator in idle charging (§3.3)
+    idle_settle_time : [s] left out after an idle-charging window opens (the clutch has
+        just locked; the filters of eq. 25-27 restart)
+    ratio_min_wheel_speed : |ω_w| [rad/s] below which the engaged ratio is the bus gear's,
+        not measured from the shaft and wheel speeds
+    standstill_speed : vehicle speed [m/s] below which the vehicle stands still
+    wheel_slip_ratio : |r_w ω_w - v_x| / max(|v_x|, ``wheel_slip_min_speed``) above which
+        the driven wheels slip (with ``vehicle_speed`` logged): the degraded condition
+    wheel_slip_min_speed : [m/s], see ``wheel_slip_ratio``
+    max_road_acceleration : |r_w ω̇_w| [m/s²] the road cannot give a car (above ~1.2 g):
+        the wheels spin or lock, the degraded condition
+    torque_bound : |T̂_ec,r| [N m] beyond which the wheel side has left any physical
+        range (0: 2 x the largest engine or motor torque of the log plus 100 N m); the
+        combination then runs on the engine side
+    """
+
+    lock_speed_tolerance: float = 20.0 * RPM
+    min_lock_time: float = 0.1
+    open_capacity: float = 1.0
+    engine_running_speed: float = 500.0 * RPM
+    idle_min_torque: float = 5.0
+    idle_settle_time: float = 0.5
+    ratio_min_wheel_speed: float = 1.0
+    standstill_speed: float = 0.2
+    wheel_slip_ratio: float = 0.15
+    wheel_slip_min_speed: float = 2.0
+    max_road_acceleration: float = 12.0
+    torque_bound: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -161,11 +223,12 @@ class Params:
     vehicle: Vehicle
     observer: Observer = field(default_factory=Observer)
     source: str = "built-in default"
+    modes: Modes = field(default_factory=Modes)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
-        """The three tables as plain TOML-ready values (tuples become lists)."""
+        """The four tables as plain TOML-ready values (tuples become lists)."""
         out = {}
-        for name in ("driveline", "vehicle", "observer"):
+        for name in ("driveline", "vehicle", "observer", "modes"):
             d = asdict(getattr(self, name))
             out[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
         return out
@@ -201,7 +264,8 @@ DEFAULT_VEHICLE = Vehicle(
 
 def default_params() -> Params:
     """The built-in nominal model of the simulated vehicle (see module docstring)."""
-    return Params(DEFAULT_DRIVELINE, DEFAULT_VEHICLE, Observer(), "built-in default")
+    return Params(DEFAULT_DRIVELINE, DEFAULT_VEHICLE, Observer(), "built-in default",
+                  Modes())
 
 
 # -- loading and validation ------------------------------------------------------------
@@ -210,11 +274,15 @@ _POSITIVE = {
     "engine_inertia", "motor_inertia", "mass", "wheel_radius", "equivalent_inertia",
     "air_density", "forward_bandwidth", "forward_damping", "derivative_time_constant",
     "reverse_filter_time_constant", "reverse_filter_order", "shaft_stiffness",
+    "lock_speed_tolerance", "engine_running_speed", "wheel_slip_ratio",
+    "wheel_slip_min_speed", "max_road_acceleration",
 }
 _NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
                 "feedback_gain_degraded", "scaling_gain", "wheel_speed_period",
                 "wheel_speed_latency", "degrade_in_shifts", "degraded_hold",
-                "shaft_damping"}
+                "shaft_damping", "wheel_speed_resolution", "reverse_torque_noise",
+                "min_lock_time", "open_capacity", "idle_min_torque", "idle_settle_time",
+                "ratio_min_wheel_speed", "standstill_speed", "torque_bound"}
 
 
 def _number(value: Any, key: str, path: str) -> float:
@@ -294,10 +362,10 @@ def params_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Para
         For unknown tables or keys, missing ``[driveline]``/``[vehicle]`` keys, wrong
         types and non-physical values; the message names the key and ``source``.
     """
-    unknown = sorted(set(data) - {"driveline", "vehicle", "observer"})
+    unknown = sorted(set(data) - {"driveline", "vehicle", "observer", "modes"})
     if unknown:
         raise ParameterError(f"unknown table [{unknown[0]}]", path=source,
-                             hint="tables are [driveline], [vehicle], [observer]")
+                             hint="tables are [driveline], [vehicle], [observer], [modes]")
     for section in ("driveline", "vehicle"):
         if section not in data:
             raise ParameterError(f"missing table [{section}]", path=source)
@@ -308,7 +376,8 @@ def params_from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Para
     _check_driveline(driveline, source)
     vehicle = _build(Vehicle, data["vehicle"], "vehicle", source, True)
     observer = _build(Observer, data.get("observer", {}), "observer", source, False)
-    return Params(driveline, vehicle, observer, source)
+    modes = _build(Modes, data.get("modes", {}), "modes", source, False)
+    return Params(driveline, vehicle, observer, source, modes)
 
 
 def read_toml(path: str | Path, *, what: str) -> dict[str, Any]:

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from clutchcal.estimators import chain, modes
+from clutchcal.params import Modes
 from clutchcal.estimators.forward import forward_observer
 from clutchcal.estimators.reverse import reverse_torque
 from clutchcal.estimators.scaling import ScalingInputs, torque_constant_trajectory
@@ -51,6 +52,7 @@ def test_mode_and_degraded_equal_the_numpy_definitions(seed, n, shifts, nflags):
     sigs = {"gear": rng.integers(-1, 8, n).astype(float),
             "clutch1_engaged": rng.integers(0, 2, n).astype(float),
             "clutch2_engaged": rng.integers(0, 2, n).astype(float)}
+    sigs["gear"][rng.random(n) < 0.1] = np.nan        # unknown gear
     flags = chain.DEGRADING_FLAGS[:nflags]
     for f in flags:
         sigs[f] = (rng.random(n) < 0.2).astype(float)
@@ -60,12 +62,13 @@ def test_mode_and_degraded_equal_the_numpy_definitions(seed, n, shifts, nflags):
     g, c1, c2 = sigs["gear"], sigs["clutch1_engaged"], sigs["clutch2_engaged"]
     expect_mode = modes.reverse_mode(g, c1, c2)
     np.testing.assert_array_equal(mode, expect_mode)
-    expect = np.zeros(n, dtype=bool)
-    for f in flags:
-        expect |= sigs[f] > 0.5
-    if shifts:
-        expect |= modes.shifting(expect_mode, g, c1, c2)
+    expect = modes.degraded([sigs[f] for f in flags],
+                            modes.shifting(expect_mode, g, c1, c2) if shifts else None,
+                            modes.unknown_gear(expect_mode, g), n=n)
     np.testing.assert_array_equal(degraded, expect)
+    # the paper's condition: the flags alone
+    _, paper = chain.mode_and_degraded(log, obs, paper=True)
+    np.testing.assert_array_equal(paper, modes.degraded([sigs[f] for f in flags], n=n))
 
 
 @settings(max_examples=40, deadline=None)
@@ -73,14 +76,18 @@ def test_mode_and_degraded_equal_the_numpy_definitions(seed, n, shifts, nflags):
 def test_idle_charging_equals_its_definition(seed, n):
     rng = np.random.default_rng(seed)
     gear = rng.integers(-1, 3, n) + rng.choice([0.0, 0.4, 0.5], n)
+    gear[rng.random(n) < 0.1] = np.nan               # unknown: not neutral, anywhere
     c1, c2 = (rng.random(n) < 0.3).astype(float), (rng.random(n) < 0.3).astype(float)
     state = rng.integers(0, 3, n).astype(np.int8)
     we = rng.random(n) * 200
     ten = rng.random(n) * 20
-    got = modes.idle_charging(gear, c1, c2, state, we, ten)
-    expect = ((np.rint(gear) <= 0) & (c1 < 0.5) & (c2 < 0.5) & (state == CLUTCH_LOCKED)
-              & (we > modes.ENGINE_RUNNING_SPEED) & (ten > 5.0))
+    th = Modes(engine_running_speed=60.0, idle_min_torque=7.0)
+    got = modes.idle_charging(gear, c1, c2, state, we, ten, thresholds=th)
+    expect = ((np.rint(gear) == 0) & (c1 < 0.5) & (c2 < 0.5) & (state == CLUTCH_LOCKED)
+              & (we > 60.0) & (ten > 7.0))
     np.testing.assert_array_equal(got, expect)
+    np.testing.assert_array_equal(got, modes.neutral(gear, c1, c2) & (state == CLUTCH_LOCKED)
+                                  & modes.engine_running(we, th) & (ten > 7.0))
 
 
 @settings(max_examples=30, deadline=None)

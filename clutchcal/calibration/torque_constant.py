@@ -10,21 +10,23 @@ while the engine side, eq. (14) with the scaled torque of eq. (26), gives
 
     T_ec = C_i T'_e,n − J_d ω̇_e                                (14), (26)
 
-So over the idle-charging windows ``T_ec,m + J_d ω̇_e = C_i T'_e,n`` and C_i is the
-slope (through the origin) of a linear least-squares fit; its standard error is
-autocorrelation-consistent (:mod:`clutchcal.calibration.lsq`), since the residuals of
-a steady idle are anything but white. Accelerations are zero-phase derivatives; both
-sides go through the same low-pass.
+So over the idle-charging windows ``r = T_ec,m + J_d ω̇_e = C_i p`` (``p = T'_e,n``)
+and C_i is the slope (through the origin) of a linear least-squares fit; its standard
+error is autocorrelation-consistent (:mod:`clutchcal.calibration.lsq`), since the
+residuals of a steady idle are anything but white.
 
-The online law of eq. (27) is replayed over the same windows with the configured γ_s,
-to show how fast it would converge. As printed, eq. (27) drives C_i with
+Nothing here is a second definition: the windows are
+:func:`clutchcal.estimators.modes.idle_charging` (thresholds of ``[modes]``), ``r``
+and ``p`` are the estimators' own causal filter pair
+(:func:`clutchcal.estimators.scaling.idle_charging_inputs`: both sides through the
+same filters, so they are compared in phase), the fit is
+:func:`clutchcal.estimators.scaling.torque_constant_fit`, and the online law of eq.
+(27) is replayed through the estimate chain's own
+:func:`~clutchcal.estimators.scaling.torque_constant_trajectory`, with the configured
+γ_s, to show how fast it would converge. As printed, eq. (27) drives C_i with
 T_ec,m − T̂_ec,r, but in neutral both are the same motor-side quantity and neither
-depends on C_i (DESIGN.md, "Paper notes"). The law replayed here compares T_ec,m with
-the forward (engine-side) torque, which does depend on C_i:
-
-    Ċ_i = γ_s (T_ec,m − (C_i T'_e,n − J_d ω̇_e))
-
-(the forward observer's steady state, eq. 14, stands in for T̂_ec,f).
+depends on C_i (DESIGN.md, "Paper notes"); the law compares T_ec,m with the
+engine-side torque, which does (:mod:`clutchcal.estimators.scaling`).
 """
 
 from __future__ import annotations
@@ -35,16 +37,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clutchcal.calibration.derivative import CUTOFF_HZ, derivative, lowpass
-from clutchcal.calibration.lsq import linear_fit
 from clutchcal.calibration.result import FitResult, Window, _f
-from clutchcal.calibration.windows import idle_charging_windows
+from clutchcal.calibration.windows import clutch_state
 from clutchcal.errors import CalibrationError
+from clutchcal.estimators.chain import log_dt
+from clutchcal.estimators.scaling import (
+    BOUNDS,
+    ScalingInputs,
+    idle_charging_inputs,
+    torque_constant_fit,
+    torque_constant_trajectory,
+    window_blocks,
+)
 from clutchcal.params import Params
 from clutchcal.signals import Log
 
-#: Physical bounds of C_i [-]: an ECU torque model off by more than a factor 2 is broken.
-BOUNDS = (0.5, 2.0)
 #: Default C_i when none is calibrated [-].
 DEFAULT = 1.0
 NEEDS = ("engine_torque_nominal", "motor_torque", "motor_speed", "engine_speed")
@@ -53,18 +60,21 @@ NEEDS = ("engine_torque_nominal", "motor_torque", "motor_speed", "engine_speed")
 @dataclass(frozen=True)
 class _Span:
     source: str
-    t: np.ndarray       # time [s]
-    x: np.ndarray       # T'_e,n, low-passed [N m]
-    y: np.ndarray       # T_ec,m + J_d ω̇_e, low-passed [N m]
+    t: np.ndarray       # time [s] of the window's samples
+    x: np.ndarray       # p = P[T'_e,n] [N m]
+    y: np.ndarray       # r = D[J_m ω_m + J_d ω_e] + P[-T_m] [N m]
+    log: int = 0        # which of the logs
+    index: np.ndarray | None = None   # the samples in that log
+    n_log: int = 0      # samples of that log
+    dt: float = 0.01    # its sample interval [s]
 
 
-def idle_spans(logs: Sequence[Log], params: Params, *, cutoff_hz: float = CUTOFF_HZ,
-               start_guard: float = 0.5, end_guard: float = 0.1, min_duration: float = 0.5,
-               min_torque: float = 5.0) -> tuple[list[_Span], list[str]]:
-    """The idle-charging windows of ``logs`` with their filtered ``x``, ``y`` (the data of
+def idle_spans(logs: Sequence[Log], params: Params, *, min_duration: float = 0.5
+               ) -> tuple[list[_Span], list[str]]:
+    """The idle-charging windows of ``logs`` with their causal ``r``, ``p`` (the data of
     :func:`fit_torque_constant` and :func:`replay_scaling_law`, which take it as
-    ``spans=`` so that it is computed once), and where each log's windows came from."""
-    jd, jm = params.driveline.engine_inertia, params.driveline.motor_inertia
+    ``spans=`` so that it is computed once), and where each log's windows came from.
+    Windows shorter than ``min_duration`` [s] after the settle time are left out."""
     out, origins = [], []
     usable = [lg for lg in logs if all(n in lg for n in NEEDS)]
     if not usable:
@@ -72,46 +82,52 @@ def idle_spans(logs: Sequence[Log], params: Params, *, cutoff_hz: float = CUTOFF
         raise CalibrationError(
             f"no log has {', '.join(missing)}: C_i not calibrated, kept {DEFAULT:.2f}",
             hint="the §3.3 fit needs engine torque, motor torque and both speeds")
-    for lg in usable:
-        spans, origin = idle_charging_windows(lg, start_guard=start_guard,
-                                              end_guard=end_guard, min_duration=min_duration)
-        origins.append(origin)
-        fs = 1.0 / lg.dt
-        for i0, i1 in spans:
-            t = lg.time[i0:i1]
-            x = lowpass(lg["engine_torque_nominal"][i0:i1], fs, cutoff_hz=cutoff_hz)
-            if float(np.mean(x)) < min_torque:
-                continue  # the engine is not driving the generator
-            jd_alpha = jd * derivative(t, lg["engine_speed"][i0:i1], cutoff_hz=cutoff_hz)
-            t_ecm = (-lowpass(lg["motor_torque"][i0:i1], fs, cutoff_hz=cutoff_hz)
-                     + jm * derivative(t, lg["motor_speed"][i0:i1], cutoff_hz=cutoff_hz))
-            out.append(_Span(lg.source, t, x, t_ecm + jd_alpha))
+    for j, lg in enumerate(usable):
+        inputs = idle_charging_inputs(lg, params)
+        if inputs is None:
+            continue
+        origins.append(clutch_state(lg, thresholds=params.modes)[1]
+                       + "; neutral from gear, clutch1_engaged, clutch2_engaged")
+        for pos in window_blocks(inputs, min_torque=-math.inf):
+            idx = inputs.index[pos]
+            t = lg.time[idx]
+            if t[-1] - t[0] < min_duration:
+                continue
+            out.append(_Span(lg.source, t, inputs.p[pos], inputs.r[pos], j, idx, len(lg),
+                             log_dt(lg)))
     return out, origins
 
 
-def fit_torque_constant(logs: Sequence[Log], params: Params, *,
-                        cutoff_hz: float = CUTOFF_HZ, start_guard: float = 0.5,
-                        end_guard: float = 0.1, min_duration: float = 0.5,
-                        min_torque: float = 5.0, hac_lag_s: float = 1.0,
+def _inputs(spans: Sequence[_Span]) -> ScalingInputs:
+    """All spans as one :class:`ScalingInputs`, indices offset so that no two windows
+    (of one log or of two) run together."""
+    idx, off, last, prev_n = [], 0, None, 0
+    for i, s in enumerate(spans):
+        if last is not None and s.log != last:
+            off += prev_n
+        idx.append(s.index + off + 2 * i)
+        last, prev_n = s.log, s.n_log
+    return ScalingInputs(np.concatenate(idx), np.concatenate([s.y for s in spans]),
+                         np.concatenate([s.x for s in spans]))
+
+
+def fit_torque_constant(logs: Sequence[Log], params: Params, *, min_duration: float = 0.5,
+                        hac_lag_s: float = 1.0,
                         spans: tuple[list[_Span], list[str]] | None = None) -> FitResult:
-    """Fit C_i of eq. (26) by linear least squares of eq. (25) against eq. (14).
+    """Fit C_i of eq. (26) by linear least squares of eq. (25) against eq. (14)
+    (:func:`clutchcal.estimators.scaling.torque_constant_fit`).
 
     Parameters
     ----------
     logs
         Logs with ``engine_torque_nominal``, ``motor_torque``, ``motor_speed``,
-        ``engine_speed`` and the neutral and clutch-state signals
-        (:func:`~clutchcal.calibration.windows.idle_charging_windows`).
+        ``engine_speed``, ``gear``, the clutch flags and the clutch state (logged or
+        derived).
     params
-        J_d (``[driveline] engine_inertia``) and J_m (``motor_inertia``).
-    cutoff_hz
-        Zero-phase low-pass cutoff for both sides and the derivatives [Hz].
-    start_guard, end_guard
-        Time dropped after the clutch locks and before idle charging ends [s].
+        J_d (``[driveline] engine_inertia``), J_m (``motor_inertia``), the filter
+        ``[observer] derivative_time_constant`` and the ``[modes]`` thresholds.
     min_duration
         Shortest window used [s].
-    min_torque
-        A window is used only if the mean raw engine torque is above this [N m].
     hac_lag_s
         Bandwidth of the autocorrelation-consistent standard error [s].
 
@@ -125,19 +141,19 @@ def fit_torque_constant(logs: Sequence[Log], params: Params, *,
     CalibrationError
         If no log has an idle-charging window.
     """
-    spans, origins = spans or idle_spans(
-        logs, params, cutoff_hz=cutoff_hz, start_guard=start_guard, end_guard=end_guard,
-        min_duration=min_duration, min_torque=min_torque)
+    spans, origins = spans or idle_spans(logs, params, min_duration=min_duration)
+    settle = params.modes.idle_settle_time
     if not spans:
         raise CalibrationError(
             f"no idle-charging window: C_i not calibrated, kept {DEFAULT:.2f}",
             hint="§3.3 needs the engine charging the battery at a stop, in neutral "
-            f"with the engine clutch locked, for at least {start_guard + min_duration:g} s")
-    blocks = [(s.x[:, None], s.y) for s in spans]
-    lags = [max(1, int(round(hac_lag_s / float(np.median(np.diff(s.t)))))) for s in spans]
-    fit = linear_fit(blocks, hac_lags=lags)
-    value, stderr = float(fit.coef[0]), float(fit.stderr[0])
-    ok = bool(math.isfinite(value) and BOUNDS[0] <= value <= BOUNDS[1])
+            f"with the engine clutch locked, for at least {settle + min_duration:g} s")
+    dt = float(np.median([s.dt for s in spans]))
+    fit = torque_constant_fit(_inputs(spans), hac_lag_samples=int(round(hac_lag_s / dt)))
+    if fit is None:
+        raise CalibrationError(f"no usable idle-charging sample: C_i not calibrated, kept "
+                               f"{DEFAULT:.2f}")
+    value, stderr, ok = fit.value, fit.stderr, fit.physical
     windows = tuple(Window(s.source, float(s.t[0]), float(s.t[-1]), int(s.t.size))
                     for s in spans)
     seconds = sum(float(s.t[-1] - s.t[0]) for s in spans)
@@ -149,10 +165,10 @@ def fit_torque_constant(logs: Sequence[Log], params: Params, *,
     return FitResult(
         name="torque_constant", value=value, stderr=stderr, unit="-", bounds=BOUNDS,
         success=ok, message=msg, nfev=1, residual_rms=fit.residual_rms,
-        r_squared=fit.r_squared, n_samples=fit.n, n_effective=float(fit.n_effective[0]),
+        r_squared=fit.r_squared, n_samples=fit.samples, n_effective=fit.n_effective,
         windows=windows,
         computed_from=(*NEEDS, "[driveline] engine_inertia", "[driveline] motor_inertia",
-                       *sorted(set(origins))),
+                       "[observer] derivative_time_constant", *sorted(set(origins))),
         extra={"seconds": seconds, "mean_engine_torque_raw": float(np.mean(x_all))})
 
 
@@ -205,19 +221,18 @@ class ScalingReplay:
 
 def replay_scaling_law(logs: Sequence[Log], params: Params, *, target: float,
                        gamma: float | None = None, initial: float = DEFAULT,
-                       tolerance: float = 0.02, cutoff_hz: float = CUTOFF_HZ,
-                       start_guard: float = 0.5, end_guard: float = 0.1,
-                       min_duration: float = 0.5, min_torque: float = 5.0,
+                       tolerance: float = 0.02, min_duration: float = 0.5,
                        spans: tuple[list[_Span], list[str]] | None = None) -> ScalingReplay:
-    """Replay Ċ_i = γ_s (T_ec,m − C_i T'_e,n + J_d ω̇_e) (eq. 27, see module docstring).
-
-    Integrated sample by sample (explicit Euler, as an ECU would) over the
-    idle-charging windows of ``logs`` in order, C_i carried from window to window.
+    """Replay the law of eq. (27) (module docstring) through the estimate chain's own
+    :func:`~clutchcal.estimators.scaling.torque_constant_trajectory`, over the
+    idle-charging windows of ``logs`` in order, C_i carried from log to log: exactly
+    the trajectory ``estimate`` would run from ``initial``.
 
     Parameters
     ----------
     target
-        The batch estimate to measure convergence against.
+        The batch estimate to measure convergence against (a failed fit is not
+        replayed: pass a physical value).
     gamma
         γ_s [1/(N m s)]; default ``params.observer.scaling_gain``.
     initial
@@ -226,22 +241,29 @@ def replay_scaling_law(logs: Sequence[Log], params: Params, *, target: float,
         Relative band for the settling time.
     """
     g = float(params.observer.scaling_gain if gamma is None else gamma)
-    spans, _ = spans or idle_spans(
-        logs, params, cutoff_hz=cutoff_hz, start_guard=start_guard, end_guard=end_guard,
-        min_duration=min_duration, min_torque=min_torque)
+    if not (math.isfinite(target) and BOUNDS[0] <= target <= BOUNDS[1]):
+        raise CalibrationError(f"C_i = {target:.4g} is not physical: the law of eq. (27) "
+                               "is not replayed against it")
+    spans, _ = spans or idle_spans(logs, params, min_duration=min_duration)
     if not spans:
         raise CalibrationError(f"no idle-charging window: C_i not calibrated, kept "
                                f"{DEFAULT:.2f}")
     c = float(initial)
     times, values = [0.0], [c]
     clock = 0.0
-    for s in spans:
-        dt = np.diff(s.t)
-        for k in range(dt.size):
-            c += g * dt[k] * (s.y[k] - c * s.x[k])
-            clock += dt[k]
-            times.append(clock)
-            values.append(c)
+    for j in sorted({s.log for s in spans}):
+        mine = [s for s in spans if s.log == j]
+        inputs = ScalingInputs(np.concatenate([s.index for s in mine]),
+                               np.concatenate([s.y for s in mine]),
+                               np.concatenate([s.x for s in mine]))
+        n, dt = mine[0].n_log, mine[0].dt
+        traj = torque_constant_trajectory(inputs, n, dt, g, c)
+        # the value after each window sample's update: the one used at the next sample
+        after = traj[np.minimum(inputs.index + 1, n - 1)]
+        times.extend((clock + dt * np.arange(1, after.size + 1)).tolist())
+        values.extend(after.tolist())
+        clock += dt * after.size
+        c = float(traj[-1])
     tt, cc = np.asarray(times), np.asarray(values)
     outside = np.abs(cc - target) > tolerance * abs(target)
     if outside[-1]:
@@ -249,8 +271,10 @@ def replay_scaling_law(logs: Sequence[Log], params: Params, *, target: float,
     else:
         last_out = np.flatnonzero(outside)
         settle = float(tt[last_out[-1] + 1]) if last_out.size else 0.0
-    x_mean = float(np.mean(np.concatenate([s.x for s in spans])))
-    integral_x = float(sum(np.sum(s.x[:-1] * np.diff(s.t)) for s in spans))
+    x_all = np.concatenate([s.x for s in spans])
+    dts = np.concatenate([np.full(s.x.size, s.dt) for s in spans])
+    x_mean = float(np.mean(x_all))
+    integral_x = float(np.sum(np.maximum(x_all, 0.0) * dts))
     e0 = abs(initial - target)
     need = math.log(e0 / (tolerance * abs(target))) if e0 > tolerance * abs(target) else 0.0
     return ScalingReplay(

@@ -11,7 +11,11 @@ column                    what                                                  
 ``forward``               PI unknown input observer                              (15)–(16)
 ``forward_feedforward``   the same with the clutch-map feedforward               (17)–(20)
 ``reverse``               driveline balance from the wheel speed                 (21)–(25)
-``combined``              Luenberger-like combination                            (28)
+``combined``              clutchcal's variant of the combination: degraded also  (28)
+                          in DCT shifts, with an unknown gear, wheel slip, where
+                          the wheel side leaves its bound or is too coarse
+``combined_paper``        the paper's combination exactly: ``L_ff = 0`` under    (28)
+                          brake, ABS or TCS only, no hold
 ``torque_constant``       the C_i trajectory of the scaling law                  (26)–(27)
 ``kalman``, ``smoother``  from :mod:`clutchcal.estimators.kalman`, when present
 reference                 ``clutch_torque_true`` or ``flywheel_torque_calibrated``
@@ -22,6 +26,13 @@ from the same calibrated C_i as ``nominal_scaled`` (see :mod:`.nominal`): the pa
 Table 4 compares estimators that all had the nominal engine torque "calibrated
 beforehand". The combination uses ``forward`` (eq. 15–16) as its slow path; see
 :data:`COMBINATION_FORWARD`.
+
+Causality: every filter here is causal, but a C_i fitted on the same log's
+idle-charging windows (no calibration file given) uses its later samples, so the rows
+that use it are "calibrated on this log" (:attr:`Estimates.causality`), not causal.
+:attr:`Estimates.engine_side` says, per estimator, where it ran on the engine side
+alone (for the report's shading; its fraction is in the notes and
+:meth:`Estimates.engine_side_fraction`).
 """
 
 from __future__ import annotations
@@ -44,7 +55,7 @@ __all__ = ["Estimates", "run_estimators", "degraded_mask", "ESTIMATORS", "REQUIR
 
 #: Estimator columns in table order.
 ESTIMATORS = ("nominal_raw", "nominal_scaled", "forward", "forward_feedforward", "reverse",
-              "combined")
+              "combined", "combined_paper")
 
 _REVERSE = ("motor_torque", "motor_speed", "wheel_speed", "gear", "clutch1_engaged",
             "clutch2_engaged")
@@ -56,6 +67,7 @@ REQUIRES: Mapping[str, tuple[str, ...]] = MappingProxyType({
     "forward_feedforward": ("engine_torque_nominal", "engine_speed", "clutch_torque_nominal"),
     "reverse": _REVERSE,
     "combined": ("engine_torque_nominal", "engine_speed") + _REVERSE,
+    "combined_paper": ("engine_torque_nominal", "engine_speed") + _REVERSE,
     "torque_constant": chain.SCALING_SIGNALS,
     "kalman": kalman_model.REQUIRED_SIGNALS,
     "smoother": kalman_model.REQUIRED_SIGNALS,
@@ -85,6 +97,14 @@ class Estimates:
     derivative : ``"causal"`` or ``"zero-phase (offline, non-causal)"``
     segments : the log's segments (filters restart at each)
     notes : what was assumed or left out, one line each
+    meta : ``observer`` (the gains used), ``wheel_speed_resolution`` (the q the reverse
+        path was sized with [rad/s]), ``torque_bound`` [N m]
+    causality : estimator -> ``"causal"``, ``"calibrated on this log"`` (it uses a C_i
+        fitted on this log's idle-charging windows) or ``"zero-phase (offline,
+        non-causal)"``
+    engine_side : estimator -> (n,) bool, True where it ran on the engine side alone
+        (``forward``: everywhere; ``combined``: where degraded or fallen back;
+        ``combined_paper``: under brake, ABS, TCS)
     """
 
     time: np.ndarray
@@ -98,6 +118,12 @@ class Estimates:
     segments: tuple[tuple[int, int], ...]
     notes: tuple[str, ...] = ()
     meta: Mapping[str, Any] = field(default_factory=dict)
+    causality: Mapping[str, str] = field(default_factory=dict)
+    engine_side: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    def engine_side_fraction(self) -> dict[str, float]:
+        """Estimator -> fraction of the log's samples it ran on the engine side alone."""
+        return {k: float(np.mean(v)) if v.size else 0.0 for k, v in self.engine_side.items()}
 
     @property
     def estimators(self) -> tuple[str, ...]:
@@ -134,16 +160,19 @@ def degraded_mask(log: Log, params: Params) -> np.ndarray:
 
     True where ``brake_active``, ``abs_active`` or ``tcs_active`` is set (flags the log
     lacks count as inactive), or, with ``[observer] degrade_in_shifts``, during a DCT
-    shift (:func:`.modes.shifting`); extended by ``[observer] degraded_hold`` seconds
-    after each time it clears (:func:`.modes.hold`). This is exactly the mask
-    :func:`run_estimators` uses for the ``combined`` column. Needs ``gear``,
-    ``clutch1_engaged`` and ``clutch2_engaged`` when shifts degrade.
+    shift (:func:`.modes.shifting`), with a clutch engaged and an unknown gear, or where
+    the log shows wheel slip (:func:`.modes.wheel_slip`); extended by ``[observer]
+    degraded_hold`` seconds after each time it clears (:func:`.modes.hold`). This is
+    the part of the ``combined`` column's condition known before the reverse path
+    runs; :attr:`Estimates.engine_side` ``["combined"]`` adds where the reverse estimate
+    left its bound or its gear was too coarse. Needs ``gear``, ``clutch1_engaged`` and
+    ``clutch2_engaged`` when shifts degrade.
 
     Returns
     -------
     (n,) bool
     """
-    return chain.mode_and_degraded(log, params.observer)[1]
+    return chain.mode_and_degraded(log, params.observer, params)[1]
 
 
 def run_estimators(log: Log, params: Params, *, calibration=None,
@@ -184,7 +213,7 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
     n = len(log)
     want = set(wanted)
     out = {k: _buffers.empty(n) for k in ("forward", "forward_feedforward", "reverse",
-                                          "combined") if k in want}
+                                          "combined", "combined_paper") if k in want}
     fwd = chain.forward_inputs(log, params, want, calibration, reference)
     rev = chain.reverse_inputs(log, params, want)
     chain.run_segments(log, params, want, out, fwd, rev, offline=offline,
@@ -203,12 +232,66 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
         cols[ref_name] = ref
     for c in cols.values():
         c.setflags(write=False)
+    engine_side = _engine_side(cols, rev, n)
+    notes += [f"{k}: {100 * float(np.mean(v)) if n else 0.0:.1f} % of the log on the "
+              f"engine side alone{_WHY.get(k, '')}"
+              for k, v in engine_side.items() if k in ("combined", "combined_paper")]
+    if rev.fallback is not None and rev.fallback.any():
+        notes.append(f"combined: the wheel side left its bound (|T_ec,r| > {rev.bound:.0f} "
+                     "N m) or was too coarse for its gear on "
+                     f"{100 * float(np.mean(rev.fallback)):.1f} % of the log: the forward "
+                     "estimate stands in there")
+    calibrated_here = c0_source.startswith(chain.CALIBRATED_ON_LOG)
+    causality = {k: _causality(k, offline, calibrated_here) for k in cols
+                 if k not in ("torque_constant", ref_name)}
+    if calibrated_here:
+        notes.append("C_i " + chain.CALIBRATED_ON_LOG + " (its idle-charging windows, "
+                     "later samples included): " + ", ".join(
+                         k for k, v in causality.items() if v == chain.CALIBRATED_ON_LOG)
+                     + " are calibrated on this log, not causal")
     return Estimates(
         time=log.time, columns=MappingProxyType(cols), reference_name=ref_name, source=log.source,
         params_source=params.source, torque_constant=c0, torque_constant_source=c0_source,
         derivative="zero-phase (offline, non-causal)" if offline else "causal",
         segments=log.segments, notes=tuple(notes),
-        meta={"observer": params.to_dict()["observer"]})
+        meta={"observer": params.to_dict()["observer"],
+              "wheel_speed_resolution": rev.quantum, "torque_bound": rev.bound},
+        causality=MappingProxyType(causality),
+        engine_side=MappingProxyType(engine_side))
+
+
+_WHY = {"combined": " (brake, ABS, TCS, shifts, unknown gear, wheel slip, reverse out of "
+                    "bound or too coarse; clutchcal's condition)",
+        "combined_paper": " (brake, ABS, TCS: the paper's condition)"}
+#: Rows that use no C_i (so no fit on the log): nominal_raw, reverse.
+_NO_CI = ("nominal_raw", "reverse")
+
+
+def _causality(name: str, offline: bool, calibrated_here: bool) -> str:
+    if offline and name in ("reverse", "combined", "combined_paper"):
+        return "zero-phase (offline, non-causal)"
+    if name in ("kalman", "smoother") and name == "smoother":
+        return "smoother (non-causal)"
+    if calibrated_here and name not in _NO_CI:
+        return chain.CALIBRATED_ON_LOG
+    return "causal"
+
+
+def _engine_side(cols, rev, n) -> dict[str, np.ndarray]:
+    """Where each estimator ran on the engine side alone (see :class:`Estimates`)."""
+    out = {}
+    for k in ("forward", "forward_feedforward"):
+        if k in cols:
+            out[k] = np.ones(n, dtype=bool)
+    if "reverse" in cols:
+        out["reverse"] = np.zeros(n, dtype=bool)
+    if "combined" in cols and rev.degraded is not None:
+        out["combined"] = rev.degraded.copy()
+    if "combined_paper" in cols and rev.degraded_paper is not None:
+        out["combined_paper"] = rev.degraded_paper.copy()
+    for v in out.values():
+        v.setflags(write=False)
+    return out
 
 
 def _kalman_rows(log, params, wanted, explicit, cols, notes, torque_constant) -> None:

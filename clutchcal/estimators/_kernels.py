@@ -51,6 +51,10 @@ EMPTY = np.empty(0)
 EMPTY_MASK = np.empty(0, dtype=np.bool_)
 
 
+#: The gear code of a NaN (or absurd) reported gear: unknown (not neutral).
+GEAR_UNKNOWN = -999
+
+
 def f64(x) -> np.ndarray:
     """``x`` as the contiguous float64 array the kernels take (no copy if it is one)."""
     return np.ascontiguousarray(x, dtype=np.float64)
@@ -77,9 +81,10 @@ def __getattr__(name: str):
 
 
 def _gear(x):
-    """The reported gear as an integer, rounded half to even; NaN (no gear) -> 0."""
-    if np.isnan(x) or abs(x) > 1e6:
-        return 0
+    """The reported gear as an integer, rounded half to even; NaN or absurd values
+    -> :data:`GEAR_UNKNOWN` (-999)."""
+    if not abs(x) <= 1e6:
+        return -999
     return int(np.rint(x))
 
 
@@ -151,7 +156,7 @@ def _engaged_ratio(mode, gear, wheel_speed, shaft1, shaft2, ratios, lut, mids1, 
 
 def _balance(motor_torque, motor_speed, wheel_speed, mode, ratio, shaft1, shaft2,
             road_grade, m_avg, d, motor_inertia, je1, je2, vehicle_inertia, wheel_radius,
-            roll_gain, roll_speed, drag_gain, weight, dt, pole, order, dq, v):
+            roll_gain, roll_speed, drag_gain, weight, dt, tau_min, tau_coef, order, dq, v):
     """The reverse balance of eq. (22)–(25), raw (``order = 0``) or filtered.
 
     Raw: ``dq[k] = J_v Δω̄_w / (i_t i_f) + J_m Δω_m + J_ec Δω_c`` [N m s] and ``v[k] =
@@ -163,8 +168,11 @@ def _balance(motor_torque, motor_speed, wheel_speed, mode, ratio, shaft1, shaft2
     faded linearly below ``roll_speed``; ``drag_gain = ρ C_d A / 2``; ``weight = m g``.
 
     Filtered (``order = n >= 1``): ``dq[k] = P^n (Δq / dt + v)[k]``, ``P`` the stage
-    ``x = pole x + (1 - pole) w``, every stage at rest on ``v[0]``
+    ``x = a x + (1 - a) w``, ``a = exp(-n dt / τ)``, every stage at rest on ``v[0]``
     (:func:`clutchcal.estimators.derivative.balance_filter_reference`); ``v`` unused.
+    The lag ``τ = max(tau_min, tau_coef R^(-2/3))`` follows the delayed sample's ratio
+    ``R`` (``tau_min`` in neutral; :func:`clutchcal.estimators.reverse.filter_law`);
+    the stages' states carry through each change, only the pole switches.
     """
     if (motor_torque.shape[0] != motor_speed.shape[0] or
             wheel_speed.shape[0] != motor_speed.shape[0] or
@@ -177,8 +185,10 @@ def _balance(motor_torque, motor_speed, wheel_speed, mode, ratio, shaft1, shaft2
     graded = road_grade.shape[0] == n
     w0 = wheel_speed[0]
     inv_dt, inv_m, inv_roll = 1.0 / dt, 1.0 / m_avg, 1.0 / roll_speed  # no divides below
-    gain = 1.0 - pole
-    stages = np.zeros(max(order, 1))
+    nst = max(order, 1)
+    pole_min = np.exp(-dt * nst / tau_min) if tau_min > 0 else 0.0
+    pole_r = pole_min
+    stages = np.zeros(nst)
     st0 = st1 = 0.0                        # the two stages of the default order, unrolled
     s = 0.0
     last_r, inv_r0 = np.nan, 0.0
@@ -188,7 +198,11 @@ def _balance(motor_torque, motor_speed, wheel_speed, mode, ratio, shaft1, shaft2
         r = ratio[j]
         if r != last_r:                            # the ratio changes only with the gear
             last_r, inv_r0 = r, 1.0 / r
+            tau = tau_coef * abs(r) ** (-2.0 / 3.0) if tau_coef > 0 else 0.0
+            pole_r = np.exp(-dt * nst / tau) if tau > tau_min else pole_min
         inv_r = inv_r0 if md != 0 else 0.0
+        pole = pole_r if md != 0 else pole_min
+        gain = 1.0 - pole
         # momentum increment: wheel (m-sample average), motor, engaged input shaft
         acc = 0.0
         if k > 0:
@@ -281,8 +295,10 @@ def _reverse_mode_degraded(gear, clutch1, clutch2, flag1, flag2, flag3, shifts, 
                            degraded):
     """:func:`clutchcal.estimators.modes.reverse_mode` into ``mode`` (int8) and, when
     ``degraded`` is not empty, the mask of eq. (28)'s degraded gains before the hold:
-    any flag above 0.5 (``flag*`` empty when not logged) or, with ``shifts``, a DCT
-    shift (:func:`clutchcal.estimators.modes.shifting`)."""
+    any flag above 0.5 (``flag*`` empty when not logged), a clutch engaged with an
+    unknown gear (:func:`clutchcal.estimators.modes.unknown_gear`) or, with ``shifts``,
+    a DCT shift (:func:`clutchcal.estimators.modes.shifting`). ``shifts`` < 0: the
+    flags alone (the paper's condition; no unknown gear either)."""
     if (clutch1.shape[0] != gear.shape[0] or clutch2.shape[0] != gear.shape[0] or
             mode.shape[0] != gear.shape[0]):
         raise ValueError("arrays of different lengths")
@@ -291,20 +307,23 @@ def _reverse_mode_degraded(gear, clutch1, clutch2, flag1, flag2, flag3, shifts, 
     want = degraded.shape[0] == n
     for k in range(n):
         g = _gear(gear[k])
+        unknown = g == -999
         c1 = clutch1[k] > 0.5
         c2 = clutch2[k] > 0.5
-        odd = (g & 1) == 1
+        odd = (g & 1) == 1 or unknown
         md = (1 if c1 else 0) + (2 if c2 else 0)
         if md == 3:
             md = 1 if odd else 2
-        if g <= 0:
+        if g <= 0 and not unknown:
             md = 0
         mode[k] = md
         if not want:
             continue
         dg = ((flags[0] and flag1[k] > 0.5) or (flags[1] and flag2[k] > 0.5)
               or (flags[2] and flag3[k] > 0.5))
-        if shifts and not dg and g > 0:
+        if shifts >= 0 and not dg:
+            dg = unknown and md != 0
+        if shifts > 0 and not dg and g > 0:
             dg = (c1 and c2) or md == (2 if odd else 1)
         degraded[k] = dg
 
@@ -318,7 +337,7 @@ def _idle_charging(gear, clutch1, clutch2, state, engine_speed, engine_torque,
             engine_torque.shape[0] != gear.shape[0] or out.shape[0] != gear.shape[0]):
         raise ValueError("arrays of different lengths")
     for k in range(gear.shape[0]):
-        out[k] = (np.rint(gear[k]) <= 0.0 and clutch1[k] < 0.5 and clutch2[k] < 0.5
+        out[k] = (_gear(gear[k]) == 0 and clutch1[k] < 0.5 and clutch2[k] < 0.5
                   and state[k] == locked and engine_speed[k] > running_speed
                   and engine_torque[k] > min_torque)
     return out

@@ -37,7 +37,12 @@ from clutchcal.estimators.forward import (
     forward_observer,
 )
 from clutchcal.estimators.nominal import nominal_torque
-from clutchcal.estimators.reverse import reverse_torque
+from clutchcal.estimators.reverse import (
+    filter_law,
+    filter_time_constants,
+    reverse_torque,
+    wheel_speed_quantum,
+)
 from clutchcal.estimators.scaling import (
     ScalingInputs,
     batch_torque_constant,
@@ -70,14 +75,24 @@ def log_dt(log: Log) -> float:
     return span / steps if steps else 0.01
 
 
-def mode_and_degraded(log: Log, obs) -> tuple[np.ndarray | None, np.ndarray | None]:
+def mode_and_degraded(log: Log, obs, params: Params | None = None, *,
+                      paper: bool = False
+                      ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """``(mode, degraded)``: :func:`.modes.reverse_mode` over the log (None if it lacks
     the gear or a clutch), and the degraded-gain mask of eq. (28) (None without
-    ``obs``), in one compiled pass (:func:`._kernels.reverse_mode_degraded`; the numpy
-    definitions are :func:`.modes.reverse_mode` and :func:`.modes.shifting`)."""
+    ``obs``), the mode and the flag part in one compiled pass
+    (:func:`._kernels.reverse_mode_degraded`; the numpy definitions are
+    :func:`.modes.reverse_mode`, :func:`.modes.shifting`, :func:`.modes.unknown_gear`).
+
+    clutchcal's mask (:func:`.modes.degraded`): brake, ABS, TCS, an unknown gear with a
+    clutch engaged, DCT shifts with ``[observer] degrade_in_shifts``, and, with
+    ``params``, wheel slip seen in the log (:func:`.modes.wheel_slip`); then extended by
+    ``[observer] degraded_hold``. ``paper=True``: the paper's §3.4 condition, brake,
+    ABS and TCS only, no hold.
+    """
     n = len(log)
     f64 = _kernels.f64
-    shifts = obs is not None and bool(obs.degrade_in_shifts)
+    shifts = obs is not None and bool(obs.degrade_in_shifts) and not paper
     need = ("gear", "clutch1_engaged", "clutch2_engaged")
     have = all(s in log for s in need)
     if not have and (shifts or obs is None):
@@ -92,11 +107,15 @@ def mode_and_degraded(log: Log, obs) -> tuple[np.ndarray | None, np.ndarray | No
         padded = [f64(f) for f in flags] + [_kernels.EMPTY] * (3 - len(flags))
         _kernels.reverse_mode_degraded(
             f64(log["gear"]), f64(log["clutch1_engaged"]), f64(log["clutch2_engaged"]),
-            *padded, shifts, mode, _kernels.EMPTY_MASK if degraded is None else degraded)
+            *padded, -1 if paper else int(shifts), mode,
+            _kernels.EMPTY_MASK if degraded is None else degraded)
     elif degraded is not None:                  # flags only: no shifts to find
-        for f in flags:
-            degraded |= f > 0.5
-    if degraded is not None:
+        degraded |= modes.degraded(flags, n=n)
+    if degraded is not None and not paper:
+        if params is not None:
+            slip = modes.wheel_slip(log, params)
+            if slip is not None:
+                degraded |= slip
         degraded = modes.hold(degraded, log.time, obs.degraded_hold)
     return mode, degraded
 
@@ -115,11 +134,44 @@ class ForwardInputs:
 
 @dataclass
 class ReverseInputs:
-    """The log-wide part of the reverse side: equation per sample, degraded mask."""
+    """The log-wide part of the reverse side: equation per sample, the degraded masks
+    of clutchcal's eq. (28) and of the paper's, the wheel speed's resolution and the
+    physical bound of the reverse estimate (:func:`torque_bound`).
+
+    ``degraded`` is completed in place while the segments run: samples where the
+    reverse estimate leaves the bound, or where the gear's filter lag would exceed the
+    combination's crossover (the wheel side is too coarse there), run on the engine
+    side too (``fallback`` counts them).
+    """
 
     mode: np.ndarray | None = None
     degraded: np.ndarray | None = None
+    degraded_paper: np.ndarray | None = None
+    quantum: float | None = None
+    bound: float = np.inf
+    fallback: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
+
+
+def torque_bound(log: Log, params: Params) -> float:
+    """|T̂_ec,r| [N m] beyond which the wheel side has left any physical range:
+    ``[modes] torque_bound``, or (0) twice the largest engine or motor torque of the
+    log plus 100 N m."""
+    b = params.modes.torque_bound
+    if b > 0:
+        return float(b)
+    peak = 0.0
+    for name in ("engine_torque_nominal", "motor_torque"):
+        x = log.get(name)
+        if x is not None and x.size:
+            m = float(np.nanmax(np.abs(x))) if np.isfinite(x).any() else 0.0
+            peak = max(peak, m)
+    return 2.0 * peak + 100.0
+
+
+#: How a C_i fitted on the log it is applied to is labelled: the estimates that use it
+#: are not causal (the fit uses the log's later samples).
+CALIBRATED_ON_LOG = "calibrated on this log"
 
 
 def initial_torque_constant(calibration, batch) -> tuple[float, str]:
@@ -128,8 +180,8 @@ def initial_torque_constant(calibration, batch) -> tuple[float, str]:
         return float(calibration.torque_constant), "calibration file"
     if batch is not None:
         c, se, n = batch
-        return c, (f"batch least squares over this log's idle-charging windows ({n} "
-                   f"samples, stderr {se:.3g})")
+        return c, (f"{CALIBRATED_ON_LOG}: batch least squares over its idle-charging "
+                   f"windows ({n} samples, stderr {se:.3g})")
     return 1.0, "none available (no calibration, no idle-charging window): C_i = 1"
 
 
@@ -141,15 +193,13 @@ def forward_inputs(log: Log, params: Params, wanted: set[str], calibration,
     n, t, get = len(log), log.time, log.get
     ten_raw = get("engine_torque_nominal")
     we, wm = get("engine_speed"), get("motor_speed")
-    need_fwd = bool({"forward", "forward_feedforward", "combined"} & wanted)
+    need_fwd = bool({"forward", "forward_feedforward", "combined", "combined_paper"}
+                    & wanted)
     need_ci = need_fwd or "nominal_scaled" in wanted
     notes: list[str] = []
     state = None                      # needed for C_i's windows and eq. (17)-(20) only
-    if need_ci and we is not None and wm is not None:
-        state = modes.clutch_state(we, wm, get("clutch_torque_nominal"),
-                                   get("engine_clutch_state"))
-    elif need_ci and "engine_clutch_state" in log:
-        state = np.rint(log["engine_clutch_state"]).astype(np.int8)
+    if need_ci:
+        state = modes.log_clutch_state(log, params.modes)
 
     # -- C_i: calibrated start, online law (26)-(27)
     dt_log = log_dt(log)
@@ -157,7 +207,7 @@ def forward_inputs(log: Log, params: Params, wanted: set[str], calibration,
     batch = inputs = None
     if can_scale:
         mask = modes.idle_charging(log["gear"], log["clutch1_engaged"], log["clutch2_engaged"],
-                                   state, we, ten_raw)
+                                   state, we, ten_raw, thresholds=params.modes)
         inputs = scaling_inputs(mask, log.segments, ten_raw, we, log["motor_torque"], wm,
                                 dt_log, params, time=t, reference=reference)
         batch = batch_torque_constant(inputs)
@@ -194,19 +244,26 @@ def _observer(params: Params) -> dict[str, float]:
 
 
 def reverse_inputs(log: Log, params: Params, wanted: set[str]) -> ReverseInputs:
-    """The reverse-path equation per sample, and the degraded mask of eq. (28) when
-    ``combined`` is wanted."""
+    """The reverse-path equation per sample, the wheel speed's resolution, and the
+    degraded masks of eq. (28) when ``combined`` or ``combined_paper`` is wanted."""
     part = ReverseInputs()
-    if not {"reverse", "combined"} & wanted:
+    if not {"reverse", "combined", "combined_paper"} & wanted:
         return part
     if "combined" in wanted:
-        part.mode, part.degraded = mode_and_degraded(log, params.observer)
+        part.mode, part.degraded = mode_and_degraded(log, params.observer, params)
+    if "combined_paper" in wanted:
+        mode, part.degraded_paper = mode_and_degraded(log, params.observer, paper=True)
+        part.mode = mode if part.mode is None else part.mode
+    if part.mode is None:
+        part.mode = mode_and_degraded(log, None)[0]
+    if {"combined", "combined_paper"} & wanted:
         missing = [f for f in DEGRADING_FLAGS if f not in log]
         if missing:
             part.notes.append("combination: no " + ", ".join(missing)
                               + " in the log, taken as inactive")
-    else:
-        part.mode = mode_and_degraded(log, None)[0]
+    part.quantum = wheel_speed_quantum(log["wheel_speed"], log_dt(log), params)
+    part.bound = torque_bound(log, params)
+    part.fallback = np.zeros(len(log), dtype=bool)
     return part
 
 
@@ -220,8 +277,8 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
     segment's arrays may still be in the cache when the next estimate reads them.
     """
     n, t, get = len(log), log.time, log.get
-    need_fwd = bool({"forward", "forward_feedforward", "combined"} & wanted)
-    need_rev = bool({"reverse", "combined"} & wanted)
+    need_fwd = bool({"forward", "forward_feedforward", "combined", "combined_paper"} & wanted)
+    need_rev = bool({"reverse", "combined", "combined_paper"} & wanted)
     if need_fwd:
         ten, we, ci = (log["engine_torque_nominal"], log["engine_speed"],
                        fwd.columns["torque_constant"])
@@ -233,6 +290,10 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
         tm, wm, ww, gear = (log["motor_torque"], log["motor_speed"], log["wheel_speed"],
                             log["gear"])
         mode, dl = rev.mode, params.driveline
+        law = filter_law(params, rev.quantum or 0.0)
+        # the wheel side is too coarse where its lag would pass the crossover of eq. (28)
+        tau_max = 1.0 / params.observer.feedback_gain if params.observer.feedback_gain > 0 \
+            else np.inf
     obs_kw = _observer(params)
     obs = params.observer
     gains = (obs.feedforward_gain, obs.feedback_gain, obs.feedback_gain_degraded)
@@ -263,19 +324,33 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
             sh1 = None if s1 is None else s1[sl]
             sh2 = None if s2 is None else s2[sl]
             ratio = modes.engaged_ratio(mode[sl], gear[sl], ww[sl], sh1, sh2,
-                                        dl.gear_ratios, dl.final_drive)
+                                        dl.gear_ratios, dl.final_drive,
+                                        thresholds=params.modes)
             target = out["reverse"][sl] if "reverse" in out else np.empty(e - s)
             r_seg = reverse_torque(tm[sl], wm[sl], ww[sl], mode[sl], ratio, dt, params,
                                    shaft1=sh1, shaft2=sh2,
                                    road_grade=None if grade is None else grade[sl],
-                                   offline=offline, reference=reference, out=target)
+                                   offline=offline, reference=reference,
+                                   quantum=rev.quantum, out=target)
             if r_seg is not target and "reverse" in out:
                 target[...] = r_seg
-        if "combined" in out:   # eq. (28)
+            # the wheel side out of its physical range, or too coarse in this gear
+            fb = ~(np.abs(r_seg) <= rev.bound)
+            if law[1] > 0 and np.isfinite(tau_max):
+                fb |= filter_time_constants(mode[sl], ratio, law) > tau_max
+            if rev.fallback is not None:
+                rev.fallback[sl] = fb
+            if rev.degraded is not None:
+                rev.degraded[sl] |= fb
+        for name, mask in (("combined", rev.degraded), ("combined_paper",
+                                                         rev.degraded_paper)):
+            if name not in out:    # eq. (28)
+                continue
+            r_use = r_seg      # the paper's row: its own condition only, no fallback
             if reference:
-                lff, lfb = combination_gains(rev.degraded[sl], *gains)
-                out["combined"][sl] = combined_estimate(f_seg, r_seg, lff, lfb, dt,
-                                                        reference=True)
+                lff, lfb = combination_gains(mask[sl], *gains)
+                out[name][sl] = combined_estimate(f_seg, r_use, lff, lfb, dt,
+                                                  reference=True)
             else:
-                combined_estimate_switched(f_seg, r_seg, rev.degraded[sl], *gains, dt,
-                                           out=out["combined"][sl])
+                combined_estimate_switched(f_seg, r_use, mask[sl], *gains, dt,
+                                           out=out[name][sl])

@@ -159,13 +159,17 @@ def _balance_coefficients(dt: float, tau: float, order: int
 
 def balance_filter_reference(dq: np.ndarray, v: np.ndarray, dt: float, tau: float,
                              order: int = 2) -> np.ndarray:
-    """Reference path of :func:`balance_filter`: per-sample loop over the stages."""
+    """Reference path of :func:`balance_filter`: per-sample loop over the stages.
+
+    ``tau`` may be an array (the lag per sample; the stages' states carry through a
+    change, only the pole switches)."""
     n = max(1, int(round(order)))
-    a = float(np.exp(-dt * n / tau)) if tau > 0 else 0.0
+    taus = np.broadcast_to(np.asarray(tau, dtype=np.float64), np.shape(v)).tolist()
     dq_, v_ = dq.tolist(), v.tolist()
     x = [v_[0]] * n               # every stage at rest on the first torque
     out = [0.0] * len(v_)
     for k in range(len(v_)):
+        a = float(np.exp(-dt * n / taus[k])) if taus[k] > 0 else 0.0
         w = dq_[k] / dt + v_[k]
         for i in range(n):
             x[i] = a * x[i] + (1.0 - a) * w

@@ -1,10 +1,22 @@
-"""Operating states the estimators switch on, derived per sample from a log's arrays.
+"""Operating modes, defined once: every estimator, calibration window, event and report
+band that switches on one of them calls the function here.
 
-- the engine clutch state (open / slipping / locked), from ``engine_clutch_state`` or,
-  without it, from the speeds and the nominal capacity;
+- :func:`clutch_state`: the engine clutch open / slipping / locked, from
+  ``engine_clutch_state`` or, without it, from the speeds and the nominal capacity;
+- :func:`engine_running`, :func:`neutral`, :func:`shifting`, :func:`idle_charging`;
+- :func:`wheel_slip` and :func:`degraded`: where the wheel side of eq. (21)-(24) cannot
+  be trusted (brake, ABS, TCS, DCT shifts, an unknown gear, wheel slip seen in the log);
 - the reverse path's equation (eq. 22, 23 or 25) and the total ratio ``i_t i_f`` of the
-  gear on the engaged input shaft;
-- the idle-charging windows of §3.3 (neutral, engine clutch locked, engine running).
+  gear on the engaged input shaft (:func:`reverse_mode`, :func:`engaged_ratio`).
+
+Their thresholds are the keys of the parameter file's ``[modes]`` table
+(:class:`clutchcal.params.Modes`, generic class defaults); every function takes them as
+``thresholds``.
+
+A gear the log reports as NaN (or absurdly large) is *unknown*, everywhere: it is not
+neutral (so never an idle-charging window), and with a DCT clutch engaged the wheel
+side of eq. (22)-(23) has no ratio it can trust, so the sample is degraded; with both
+clutches open eq. (25) holds whatever the gear.
 
 Convention (the usual DCT layout, and the simulator's): clutch 1 / input shaft 1 carry
 the odd gears, clutch 2 / input shaft 2 the even gears.
@@ -17,95 +29,146 @@ from functools import lru_cache
 import numpy as np
 
 from clutchcal.estimators import _kernels
-from clutchcal.estimators._kernels import EMPTY, f64
-from clutchcal.params import RPM
-from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING
+from clutchcal.estimators._kernels import EMPTY, GEAR_UNKNOWN, f64
+from clutchcal.params import Modes
+from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, runs
 
 #: Samples per piece of the mode functions that run over a whole log.
 _CHUNK = 1 << 16
 
 #: Flags that switch eq. (28) to its degraded gains (and that the Kalman model treats as
-#: unmodelled load: brakes, ABS, TCS).
+#: unmodelled load: brakes, ABS, TCS). These alone are the paper's condition (§3.4).
 DEGRADING_FLAGS = ("brake_active", "abs_active", "tcs_active")
 
 #: Reverse-path equation per sample.
 NEUTRAL, SHAFT1, SHAFT2 = 0, 1, 2
 
-#: Engine speed above which the engine counts as running [rad/s].
-ENGINE_RUNNING_SPEED = 500.0 * RPM
-#: Speed difference below which the engine clutch counts as locked [rad/s].
-LOCK_SPEED_TOLERANCE = 20.0 * RPM
-#: Wheel speed below which the gear is taken from the bus, not from speeds [rad/s].
-RATIO_MIN_WHEEL_SPEED = 1.0
+#: The class defaults of ``[modes]``.
+DEFAULT_MODES = Modes()
+#: Engine speed above which the engine counts as running [rad/s] (the default of
+#: ``[modes] engine_running_speed``; functions take ``thresholds``).
+ENGINE_RUNNING_SPEED = DEFAULT_MODES.engine_running_speed
+#: Default of ``[modes] lock_speed_tolerance`` [rad/s].
+LOCK_SPEED_TOLERANCE = DEFAULT_MODES.lock_speed_tolerance
+#: Default of ``[modes] ratio_min_wheel_speed`` [rad/s].
+RATIO_MIN_WHEEL_SPEED = DEFAULT_MODES.ratio_min_wheel_speed
 
 
-def clutch_state(engine_speed: np.ndarray, motor_speed: np.ndarray,
+def engine_running(engine_speed: np.ndarray, thresholds: Modes = DEFAULT_MODES
+                   ) -> np.ndarray:
+    """True where ``ω_e`` is above ``[modes] engine_running_speed``."""
+    return np.asarray(engine_speed) > thresholds.engine_running_speed
+
+
+def clutch_state(engine_speed: np.ndarray | None, motor_speed: np.ndarray | None,
                  clutch_torque_nominal: np.ndarray | None,
-                 reported: np.ndarray | None = None) -> np.ndarray:
+                 reported: np.ndarray | None = None, *, time: np.ndarray | None = None,
+                 thresholds: Modes = DEFAULT_MODES) -> np.ndarray:
     """Engine clutch state 0 open, 1 slipping, 2 locked (``engine_clutch_state``).
 
-    The reported state is used when the log has it; otherwise locked where
-    ``|ω_e - ω_m|`` is below :data:`LOCK_SPEED_TOLERANCE` and the nominal capacity is
-    positive (or unknown), open where the capacity is below 1 N m, slipping otherwise.
+    The reported state is used when the log has it. Otherwise *locked* where the engine
+    runs (:func:`engine_running`), ``|ω_e - ω_m|`` is below ``lock_speed_tolerance`` and
+    the nominal capacity (if logged) is at least ``open_capacity``, for at least
+    ``min_lock_time`` (with ``time``; a shorter agreement is a speed crossing);
+    *slipping* where it is not locked but the capacity is at least ``open_capacity``;
+    *open* elsewhere (without a capacity signal slipping cannot be told from open).
     """
-    args = (engine_speed, motor_speed, clutch_torque_nominal, reported)
-    n = max((np.shape(a)[0] for a in args if a is not None and np.ndim(a) > 0), default=0)
-    if n > _CHUNK:       # cache-sized pieces: no log-sized temporaries
-        out = np.empty(n, dtype=np.int8)
-        for s in range(0, n, _CHUNK):
-            sl = slice(s, min(s + _CHUNK, n))
-            out[sl] = clutch_state(*(a if a is None or np.ndim(a) == 0 else a[sl]
-                                     for a in args))
-        return out
     if reported is not None:
         return np.rint(reported).astype(np.int8)
-    locked = np.abs(engine_speed - motor_speed) < LOCK_SPEED_TOLERANCE
-    if clutch_torque_nominal is None:
-        return np.where(locked, CLUTCH_LOCKED, CLUTCH_OPEN).astype(np.int8)
-    open_ = clutch_torque_nominal < 1.0
-    return np.where(open_, CLUTCH_OPEN,
-                    np.where(locked, CLUTCH_LOCKED, CLUTCH_SLIPPING)).astype(np.int8)
+    if engine_speed is None or motor_speed is None:
+        raise ValueError("clutch_state needs the speeds or the reported state")
+    args = (engine_speed, motor_speed, clutch_torque_nominal)
+    n = max((np.shape(a)[0] for a in args if a is not None and np.ndim(a) > 0), default=0)
+    out = np.empty(n, dtype=np.int8)
+    th = thresholds
+    for s in range(0, max(n, 1), _CHUNK):    # cache-sized pieces: no log-sized temporaries
+        sl = slice(s, min(s + _CHUNK, n))
+        we, wm = (a if np.ndim(a) == 0 else a[sl] for a in (engine_speed, motor_speed))
+        locked = np.abs(we - wm) < th.lock_speed_tolerance
+        locked &= we > th.engine_running_speed
+        if clutch_torque_nominal is None:
+            out[sl] = np.where(locked, CLUTCH_LOCKED, CLUTCH_OPEN)
+            continue
+        cap = clutch_torque_nominal if np.ndim(clutch_torque_nominal) == 0 else \
+            clutch_torque_nominal[sl]
+        carries = cap >= th.open_capacity
+        locked &= carries
+        out[sl] = np.where(locked, CLUTCH_LOCKED,
+                           np.where(carries, CLUTCH_SLIPPING, CLUTCH_OPEN))
+    if time is not None and th.min_lock_time > 0 and n:
+        carries = (np.ones(n, dtype=bool) if clutch_torque_nominal is None
+                   else np.broadcast_to(clutch_torque_nominal >= th.open_capacity, (n,)))
+        for a, b in runs(out == CLUTCH_LOCKED, ((0, n),)):
+            if time[b - 1] - time[a] < th.min_lock_time:
+                out[a:b] = np.where(carries[a:b], CLUTCH_SLIPPING, CLUTCH_OPEN)
+    return out
+
+
+def log_clutch_state(log, thresholds: Modes = DEFAULT_MODES) -> np.ndarray | None:
+    """:func:`clutch_state` of a :class:`~clutchcal.signals.Log` (None if it has
+    neither ``engine_clutch_state`` nor both speeds)."""
+    if "engine_clutch_state" in log:
+        return clutch_state(None, None, None, log["engine_clutch_state"])
+    if "engine_speed" not in log or "motor_speed" not in log:
+        return None
+    return clutch_state(log["engine_speed"], log["motor_speed"],
+                        log.get("clutch_torque_nominal"), time=log.time,
+                        thresholds=thresholds)
 
 
 def _gear_int(gear: np.ndarray) -> np.ndarray:
-    """The reported gear as small integers (rounded; negative means reverse/invalid)."""
+    """The reported gear as small integers (rounded half to even; negative: reverse;
+    NaN or absurd values: :data:`~._kernels.GEAR_UNKNOWN`), as the kernels'
+    ``_gear``."""
     g = np.asarray(gear)
     if g.dtype.kind in "iu":
         return g.astype(np.int16, copy=False)
-    return np.rint(g).astype(np.int16)
+    bad = ~(np.abs(g) <= 1e6)                         # NaN too
+    out = np.rint(np.where(bad, 0.0, g)).astype(np.int16)
+    out[bad] = GEAR_UNKNOWN
+    return out
+
+
+def neutral(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray) -> np.ndarray:
+    """Neutral: the reported gear is 0 and both DCT clutches are open, so no torque
+    passes the transmission (eq. 25 holds) and no launch is about to begin. An unknown
+    (NaN) gear is not neutral."""
+    return (_gear_int(gear) == 0) & (np.asarray(clutch1) < 0.5) & (np.asarray(clutch2) < 0.5)
 
 
 def reverse_mode(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray) -> np.ndarray:
     """Which equation the reverse path uses: eq. (22), (23) or (25).
 
-    Eq. (25) (:data:`NEUTRAL`) in neutral (gear 0) or with both DCT clutches open; eq.
-    (22) with clutch 1 engaged only, eq. (23) with clutch 2 only; with both engaged
-    (the torque phase of a shift) the shaft of the reported gear's parity (odd: 1).
+    Eq. (25) (:data:`NEUTRAL`) with both DCT clutches open, or a known gear <= 0 (0
+    neutral, negative reverse); eq. (22) with clutch 1 engaged only, eq. (23) with
+    clutch 2 only; with both engaged (the torque phase of a shift) the shaft of the
+    reported gear's parity (odd, or unknown: 1).
     """
     c1, c2 = clutch1 > 0.5, clutch2 > 0.5
     g = _gear_int(gear)
-    odd = (g & 1).astype(bool)
+    odd = (g & 1).astype(bool) | (g == GEAR_UNKNOWN)
     # c1 only -> 1, c2 only -> 2, both -> by parity; computed as small integers
     mode = c1.astype(np.int8)
     mode += c2.view(np.int8) * 2
     both = mode == 3
     if np.any(both):
         mode[both] = np.where(odd[both], SHAFT1, SHAFT2)
-    mode[g <= 0] = NEUTRAL
+    mode[(g <= 0) & (g != GEAR_UNKNOWN)] = NEUTRAL
     return mode
 
 
 def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
                   shaft1: np.ndarray | None, shaft2: np.ndarray | None,
-                  gear_ratios: tuple[float, ...], final_drive: tuple[float, ...]
-                  ) -> np.ndarray:
+                  gear_ratios: tuple[float, ...], final_drive: tuple[float, ...], *,
+                  thresholds: Modes = DEFAULT_MODES) -> np.ndarray:
     """Total ratio ``i_t i_f`` of the gear on the engaged shaft (1 in neutral) [-].
 
     The bus reports the gear late in a shift (the on-coming shaft is already engaged),
     so where the input shaft speed is known and the wheels turn, the gear is the one of
     that shaft's parity whose ratio is nearest ``ω_c / ω_w`` in log scale (compared as
     ``|ω_c| > sqrt(R_a R_b) |ω_w|`` against the geometric midpoints, no logarithms);
-    otherwise the reported gear (clipped to the gears there are).
+    otherwise the reported gear (clipped to the gears there are; an unknown gear: 1).
+    ``thresholds.ratio_min_wheel_speed`` is "the wheels turn" [rad/s].
     """
     ratios = np.asarray(gear_ratios, dtype=np.float64) * np.asarray(final_drive)
     lut, (mids1, mids2, base) = _ratio_tables(tuple(ratios.tolist()))
@@ -113,12 +176,13 @@ def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
     return _kernels.engaged_ratio(
         np.ascontiguousarray(mode, dtype=np.int8), f64(gear), f64(wheel_speed),
         f64(shaft1) if shafts else EMPTY, f64(shaft2) if shafts else EMPTY,
-        ratios, lut, mids1, mids2, base, RATIO_MIN_WHEEL_SPEED,
+        ratios, lut, mids1, mids2, base, float(thresholds.ratio_min_wheel_speed),
         np.empty(np.shape(mode)[0]))
 
 
 def engaged_ratio_reference(mode, gear, wheel_speed, shaft1, shaft2, gear_ratios,
-                            final_drive) -> np.ndarray:
+                            final_drive, *, thresholds: Modes = DEFAULT_MODES
+                            ) -> np.ndarray:
     """Reference path of :func:`engaged_ratio`: a plain per-sample loop, nearest ratio
     of the engaged shaft's gears in log scale."""
     ratios = [float(g) * float(f) for g, f in zip(gear_ratios, final_drive)]
@@ -130,7 +194,8 @@ def engaged_ratio_reference(mode, gear, wheel_speed, shaft1, shaft2, gear_ratios
             out.append(1.0)
             continue
         w = abs(float(wheel_speed[k]))
-        if shaft1 is not None and shaft2 is not None and w > RATIO_MIN_WHEEL_SPEED:
+        if (shaft1 is not None and shaft2 is not None
+                and w > thresholds.ratio_min_wheel_speed):
             par = 0 if md == SHAFT1 else 1           # gear index parity: 0 -> odd gears
             cand = [ratios[i] for i in range(ng) if i % 2 == par] or [1.0]
             sh = abs(float(shaft1[k] if md == SHAFT1 else shaft2[k]))
@@ -172,18 +237,21 @@ def _ratio_tables(ratios: tuple[float, ...]
 
 def idle_charging(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray,
                   state: np.ndarray, engine_speed: np.ndarray,
-                  engine_torque_nominal: np.ndarray, *, min_torque: float = 5.0
-                  ) -> np.ndarray:
-    """Idle-charging windows of §3.3: neutral, engine clutch locked, engine running.
+                  engine_torque_nominal: np.ndarray, *,
+                  thresholds: Modes = DEFAULT_MODES) -> np.ndarray:
+    """Idle charging (§3.3): :func:`neutral`, engine clutch locked, engine running
+    (:func:`engine_running`), raw nominal torque above ``[modes] idle_min_torque`` [N m]
+    (the engine drives the generator; the C_i law's gain is proportional to it).
 
-    Neutral is gear 0 with both DCT clutches open (no torque through the transmission,
-    so eq. 25 holds, and no launch about to begin); running is ``ω_e`` above :data:`ENGINE_RUNNING_SPEED` with a raw
-    nominal torque above ``min_torque`` [N m] (the law's gain is proportional to it).
+    The one definition of the windows of eq. (25)-(27): the estimators' C_i law, the
+    calibration's fit and the events' ``idle_charging`` all use it (the first
+    ``idle_settle_time`` of each window is left out where C_i is fitted).
     """
     return _kernels.idle_charging(
         f64(gear), f64(clutch1), f64(clutch2), np.ascontiguousarray(state, np.int8),
         f64(engine_speed), f64(engine_torque_nominal), CLUTCH_LOCKED,
-        ENGINE_RUNNING_SPEED, float(min_torque), np.empty(np.shape(gear)[0], dtype=bool))
+        float(thresholds.engine_running_speed), float(thresholds.idle_min_torque),
+        np.empty(np.shape(gear)[0], dtype=bool))
 
 
 def shifting(mode: np.ndarray, gear: np.ndarray, clutch1: np.ndarray,
@@ -203,6 +271,63 @@ def shifting(mode: np.ndarray, gear: np.ndarray, clutch1: np.ndarray,
     both |= mode == par
     both &= g > 0
     return both
+
+
+def unknown_gear(mode: np.ndarray, gear: np.ndarray) -> np.ndarray:
+    """A DCT clutch engaged (``mode`` not :data:`NEUTRAL`) while the gear is unknown."""
+    return (_gear_int(gear) == GEAR_UNKNOWN) & (mode != NEUTRAL)
+
+
+def wheel_slip(log, params, thresholds: Modes | None = None) -> np.ndarray | None:
+    """Where the driven wheels slip or lock, seen in the log alone (degraded condition).
+
+    - with ``vehicle_speed`` logged (from the non-driven wheels or the ABS module):
+      ``|r_w ω_w - v_x| > wheel_slip_ratio max(|v_x|, wheel_slip_min_speed)``;
+    - always: ``|r_w Δω_w / T|`` above ``max_road_acceleration``, the wheel speed's
+      change over one bus period ``T`` (``[observer] wheel_speed_period``, at least one
+      sample): an acceleration the road cannot give a car.
+
+    Returns None when the log has no ``wheel_speed``.
+    """
+    th = params.modes if thresholds is None else thresholds
+    ww = log.get("wheel_speed")
+    if ww is None:
+        return None
+    r = params.vehicle.wheel_radius
+    n = ww.shape[0]
+    out = np.zeros(n, dtype=bool)
+    v = log.get("vehicle_speed")
+    if v is not None:
+        dv = np.abs(r * ww - v)
+        out |= dv > th.wheel_slip_ratio * np.maximum(np.abs(v), th.wheel_slip_min_speed)
+    t = log.time
+    for s, e in log.segments:
+        if e - s < 2:
+            continue
+        dt = float((t[e - 1] - t[s]) / (e - s - 1))
+        m = max(1, int(round(params.observer.wheel_speed_period / dt)))
+        if e - s <= m:
+            continue
+        acc = np.abs(ww[s + m:e] - ww[s:e - m]) * (r / (m * dt))
+        big = acc > th.max_road_acceleration
+        # the change over (k-m, k] is attributed to every sample of that span
+        out[s + m:e] |= big
+        out[s:e - m] |= big
+    return out
+
+
+def degraded(flags, shifts: np.ndarray | None = None, *extra: np.ndarray | None,
+             n: int) -> np.ndarray:
+    """The degraded condition: any of the flags (above 0.5), shifts and the ``extra``
+    masks (None: absent). clutchcal's eq. (28) runs with ``L_ff = 0`` there; the paper's
+    (§3.4) uses the :data:`DEGRADING_FLAGS` alone."""
+    out = np.zeros(n, dtype=bool)
+    for f in flags:
+        out |= f > 0.5
+    for m in (shifts, *extra):
+        if m is not None:
+            out |= m
+    return out
 
 
 def hold(flag: np.ndarray, time: np.ndarray, seconds: float) -> np.ndarray:

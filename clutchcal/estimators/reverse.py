@@ -77,15 +77,86 @@ from clutchcal.estimators._kernels import EMPTY, f64
 from clutchcal.estimators.derivative import (
     balance_filter,
     balance_filter_reference,
-    balance_poles,
     derivative_plus_lowpass,
 )
 from clutchcal.estimators.modes import NEUTRAL, SHAFT1, SHAFT2
-from clutchcal.params import G, Params
+from clutchcal.estimators.road_load import ROLLING_FADE_SPEED, coefficients
+from clutchcal.estimators.road_load import road_load as _road_load
+from clutchcal.params import Params
 
-#: Speed below which rolling resistance fades linearly to zero [m/s] (static friction
-#: at standstill carries no rolling-resistance torque).
-ROLLING_FADE_SPEED = 0.1
+__all__ = ["ROLLING_FADE_SPEED", "alignment", "road_load", "balance_terms",
+           "reverse_torque", "reverse_torque_reference", "wheel_speed_quantum",
+           "filter_law", "filter_time_constants"]
+
+
+def wheel_speed_quantum(wheel_speed: np.ndarray, dt: float, params: Params) -> float:
+    """The wheel speed's resolution q [rad/s]: ``[observer] wheel_speed_resolution``, or
+    (0) estimated from the log's own steps.
+
+    The estimate looks at the changes over one bus period (``wheel_speed_period``, at
+    least one sample, taken every period so that a held sample is not counted twice):
+    on a quantized signal the small ones are one step, and most are whole multiples of
+    it — then q is the median of those near the smallest; otherwise (a signal with
+    noise and no visible grid) the noise-equivalent quantum ``sqrt(12) σ`` of the
+    changes' robust spread. Returns 0 when there are too few changes to tell.
+    """
+    obs = params.observer
+    if obs.wheel_speed_resolution > 0:
+        return float(obs.wheel_speed_resolution)
+    ww = np.asarray(wheel_speed, dtype=np.float64)
+    m = max(1, int(round(obs.wheel_speed_period / dt))) if dt > 0 else 1
+    x = ww[::m]
+    d = np.diff(x)
+    d = d[np.isfinite(d)]
+    nz = np.abs(d[d != 0.0])
+    if nz.size < 20:
+        return 0.0
+    q0 = float(np.percentile(nz, 5))
+    k = nz / q0
+    small = k < 20.5
+    on_grid = np.abs(k[small] - np.rint(k[small])) < 0.15
+    if on_grid.size and np.mean(on_grid) > 0.8:
+        return float(np.median(nz[np.rint(k) == 1.0]))
+    sigma = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / np.sqrt(2.0)
+    return float(np.sqrt(12.0) * sigma)
+
+
+def filter_law(params: Params, quantum: float) -> tuple[float, float]:
+    """``(τ_min, c)`` of the reverse filter's lag per gear, ``τ_r(R) = max(τ_min, c
+    R^(-2/3))`` [s], ``R = i_t i_f`` (``τ_min`` in neutral).
+
+    The quantization of the wheel speed (step ``q``, one update every ``T``), as a
+    white error of variance ``q²/12`` at the update rate, differentiated and filtered by
+    ``P^2`` (two stages of ``τ/2``) leaves an acceleration noise of standard deviation
+    ``q sqrt(T / (6 τ³))`` [rad/s²], i.e. ``J_v q sqrt(T / (6 τ³)) / R`` [N m] at the
+    clutch. Keeping that below ``σ = [observer] reverse_torque_noise`` takes ``τ >=
+    (T/6)^(1/3) (J_v q / (R σ))^(2/3)``. ``τ_min = reverse_filter_time_constant``. With
+    ``σ = 0`` or ``q = 0``, ``c = 0`` (one τ_r in every gear).
+    """
+    obs = params.observer
+    tau_min = float(obs.reverse_filter_time_constant)
+    sigma = float(obs.reverse_torque_noise)
+    period = float(obs.wheel_speed_period)
+    if sigma <= 0 or quantum <= 0 or period <= 0:
+        return tau_min, 0.0
+    jv = params.vehicle.equivalent_inertia
+    return tau_min, float((period / 6.0) ** (1 / 3) * (jv * quantum / sigma) ** (2 / 3))
+
+
+def filter_time_constants(mode: np.ndarray, ratio: np.ndarray, law: tuple[float, float]
+                          ) -> np.ndarray:
+    """τ_r per sample [s] from :func:`filter_law` (``τ_min`` in neutral)."""
+    tau_min, c = law
+    r = np.where(np.asarray(mode) != NEUTRAL, np.asarray(ratio, dtype=np.float64), np.inf)
+    with np.errstate(divide="ignore"):
+        return np.maximum(tau_min, c * r ** (-2.0 / 3.0))
+
+
+def road_load(wheel_speed: np.ndarray, params: Params,
+              road_grade: np.ndarray | None = None) -> np.ndarray:
+    """T_v of eq. (13) at the wheel [N m] (:func:`clutchcal.estimators.road_load.road_load`
+    with ``params.vehicle``)."""
+    return _road_load(wheel_speed, params.vehicle, road_grade)
 
 
 def alignment(dt: float, params: Params) -> tuple[int, int]:
@@ -101,33 +172,6 @@ def alignment(dt: float, params: Params) -> tuple[int, int]:
     m = max(1, int(round(obs.wheel_speed_period / dt)))
     d = max(0, int(np.floor(obs.wheel_speed_latency / dt + (m - 1) / 2 + 0.5 + 1e-9)))
     return m, d
-
-
-def road_load(wheel_speed: np.ndarray, params: Params,
-              road_grade: np.ndarray | None = None) -> np.ndarray:
-    """T_v of eq. (13) at the wheel [N m], from the nominal vehicle parameters.
-
-    ``v_x = r_w ω_w``; rolling resistance ``K_rr m_v g cos θ`` with the sign of ``v_x``
-    (faded to zero below :data:`ROLLING_FADE_SPEED`), drag ``ρ C_d A v_x |v_x| / 2``.
-    """
-    veh = params.vehicle
-    v = veh.wheel_radius * wheel_speed
-    mg = veh.mass * G
-    if road_grade is None:      # the same operations in place (no clip: min and max)
-        roll = np.divide(v, ROLLING_FADE_SPEED)
-        np.minimum(roll, 1.0, out=roll)
-        np.maximum(roll, -1.0, out=roll)
-        roll *= veh.rolling_resistance * mg
-        drag = np.abs(v)
-        v *= 0.5 * veh.air_density * veh.drag_area
-        v *= drag
-        v += roll
-        v *= veh.wheel_radius
-        return v
-    roll = veh.rolling_resistance * mg * np.clip(v / ROLLING_FADE_SPEED, -1.0, 1.0)
-    force = roll + 0.5 * veh.air_density * veh.drag_area * v * np.abs(v)
-    force = force + mg * np.sin(road_grade) + roll * (np.cos(road_grade) - 1.0)
-    return veh.wheel_radius * force
 
 
 def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
@@ -172,13 +216,14 @@ def balance_terms(motor_torque: np.ndarray, motor_speed: np.ndarray,
 
 
 def _balance_compiled(motor_torque, motor_speed, wheel_speed, mode, ratio, params,
-                           m_avg, d, shaft1, shaft2, road_grade, *, dt=1.0,
-                           filter_pole=0.0, filter_order=0, out=None):
+                      m_avg, d, shaft1, shaft2, road_grade, *, dt=1.0,
+                      law=(0.0, 0.0), filter_order=0, out=None):
     """:func:`balance_terms` (wheel-speed form) in one compiled pass
     (:func:`._kernels.balance`): the delayed inputs are read ``d`` samples back, never
     copied. Returns ``(q, v)``, or with ``filter_order = n >= 1`` ``P^n (Δq / dt + v)``
-    alone (into ``out``)."""
+    alone (into ``out``), the lag per gear by ``law`` (:func:`filter_law`)."""
     dl, veh = params.driveline, params.vehicle
+    rl = coefficients(veh)
     je1, je2 = dl.input_inertia
     n = motor_speed.shape[0]
     dq = np.empty(n) if out is None else out
@@ -190,9 +235,8 @@ def _balance_compiled(motor_torque, motor_speed, wheel_speed, mode, ratio, param
         f64(shaft1) if shafts else EMPTY, f64(shaft2) if shafts else EMPTY,
         EMPTY if road_grade is None else f64(road_grade), int(m_avg), int(d),
         float(dl.motor_inertia), float(je1), float(je2), float(veh.equivalent_inertia),
-        float(veh.wheel_radius), float(veh.rolling_resistance * (veh.mass * G)),
-        ROLLING_FADE_SPEED, float(0.5 * veh.air_density * veh.drag_area),
-        float(veh.mass * G), float(dt), float(filter_pole), int(filter_order), dq, v)
+        rl["wheel_radius"], rl["roll_gain"], rl["roll_speed"], rl["drag_gain"],
+        rl["weight"], float(dt), float(law[0]), float(law[1]), int(filter_order), dq, v)
     if filter_order:
         return dq
     return np.cumsum(dq, out=dq), v
@@ -203,6 +247,7 @@ def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
                    dt: float, params: Params, *, shaft1: np.ndarray | None = None,
                    shaft2: np.ndarray | None = None, road_grade: np.ndarray | None = None,
                    offline: bool = False, reference: bool = False,
+                   quantum: float | None = None,
                    out: np.ndarray | None = None) -> np.ndarray:
     """T̂_ec,r of eq. (22)–(25) over one segment [N m].
 
@@ -218,15 +263,27 @@ def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
     shaft1, shaft2 : ω_c1, ω_c2 [rad/s], or None (then ``ω_c = i_t i_f ω_w``)
     road_grade : θ_road [rad], or None (0)
     offline : zero-phase derivative (non-causal)
-    reference : per-sample reference loop for the filter (same ``q``, ``v``)
+    reference : the plain per-sample loop :func:`reverse_torque_reference` (no shared code
+        with the fast path but :func:`alignment` and :func:`filter_law`)
+    quantum : the wheel speed's resolution q [rad/s] (:func:`wheel_speed_quantum`; None:
+        estimated from this segment)
     out : (n,) array the fast (compiled, causal) path writes into, or None
 
     The fast path is one compiled pass (:func:`._kernels.balance`), the filter ``P^n``
-    run as ``n`` first-order stages like :func:`~.derivative.balance_filter_reference`.
+    run as ``n`` first-order stages like :func:`~.derivative.balance_filter_reference`,
+    its lag per gear by :func:`filter_law`. The shaft form
+    (``shaft_acceleration = 1``) keeps ``reverse_filter_time_constant`` in every gear.
     """
     obs = params.observer
     tau, order = obs.reverse_filter_time_constant, obs.reverse_filter_order
     m_avg, d = alignment(dt, params)
+    if quantum is None:
+        quantum = wheel_speed_quantum(wheel_speed, dt, params)
+    law = filter_law(params, quantum)
+    if reference and not offline:
+        return reverse_torque_reference(motor_torque, motor_speed, wheel_speed, mode,
+                                        ratio, dt, params, shaft1=shaft1, shaft2=shaft2,
+                                        road_grade=road_grade, quantum=quantum)
     if offline:
         q, v = balance_terms(motor_torque, motor_speed, wheel_speed, mode, ratio, dt, params,
                              shaft1=shaft1, shaft2=shaft2, road_grade=road_grade)
@@ -235,11 +292,10 @@ def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
     if not reference and not (shafts and obs.shaft_acceleration > 0.5):
         # balance and P^n (dq/dt + v) in one compiled pass
         n_st = max(1, int(round(order)))
-        pole = balance_poles(dt, tau, n_st)[0]
         return _balance_compiled(motor_torque, motor_speed, wheel_speed, mode, ratio,
-                                      params, m_avg, d, shaft1 if shafts else None,
-                                      shaft2 if shafts else None, road_grade, dt=dt,
-                                      filter_pole=pole, filter_order=n_st, out=out)
+                                 params, m_avg, d, shaft1 if shafts else None,
+                                 shaft2 if shafts else None, road_grade, dt=dt,
+                                 law=law, filter_order=n_st, out=out)
     q, v = balance_terms(motor_torque, motor_speed, wheel_speed, mode, ratio, dt, params,
                          shaft1=shaft1, shaft2=shaft2, road_grade=road_grade)
     dq = np.zeros_like(q)
@@ -250,12 +306,17 @@ def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
 
 
 def reverse_torque_reference(motor_torque, motor_speed, wheel_speed, mode, ratio, dt,
-                             params, *, shaft1=None, shaft2=None, road_grade=None):
-    """Plain per-sample loop of eq. (22)–(25): one derivative filter per speed, one
-    low-pass per torque, equation chosen per sample; for tests of the fast path."""
+                             params, *, shaft1=None, shaft2=None, road_grade=None,
+                             quantum=None):
+    """Plain per-sample loop of eq. (22)–(25), independent of the compiled balance:
+    the averaged wheel speed, the delayed inputs, the momentum increments and the road
+    load (:func:`clutchcal.estimators.road_load.road_load`) computed sample by sample,
+    then ``n`` filter stages with the per-gear lag of :func:`filter_law`; for tests of
+    the fast path. The shaft form (``shaft_acceleration = 1``) is not covered."""
     dl, veh = params.driveline, params.vehicle
-    tau = params.observer.reverse_filter_time_constant
     m_avg, d = alignment(dt, params)
+    if quantum is None:
+        quantum = wheel_speed_quantum(wheel_speed, dt, params)
     raw_w = wheel_speed.tolist()
     n = len(raw_w)
     # the wheel speed averaged over the last M samples (the first one before the start)
@@ -288,6 +349,7 @@ def reverse_torque_reference(motor_torque, motor_speed, wheel_speed, mode, ratio
                     dq += je * rt[k] * (ww[k] - ww[k - 1])
             dqs[k] = dq
         vs[k] = -tm[k] + (tv[k] / rt[k] if m != NEUTRAL else 0.0)
-    # the filter: n stages of tau/n on dq/dt + v, at rest on v[0]
-    return balance_filter_reference(np.asarray(dqs), np.asarray(vs), dt, tau,
+    # the filter: n stages of tau/n on dq/dt + v, at rest on v[0], tau per gear
+    taus = filter_time_constants(np.asarray(md), np.asarray(rt), filter_law(params, quantum))
+    return balance_filter_reference(np.asarray(dqs), np.asarray(vs), dt, taus,
                                     params.observer.reverse_filter_order)

@@ -50,9 +50,12 @@ from clutchcal.estimators.derivative import (
 from clutchcal.params import Params
 from clutchcal.signals import runs
 
-#: Seconds after a window opens before C_i is updated: the engine clutch has just
-#: locked (or the transmission just opened) and the filters have just restarted.
-SETTLE_TIME = 0.5
+#: Bounds of a physical C_i [-]: an ECU torque model off by more than a factor 2 is
+#: broken, not miscalibrated.
+BOUNDS = (0.5, 2.0)
+#: Raw nominal torque [N m] (filtered, ``p``) below which a sample carries too little
+#: information on C_i to enter the fit.
+FIT_MIN_TORQUE = 1.0
 
 
 @dataclass(frozen=True)
@@ -72,12 +75,13 @@ def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
     """``r``, ``p`` over the idle-charging windows.
 
     The filters restart at each window's start; samples of the first
-    :data:`SETTLE_TIME` of a window are left out (``time`` gives the time base; by
-    default ``dt`` apart). The fast path is one compiled pass
+    ``[modes] idle_settle_time`` of a window are left out (``time`` gives the time
+    base; by default ``dt`` apart). The fast path is one compiled pass
     (:func:`._kernels.scaling_inputs`); ``reference`` runs the per-sample reference
     filters of :mod:`.derivative` window by window.
     """
     tau = params.observer.derivative_time_constant
+    settle = params.modes.idle_settle_time
     jd, jm = params.driveline.engine_inertia, params.driveline.motor_inertia
     spans = runs(mask, segments)
     if not reference:     # one compiled pass over the windows
@@ -90,7 +94,7 @@ def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
             float(dt), f64(engine_torque_raw),
             f64(engine_speed), f64(motor_torque),
             f64(motor_speed), float(jm), float(jd), float(tau),
-            SETTLE_TIME, index, r, p)
+            float(settle), index, r, p)
         return ScalingInputs(index[:m], r[:m], p[:m])
     idx, rs, ps = [], [], []
     for s, e in spans:
@@ -99,7 +103,7 @@ def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
         ps.append(lowpass_reference(engine_torque_raw[s:e], dt, tau))
         idx.append(np.arange(s, e))
         tt = time[s:e] if time is not None else np.arange(e - s) * dt
-        keep = tt >= tt[0] + SETTLE_TIME - 1e-9
+        keep = tt >= tt[0] + settle - 1e-9
         rs[-1], ps[-1], idx[-1] = rs[-1][keep], ps[-1][keep], idx[-1][keep]
     if not idx:
         z = np.empty(0)
@@ -107,22 +111,101 @@ def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
     return ScalingInputs(np.concatenate(idx), np.concatenate(rs), np.concatenate(ps))
 
 
-def batch_torque_constant(inputs: ScalingInputs) -> tuple[float, float, int] | None:
-    """Least-squares C_i over the windows: ``argmin sum (r - C p)^2``.
+def idle_charging_inputs(log, params: Params, *, reference: bool = False
+                         ) -> ScalingInputs | None:
+    """:func:`scaling_inputs` of a whole :class:`~clutchcal.signals.Log`: its
+    idle-charging windows (:func:`~clutchcal.estimators.modes.idle_charging`, the
+    engine clutch state of :func:`~clutchcal.estimators.modes.log_clutch_state`), or
+    None when the log lacks a signal of eq. (25)."""
+    from clutchcal.estimators import modes
+    from clutchcal.estimators.chain import SCALING_SIGNALS, log_dt
 
-    Returns ``(C_i, stderr, samples)``, or None without usable samples. This is what
-    "calibrated beforehand" (§4.2, Table 4) means when no calibration file is given.
-    """
-    p, r = inputs.p, inputs.r
-    ok = p > 1.0
-    n = int(np.count_nonzero(ok))
-    if n < 10:
+    if any(s not in log for s in SCALING_SIGNALS):
         return None
-    p, r = p[ok], r[ok]
-    c = float(np.dot(p, r) / np.dot(p, p))
-    res = r - c * p
-    stderr = float(np.sqrt(np.dot(res, res) / (n - 1) / np.dot(p, p)))
-    return c, stderr, n
+    state = modes.log_clutch_state(log, params.modes)
+    if state is None:
+        return None
+    mask = modes.idle_charging(log["gear"], log["clutch1_engaged"], log["clutch2_engaged"],
+                               state, log["engine_speed"], log["engine_torque_nominal"],
+                               thresholds=params.modes)
+    return scaling_inputs(mask, log.segments, log["engine_torque_nominal"],
+                          log["engine_speed"], log["motor_torque"], log["motor_speed"],
+                          log_dt(log), params, time=log.time, reference=reference)
+
+
+@dataclass(frozen=True)
+class TorqueConstantFit:
+    """The batch least-squares C_i of :func:`torque_constant_fit`.
+
+    Attributes
+    ----------
+    value, stderr : C_i [-] and its autocorrelation-consistent standard error
+    samples : samples used; windows : contiguous runs of them
+    n_effective : effective samples of the HAC error
+    residual_rms : [N m]; r_squared : about 0 (no intercept)
+    physical : within :data:`BOUNDS`
+    """
+
+    value: float
+    stderr: float
+    samples: int
+    windows: int
+    n_effective: float
+    residual_rms: float
+    r_squared: float
+    physical: bool
+
+
+def window_blocks(inputs: ScalingInputs, min_torque: float = FIT_MIN_TORQUE
+                  ) -> list[np.ndarray]:
+    """Positions into ``inputs`` of each window's usable samples (``p > min_torque``),
+    one array per run of consecutive sample indices."""
+    idx = inputs.index
+    if idx.size == 0:
+        return []
+    cut = np.flatnonzero(np.diff(idx) != 1) + 1
+    out = []
+    for pos in np.split(np.arange(idx.size), cut):
+        pos = pos[inputs.p[pos] > min_torque]
+        if pos.size:
+            out.append(pos)
+    return out
+
+
+def torque_constant_fit(inputs: ScalingInputs, *, hac_lag_samples: int | None = None,
+                        min_samples: int = 10,
+                        min_torque: float = FIT_MIN_TORQUE) -> TorqueConstantFit | None:
+    """C_i by least squares over the idle-charging windows: ``argmin Σ (r - C p)²``.
+
+    The one batch fit of C_i in clutchcal: the estimators' start value ("calibrated
+    beforehand", §4.2, Table 4, when no calibration file is given), ``calibrate``'s
+    ``[engine] torque_constant`` and the Kalman model's use it, on the causal filter
+    pair of :func:`scaling_inputs` (both sides through the same filters). The standard
+    error is autocorrelation-consistent (:func:`clutchcal.calibration.lsq.linear_fit`,
+    Bartlett bandwidth ``hac_lag_samples``, default 100). Returns None with fewer than
+    ``min_samples`` samples above ``min_torque`` [N m].
+    """
+    from clutchcal.calibration.lsq import linear_fit
+
+    blocks = window_blocks(inputs, min_torque)
+    n = int(sum(b.size for b in blocks))
+    if n < min_samples:
+        return None
+    lag = 100 if hac_lag_samples is None else max(1, int(hac_lag_samples))
+    fit = linear_fit([(inputs.p[b][:, None], inputs.r[b]) for b in blocks], hac_lags=lag)
+    c, se = float(fit.coef[0]), float(fit.stderr[0])
+    return TorqueConstantFit(c, se, n, len(blocks), float(fit.n_effective[0]),
+                             fit.residual_rms, fit.r_squared,
+                             bool(np.isfinite(c) and BOUNDS[0] <= c <= BOUNDS[1]))
+
+
+def batch_torque_constant(inputs: ScalingInputs) -> tuple[float, float, int] | None:
+    """``(C_i, stderr, samples)`` of :func:`torque_constant_fit`, or None without usable
+    samples or with a C_i outside :data:`BOUNDS` (not physical: not used)."""
+    fit = torque_constant_fit(inputs)
+    if fit is None or not fit.physical:
+        return None
+    return fit.value, fit.stderr, fit.samples
 
 
 def torque_constant_trajectory(inputs: ScalingInputs, n: int, dt: float, gain: float,
