@@ -36,7 +36,24 @@ VARIATIONS = {
         MODEL_ERRORS),
     "C_i 0.9 (ECU reads high)": (
         TRUE_VEHICLE, dataclasses.replace(MODEL_ERRORS, engine_torque_scale=1.11)),
+    "coarse wheel speed 0.0625 km/h": (TRUE_VEHICLE, MODEL_ERRORS),
 }
+#: Sensors per variation (default: the built-in CAN-like set).
+SENSORS = {"coarse wheel speed 0.0625 km/h": {"wheel_speed": 2.0}}
+
+
+def sensors_for(name):
+    """The variation's sensor set: the wheel speed's resolution scaled."""
+    from clutchcal.sim.truth import SensorSet
+
+    scale = SENSORS.get(name)
+    if not scale:
+        return None
+    base = SensorSet().sensors
+    out = dict(base)
+    for k, f in scale.items():
+        out[k] = dataclasses.replace(base[k], resolution=base[k].resolution * f)
+    return SensorSet(out)
 
 
 def nominal_for(truth):
@@ -47,11 +64,12 @@ def nominal_for(truth):
     return dataclasses.replace(p, vehicle=veh, source="nominal of a variation")
 
 
-def run(scenario, truth, errors, rate, seeds):
+def run(scenario, truth, errors, rate, seeds, sensors=None):
     params = nominal_for(truth)
     acc = {}
     for seed in seeds:
-        log = simulate(scenario, seed=seed, rate=rate, truth=truth, errors=errors)
+        log = simulate(scenario, seed=seed, rate=rate, truth=truth, errors=errors,
+                       sensors=sensors)
         est = run_estimators(log, params, only=[r for r in ROWS if r != "combined_paper"]
                              + (["combined_paper"] if _has_paper() else []))
         m = evaluate(log, est)
@@ -78,7 +96,7 @@ def main(argv=None) -> int:
     for sc in a.scenarios:
         for name, (truth, errors) in VARIATIONS.items():
             for rate in a.rates:
-                rms = run(sc, truth, errors, rate, a.seeds)
+                rms = run(sc, truth, errors, rate, a.seeds, sensors_for(name))
                 b = rms["nominal_scaled"]
                 imp = [100 * (1 - rms[k] / b) for k in ("forward", "combined")]
                 if _has_paper():

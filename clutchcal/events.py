@@ -290,7 +290,7 @@ def detect_events(log: Log, *, torque_threshold: float = 10.0,
     tm = log.get("motor_torque")
     te = log.get("engine_torque_nominal")
     gear = log.get("gear")
-    in_gear = (np.ones(n, dtype=bool) if gear is None else np.rint(gear) > 0)
+    in_gear = (np.ones(n, dtype=bool) if gear is None else _modes._gear_int(gear) > 0)
     if gear is None and log.get("clutch1_engaged") is not None:
         in_gear = (log["clutch1_engaged"] > 0.5) | (log.get("clutch2_engaged", 0.0) > 0.5)
     brake = _flag(log, "brake_active", "brake_pedal")
@@ -351,7 +351,7 @@ def detect_events(log: Log, *, torque_threshold: float = 10.0,
             add(kind, _spans(f, t, gap=0.5, min_duration=0.05))
 
     if "gear_shift" in want and gear is not None:
-        for a, b, d in _shifts(log, t, np.rint(gear).astype(np.int64), shift_settle):
+        for a, b, d in _shifts(log, t, _modes._gear_int(gear).astype(np.int64), shift_settle):
             events.append(Event("gear_shift", float(t[a]), float(t[b - 1]), int(a), int(b), d))
 
     order = {k: i for i, k in enumerate(EVENT_KINDS)}

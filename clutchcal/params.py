@@ -201,7 +201,7 @@ class Modes:
         combination then runs on the engine side
     """
 
-    lock_speed_tolerance: float = 20.0 * RPM
+    lock_speed_tolerance: float = 40.0 * RPM
     min_lock_time: float = 0.1
     open_capacity: float = 1.0
     engine_running_speed: float = 500.0 * RPM

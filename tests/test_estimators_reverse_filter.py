@@ -98,14 +98,82 @@ def test_degraded_combination_is_the_forward_estimate_of_the_same_sample():
     close(combined_estimate(f, r, lff, lfb, 0.01, reference=True), f, rtol=1e-12)
 
 
-@pytest.mark.parametrize("scenario", ["paper", "proving-ground"])
-def test_combined_beats_forward_beats_nominal(scenario):
-    """Table 4's order, causal, with the default gains and the production sensors."""
-    log = simulate(scenario, seed=2)
-    m = evaluate(log, run_estimators(log, PARAMS, only=["nominal_scaled", "forward",
-                                                         "reverse", "combined"]))
-    rms = m.rms_nm
+ROWS = ["nominal_scaled", "forward", "reverse", "combined", "combined_paper"]
+
+
+def _mean_improvement(scenario, params=PARAMS, truth=None, seeds=(1, 2, 3)):
+    """Improvement over the scaled nominal torque [%], mean over the seeds' RMS."""
+    from clutchcal.sim import TRUE_VEHICLE
+
+    rms = {}
+    for seed in seeds:
+        log = simulate(scenario, seed=seed, truth=truth or TRUE_VEHICLE)
+        m = evaluate(log, run_estimators(log, params, only=ROWS))
+        for k, v in m.rms_nm.items():
+            rms.setdefault(k, []).append(v)
+    mean = {k: float(np.mean(v)) for k, v in rms.items()}
+    return {k: 100 * (1 - mean[k] / mean["nominal_scaled"]) for k in mean}, mean
+
+
+def test_table4_on_the_paper_scenario_within_a_point_of_the_measured_figures():
+    """Table 4's order, causal, default gains, production sensors, seeds 1-3 at 100 Hz.
+
+    Measured (README, accuracy): forward 27.9 %, clutchcal's combined 32.5 %, the
+    paper's eq. (28) 34.0 % better than the scaled nominal torque (the paper's bars:
+    12.4 % and 30.4 %). A regression of 1.5 % in a row's RMS fails here.
+    """
+    imp, rms = _mean_improvement("paper")
+    assert imp["forward"] >= 27.0
+    assert imp["combined"] >= 31.7
+    assert imp["combined_paper"] >= 33.2
     assert rms["nominal_scaled"] > rms["forward"] > rms["combined"]
-    if scenario == "paper":
-        assert m.improvement_pct["combined"] >= 30.4
-        assert m.improvement_pct["forward"] >= 12.4
+
+
+def test_proving_ground_keeps_its_measured_order():
+    # measured: forward 26.1 %, combined 28.8 %, combined_paper 22.8 % (without the
+    # shift degradation the paper's rule passes the shifts' reverse error)
+    imp, rms = _mean_improvement("proving-ground", seeds=(1,))
+    assert imp["forward"] >= 25.2
+    assert imp["combined"] >= 27.8
+    assert rms["combined"] < rms["forward"] < rms["nominal_scaled"]
+
+
+HEAVY = {"mass": 2300.0, "shaft_stiffness": 6000.0, "shaft_damping": 150.0}
+LIGHT = {"mass": 1300.0, "shaft_stiffness": 18000.0}
+
+
+def _variation(fields):
+    import dataclasses
+
+    from clutchcal.sim import TRUE_VEHICLE
+
+    truth = dataclasses.replace(TRUE_VEHICLE, **fields)
+    veh = dataclasses.replace(PARAMS.vehicle, mass=truth.mass,
+                              equivalent_inertia=round(1.1 * truth.equivalent_inertia, 1))
+    return truth, dataclasses.replace(PARAMS, vehicle=veh)
+
+
+def test_other_plants_heavy_with_soft_shafts_and_light_with_stiff_ones():
+    """Plant variations (mass, drive-shaft stiffness: a different J_v and driveline
+    mode, so the seeds' checks are not the same drive with other noise). Measured,
+    seeds 1-3: heavy forward 30.3 / combined 34.1 / paper 36.4 %; light 23.2 / 20.4 /
+    22.6 % (on the light car the combination is *worse* than the forward observer:
+    a known miss, README)."""
+    truth, params = _variation(HEAVY)
+    imp, rms = _mean_improvement("paper", params, truth)
+    assert imp["forward"] >= 29.4 and imp["combined"] >= 33.2
+    assert imp["combined_paper"] >= 35.5
+    assert rms["combined"] < rms["forward"]
+    truth, params = _variation(LIGHT)
+    imp, rms = _mean_improvement("paper", params, truth)
+    assert imp["forward"] >= 22.3 and imp["combined"] >= 19.5
+    assert rms["combined"] < 1.05 * rms["forward"]
+
+
+def test_per_gear_filter_sizing_helps_the_heavy_vehicle():
+    # one τ_r for every gear (reverse_torque_noise = 0) against the per-gear law
+    truth, params = _variation(HEAVY)
+    _, sized = _mean_improvement("paper", params, truth, seeds=(1,))
+    _, flat = _mean_improvement("paper", params.with_observer(reverse_torque_noise=0.0),
+                                truth, seeds=(1,))
+    assert sized["combined"] < 0.99 * flat["combined"]

@@ -413,7 +413,7 @@ def test_report_runs_the_estimators_once_and_says_what_it_left_out(monkeypatch):
     assert len(calls) == 1
     assert "reverse" not in est.columns and "kalman" not in est.columns
     assert "forward" in est.columns and "combined" not in est.columns
-    assert any("reverse, combined, kalman, smoother" in n and "wheel_speed" in n
+    assert any("reverse, combined, combined_paper, kalman, smoother" in n and "wheel_speed" in n
                for n in notes), notes
 
 
