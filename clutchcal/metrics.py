@@ -19,7 +19,7 @@ import json
 import math
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -41,7 +41,8 @@ ROW_LABELS = {
     "forward": "Forward-direction (unknown input observer)",
     "forward_feedforward": "Forward-direction with map feedforward",
     "reverse": "Reverse-direction (wheel speed)",
-    "combined": "Combined (forward and reverse)",
+    "combined": "Combined, clutchcal's variant (eq. 28, also degraded in shifts)",
+    "combined_paper": "Combined, the paper's eq. (28) (L_ff = 0 under brake/ABS/TCS)",
     "kalman": "Kalman filter",
     "smoother": "RTS smoother (offline)",
 }
@@ -129,6 +130,10 @@ class Metrics:
     rms_nm : estimator -> RMS error [N m]
     improvement_pct : estimator -> % lower RMS than ``nominal_scaled``
     source : the log
+    engine_side_fraction : estimator -> fraction of the log it ran on the engine side
+        alone (:attr:`clutchcal.estimators.Estimates.engine_side`)
+    causality : estimator -> ``"causal"``, ``"calibrated on this log"``, ...
+        (:attr:`clutchcal.estimators.Estimates.causality`)
     """
 
     reference: str
@@ -138,13 +143,21 @@ class Metrics:
     rms_nm: dict[str, float]
     improvement_pct: dict[str, float]
     source: str = ""
+    engine_side_fraction: dict[str, float] = field(default_factory=dict)
+    causality: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """The ``--metrics`` JSON of DESIGN.md."""
-        return {"reference": self.reference,
-                "window": {"description": self.window_description, "samples": self.samples,
-                           "seconds": self.seconds},
-                "rms_nm": dict(self.rms_nm), "improvement_pct": dict(self.improvement_pct)}
+        """The ``--metrics`` JSON of DESIGN.md (with ``engine_side_fraction`` and
+        ``causality`` beside its keys)."""
+        out = {"reference": self.reference,
+               "window": {"description": self.window_description, "samples": self.samples,
+                          "seconds": self.seconds},
+               "rms_nm": dict(self.rms_nm), "improvement_pct": dict(self.improvement_pct)}
+        if self.engine_side_fraction:
+            out["engine_side_fraction"] = dict(self.engine_side_fraction)
+        if self.causality:
+            out["causality"] = dict(self.causality)
+        return out
 
     def to_json(self) -> str:
         """:meth:`to_dict` as indented JSON (NaN as null)."""
@@ -210,5 +223,8 @@ def evaluate(log: Log, estimates, *, window: np.ndarray | None = None,
         rms[k] = float(np.sqrt(np.mean(err * err))) if err.size else float("nan")
     imp = improvement(rms)
     seconds = float(window.sum()) * log_dt(log)     # the gaps between segments excluded
+    side = getattr(estimates, "engine_side", {})
+    frac = {k: float(np.mean(v)) if v.size else 0.0 for k, v in side.items() if k in rms}
+    causality = {k: v for k, v in getattr(estimates, "causality", {}).items() if k in rms}
     return Metrics(estimates.reference_name, desc, int(window.sum()),
-                   seconds, rms, imp, log.source)
+                   seconds, rms, imp, log.source, frac, causality)

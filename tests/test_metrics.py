@@ -23,7 +23,11 @@ def test_metrics_keys_window_and_ordering(paper):
     est = run_estimators(paper, default_params())
     m = evaluate(paper, est)
     d = json.loads(m.to_json())
-    assert set(d) == {"reference", "window", "rms_nm", "improvement_pct"}
+    assert set(d) == {"reference", "window", "rms_nm", "improvement_pct",
+                      "engine_side_fraction", "causality"}
+    assert d["engine_side_fraction"]["forward"] == 1.0
+    assert 0 < d["engine_side_fraction"]["combined"] < 1
+    assert d["causality"]["forward"] == "calibrated on this log"
     assert d["reference"] == "clutch_torque_true"
     assert set(d["window"]) == {"description", "samples", "seconds"}
     assert "engine clutch not open" in d["window"]["description"]
