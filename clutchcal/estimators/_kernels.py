@@ -43,7 +43,7 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 #: importing clutchcal does not import numba (~0.5 s with its first cache load).
 KERNELS = ("observer2", "engaged_ratio", "balance", "switched_first_order",
            "reverse_mode_degraded", "idle_charging", "torque_constant_law",
-           "feedforward_form", "scaling_inputs")
+           "feedforward_form", "scaling_inputs", "wheel_slip")
 
 
 #: The "input not logged" arguments of the kernels (float64, bool).
@@ -292,19 +292,21 @@ def _switched_first_order(forward, reverse, lff, lfb, degraded, gains, dt, out):
 
 
 def _reverse_mode_degraded(gear, clutch1, clutch2, flag1, flag2, flag3, shifts, mode,
-                           degraded):
+                           degraded, flags_only):
     """:func:`clutchcal.estimators.modes.reverse_mode` into ``mode`` (int8) and, when
     ``degraded`` is not empty, the mask of eq. (28)'s degraded gains before the hold:
     any flag above 0.5 (``flag*`` empty when not logged), a clutch engaged with an
     unknown gear (:func:`clutchcal.estimators.modes.unknown_gear`) or, with ``shifts``,
     a DCT shift (:func:`clutchcal.estimators.modes.shifting`). ``shifts`` < 0: the
-    flags alone (the paper's condition; no unknown gear either)."""
+    flags alone (the paper's condition; no unknown gear either). ``flags_only``, when
+    not empty, receives the flags alone as well (both masks in one pass)."""
     if (clutch1.shape[0] != gear.shape[0] or clutch2.shape[0] != gear.shape[0] or
             mode.shape[0] != gear.shape[0]):
         raise ValueError("arrays of different lengths")
     n = gear.shape[0]
     flags = (flag1.shape[0] == n, flag2.shape[0] == n, flag3.shape[0] == n)
     want = degraded.shape[0] == n
+    both = flags_only.shape[0] == n
     for k in range(n):
         g = _gear(gear[k])
         unknown = g == -999
@@ -321,11 +323,40 @@ def _reverse_mode_degraded(gear, clutch1, clutch2, flag1, flag2, flag3, shifts, 
             continue
         dg = ((flags[0] and flag1[k] > 0.5) or (flags[1] and flag2[k] > 0.5)
               or (flags[2] and flag3[k] > 0.5))
+        if both:
+            flags_only[k] = dg
         if shifts >= 0 and not dg:
             dg = unknown and md != 0
         if shifts > 0 and not dg and g > 0:
             dg = (c1 and c2) or md == (2 if odd else 1)
         degraded[k] = dg
+
+
+def _wheel_slip(wheel_speed, vehicle_speed, wheel_radius, ratio, min_speed, starts, stops,
+                periods, dts, max_acc, out):
+    """:func:`clutchcal.estimators.modes.wheel_slip` into ``out`` (bool): slip against
+    ``vehicle_speed`` (empty: not logged), and the change of ``r_w ω_w`` over ``periods[i]``
+    samples (``dts[i]`` apart) of segment ``starts[i]:stops[i]`` above ``max_acc``
+    [m/s²] (the samples of that span marked)."""
+    n = wheel_speed.shape[0]
+    if out.shape[0] != n:
+        raise ValueError("arrays of different lengths")
+    has_v = vehicle_speed.shape[0] == n
+    for k in range(n):
+        s = False
+        if has_v:
+            v = vehicle_speed[k]
+            dv = abs(wheel_radius * wheel_speed[k] - v)
+            s = dv > ratio * max(abs(v), min_speed)
+        out[k] = s
+    for i in range(starts.shape[0]):
+        a, b, m = starts[i], stops[i], periods[i]
+        lim = max_acc * m * dts[i]      # |Δω_w| r_w / (m dt) > max_acc
+        for k in range(a + m, b):
+            if abs(wheel_speed[k] - wheel_speed[k - m]) * wheel_radius > lim:
+                for j in range(k - m, k + 1):
+                    out[j] = True
+    return out
 
 
 def _idle_charging(gear, clutch1, clutch2, state, engine_speed, engine_torque,

@@ -20,6 +20,7 @@ a 5–15 % gain at twice the run-to-run spread.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +40,6 @@ from clutchcal.estimators.forward import (
 from clutchcal.estimators.nominal import nominal_torque
 from clutchcal.estimators.reverse import (
     filter_law,
-    filter_time_constants,
     reverse_torque,
     wheel_speed_quantum,
 )
@@ -76,8 +76,7 @@ def log_dt(log: Log) -> float:
 
 
 def mode_and_degraded(log: Log, obs, params: Params | None = None, *,
-                      paper: bool = False
-                      ) -> tuple[np.ndarray | None, np.ndarray | None]:
+                      paper: bool = False, with_paper: bool = False):
     """``(mode, degraded)``: :func:`.modes.reverse_mode` over the log (None if it lacks
     the gear or a clutch), and the degraded-gain mask of eq. (28) (None without
     ``obs``), the mode and the flag part in one compiled pass
@@ -88,7 +87,8 @@ def mode_and_degraded(log: Log, obs, params: Params | None = None, *,
     clutch engaged, DCT shifts with ``[observer] degrade_in_shifts``, and, with
     ``params``, wheel slip seen in the log (:func:`.modes.wheel_slip`); then extended by
     ``[observer] degraded_hold``. ``paper=True``: the paper's §3.4 condition, brake,
-    ABS and TCS only, no hold.
+    ABS and TCS only, no hold. ``with_paper=True`` returns ``(mode, degraded,
+    degraded_paper)``, both masks from the one pass.
     """
     n = len(log)
     f64 = _kernels.f64
@@ -101,6 +101,7 @@ def mode_and_degraded(log: Log, obs, params: Params | None = None, *,
                                   path=log.source)
     flags = [log[f] for f in DEGRADING_FLAGS if f in log]
     degraded = None if obs is None else np.zeros(n, dtype=bool)
+    flags_only = np.zeros(n, dtype=bool) if with_paper else None
     mode = None
     if have:
         mode = np.empty(n, dtype=np.int8)
@@ -108,15 +109,20 @@ def mode_and_degraded(log: Log, obs, params: Params | None = None, *,
         _kernels.reverse_mode_degraded(
             f64(log["gear"]), f64(log["clutch1_engaged"]), f64(log["clutch2_engaged"]),
             *padded, -1 if paper else int(shifts), mode,
-            _kernels.EMPTY_MASK if degraded is None else degraded)
+            _kernels.EMPTY_MASK if degraded is None else degraded,
+            _kernels.EMPTY_MASK if flags_only is None else flags_only)
     elif degraded is not None:                  # flags only: no shifts to find
         degraded |= modes.degraded(flags, n=n)
+        if flags_only is not None:
+            flags_only |= degraded
     if degraded is not None and not paper:
         if params is not None:
             slip = modes.wheel_slip(log, params)
             if slip is not None:
                 degraded |= slip
         degraded = modes.hold(degraded, log.time, obs.degraded_hold)
+    if with_paper:
+        return mode, degraded, flags_only
     return mode, degraded
 
 
@@ -164,8 +170,10 @@ def torque_bound(log: Log, params: Params) -> float:
     for name in ("engine_torque_nominal", "motor_torque"):
         x = log.get(name)
         if x is not None and x.size:
-            m = float(np.nanmax(np.abs(x))) if np.isfinite(x).any() else 0.0
-            peak = max(peak, m)
+            with warnings.catch_warnings():       # an all-NaN signal: no peak
+                warnings.simplefilter("ignore", RuntimeWarning)
+                m = max(float(np.nanmax(x)), -float(np.nanmin(x)))
+            peak = max(peak, m) if np.isfinite(m) else peak
     return 2.0 * peak + 100.0
 
 
@@ -249,11 +257,13 @@ def reverse_inputs(log: Log, params: Params, wanted: set[str]) -> ReverseInputs:
     part = ReverseInputs()
     if not {"reverse", "combined", "combined_paper"} & wanted:
         return part
-    if "combined" in wanted:
+    if "combined" in wanted and "combined_paper" in wanted:
+        part.mode, part.degraded, part.degraded_paper = mode_and_degraded(
+            log, params.observer, params, with_paper=True)
+    elif "combined" in wanted:
         part.mode, part.degraded = mode_and_degraded(log, params.observer, params)
-    if "combined_paper" in wanted:
-        mode, part.degraded_paper = mode_and_degraded(log, params.observer, paper=True)
-        part.mode = mode if part.mode is None else part.mode
+    elif "combined_paper" in wanted:
+        part.mode, part.degraded_paper = mode_and_degraded(log, params.observer, paper=True)
     if part.mode is None:
         part.mode = mode_and_degraded(log, None)[0]
     if {"combined", "combined_paper"} & wanted:
@@ -291,9 +301,11 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
                             log["gear"])
         mode, dl = rev.mode, params.driveline
         law = filter_law(params, rev.quantum or 0.0)
-        # the wheel side is too coarse where its lag would pass the crossover of eq. (28)
-        tau_max = 1.0 / params.observer.feedback_gain if params.observer.feedback_gain > 0 \
-            else np.inf
+        # the wheel side is too coarse where its lag would pass the crossover of eq.
+        # (28), 1 / L_fb: c R^(-2/3) > 1 / L_fb  <=>  R < (c L_fb)^(3/2)
+        r_coarse = (law[1] * params.observer.feedback_gain) ** 1.5
+        all_r = np.asarray(dl.gear_ratios) * np.asarray(dl.final_drive)
+        check_coarse = r_coarse > 0 and bool(np.any(all_r < r_coarse))
     obs_kw = _observer(params)
     obs = params.observer
     gains = (obs.feedforward_gain, obs.feedback_gain, obs.feedback_gain_degraded)
@@ -336,8 +348,8 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
                 target[...] = r_seg
             # the wheel side out of its physical range, or too coarse in this gear
             fb = ~(np.abs(r_seg) <= rev.bound)
-            if law[1] > 0 and np.isfinite(tau_max):
-                fb |= filter_time_constants(mode[sl], ratio, law) > tau_max
+            if check_coarse:
+                fb |= (mode[sl] != modes.NEUTRAL) & (ratio < r_coarse)
             if rev.fallback is not None:
                 rev.fallback[sl] = fb
             if rev.degraded is not None:

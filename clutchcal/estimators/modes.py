@@ -285,7 +285,10 @@ def wheel_slip(log, params, thresholds: Modes | None = None) -> np.ndarray | Non
       ``|r_w ω_w - v_x| > wheel_slip_ratio max(|v_x|, wheel_slip_min_speed)``;
     - always: ``|r_w Δω_w / T|`` above ``max_road_acceleration``, the wheel speed's
       change over one bus period ``T`` (``[observer] wheel_speed_period``, at least one
-      sample): an acceleration the road cannot give a car.
+      sample): an acceleration the road cannot give a car (every sample of that period
+      is marked).
+
+    One compiled pass (:func:`._kernels.wheel_slip`).
 
     Returns None when the log has no ``wheel_speed``.
     """
@@ -293,27 +296,18 @@ def wheel_slip(log, params, thresholds: Modes | None = None) -> np.ndarray | Non
     ww = log.get("wheel_speed")
     if ww is None:
         return None
-    r = params.vehicle.wheel_radius
-    n = ww.shape[0]
-    out = np.zeros(n, dtype=bool)
     v = log.get("vehicle_speed")
-    if v is not None:
-        dv = np.abs(r * ww - v)
-        out |= dv > th.wheel_slip_ratio * np.maximum(np.abs(v), th.wheel_slip_min_speed)
     t = log.time
-    for s, e in log.segments:
-        if e - s < 2:
-            continue
-        dt = float((t[e - 1] - t[s]) / (e - s - 1))
-        m = max(1, int(round(params.observer.wheel_speed_period / dt)))
-        if e - s <= m:
-            continue
-        acc = np.abs(ww[s + m:e] - ww[s:e - m]) * (r / (m * dt))
-        big = acc > th.max_road_acceleration
-        # the change over (k-m, k] is attributed to every sample of that span
-        out[s + m:e] |= big
-        out[s:e - m] |= big
-    return out
+    segs = [(s, e) for s, e in log.segments if e - s >= 2]
+    dts = np.array([float((t[e - 1] - t[s]) / (e - s - 1)) for s, e in segs])
+    periods = np.array([max(1, int(round(params.observer.wheel_speed_period / d)))
+                        for d in dts], dtype=np.int64)
+    return _kernels.wheel_slip(
+        f64(ww), EMPTY if v is None else f64(v), float(params.vehicle.wheel_radius),
+        float(th.wheel_slip_ratio), float(th.wheel_slip_min_speed),
+        np.array([s for s, _ in segs], dtype=np.int64),
+        np.array([e for _, e in segs], dtype=np.int64), periods, dts,
+        float(th.max_road_acceleration), np.empty(ww.shape[0], dtype=bool))
 
 
 def degraded(flags, shifts: np.ndarray | None = None, *extra: np.ndarray | None,

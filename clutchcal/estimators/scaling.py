@@ -173,8 +173,8 @@ def window_blocks(inputs: ScalingInputs, min_torque: float = FIT_MIN_TORQUE
 
 
 def torque_constant_fit(inputs: ScalingInputs, *, hac_lag_samples: int | None = None,
-                        min_samples: int = 10,
-                        min_torque: float = FIT_MIN_TORQUE) -> TorqueConstantFit | None:
+                        min_samples: int = 10, min_torque: float = FIT_MIN_TORQUE,
+                        hac: bool = True) -> TorqueConstantFit | None:
     """C_i by least squares over the idle-charging windows: ``argmin Σ (r - C p)²``.
 
     The one batch fit of C_i in clutchcal: the estimators' start value ("calibrated
@@ -182,15 +182,27 @@ def torque_constant_fit(inputs: ScalingInputs, *, hac_lag_samples: int | None = 
     ``[engine] torque_constant`` and the Kalman model's use it, on the causal filter
     pair of :func:`scaling_inputs` (both sides through the same filters). The standard
     error is autocorrelation-consistent (:func:`clutchcal.calibration.lsq.linear_fit`,
-    Bartlett bandwidth ``hac_lag_samples``, default 100). Returns None with fewer than
-    ``min_samples`` samples above ``min_torque`` [N m].
+    Bartlett bandwidth ``hac_lag_samples``, default 100), or with ``hac=False`` the
+    white-residual one (the same value; what the estimate chain labels its start value
+    with, without the FFTs). Returns None with fewer than ``min_samples`` samples above
+    ``min_torque`` [N m].
     """
-    from clutchcal.calibration.lsq import linear_fit
-
     blocks = window_blocks(inputs, min_torque)
     n = int(sum(b.size for b in blocks))
     if n < min_samples:
         return None
+    if not hac:    # einsum, not BLAS dot: no thread start-up for a few 1e5 samples
+        p = np.concatenate([inputs.p[b] for b in blocks])
+        r = np.concatenate([inputs.r[b] for b in blocks])
+        pp, pr, rr = (float(np.einsum("i,i->", a, b)) for a, b in ((p, p), (p, r), (r, r)))
+        c = pr / pp
+        ss = max(rr - 2 * c * pr + c * c * pp, 0.0)
+        se = float(np.sqrt(ss / max(n - 1, 1) / pp))
+        return TorqueConstantFit(c, se, n, len(blocks), float(n), float(np.sqrt(ss / n)),
+                                 1.0 - ss / rr if rr > 0 else float("nan"),
+                                 bool(np.isfinite(c) and BOUNDS[0] <= c <= BOUNDS[1]))
+    from clutchcal.calibration.lsq import linear_fit
+
     lag = 100 if hac_lag_samples is None else max(1, int(hac_lag_samples))
     fit = linear_fit([(inputs.p[b][:, None], inputs.r[b]) for b in blocks], hac_lags=lag)
     c, se = float(fit.coef[0]), float(fit.stderr[0])
@@ -200,9 +212,10 @@ def torque_constant_fit(inputs: ScalingInputs, *, hac_lag_samples: int | None = 
 
 
 def batch_torque_constant(inputs: ScalingInputs) -> tuple[float, float, int] | None:
-    """``(C_i, stderr, samples)`` of :func:`torque_constant_fit`, or None without usable
-    samples or with a C_i outside :data:`BOUNDS` (not physical: not used)."""
-    fit = torque_constant_fit(inputs)
+    """``(C_i, stderr, samples)`` of :func:`torque_constant_fit` (white-residual error),
+    or None without usable samples or with a C_i outside :data:`BOUNDS` (not physical:
+    not used)."""
+    fit = torque_constant_fit(inputs, hac=False)
     if fit is None or not fit.physical:
         return None
     return fit.value, fit.stderr, fit.samples
