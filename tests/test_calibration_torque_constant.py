@@ -81,3 +81,30 @@ def test_replay_of_eq27_converges_at_the_rate_gamma_sets():
     # the γ_s it says would settle in the window time does settle
     enough = replay_scaling_law([log], PARAMS, target=target, gamma=slow.gamma_to_settle * 1.2)
     assert np.isfinite(enough.settle_time_s) and enough.settle_time_s <= enough.seconds
+
+
+def test_replay_is_the_estimate_chains_own_causal_law():
+    # from the same start value, the replay ends where the chain's C_i column ends
+    from clutchcal.estimators import run_estimators
+
+    log = simulate("paper", seed=2)
+    est = run_estimators(log, PARAMS, only=["nominal_scaled", "forward"])
+    fit = fit_torque_constant([log], PARAMS)
+    rep = replay_scaling_law([log], PARAMS, target=fit.value, initial=0.9)
+    chain = run_estimators(log, PARAMS, only=["forward"],
+                           calibration=_Cal(torque_constant=0.9))
+    assert rep.final == pytest.approx(float(chain.columns["torque_constant"][-1]), rel=1e-12)
+    # and the chain's start value (the same fit, white-residual error) is the fit's value
+    assert est.torque_constant == pytest.approx(fit.value, rel=1e-12)
+
+
+def test_a_failed_fit_is_not_replayed():
+    log = simulate("paper", seed=1)
+    with pytest.raises(CalibrationError, match="not physical"):
+        replay_scaling_law([log], PARAMS, target=5.0)
+
+
+def _Cal(**kw):
+    from clutchcal.calibration import Calibration
+
+    return Calibration(**kw)

@@ -54,6 +54,23 @@ The remaining errors are the ones §3.2 names: the offset from ``J_v`` (10 % hig
 nominal model) times the acceleration, and unmodelled loads (brakes, wind, grade, wheel
 slip) — which the combination of eq. (28) removes.
 
+Its lag per gear, from the vehicle's own numbers
+------------------------------------------------
+The figures above are the built-in car in its low gears. The noise one wheel-speed step
+``q`` leaves at the clutch scales with ``J_v q / (i_t i_f)``: a heavier vehicle, a
+coarser sensor or a top gear's small ratio make it many times larger. So ``τ_r`` is a
+floor (``reverse_filter_time_constant``), and per gear the lag is lengthened until that
+noise, ``J_v q sqrt(T / (6 τ³)) / (i_t i_f)`` for white quantization error at the update
+period ``T`` through ``P^2``, is below ``[observer] reverse_torque_noise``
+(:func:`filter_law`; ``q`` from ``wheel_speed_resolution`` or the log,
+:func:`wheel_speed_quantum`). The stages' states carry through a gear change; only the
+pole switches. Where the lag this takes would exceed the combination's crossover
+``1 / L_fb``, the wheel side carries no usable fast content in that gear and clutchcal's
+eq. (28) runs on the engine side there (:mod:`.chain`). Measured (README, "On more than
+the built-in vehicle"): with 6 N m the paper scenario is unchanged (its low gears keep
+40 ms) and the heavy and light plants and the proving ground gain 1.5-5 % in the
+combination's RMS against one τ_r in every gear.
+
 Vehicle acceleration from the input shaft (``shaft_acceleration = 1``, a deviation)
 -------------------------------------------------------------------------------------
 The TCU's input-shaft speeds are finer (0.5 rpm, i.e. ~10x the wheel speed's
