@@ -229,7 +229,10 @@ def test_degraded_mask_is_what_the_combination_uses(paper):
     assert mask.any() and not mask.all()
     # the combined column is eq. (28) with these gains, segment by segment
     est = run_estimators(paper, PARAMS, only=["forward", "reverse", "combined"])
-    lff, lfb = combination_gains(mask, 1.0, PARAMS.observer.feedback_gain,
+    # where the reverse estimate left its bound or was too coarse it falls back too
+    assert np.all(est.engine_side["combined"][mask])
+    used = np.asarray(est.engine_side["combined"])
+    lff, lfb = combination_gains(used, 1.0, PARAMS.observer.feedback_gain,
                                  PARAMS.observer.feedback_gain_degraded)
     (s, e), = paper.segments
     dt = float((paper.time[e - 1] - paper.time[s]) / (e - s - 1))

@@ -118,23 +118,23 @@ def _mean_improvement(scenario, params=PARAMS, truth=None, seeds=(1, 2, 3)):
 def test_table4_on_the_paper_scenario_within_a_point_of_the_measured_figures():
     """Table 4's order, causal, default gains, production sensors, seeds 1-3 at 100 Hz.
 
-    Measured (README, accuracy): forward 27.9 %, clutchcal's combined 32.5 %, the
+    Measured (README, accuracy): forward 27.9 %, clutchcal's combined 33.8 %, the
     paper's eq. (28) 34.0 % better than the scaled nominal torque (the paper's bars:
     12.4 % and 30.4 %). A regression of 1.5 % in a row's RMS fails here.
     """
     imp, rms = _mean_improvement("paper")
     assert imp["forward"] >= 27.0
-    assert imp["combined"] >= 31.7
+    assert imp["combined"] >= 32.9
     assert imp["combined_paper"] >= 33.2
     assert rms["nominal_scaled"] > rms["forward"] > rms["combined"]
 
 
 def test_proving_ground_keeps_its_measured_order():
-    # measured: forward 26.1 %, combined 28.8 %, combined_paper 22.8 % (without the
+    # measured: forward 26.1 %, combined 29.4 %, combined_paper 22.8 % (without the
     # shift degradation the paper's rule passes the shifts' reverse error)
     imp, rms = _mean_improvement("proving-ground", seeds=(1,))
     assert imp["forward"] >= 25.2
-    assert imp["combined"] >= 27.8
+    assert imp["combined"] >= 28.5
     assert rms["combined"] < rms["forward"] < rms["nominal_scaled"]
 
 
@@ -156,18 +156,18 @@ def _variation(fields):
 def test_other_plants_heavy_with_soft_shafts_and_light_with_stiff_ones():
     """Plant variations (mass, drive-shaft stiffness: a different J_v and driveline
     mode, so the seeds' checks are not the same drive with other noise). Measured,
-    seeds 1-3: heavy forward 30.3 / combined 34.1 / paper 36.4 %; light 23.2 / 20.4 /
-    22.6 % (on the light car the combination is *worse* than the forward observer:
-    a known miss, README)."""
+    seeds 1-3: heavy forward 30.3 / combined 35.4 / paper 36.4 %; light 23.2 / 23.2 /
+    22.6 % (on the light car the combination gains nothing over the forward observer:
+    what its wheel side wins in the first two gears it loses in third, README)."""
     truth, params = _variation(HEAVY)
     imp, rms = _mean_improvement("paper", params, truth)
-    assert imp["forward"] >= 29.4 and imp["combined"] >= 33.2
+    assert imp["forward"] >= 29.4 and imp["combined"] >= 34.5
     assert imp["combined_paper"] >= 35.5
     assert rms["combined"] < rms["forward"]
     truth, params = _variation(LIGHT)
     imp, rms = _mean_improvement("paper", params, truth)
-    assert imp["forward"] >= 22.3 and imp["combined"] >= 19.5
-    assert rms["combined"] < 1.05 * rms["forward"]
+    assert imp["forward"] >= 22.3 and imp["combined"] >= 22.3
+    assert rms["combined"] < 1.01 * rms["forward"]
 
 
 def test_per_gear_filter_sizing_helps_the_heavy_vehicle():

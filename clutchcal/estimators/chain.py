@@ -145,9 +145,10 @@ class ReverseInputs:
     physical bound of the reverse estimate (:func:`torque_bound`).
 
     ``degraded`` is completed in place while the segments run: samples where the
-    reverse estimate leaves the bound, or where the gear's filter lag would exceed the
-    combination's crossover (the wheel side is too coarse there), run on the engine
-    side too (``fallback`` counts them).
+    reverse estimate leaves the bound, or in a gear where the reverse filter at its
+    shortest lag (``reverse_filter_time_constant``) leaves more quantization noise than
+    ``[observer] reverse_torque_noise`` (the wheel side is too coarse there:
+    :func:`~.reverse.filter_law`), run on the engine side too (``fallback`` marks them).
     """
 
     mode: np.ndarray | None = None
@@ -301,9 +302,9 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
                             log["gear"])
         mode, dl = rev.mode, params.driveline
         law = filter_law(params, rev.quantum or 0.0)
-        # the wheel side is too coarse where its lag would pass the crossover of eq.
-        # (28), 1 / L_fb: c R^(-2/3) > 1 / L_fb  <=>  R < (c L_fb)^(3/2)
-        r_coarse = (law[1] * params.observer.feedback_gain) ** 1.5
+        # the wheel side is too coarse in a gear where even the shortest lag leaves
+        # more than the noise target: c R^(-2/3) > τ_min  <=>  R < (c / τ_min)^(3/2)
+        r_coarse = (law[1] / law[0]) ** 1.5 if law[0] > 0 else 0.0
         all_r = np.asarray(dl.gear_ratios) * np.asarray(dl.final_drive)
         check_coarse = r_coarse > 0 and bool(np.any(all_r < r_coarse))
     obs_kw = _observer(params)

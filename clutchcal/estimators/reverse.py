@@ -64,12 +64,14 @@ noise, ``J_v q sqrt(T / (6 τ³)) / (i_t i_f)`` for white quantization error at 
 period ``T`` through ``P^2``, is below ``[observer] reverse_torque_noise``
 (:func:`filter_law`; ``q`` from ``wheel_speed_resolution`` or the log,
 :func:`wheel_speed_quantum`). The stages' states carry through a gear change; only the
-pole switches. Where the lag this takes would exceed the combination's crossover
-``1 / L_fb``, the wheel side carries no usable fast content in that gear and clutchcal's
-eq. (28) runs on the engine side there (:mod:`.chain`). Measured (README, "On more than
-the built-in vehicle"): with 6 N m the paper scenario is unchanged (its low gears keep
-40 ms) and the heavy and light plants and the proving ground gain 1.5-5 % in the
-combination's RMS against one τ_r in every gear.
+pole switches. In a gear that needs more than the floor, the lag eats the transient
+content the wheel side is there for, so clutchcal's eq. (28) runs on the engine side
+in it (:mod:`.chain`; the ``reverse`` row itself keeps the longer lag). Measured
+(README, "On more than the built-in vehicle", seed 1, clutchcal's combined RMS): the
+rule against one τ_r in every gear, paper 15.58 -> 15.28 N m, heavy plant 14.66 ->
+14.00, light 18.57 -> 17.66 (= forward), proving ground 14.27 -> 13.90, heavy 13.41 ->
+12.57, light 16.84 -> 16.11; lengthening the lag instead and using every gear was
+worse in every case but the paper scenario.
 
 Vehicle acceleration from the input shaft (``shaft_acceleration = 1``, a deviation)
 -------------------------------------------------------------------------------------
