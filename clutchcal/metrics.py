@@ -41,7 +41,8 @@ ROW_LABELS = {
     "forward": "Forward-direction (unknown input observer)",
     "forward_feedforward": "Forward-direction with map feedforward",
     "reverse": "Reverse-direction (wheel speed)",
-    "combined": "Combined (forward and reverse)",
+    "combined": "Combined, clutchcal's variant (eq. 28, also degraded in shifts)",
+    "combined_paper": "Combined, the paper's eq. (28) (L_ff = 0 under brake/ABS/TCS)",
     "kalman": "Kalman filter",
     "smoother": "RTS smoother (offline)",
 }
@@ -130,6 +131,10 @@ class Metrics:
     improvement_pct : estimator -> % lower RMS than ``nominal_scaled``
     source : the log
     left_out : estimator -> why it did not run (absent from ``rms_nm``)
+    engine_side_fraction : estimator -> fraction of the log it ran on the engine side
+        alone (:attr:`clutchcal.estimators.Estimates.engine_side`)
+    causality : estimator -> ``"causal"``, ``"calibrated on this log"``, ...
+        (:attr:`clutchcal.estimators.Estimates.causality`)
     """
 
     reference: str
@@ -140,14 +145,22 @@ class Metrics:
     improvement_pct: dict[str, float]
     source: str = ""
     left_out: Mapping[str, str] = field(default_factory=dict)
+    engine_side_fraction: dict[str, float] = field(default_factory=dict)
+    causality: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """The ``--metrics`` JSON of DESIGN.md."""
-        return {"reference": self.reference,
-                "window": {"description": self.window_description, "samples": self.samples,
-                           "seconds": self.seconds},
-                "rms_nm": dict(self.rms_nm), "improvement_pct": dict(self.improvement_pct),
-                "left_out": dict(self.left_out)}
+        """The ``--metrics`` JSON of DESIGN.md (with ``left_out``,
+        ``engine_side_fraction`` and ``causality`` beside its keys)."""
+        out = {"reference": self.reference,
+               "window": {"description": self.window_description, "samples": self.samples,
+                          "seconds": self.seconds},
+               "rms_nm": dict(self.rms_nm), "improvement_pct": dict(self.improvement_pct),
+               "left_out": dict(self.left_out)}
+        if self.engine_side_fraction:
+            out["engine_side_fraction"] = dict(self.engine_side_fraction)
+        if self.causality:
+            out["causality"] = dict(self.causality)
+        return out
 
     def to_json(self) -> str:
         """:meth:`to_dict` as indented JSON (NaN as null)."""
@@ -214,8 +227,11 @@ def evaluate(log: Log, estimates, *, window: np.ndarray | None = None,
     imp = improvement(rms)
     seconds = float(window.sum()) * log_dt(log)     # the gaps between segments excluded
     left_out = dict(getattr(estimates, "meta", {}).get("left_out", {}))
+    side = getattr(estimates, "engine_side", {})
+    frac = {k: float(np.mean(v)) if v.size else 0.0 for k, v in side.items() if k in rms}
+    causality = {k: v for k, v in getattr(estimates, "causality", {}).items() if k in rms}
     return Metrics(estimates.reference_name, desc, int(window.sum()),
-                   seconds, rms, imp, log.source, left_out)
+                   seconds, rms, imp, log.source, left_out, frac, causality)
 
 
 def pool_rms(parts) -> float:

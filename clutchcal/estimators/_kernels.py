@@ -45,12 +45,16 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 #: importing clutchcal does not import numba (~0.5 s with its first cache load).
 KERNELS = ("observer2", "engaged_ratio", "balance", "switched_first_order",
            "reverse_mode_degraded", "idle_charging", "torque_constant_law",
-           "feedforward_form", "scaling_inputs", "lfilter3")
+           "feedforward_form", "scaling_inputs", "lfilter3", "wheel_slip")
 
 
 #: The "input not logged" arguments of the kernels (float64, bool).
 EMPTY = np.empty(0)
 EMPTY_MASK = np.empty(0, dtype=np.bool_)
+
+
+#: The gear code of a NaN (or absurd) reported gear: unknown (not neutral).
+GEAR_UNKNOWN = -999
 
 
 def f64(x) -> np.ndarray:
@@ -79,9 +83,10 @@ def __getattr__(name: str):
 
 
 def _gear(x):
-    """The reported gear as an integer, rounded half to even; NaN (no gear) -> 0."""
-    if np.isnan(x) or abs(x) > 1e6:
-        return 0
+    """The reported gear as an integer, rounded half to even; NaN or absurd values
+    -> :data:`GEAR_UNKNOWN` (-999)."""
+    if not abs(x) <= 1e6:
+        return -999
     return int(np.rint(x))
 
 
@@ -153,7 +158,7 @@ def _engaged_ratio(mode, gear, wheel_speed, shaft1, shaft2, ratios, lut, mids1, 
 
 def _balance(motor_torque, motor_speed, wheel_speed, mode, ratio, shaft1, shaft2,
             road_grade, m_avg, d, motor_inertia, je1, je2, vehicle_inertia, wheel_radius,
-            roll_gain, roll_speed, drag_gain, weight, dt, pole, order, dq, v):
+            roll_gain, roll_speed, drag_gain, weight, dt, tau_min, tau_coef, order, dq, v):
     """The reverse balance of eq. (22)–(25), raw (``order = 0``) or filtered.
 
     Raw: ``dq[k] = J_v Δω̄_w / (i_t i_f) + J_m Δω_m + J_ec Δω_c`` [N m s] and ``v[k] =
@@ -165,8 +170,11 @@ def _balance(motor_torque, motor_speed, wheel_speed, mode, ratio, shaft1, shaft2
     faded linearly below ``roll_speed``; ``drag_gain = ρ C_d A / 2``; ``weight = m g``.
 
     Filtered (``order = n >= 1``): ``dq[k] = P^n (Δq / dt + v)[k]``, ``P`` the stage
-    ``x = pole x + (1 - pole) w``, every stage at rest on ``v[0]``
+    ``x = a x + (1 - a) w``, ``a = exp(-n dt / τ)``, every stage at rest on ``v[0]``
     (:func:`clutchcal.estimators.derivative.balance_filter_reference`); ``v`` unused.
+    The lag ``τ = max(tau_min, tau_coef R^(-2/3))`` follows the delayed sample's ratio
+    ``R`` (``tau_min`` in neutral; :func:`clutchcal.estimators.reverse.filter_law`);
+    the stages' states carry through each change, only the pole switches.
     """
     if (motor_torque.shape[0] != motor_speed.shape[0] or
             wheel_speed.shape[0] != motor_speed.shape[0] or
@@ -179,8 +187,10 @@ def _balance(motor_torque, motor_speed, wheel_speed, mode, ratio, shaft1, shaft2
     graded = road_grade.shape[0] == n
     w0 = wheel_speed[0]
     inv_dt, inv_m, inv_roll = 1.0 / dt, 1.0 / m_avg, 1.0 / roll_speed  # no divides below
-    gain = 1.0 - pole
-    stages = np.zeros(max(order, 1))
+    nst = max(order, 1)
+    pole_min = np.exp(-dt * nst / tau_min) if tau_min > 0 else 0.0
+    pole_r = pole_min
+    stages = np.zeros(nst)
     st0 = st1 = 0.0                        # the two stages of the default order, unrolled
     s = 0.0
     last_r, inv_r0 = np.nan, 0.0
@@ -190,7 +200,11 @@ def _balance(motor_torque, motor_speed, wheel_speed, mode, ratio, shaft1, shaft2
         r = ratio[j]
         if r != last_r:                            # the ratio changes only with the gear
             last_r, inv_r0 = r, 1.0 / r
+            tau = tau_coef * abs(r) ** (-2.0 / 3.0) if tau_coef > 0 else 0.0
+            pole_r = np.exp(-dt * nst / tau) if tau > tau_min else pole_min
         inv_r = inv_r0 if md != 0 else 0.0
+        pole = pole_r if md != 0 else pole_min
+        gain = 1.0 - pole
         # momentum increment: wheel (m-sample average), motor, engaged input shaft
         acc = 0.0
         if k > 0:
@@ -280,35 +294,71 @@ def _switched_first_order(forward, reverse, lff, lfb, degraded, gains, dt, out):
 
 
 def _reverse_mode_degraded(gear, clutch1, clutch2, flag1, flag2, flag3, shifts, mode,
-                           degraded):
+                           degraded, flags_only):
     """:func:`clutchcal.estimators.modes.reverse_mode` into ``mode`` (int8) and, when
     ``degraded`` is not empty, the mask of eq. (28)'s degraded gains before the hold:
-    any flag above 0.5 (``flag*`` empty when not logged) or, with ``shifts``, a DCT
-    shift (:func:`clutchcal.estimators.modes.shifting`)."""
+    any flag above 0.5 (``flag*`` empty when not logged), a clutch engaged with an
+    unknown gear (:func:`clutchcal.estimators.modes.unknown_gear`) or, with ``shifts``,
+    a DCT shift (:func:`clutchcal.estimators.modes.shifting`). ``shifts`` < 0: the
+    flags alone (the paper's condition; no unknown gear either). ``flags_only``, when
+    not empty, receives the flags alone as well (both masks in one pass)."""
     if (clutch1.shape[0] != gear.shape[0] or clutch2.shape[0] != gear.shape[0] or
             mode.shape[0] != gear.shape[0]):
         raise ValueError("arrays of different lengths")
     n = gear.shape[0]
     flags = (flag1.shape[0] == n, flag2.shape[0] == n, flag3.shape[0] == n)
     want = degraded.shape[0] == n
+    both = flags_only.shape[0] == n
     for k in range(n):
         g = _gear(gear[k])
+        unknown = g == -999
         c1 = clutch1[k] > 0.5
         c2 = clutch2[k] > 0.5
-        odd = (g & 1) == 1
+        odd = (g & 1) == 1 or unknown
         md = (1 if c1 else 0) + (2 if c2 else 0)
         if md == 3:
             md = 1 if odd else 2
-        if g <= 0:
+        if g <= 0 and not unknown:
             md = 0
         mode[k] = md
         if not want:
             continue
         dg = ((flags[0] and flag1[k] > 0.5) or (flags[1] and flag2[k] > 0.5)
               or (flags[2] and flag3[k] > 0.5))
-        if shifts and not dg and g > 0:
+        if both:
+            flags_only[k] = dg
+        if shifts >= 0 and not dg:
+            dg = unknown and md != 0
+        if shifts > 0 and not dg and g > 0:
             dg = (c1 and c2) or md == (2 if odd else 1)
         degraded[k] = dg
+
+
+def _wheel_slip(wheel_speed, vehicle_speed, wheel_radius, ratio, min_speed, starts, stops,
+                periods, dts, max_acc, out):
+    """:func:`clutchcal.estimators.modes.wheel_slip` into ``out`` (bool): slip against
+    ``vehicle_speed`` (empty: not logged), and the change of ``r_w ω_w`` over ``periods[i]``
+    samples (``dts[i]`` apart) of segment ``starts[i]:stops[i]`` above ``max_acc``
+    [m/s²] (the samples of that span marked)."""
+    n = wheel_speed.shape[0]
+    if out.shape[0] != n:
+        raise ValueError("arrays of different lengths")
+    has_v = vehicle_speed.shape[0] == n
+    for k in range(n):
+        s = False
+        if has_v:
+            v = vehicle_speed[k]
+            dv = abs(wheel_radius * wheel_speed[k] - v)
+            s = dv > ratio * max(abs(v), min_speed)
+        out[k] = s
+    for i in range(starts.shape[0]):
+        a, b, m = starts[i], stops[i], periods[i]
+        lim = max_acc * m * dts[i]      # |Δω_w| r_w / (m dt) > max_acc
+        for k in range(a + m, b):
+            if abs(wheel_speed[k] - wheel_speed[k - m]) * wheel_radius > lim:
+                for j in range(k - m, k + 1):
+                    out[j] = True
+    return out
 
 
 def _idle_charging(gear, clutch1, clutch2, state, engine_speed, engine_torque,
@@ -320,7 +370,7 @@ def _idle_charging(gear, clutch1, clutch2, state, engine_speed, engine_torque,
             engine_torque.shape[0] != gear.shape[0] or out.shape[0] != gear.shape[0]):
         raise ValueError("arrays of different lengths")
     for k in range(gear.shape[0]):
-        out[k] = (np.rint(gear[k]) <= 0.0 and clutch1[k] < 0.5 and clutch2[k] < 0.5
+        out[k] = (_gear(gear[k]) == 0 and clutch1[k] < 0.5 and clutch2[k] < 0.5
                   and state[k] == locked and engine_speed[k] > running_speed
                   and engine_torque[k] > min_torque)
     return out
