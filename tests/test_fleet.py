@@ -75,3 +75,43 @@ def test_estimate_cli_on_workers_equals_serial(logs, tmp_path):
         assert r.exit_code == 0, r.output
         outs.append((out.read_bytes(), m.read_bytes()))
     assert outs[0] == outs[1]
+
+
+_PREPARED: list[int] = []
+
+
+def _prepare():
+    _PREPARED.append(1)
+
+
+def _prepared_and_threads(x):
+    import warnings
+
+    from threadpoolctl import threadpool_info
+
+    if x == 2:
+        warnings.warn(f"log{x}: read as far as it is good")
+    if x < 0:
+        raise LogFormatError("unreadable", path=f"log{x}")
+    blas = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    return x, len(_PREPARED), blas
+
+
+@pytest.mark.parametrize("workers", [None, 2])
+def test_imap_outcomes_in_order_with_errors_warnings_and_prepared_workers(workers):
+    from clutchcal.fleet import Fleet
+
+    _PREPARED.clear()
+    with Fleet(workers=workers, prepare=_prepare) as fleet:
+        out = list(fleet.imap(_prepared_and_threads, [1, 2, -3, 4, 5]))
+        again = fleet.map(_prepared_and_threads, [6, 7])   # the same workers
+    assert [o.item for o in out] == ["1", "2", "-3", "4", "5"]
+    assert [o.ok for o in out] == [True, True, False, True, True]
+    assert out[2].error == "log-3: unreadable" and out[2].value is None
+    assert out[1].warnings == ("log2: read as far as it is good",)
+    assert all(not o.warnings for i, o in enumerate(out) if i != 1)
+    for o in [*(o.value for o in out if o.ok), *again]:
+        x, prepared, blas = o
+        assert all(n == 1 for n in blas)         # single-threaded BLAS wherever it ran
+        if workers:
+            assert prepared == 1                 # prepared once, before the first job
