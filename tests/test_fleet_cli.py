@@ -132,3 +132,20 @@ def test_serial_workers_and_a_local_cluster_give_identical_bytes(fleet, tmp_path
                           "report/rms.csv")}
     assert outputs["serial"] == outputs["workers"] == outputs["cluster"]
     assert len(json.loads(outputs["serial"]["m.json"])) == 4
+
+
+def test_a_channel_map_and_dbc_reach_the_workers(tmp_path):
+    """The parsed map and DBC travel with each job (they must pickle)."""
+    import shutil
+    from pathlib import Path
+
+    sample = Path(__file__).resolve().parents[1] / "sample_logs"
+    logs = [shutil.copy(sample / "paper.log", tmp_path / f"drive{i}.log") for i in (1, 2)]
+    outs = []
+    for extra in ([], ["--workers", "2"]):
+        out = tmp_path / f"e{len(extra)}.csv"
+        r = run("estimate", *logs, "--map", sample / "paper_can_map.toml", "--only",
+                "forward", "-o", out, *extra)
+        assert r.exit_code == 0, r.output
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]

@@ -76,6 +76,10 @@ class Expr:
     _tree: ast.Expression = field(repr=False, compare=False)
     _slots: Mapping[str, str] = field(repr=False, compare=False)
 
+    def __reduce__(self):
+        # read-only mapping views do not pickle: rebuilt from a dict (for workers)
+        return (_rebuild_expr, (self.text, self.names, self._tree, dict(self._slots)))
+
     def evaluate(self, env: Mapping[str, np.ndarray]) -> np.ndarray:
         """The expression's value with each source name bound to an array in ``env``."""
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -227,6 +231,18 @@ class ChannelMap:
 
     signals: Mapping[str, SignalSpec]
     path: str | None = None
+
+    def __reduce__(self):
+        # read-only mapping views do not pickle: rebuilt from a dict (for workers)
+        return (_rebuild_map, (dict(self.signals), self.path))
+
+
+def _rebuild_expr(text, names, tree, slots) -> Expr:
+    return Expr(text, names, tree, MappingProxyType(slots))
+
+
+def _rebuild_map(signals, path) -> ChannelMap:
+    return ChannelMap(MappingProxyType(signals), path)
 
 
 def _number(v: Any, key: str, name: str, path: object) -> float:
