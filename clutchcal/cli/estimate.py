@@ -131,6 +131,9 @@ def _plan_outputs(items, output: str, *, force: bool):
     check_writable(out, force=force)
     if len(items) == 1:
         return [LogTask(items[0], str(out))], None
-    parts = tempfile.TemporaryDirectory(prefix=f".{out.name}.parts-", dir=out.parent)
+    try:
+        parts = tempfile.TemporaryDirectory(prefix=f".{out.name}.parts-", dir=out.parent)
+    except OSError as e:  # e.g. a read-only folder
+        raise ClutchcalError(f"cannot write: {e.strerror or e}", path=out) from None
     return [LogTask(item, str(Path(parts.name) / f"{i:06d}{out.suffix.lower()}"),
                     log_column=True) for i, item in enumerate(items)], parts
