@@ -157,8 +157,9 @@ def run_once(argv: list[str]) -> tuple[float, float, float, float, float]:
 def command_args(command: str, logs: list[Path], out: Path) -> list[str]:
     """The command line of one benchmark run (outputs in ``out``)."""
     files = [str(p) for p in logs]
+    out.parent.mkdir(parents=True, exist_ok=True)
     if command == "estimate":
-        out.mkdir(parents=True, exist_ok=True)
+        out.mkdir(exist_ok=True)
         return ["estimate", *files, "-o", str(out), "--metrics", str(out.parent /
                 f"{out.name}-metrics.json"), "--force"]
     if command == "calibrate":
@@ -282,7 +283,8 @@ def main() -> None:
                 print(f"estimate {n:>4} logs: " + ", ".join(
                     f"{m} {res[m]['wall_s']:.2f} s wall, {res[m]['critical_s']:.2f} s CPU "
                     "critical path" for m in modes))
-            out["growth"] = {"sizes": sizes, "wall_s": growth, "fit": {}}
+            out["growth"] = {"sizes": sizes, "measure": "cpu critical path" if args.fit_cpu
+                             else "wall", "cost_s": growth, "fit": {}}
             for m in modes:
                 fixed, per_log = fit_line(sizes, growth[m])
                 out["growth"]["fit"][m] = {"fixed_s": fixed, "per_log_s": per_log}
@@ -294,7 +296,7 @@ def main() -> None:
                     eff = per_log / (args.workers * out["growth"]["fit"][m]["per_log_s"])
                     print(f"  {m}: parallel efficiency per log {eff:.2f}; 10,000 logs on "
                           "K workers ~ " + ", ".join(
-                              f"K={kk}: {(per_log * 1e4 / (kk * eff)) / 60:.0f} min"
+                              f"K={kk}: {(per_log * 1e4 / (kk * min(eff, 1.0))) / 60:.1f} min"
                               for kk in (2, 8, 32, 128)) + " + fixed start-up")
         load1 = os.getloadavg()
         out["load_after"] = load1
