@@ -305,6 +305,6 @@ def test_run_available_names_each_left_out_estimator_with_its_reason(paper_log):
     left = est.meta["left_out"]
     assert left["forward_feedforward"] == "missing clutch_torque_nominal"
     assert "motor_torque" in left["reverse"] and "motor_torque" in left["kalman"]
-    assert set(left) == {"forward_feedforward", "reverse", "combined", "kalman",
-                         "smoother"}
+    assert set(left) == {"forward_feedforward", "reverse", "combined", "combined_paper",
+                         "kalman", "smoother"}
     assert any(n.startswith("left out forward_feedforward") for n in notes)

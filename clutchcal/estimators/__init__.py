@@ -82,7 +82,8 @@ COMBINATION_FORWARD = "forward"
 
 def _rebuild_estimates(values: dict) -> Estimates:
     values = dict(values)
-    values["columns"] = MappingProxyType(values["columns"])
+    for name in ("columns", "causality", "engine_side"):
+        values[name] = MappingProxyType(values[name])
     return Estimates(**values)
 
 
@@ -137,8 +138,8 @@ class Estimates:
         import dataclasses
 
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        values["columns"] = dict(self.columns)
-        values["meta"] = dict(self.meta)
+        for name in ("columns", "meta", "causality", "engine_side"):
+            values[name] = dict(values[name])
         return (_rebuild_estimates, (values,))
 
     @property
