@@ -18,8 +18,7 @@ LARGE_OUTPUT = 256 * 2**20
 
 
 def _only_names() -> str:
-    from clutchcal.estimators import ESTIMATORS
-    from clutchcal.estimators.available import KALMAN_ROWS
+    from clutchcal.rows import ESTIMATORS, KALMAN_ROWS
 
     return ", ".join(ESTIMATORS + KALMAN_ROWS)
 

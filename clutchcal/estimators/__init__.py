@@ -47,6 +47,7 @@ import numpy as np
 from clutchcal.errors import ClutchcalError, MissingSignalsError
 from clutchcal.estimators import _buffers, chain, kalman_model
 from clutchcal.params import Params
+from clutchcal.rows import ESTIMATORS as ROWS_ESTIMATORS
 from clutchcal.signals import Log
 
 if TYPE_CHECKING:
@@ -54,9 +55,8 @@ if TYPE_CHECKING:
 
 __all__ = ["Estimates", "run_estimators", "degraded_mask", "ESTIMATORS", "REQUIRES", "COMBINATION_FORWARD"]
 
-#: Estimator columns in table order.
-ESTIMATORS = ("nominal_raw", "nominal_scaled", "forward", "forward_feedforward", "reverse",
-              "combined", "combined_paper")
+#: Estimator columns in table order (defined in :mod:`clutchcal.rows`).
+ESTIMATORS = ROWS_ESTIMATORS
 
 _REVERSE = ("motor_torque", "motor_speed", "wheel_speed", "gear", "clutch1_engaged",
             "clutch2_engaged")

@@ -16,13 +16,14 @@ import numpy as np
 
 from clutchcal.errors import ClutchcalError
 from clutchcal.params import Params
+from clutchcal.rows import KALMAN_ROWS as ROWS_KALMAN
 from clutchcal.signals import Log
 
 #: Logs longer than this (samples) leave out the Kalman filter and the smoother unless
 #: asked for (all estimators together take ~7 s for 3.6 M samples, 1 h at 1 kHz).
 KALMAN_AUTO_LIMIT = 20_000_000
-#: The rows of the Kalman module (:mod:`clutchcal.estimators.kalman`).
-KALMAN_ROWS = ("kalman", "smoother")
+#: The rows of the Kalman module (defined in :mod:`clutchcal.rows`).
+KALMAN_ROWS = ROWS_KALMAN
 
 
 def run_available(log: Log, params: Params, calibration=None, *, kalman: bool | None = None,
