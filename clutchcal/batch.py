@@ -87,12 +87,12 @@ def read_input(item: str | Path | Log, *, channel_map=None, dbc=(), params=None,
 def estimate_log(item: str | Path | Log, *, params: Params,
                  calibration: Calibration | None = None, only: Sequence[str] | None = None,
                  offline: bool = False, channel_map=None, dbc=(),
-                 rate: float | None = None) -> LogEstimate:
+                 rate: float | None = None, kalman: bool | None = None) -> LogEstimate:
     """Read one log, run the estimators, evaluate.
 
     Without ``only``: every estimator the log's signals allow
-    (:func:`~clutchcal.estimators.available.run_available`; the others are named in
-    ``notes`` and ``left_out``); with ``only``: those
+    (:func:`~clutchcal.estimators.available.run_available`, with ``kalman`` as there;
+    the others are named in ``notes`` and ``left_out``); with ``only``: those
     (:func:`~clutchcal.estimators.run_estimators`; a missing signal is an error).
     """
     from clutchcal.estimators import run_estimators
@@ -103,7 +103,8 @@ def estimate_log(item: str | Path | Log, *, params: Params,
     if only is None:     # what the log allows, the rest named with the reason
         from clutchcal.estimators.available import run_available
 
-        est, notes = run_available(log, params, calibration, offline=offline)
+        est, notes = run_available(log, params, calibration, kalman=kalman,
+                                   offline=offline)
     else:                # asked for explicitly: a missing signal is an error
         est, notes = run_estimators(log, params, calibration=calibration, only=only,
                                     offline=offline), []
@@ -314,3 +315,43 @@ def estimate_fleet(tasks: Sequence[LogTask], *, fleet: Fleet, channel_map=None, 
     cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(estimate_to_file, force=force, channel_map=cmap, dbc=dbc, **options)
     return fleet.imap(job, tasks)
+
+
+# -- a fleet's rows -----------------------------------------------------------------
+
+def fleet_row(item: str | Path, *, params: Params | None = None, calibration=None,
+              kalman: bool | None = None, channel_map=None, dbc=(),
+              rate: float | None = None):
+    """One log's :class:`~clutchcal.evaluation.FleetRow` (the job of ``report`` over a
+    fleet): estimated with its vehicle's parameters and, where the fleet layout has
+    one, its ``calibration.toml``; scored against the manifest's truth when the fleet
+    has one. Only the row crosses back: no time series."""
+    from clutchcal.calibration.file import load_calibration
+    from clutchcal.campaign import (CALIBRATION_FILE, find_manifest, log_truth,
+                                    read_manifest, vehicle_name)
+    from clutchcal.evaluation import FleetRow, fitted_values
+
+    p = Path(item)
+    cal = calibration
+    if cal is None and (p.parent / CALIBRATION_FILE).is_file():
+        cal = load_calibration(p.parent / CALIBRATION_FILE)
+    own = params_of(p, params)
+    res = estimate_log(p, params=own, calibration=cal, channel_map=channel_map, dbc=dbc,
+                       rate=rate, kalman=kalman)
+    truth: dict = {}
+    describe: dict = {"gears": len(own.driveline.gear_ratios), "mass": own.vehicle.mass}
+    manifest = find_manifest(p)
+    if manifest is not None:
+        entry = log_truth(p, read_manifest(manifest), manifest.parent)
+        if entry is not None:
+            truth = dict(entry["truth"])
+            describe = {"transmission": entry["transmission"], "gears": entry["gears"],
+                        "rate": entry["rate"], "mass": entry["truth"]["mass"]}
+    fitted = fitted_values(cal)
+    fitted.setdefault("torque_constant", res.torque_constant)
+    m = res.metrics
+    if m is None:
+        return FleetRow(str(item), vehicle_name(p), fitted=fitted, truth=truth,
+                        describe=describe, error="no reference torque in the log")
+    return FleetRow(str(item), vehicle_name(p), m.samples, dict(m.rms_nm),
+                    dict(m.improvement_pct), fitted, truth, describe)

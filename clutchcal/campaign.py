@@ -140,3 +140,19 @@ def log_truth(log_path: str | Path, manifest: dict[str, Any], root: Path
             if d.get("log") == rel:
                 return v
     return None
+
+
+#: Name of a vehicle's calibration file beside its logs (optional; ``report`` over a
+#: fleet applies it to that vehicle's logs and scores it against the manifest).
+CALIBRATION_FILE = "calibration.toml"
+
+
+def vehicles_of(logs) -> set[Path | None]:
+    """The distinct ``params.toml`` files of ``logs`` (None for a log without one): more
+    than one means the logs are of several vehicles."""
+    return {params_file_for_log(p) for p in logs}
+
+
+def vehicle_name(log_path: str | Path) -> str:
+    """A log's vehicle: the folder of its ``params.toml``, else its own folder."""
+    return Path(log_path).parent.name or "."

@@ -80,3 +80,44 @@ def test_estimate_over_a_fleet_folder_uses_each_vehicles_params(small_fleet, tmp
                                ).metrics.rms_nm["forward"]
         assert own != builtin
         assert got[str(log)] == pytest.approx(own, rel=1e-12)
+
+
+def test_report_over_a_fleet_writes_the_fleet_page_agreeing_with_estimate(small_fleet,
+                                                                          tmp_path):
+    """DESIGN/issue 11: the fleet page's per-log figures are estimate --metrics' per log;
+    a garbage log in the fleet is one failed row, the others complete (exit 1)."""
+    import csv
+    import json
+    import shutil
+
+    from click.testing import CliRunner
+
+    from clutchcal.cli import main
+
+    fleet = tmp_path / "f"
+    shutil.copytree(small_fleet, fleet)
+    (fleet / "v001" / "broken.csv").write_text("time,engine_speed\nnot,a number\n")
+    met = tmp_path / "m.json"
+    r = CliRunner().invoke(main, ["estimate", str(fleet / "v000"), str(fleet / "v001"),
+                                  "-o", str(tmp_path / "e.csv"), "--metrics", str(met)])
+    assert r.exit_code == 1, r.output
+    per_log = {d["log"]: d["rms_nm"] for d in json.loads(met.read_text())["logs"]}
+    out = tmp_path / "rep"
+    r = CliRunner().invoke(main, ["report", str(fleet), "-o", str(out)])
+    assert r.exit_code == 1, r.output
+    page = (out / "index.html").read_text()
+    assert "Estimators over the fleet" in page and "broken.csv" in page
+    doc = json.loads((out / "rms.json").read_text())
+    rows = {d["log"]: d for d in doc["logs"]}
+    assert rows[str(fleet / "v001" / "broken.csv")]["error"]
+    for log, rms in per_log.items():
+        assert rows[log]["rms_nm"] == pytest.approx(rms, rel=1e-12)
+        assert rows[log]["truth"]["torque_constant"] > 0     # from the fleet's manifest
+    table = list(csv.DictReader((out / "rms.csv").read_text().splitlines()))
+    scopes = {(t["scope"], t["estimator"]) for t in table}
+    assert {("pooled", "forward"), ("median", "forward"), ("worst", "forward")} <= scopes
+    worst = doc["summary"]["estimators"]["forward"]["worst_log"]
+    assert worst in per_log
+    # the worst logs have their own report, linked from the page
+    linked = [p for p in out.glob("logs/*/index.html")]
+    assert linked and all(f'href="{p.relative_to(out).as_posix()}"' in page for p in linked)

@@ -10,7 +10,7 @@ from clutchcal.cli.common import (builtin_log, calibration_option, canonical_com
                                   collect, dbc_option, examples, fleet_exit, force_option,
                                   input_files, load_params_option, logs_argument,
                                   map_option, note, params_option, progress_bar,
-                                  quiet_option, rate_option, scheduler_option,
+                                  quiet_option, rate_option, scheduler_option, warn,
                                   workers_option)
 
 
@@ -52,8 +52,12 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
 
     With no LOG, reports on the built-in paper scenario (simulated). Over many
     LOGs each log is read and analysed on the workers; one bad log is reported and
-    left out. Exit status: 0 all logs reported, 1 some failed, 2 bad usage or every
-    log failed.
+    left out. Logs of several vehicles (the fleet layout: a params.toml beside each
+    vehicle's logs, as `simulate --fleet` writes) give the fleet page instead: RMS per
+    estimator and log against the forward observer, pooled, median and worst rows,
+    fitted values against the fleet's truth, and the worst logs' own reports under
+    logs/. Exit status: 0 all logs reported, 1 some failed, 2 bad usage or every log
+    failed.
     """
     from clutchcal.calibration import load_calibration
     from clutchcal.report import build_report, prepare_dir, write_report
@@ -66,6 +70,13 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
     from clutchcal.fleet import Fleet
 
     items = list(logs) or [builtin_log("report")]
+    from clutchcal.campaign import vehicles_of
+
+    if not params_path and len(items) > 1 and len(vehicles_of(items)) > 1:
+        return _fleet_report(items, output=output, calibration=calibration,
+                             kalman=kalman, map_path=map_path, dbc_paths=dbc_paths,
+                             rate=rate, workers=workers, scheduler=scheduler,
+                             formats=formats, t0=t0)
     with Fleet(workers=workers, scheduler=scheduler, prepare=prepare_worker) as fleet:
         # the per-log analysis on the workers; the pooling and the figures here
         loaded, failed = collect(report_analysis_fleet(
@@ -94,4 +105,59 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
     n_fig = sum(1 for f in rep.files if f.startswith("figures/") and f.endswith(".png"))
     note(f"wrote {path}/index.html, rms.json, rms.csv, rms.md, events.csv and {n_fig} "
          f"figures ({time.perf_counter() - t0:.1f} s)")
+    fleet_exit("report", failed, len(items))
+
+
+def _fleet_report(items, *, output, calibration, kalman, map_path, dbc_paths, rate, workers,
+                  scheduler, formats, t0) -> None:
+    """``report`` over logs of several vehicles: one row per log on the workers, then
+    the fleet page and the worst logs' own reports here."""
+    from functools import partial
+
+    from clutchcal.batch import fleet_row, params_of, prepare_worker, report_analysis
+    from clutchcal.campaign import vehicle_name
+    from clutchcal.evaluation import FleetRow, fleet_summary, summary_table
+    from clutchcal.fleet import Fleet
+    from clutchcal.ingest import prepare_inputs
+    from clutchcal.report import build_report
+    from clutchcal.report.build import write_files
+    from clutchcal.report.fleet_report import build_fleet_report
+
+    cmap, dbc = prepare_inputs(map_path, dbc_paths)
+    job = partial(fleet_row, calibration=calibration, kalman=kalman, channel_map=cmap,
+                  dbc=dbc, rate=rate)
+    rows, failed = [], []
+    with Fleet(workers=workers, scheduler=scheduler, prepare=prepare_worker) as fleet:
+        for outcome in fleet.imap(job, list(items)):
+            for line in outcome.warnings:
+                warn(line)
+            if outcome.ok:
+                rows.append(outcome.value)
+            else:
+                failed.append(outcome.error)
+                rows.append(FleetRow(str(outcome.item), vehicle_name(outcome.item),
+                                     error=outcome.error))
+    if not any(r.error is None for r in rows):
+        from clutchcal.errors import ClutchcalError
+
+        raise ClutchcalError(f"every log failed ({len(failed)} of {len(items)})",
+                             hint="; ".join(failed)[:300])
+
+    def log_report(path: str) -> dict:
+        result = report_analysis((0, path), count=1, params=None, calibration=calibration,
+                                 kalman=kalman, channel_map=cmap, dbc=dbc, rate=rate)
+        return build_report([result], params_of(path, None), calibration,
+                            formats=formats, kalman=kalman).files
+
+    with progress_bar("fleet report", unit="step") as bar:
+        def progress(msg: str) -> None:
+            bar.set_description_str(f"report: {msg}")
+            bar.update(1)
+
+        files = build_fleet_report(rows, log_report=log_report, formats=formats,
+                                   progress=progress)
+    click.echo(summary_table(fleet_summary(rows)))
+    path = write_files(files, output, force=True)
+    note(f"wrote {path}/index.html (fleet page), rms.json, rms.csv and the worst logs' "
+         f"reports under logs/ ({time.perf_counter() - t0:.1f} s)")
     fleet_exit("report", failed, len(items))

@@ -300,17 +300,22 @@ def stale_files(path: str | Path, keep) -> list[Path]:
 
 
 def write_report(report: Report, path: str | Path, *, force: bool = False) -> Path:
-    """Write the report's files under ``path`` (see :func:`prepare_dir`); each file is
-    written atomically, ``index.html`` last. Then the files of an earlier report that
-    this one does not have (:func:`stale_files`) are deleted, so the directory holds
-    one report; nothing else in it is touched."""
+    """Write the report's files under ``path`` (:func:`write_files`)."""
+    return write_files(report.files, path, force=force)
+
+
+def write_files(files: dict[str, bytes], path: str | Path, *, force: bool = False) -> Path:
+    """Write a report's files (name -> bytes) under ``path`` (see :func:`prepare_dir`);
+    each file is written atomically, ``index.html`` last. Then the files of an earlier
+    report that this one does not have (:func:`stale_files`) are deleted, so the
+    directory holds one report; nothing else in it is touched."""
     p = prepare_dir(path, force=force)
-    names = sorted(report.files, key=lambda n: (n == "index.html", n))
+    names = sorted(files, key=lambda n: (n == "index.html", n))
     for name in names:
         target = p / name
         target.parent.mkdir(parents=True, exist_ok=True)
-        write_bytes_atomic(target, report.files[name], force=True)
-    for f in stale_files(p, report.files):
+        write_bytes_atomic(target, files[name], force=True)
+    for f in stale_files(p, files):
         try:
             f.unlink()
         except FileNotFoundError:  # pragma: no cover - raced away

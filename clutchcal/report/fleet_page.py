@@ -21,7 +21,7 @@ from clutchcal.report.html import _n, esc, page
 from clutchcal.report.style import short
 
 #: Vehicle columns of the per-log table: (describe key, heading, format).
-_DESCRIBE = (("transmission", "gearbox", ""), ("gears", "gears", "d"), ("rate", "Hz", ".0f"),
+_DESCRIBE = (("transmission", "gearbox", ""), ("gears", "gears", ".0f"), ("rate", "Hz", ".0f"),
              ("mass", "mass [kg]", ".0f"))
 #: Fitted quantities shown beside their truth: (key, heading, format).
 _FITS = (("torque_constant", "C_i", ".3f"), ("sensor_inertia", "J_s", ".4f"),
