@@ -99,7 +99,8 @@ def fleet_html(rows: Sequence[FleetRow], summary: Mapping[str, Any], *,
                  "the forward observer's (eq. 15–16).</p>")]
     if figures:
         sections.append(("distributions", "Distributions", "\n".join(figures)))
-    sections.append(("logs", "Per log", rows_html(rows, links)))
+    sections.append(("logs", "Per log", '<div style="overflow-x:auto">'
+                     + rows_html(rows, links) + "</div>"))
     failed = summary.get("failed") or []
     if failed:
         items = "".join(f"<li><code>{esc(f['log'])}</code>: {esc(f['error'])}</li>"

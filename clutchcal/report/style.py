@@ -20,6 +20,7 @@ SHORT_LABELS: dict[str, str] = {
     "forward_feedforward": "forward + map FF",
     "reverse": "reverse (wheel speed)",
     "combined": "combined",
+    "combined_paper": "combined (paper)",
     "kalman": "Kalman",
     "smoother": "RTS smoother",
 }
@@ -32,6 +33,7 @@ COLORS: dict[str, str] = {
     "forward_feedforward": "#76b7b2",
     "reverse": "#f28e2b",
     "combined": "#e15759",
+    "combined_paper": "#ff9da7",
     "kalman": "#59a14f",
     "smoother": "#b07aa1",
 }
