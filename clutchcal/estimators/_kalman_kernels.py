@@ -33,7 +33,6 @@ import threading
 
 import numpy as np
 
-_JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 KERNELS = ("kf_filter", "kf_smoother")
 _lock = threading.Lock()
 
@@ -42,18 +41,9 @@ NSLOT = 16      # covariance slots
 
 
 def __getattr__(name: str):
-    if name not in KERNELS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    with _lock:
-        if name not in globals():
-            from numba import njit
+    from clutchcal.estimators._kernels import compile_lazily
 
-            g = globals()
-            for h in ("_propagate", "_close"):
-                if not hasattr(g[h], "py_func"):
-                    g[h] = njit(inline="always", **_JIT)(g[h])
-            g[name] = njit(**_JIT)(g["_" + name])
-    return globals()[name]
+    return compile_lazily(globals(), name, KERNELS, ("_propagate", "_close"), _lock)
 
 
 def _propagate(P, Fg, Qg, tmp):

@@ -67,19 +67,25 @@ _HELPERS = ("_gear",)
 _lock = threading.Lock()
 
 
-def __getattr__(name: str):
-    if name not in KERNELS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    with _lock:
-        if name not in globals():
+def compile_lazily(g: dict, name: str, kernels, helpers, lock: threading.Lock):
+    """Kernel ``name`` of the module whose globals are ``g``, compiled on first use
+    (``_name`` jitted, ``helpers`` jitted inline into it) and cached there: the
+    ``__getattr__`` of the kernel modules, so importing them does not import numba."""
+    if name not in kernels:
+        raise AttributeError(f"module {g['__name__']!r} has no attribute {name!r}")
+    with lock:
+        if name not in g:
             from numba import njit
 
-            g = globals()
-            for h in _HELPERS:
+            for h in helpers:
                 if not hasattr(g[h], "py_func"):
                     g[h] = njit(inline="always", **_JIT)(g[h])
             g[name] = njit(**_JIT)(g["_" + name])
-    return globals()[name]
+    return g[name]
+
+
+def __getattr__(name: str):
+    return compile_lazily(globals(), name, KERNELS, _HELPERS, _lock)
 
 
 def _gear(x):
