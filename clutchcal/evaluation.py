@@ -21,7 +21,7 @@ COMPARE_WITH = "forward"
 SCORED_FITS = (("torque_constant", "torque_constant"), ("sensor_inertia", "sensor_inertia"),
                ("equivalent_inertia", "equivalent_inertia"),
                ("shaft_stiffness", "shaft_stiffness"), ("shaft_damping", "shaft_damping"),
-               ("wheel_speed_latency", "wheel_speed_latency"),
+               ("wheel_speed_latency", "wheel_speed_latency_behind_motor"),
                ("wheel_speed_period", "wheel_speed_period"))
 
 

@@ -150,3 +150,19 @@ def test_noise_of_a_held_white_signal_ignores_the_holds():
     got = speed_noise([Log(np.arange(n) * 1e-3, {"motor_speed": x})], ["motor_speed"])
     assert got["motor_speed"].value == pytest.approx(0.2, rel=0.05)
     assert got["motor_speed"].extra["period"] == pytest.approx(0.005)
+
+
+def test_a_wheel_speed_fresher_than_the_motor_speed_is_applied_as_no_delay():
+    """The latency fit is the wheel speed's delay behind the motor speed and may be
+    negative; the parameter it becomes cannot (a fleet vehicle failed on it)."""
+    from clutchcal.calibration.identify import Identification
+    from clutchcal.calibration.result import FitResult
+    from clutchcal.params import default_params
+
+    fit = FitResult(name="wheel_speed_latency", value=-0.002, stderr=0.0003, unit="s",
+                    bounds=(-0.05, 0.25), success=True, message="ok", nfev=1,
+                    residual_rms=0.0, r_squared=1.0, n_samples=100, n_effective=100.0)
+    vals = Identification(fits={"wheel_speed_latency": fit}).values()
+    assert vals["observer"]["wheel_speed_latency"] == (0.0, 0.0003)
+    default_params().with_observer(wheel_speed_latency=vals["observer"]
+                                   ["wheel_speed_latency"][0])   # valid

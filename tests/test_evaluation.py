@@ -13,7 +13,7 @@ def rows():
     return [
         FleetRow("a.csv", "v0", 100, {"forward": 10.0, "combined": 8.0, "kalman": 12.0},
                  fitted={"torque_constant": 1.02, "wheel_speed_latency": 0.021},
-                 truth={"torque_constant": 1.0, "wheel_speed_latency": 0.02}),
+                 truth={"torque_constant": 1.0, "wheel_speed_latency_behind_motor": 0.02}),
         FleetRow("b.csv", "v1", 300, {"forward": 20.0, "combined": 30.0, "kalman": 10.0},
                  fitted={"torque_constant": 0.95}, truth={"torque_constant": 1.0}),
         FleetRow("c.csv", "v2", 0, error="c.csv: not a log"),

@@ -73,7 +73,14 @@ class Identification:
         for name, fit in self.fits.items():
             if fit.success and math.isfinite(fit.value):
                 table, key = KEYS[name]
-                out.setdefault(table, {})[key] = (float(fit.value), float(fit.stderr))
+                value = float(fit.value)
+                if key == "wheel_speed_latency":
+                    # the fit is the wheel speed's delay behind the motor speed, which
+                    # may be negative (a wheel speed fresher than the motor speed); the
+                    # reverse path can only delay its other inputs: 0 then (the fit
+                    # report keeps the fitted value)
+                    value = max(value, 0.0)
+                out.setdefault(table, {})[key] = (value, float(fit.stderr))
         return out
 
     def reports(self) -> dict[str, Any]:

@@ -68,6 +68,9 @@ def truth_summary(vehicle: FleetVehicle) -> dict[str, float]:
         "drag_area": tv.drag_area,
         "wheel_speed_period": s["wheel_speed"].period,
         "wheel_speed_latency": s["wheel_speed"].latency,
+        # what calibrate identifies: the wheel speed's delay behind the motor speed
+        "wheel_speed_latency_behind_motor": s["wheel_speed"].latency
+        - s["motor_speed"].latency,
         "clutch_map_scale": vehicle.errors.clutch_map_scale,
     }
 
