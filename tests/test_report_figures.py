@@ -124,3 +124,16 @@ def test_event_figure_draws_forward_above_combined_and_a_compact_legend(paper_lo
     leg = ax.get_legend().get_window_extent(canvas.get_renderer())
     assert leg.height < 0.15 * fig.bbox.height       # not a fifth of the figure
     assert leg.x1 <= fig.bbox.width + 1               # and not cut off at the right
+
+
+def test_event_figures_shade_where_the_combination_ran_on_the_engine_side(paper_log):
+    """Issue 12: the report shades where the combination left the wheel side out, as it
+    ran (flags, shifts, wheel slip, bounds, coarse gears), not only the flags."""
+    from clutchcal.estimators import degraded_mask
+    from clutchcal.params import default_params
+    from clutchcal.report.compute import analyse_log
+
+    r = analyse_log(paper_log, default_params(), None, kalman=False)
+    side = r.estimates.engine_side["combined"]
+    np.testing.assert_array_equal(r.degraded, side)
+    assert side.sum() > degraded_mask(paper_log, default_params()).sum()

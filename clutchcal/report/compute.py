@@ -86,7 +86,7 @@ class LogResult:
     notes: tuple[str, ...] = ()
     proxy_stats: tuple[EventStats, ...] = ()
     wheel_radius: float = 0.33                 # r_w the events and speeds used [m]
-    degraded: np.ndarray | None = None         # where eq. (28) ran its degraded gains
+    degraded: np.ndarray | None = None         # where eq. (28) ran on the engine side alone
 
     @cached_property
     def by_kind(self) -> dict[str, dict[str, Any]]:
@@ -278,7 +278,11 @@ def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None 
             notes = [*notes, f"{log.source}: event figures compare the estimators with "
                      f"the {short(proxy)} estimate (no measured reference): deviations, "
                      "not errors"]
-    degraded = degraded_mask(log, params) if "combined" in est.columns else None
+    # where the combination ran on the engine side alone (L_ff = 0 of eq. 28): the
+    # degraded condition, shifts, wheel slip, bounds and coarse gears, as it ran
+    side = getattr(est, "engine_side", {}).get("combined")
+    degraded = (np.asarray(side, dtype=bool) if side is not None
+                else degraded_mask(log, params) if "combined" in est.columns else None)
     return LogResult(log, name or log_name(log, 0, 1), est, met, window, desc, events,
                      stats, tuple(notes) + tuple(est.notes), proxy_stats, r_w, degraded)
 
