@@ -258,19 +258,25 @@ def builtin_log(command: str):
     return simulate("paper", seed=1)
 
 
-def collect(outcomes, *, total: int) -> tuple[list, list[str]]:
+def collect(outcomes, *, total: int, stand_in=None) -> tuple[list, list[str]]:
     """The values of a fleet's :class:`~clutchcal.fleet.Outcome` stream and the error
     lines of the logs that failed; each log's warnings are printed as they come. A
-    single log that failed, or every log failing, is an error (exit status 2)."""
+    single log that failed, or every log failing, is an error (exit status 2).
+    ``stand_in(outcome)``, if given, makes the value that stands in the list, in input
+    order, for a log that failed (e.g. a table row carrying its error)."""
     good, failed = [], []
+    ok = 0
     for outcome in outcomes:
         for line in outcome.warnings:
             warn(line)
         if outcome.ok:
             good.append(outcome.value)
+            ok += 1
         else:
             failed.append(outcome.error)
-    if not good:
+            if stand_in is not None:
+                good.append(stand_in(outcome))
+    if not ok:
         from clutchcal.errors import ClutchcalError
 
         if total == 1:

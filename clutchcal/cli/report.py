@@ -10,7 +10,7 @@ from clutchcal.cli.common import (builtin_log, calibration_option, canonical_com
                                   collect, dbc_option, examples, fleet_exit, force_option,
                                   input_files, load_params_option, logs_argument,
                                   map_option, note, params_option, progress_bar,
-                                  quiet_option, rate_option, scheduler_option, warn,
+                                  quiet_option, rate_option, scheduler_option,
                                   workers_option)
 
 
@@ -126,22 +126,10 @@ def _fleet_report(items, *, output, calibration, kalman, map_path, dbc_paths, ra
     cmap, dbc = prepare_inputs(map_path, dbc_paths)
     job = partial(fleet_row, calibration=calibration, kalman=kalman, channel_map=cmap,
                   dbc=dbc, rate=rate)
-    rows, failed = [], []
     with Fleet(workers=workers, scheduler=scheduler, prepare=prepare_worker) as fleet:
-        for outcome in fleet.imap(job, list(items)):
-            for line in outcome.warnings:
-                warn(line)
-            if outcome.ok:
-                rows.append(outcome.value)
-            else:
-                failed.append(outcome.error)
-                rows.append(FleetRow(str(outcome.item), vehicle_name(outcome.item),
-                                     error=outcome.error))
-    if not any(r.error is None for r in rows):
-        from clutchcal.errors import ClutchcalError
-
-        raise ClutchcalError(f"every log failed ({len(failed)} of {len(items)})",
-                             hint="; ".join(failed)[:300])
+        rows, failed = collect(fleet.imap(job, list(items)), total=len(items),
+                               stand_in=lambda o: FleetRow(str(o.item), vehicle_name(o.item),
+                                                           error=o.error))
 
     def log_report(path: str) -> dict:
         result = report_analysis((0, path), count=1, params=None, calibration=calibration,
