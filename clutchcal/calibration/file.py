@@ -24,7 +24,8 @@ from typing import Any
 
 from clutchcal.errors import ParameterError
 from clutchcal.outputs import write_text_atomic
-from clutchcal.params import Driveline, Observer, Params, Vehicle, _check_value, read_toml
+from clutchcal.params import Driveline, Observer, Params, Vehicle, read_toml
+from clutchcal.params.load import check_value
 
 _OBSERVER_KEYS = tuple(Observer.__dataclass_fields__)
 #: The [driveline] and [vehicle] keys a calibration file may set (identified from logs).
@@ -263,7 +264,7 @@ def load_calibration(path: str | Path | None) -> Calibration | None:
     if ci is not None and ci <= 0:
         raise ParameterError(f"[engine] torque_constant must be > 0, got {ci:g}", path=p)
     for k, v in observer.items():
-        _check_value(k, v, str(p), "observer")
+        check_value(k, v, str(p), "observer")
     identified = {}
     for name, keys in IDENTIFIED_KEYS.items():
         table = data.get(name, {})
@@ -277,7 +278,7 @@ def load_calibration(path: str | Path | None) -> Calibration | None:
             raise ParameterError(f"unknown key [{name}] {bad[0]}", path=p, hint=hint)
         vals = {k: _float(table, k, p, name) for k in keys if k in table}
         for k, v in vals.items():
-            _check_value(k, v, str(p), name)
+            check_value(k, v, str(p), name)
         identified[name] = vals
         identified[f"{name}_stderr"] = {k: _float(table, f"{k}_stderr", p, name)
                                         for k in keys if f"{k}_stderr" in table}
