@@ -118,6 +118,24 @@ def test_mdf_round_trip_exact_with_units(tmp_path):
 
 
 @needs_mdf
+def test_mdf_same_log_same_bytes_dated_by_the_log_not_the_clock(tmp_path, monkeypatch):
+    import asammdf
+
+    log = can_log(200)
+    a = write_log(log, tmp_path / "a.mf4").read_bytes()
+    monkeypatch.setattr("time.time", lambda: 2_000_000_000.0)  # another day
+    b = write_log(log, tmp_path / "b.mf4").read_bytes()
+    assert a == b
+    mdf = asammdf.MDF(str(tmp_path / "a.mf4"))
+    try:
+        assert mdf.header.start_time.timestamp() == 0.0
+        assert [f.time_stamp.timestamp() for f in mdf.file_history] == [0.0]
+        assert "clutchcal" in mdf.file_history[0].comment
+    finally:
+        mdf.close()
+
+
+@needs_mdf
 def test_mdf_unit_mismatch_warns_naming_both(tmp_path):
     log = can_log(100)
     p = write_log(log, tmp_path / "x.mf4")

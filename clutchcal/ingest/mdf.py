@@ -17,6 +17,7 @@ import gc
 import sys
 import warnings
 from collections.abc import Sequence
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -163,6 +164,29 @@ def read_mdf_sources(path: str | Path, *, dbc: Sequence = ()) -> Sources:
     return Sources(series, str(p), meta, aliases=aliases)
 
 
+#: ``MDF.save`` adds a file-history block stamped with the clock unless told not to
+#: (asammdf >= 7.4 takes ``add_history_block``); :func:`_stamp` adds clutchcal's own.
+_NO_CLOCK_HISTORY = {"add_history_block": False}
+
+
+def _stamp(asammdf, mdf, origin: float) -> None:
+    """Date the file by the log's own time origin (UNIX seconds), not by the clock,
+    so the same log gives the same bytes: the header's start time and one file-history
+    block naming clutchcal."""
+    from asammdf.blocks.v4_blocks import FileHistory
+
+    from clutchcal import __version__
+
+    when = datetime.fromtimestamp(origin, tz=timezone.utc)
+    mdf.header.start_time = when
+    fh = FileHistory()
+    fh.time_stamp = when
+    fh.comment = ("<FHcomment><TX>created</TX><tool_id>clutchcal</tool_id>"
+                  f"<tool_vendor>clutchcal</tool_vendor><tool_version>{__version__}"
+                  "</tool_version></FHcomment>")
+    mdf.file_history.append(fh)
+
+
 def write_mdf(log, path: str | Path, *, force: bool = False) -> Path:
     """Write ``log`` as MDF 4.10: one channel group, SI units stated per channel."""
     asammdf = _asammdf(Path(path))
@@ -170,6 +194,7 @@ def write_mdf(log, path: str | Path, *, force: bool = False) -> Path:
 
     def write(tmp: Path) -> None:
         mdf = asammdf.MDF(version="4.10")
+        _stamp(asammdf, mdf, float(log.meta.get("time_origin_s", 0.0) or 0.0))
         sigs = [asammdf.Signal(np.asarray(v, dtype=np.float64), log.time, name=k,
                                unit=log.units.get(k, ""))
                 for k, v in log.signals.items()]
@@ -178,7 +203,7 @@ def write_mdf(log, path: str | Path, *, force: bool = False) -> Path:
             mdf.append(sigs, comment=f"clutchcal: {log.source}", common_timebase=True)
             # asammdf replaces a suffix other than .mf4: save beside, then move
             out = Path(mdf.save(str(tmp.with_suffix(".mf4")), overwrite=True,
-                                compression=2))
+                                compression=2, **_NO_CLOCK_HISTORY))
         mdf.close()
         out.replace(tmp)
 
