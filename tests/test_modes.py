@@ -183,3 +183,38 @@ def test_engine_side_fractions_and_causality_are_stated(paper):
     cal = run_estimators(paper, PARAMS, calibration=Calibration(torque_constant=1.25),
                          only=["forward", "combined"])
     assert set(cal.causality.values()) == {"causal"}
+
+
+def test_reported_clutch_state_is_confirmed_by_the_speeds():
+    th = Modes()
+    n = 10
+    we = np.full(n, 200.0)
+    wm = np.array([150, 190, 199.9, 200, 200, 200, 200, 230, 200, np.nan], dtype=float)
+    flag = np.array([1, 1, 1, 1, 2, 2, 2, 2, 0, 2], dtype=float)
+    got = modes.clutch_state(we, wm, None, flag, thresholds=th)
+    # locked as soon as the speeds meet (the flag is late); slipping where a "locked"
+    # flag has the speeds apart; open stays open; a missing speed keeps the flag
+    np.testing.assert_array_equal(got, [1, 1, 2, 2, 2, 2, 2, 1, 0, 2])
+    assert modes.clutch_state(None, None, None, flag).tolist() == [1, 1, 1, 1, 2, 2, 2, 2, 0, 2]
+
+
+def test_confirmed_state_follows_the_plants_lock_not_the_tcus_late_flag(paper_trace, paper_log):
+    from clutchcal.estimators.modes import log_clutch_state
+
+    t_plant = paper_trace.time
+    locked = np.interp(paper_log.time, t_plant, (paper_trace["ec_locked"] > 0).astype(float)) > 0.5
+    flag = np.rint(paper_log["engine_clutch_state"]) == CLUTCH_LOCKED
+    confirmed = log_clutch_state(paper_log) == CLUTCH_LOCKED
+    engine_on = paper_log["engine_speed"] > Modes().engine_running_speed
+    miss_flag = np.sum((flag != locked) & engine_on)
+    miss_confirmed = np.sum((confirmed != locked) & engine_on)
+    assert miss_confirmed < 0.5 * miss_flag
+
+
+def test_map_feedforward_is_not_thrown_off_by_a_late_lock_flag(paper):
+    from clutchcal.metrics import evaluate
+
+    est = run_estimators(paper, PARAMS, only=["forward", "forward_feedforward"])
+    rms = evaluate(paper, est).rms_nm
+    # with the TCU's flag read as it is, eq. (17)-(20) was 1.44 x the forward observer
+    assert rms["forward_feedforward"] < 1.05 * rms["forward"]

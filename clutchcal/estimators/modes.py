@@ -66,7 +66,10 @@ def clutch_state(engine_speed: np.ndarray | None, motor_speed: np.ndarray | None
                  thresholds: Modes = DEFAULT_MODES) -> np.ndarray:
     """Engine clutch state 0 open, 1 slipping, 2 locked (``engine_clutch_state``).
 
-    The reported state is used when the log has it. Otherwise *locked* where the engine
+    The reported state is used when the log has it, checked against the speeds where
+    they are logged too (:func:`confirm_reported`): a controller's flag lags the
+    clutch (a TCU debounces its lock flag by tens of milliseconds), the speeds do not.
+    Otherwise *locked* where the engine
     runs (:func:`engine_running`), ``|ω_e - ω_m|`` is below ``lock_speed_tolerance`` and
     the nominal capacity (if logged) is at least ``open_capacity``, for at least
     ``min_lock_time`` (with ``time``; a shorter agreement is a speed crossing);
@@ -74,7 +77,10 @@ def clutch_state(engine_speed: np.ndarray | None, motor_speed: np.ndarray | None
     *open* elsewhere (without a capacity signal slipping cannot be told from open).
     """
     if reported is not None:
-        return np.rint(reported).astype(np.int8)
+        state = np.rint(reported).astype(np.int8)
+        if engine_speed is None or motor_speed is None:
+            return state
+        return confirm_reported(state, engine_speed, motor_speed, thresholds)
     if engine_speed is None or motor_speed is None:
         raise ValueError("clutch_state needs the speeds or the reported state")
     args = (engine_speed, motor_speed, clutch_torque_nominal)
@@ -104,11 +110,43 @@ def clutch_state(engine_speed: np.ndarray | None, motor_speed: np.ndarray | None
     return out
 
 
+def confirm_reported(state: np.ndarray, engine_speed: np.ndarray, motor_speed: np.ndarray,
+                     thresholds: Modes = DEFAULT_MODES) -> np.ndarray:
+    """The reported clutch state corrected by the speeds, sample by sample (causal).
+
+    Where the clutch is reported closed (slipping or locked), the engine runs and
+    ``|ω_e - ω_m| < lock_speed_tolerance``, it is *locked*; where it is reported locked
+    but the speeds differ by more, it is *slipping*. *Open* stays as reported, and so
+    does every sample where a speed is missing (NaN). The
+    flag of a real controller (and of the simulator's TCU) switches to locked some
+    40-70 ms after the speeds meet: read as slipping, that stretch feeds the clutch
+    map's capacity ramp into the feedforward of eq. (17)-(20), which then holds it
+    while locked (on the development fleet, seed 7: eq. 17-20's RMS 1.23 x the forward
+    observer's with the flag alone, 1.006 x with it confirmed by the speeds).
+    No minimum lock time applies here: the flag already says the clutch is closing, so
+    a speed crossing of a slipping clutch costs a few samples of "locked" at most.
+    """
+    out = np.asarray(state, dtype=np.int8).copy()
+    n = out.shape[0]
+    th = thresholds
+    for s in range(0, n, _CHUNK):
+        sl = slice(s, min(s + _CHUNK, n))
+        we, wm = (a if np.ndim(a) == 0 else a[sl] for a in (engine_speed, motor_speed))
+        slip = np.abs(we - wm)
+        agree = (slip < th.lock_speed_tolerance) & (we > th.engine_running_speed)
+        differ = slip >= th.lock_speed_tolerance               # NaN speeds: neither
+        st = out[sl]
+        st[(st != CLUTCH_OPEN) & agree] = CLUTCH_LOCKED
+        st[(st == CLUTCH_LOCKED) & differ] = CLUTCH_SLIPPING
+    return out
+
+
 def log_clutch_state(log, thresholds: Modes = DEFAULT_MODES) -> np.ndarray | None:
     """:func:`clutch_state` of a :class:`~clutchcal.signals.Log` (None if it has
     neither ``engine_clutch_state`` nor both speeds)."""
     if "engine_clutch_state" in log:
-        return clutch_state(None, None, None, log["engine_clutch_state"])
+        return clutch_state(log.get("engine_speed"), log.get("motor_speed"), None,
+                            log["engine_clutch_state"], thresholds=thresholds)
     if "engine_speed" not in log or "motor_speed" not in log:
         return None
     return clutch_state(log["engine_speed"], log["motor_speed"],
