@@ -306,7 +306,8 @@ def test_hyundai_style_map_with_multiplexed_torque_reference(tmp_path):
             ems12.encode({kk: v for kk, v in e12.items()
                           if kk in {s.name for s in ems12.get_signals_by_mux(k % 4)}}
                          if hasattr(ems12, "get_signals_by_mux") else e12, strict=False))
-        w = dict(zeros["WHL_SPD11"], WHL_SPD_FL=36.0, WHL_SPD_FR=36.0)
+        w = dict(zeros["WHL_SPD11"], WHL_SPD_FL=36.0, WHL_SPD_FR=36.0, WHL_SPD_RL=32.0,
+                 WHL_SPD_RR=32.0)  # the front (driven) wheels spin 12.5 %
         t_.append(t + 0.002), ids.append(whl.frame_id), data.append(whl.encode(w))
         c = dict(zeros["TCS11"], ABS_ACT=int(k > 150), TCS_CTL=0)
         t_.append(t + 0.003), ids.append(tcs.frame_id), data.append(tcs.encode(c))
@@ -318,6 +319,7 @@ def test_hyundai_style_map_with_multiplexed_torque_reference(tmp_path):
     # (50 - 10) % of 250 N m, TQI_ACOR and TQFR in steps of 0.390625 %
     np.testing.assert_allclose(log["engine_torque_nominal"], 100.0, atol=250 * 0.0039)
     np.testing.assert_allclose(log["wheel_speed"], 10 / 0.33, rtol=1e-3)
+    np.testing.assert_allclose(log["vehicle_speed"], 32 / 3.6, rtol=1e-3)
     assert log["abs_active"][0] == 0 and log["abs_active"][-1] == 1
     assert set(log["tcs_active"]) == {0.0}
 
