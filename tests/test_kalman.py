@@ -133,6 +133,12 @@ def test_fast_equals_reference(params, rate, start, length, spike):
     assert np.abs(yf - clutch_output(md, xf)).max() < 1e-5
     assert np.abs(ys - clutch_output(md, xs)).max() < 1e-5
     assert _close(X, xf) < 1e-8
+    # without the states the filter jumps over held samples (F^g, Σ F^j G)
+    yf2, _, trace2 = filter_fast(md, gate=gate)
+    ys2 = smoother_fast(md, trace2)
+    assert np.array_equal(trace2[3].accepted, acc)
+    assert np.abs(yf2 - clutch_output(md, xf)).max() < 1e-5
+    assert np.abs(ys2 - clutch_output(md, xs)).max() < 1e-5
 
 
 def test_fast_close_to_exact_over_a_drive(paper, params):

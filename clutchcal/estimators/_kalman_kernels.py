@@ -43,7 +43,7 @@ NSLOT = 16      # covariance slots
 def __getattr__(name: str):
     from clutchcal.estimators._kernels import compile_lazily
 
-    return compile_lazily(globals(), name, KERNELS, ("_propagate", "_close"), _lock)
+    return compile_lazily(globals(), name, KERNELS, ("_propagate", "_close", "_advance", "_dot"), _lock)
 
 
 def _propagate(P, Fg, Qg, tmp):
@@ -73,15 +73,30 @@ def _close(A, B, tol):
     return True
 
 
-def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x0, P0,
-               gate_ch, gate, tol, out, xout, ev_k, ev_gid, ev_w, cap, accepted):
+def _advance(x, Fg, Gg, us, xn):
+    """``x ← Fg x + Gg us`` in place (xn: scratch)."""
+    for a in range(NS):
+        s = 0.0
+        for b in range(NS):
+            s += Fg[a, b] * x[b]
+        for c in range(3):
+            s += Gg[a, c] * us[c]
+        xn[a] = s
+    for a in range(NS):
+        x[a] = xn[a]
+
+
+def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_state,
+               x0, P0, gate_ch, gate, tol, out, xout, ev_k, ev_gid, ev_w, cap, accepted):
     """Run the filter over one segment.
 
     Parameters
     ----------
-    F, G, Q : (M, 9, 9), (M, 9, 3), (M, 9, 9) per mode; R : (M, 3) measurement
-        variances; hh, dd : (M, 9), (M, 3) clutch torque output rows
-    pow_f, pow_q : (M, L+1, 9, 9) ``F^g`` and ``Σ_{j<g} F^j Q F^jᵀ`` for g ≤ L
+    R : (M, 3) measurement variances per mode; hh, dd : (M, 9), (M, 3) clutch torque
+        output rows
+    pow_f, pow_q, pow_g : (M, L+1, 9, 9), (M, L+1, 9, 9), (M, L+1, 9, 3) ``F^g``,
+        ``Σ_{j<g} F^j Q F^jᵀ`` and ``Σ_{j<g} F^j G`` for g ≤ L
+    hpf, hpg : (M, L+1, 9), (M, L+1, 3) ``h F^g`` and ``h Σ_{j<g} F^j G``
     mode : (n,) int64; u, y : (n, 3); mask : (n,) uint8, bit j: measurement j is new
     meas_state : (3,) the state each measurement observes
     gate_ch, gate : the channel gated on its NIS and the χ² gate (≤ 0: none)
@@ -105,11 +120,6 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
     x = x0.copy()
     xn = np.empty(NS)
     xp = np.empty(NS)
-    FG = np.empty((F.shape[0], NS, NS + 3))      # [F | G], rows contiguous
-    FG[:, :, :NS] = F
-    FG[:, :, NS:] = G
-    xu = np.zeros(NS + 3)
-    xu[:NS] = x0
     P = P0.copy()
     tmp = np.empty((NS, NS))
     Pp = np.empty((NS, NS))
@@ -128,20 +138,15 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
     nev = 0
     ngr = 0
     rej = 0
+    s0 = 0              # the run: x is the state at sample s0, of mode rm, input us
+    rm = mode[0]
+    us = np.empty(3)
+    for c in range(3):
+        us[c] = u[0, c]
     for k in range(n):
         m = mode[k]
         if k > 0:
             mk = mode[k - 1]
-            for c in range(3):
-                xu[NS + c] = u[k - 1, c]
-            for a in range(NS):
-                s = 0.0
-                for b in range(NS + 3):
-                    s += FG[mk, a, b] * xu[b]
-                xn[a] = s
-            for a in range(NS):
-                x[a] = xn[a]
-                xu[a] = xn[a]
             if mk != pm:       # a mode change between updates: materialise
                 if pg > 0:
                     if cur >= 0:
@@ -153,6 +158,30 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                         pg -= g
                 pm = mk
             pg += 1
+            # the state: x_k = F^g x_s0 + Γ_g u_s0 while mode and input hold (no
+            # sample-by-sample recursion); else rebase the run at k - 1
+            if not (mk == rm and k - s0 <= L and u[k - 1, 0] == us[0]
+                    and u[k - 1, 1] == us[1] and u[k - 1, 2] == us[2]):
+                if k - 1 > s0:
+                    _advance(x, pow_f[rm, k - 1 - s0], pow_g[rm, k - 1 - s0], us, xn)
+                s0 = k - 1
+                rm = mk
+                for c in range(3):
+                    us[c] = u[k - 1, c]
+            g = k - s0
+            if mask[k] == 0 and m == rm and not full:
+                s = 0.0
+                for a in range(NS):
+                    s += hpf[rm, g, a] * x[a]
+                for c in range(3):
+                    s += hpg[rm, g, c] * us[c] + dd[m, c] * u[k, c]
+                out[k] = s
+                continue
+            _advance(x, pow_f[rm, g], pow_g[rm, g], us, xn)
+            s0 = k
+            rm = m
+            for c in range(3):
+                us[c] = u[k, c]
         mb = mask[k]
         if mb != 0:
             for a in range(NS):
@@ -289,9 +318,6 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                     ev_w[nev, ch] = wt[ch]
                 nev += 1
                 pg = 0
-        if mb != 0:
-            for a in range(NS):
-                xu[a] = x[a]
         s = 0.0
         for a in range(NS):
             s += hh[m, a] * x[a]
@@ -304,75 +330,116 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
     return nev, rej, g_k[:ngr], g_s[:ngr], g_mask[:ngr]
 
 
-def _kf_smoother(F, G, Q, hh, dd, mode, u, x0, P0, meas_state, ev_k, ev_gid, ev_w,
-                 g_k, g_mask, nev, lam, out):
-    """The modified Bryson–Frazier smoother over :func:`kf_filter`'s events.
+def _dot(a, b):
+    """``a · b`` of two 1-d arrays of equal length."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
 
-    ``lam`` (n, 9) scratch receives λ_k; ``out`` (n,) the smoothed clutch torque.
+
+def _kf_smoother(pow_f, pow_q, hh, hpf, cq, mode, P0, meas_state, ev_k, ev_gid, ev_w,
+                 g_k, g_s, g_mask, nev, yf, out):
+    """The modified Bryson–Frazier smoother over :func:`kf_filter`'s events, as the
+    correction of the filtered clutch torque ``yf``, stretch by stretch.
+
+    With ε_k = x̃_k − x_k (smoothed minus filtered state) and Δ_k = x_k − x_k⁻ the
+    update at k (0 where none): ε_{k+1} = F ε_k + Q λ̃_{k+1} − Δ_{k+1}, ε_0 = P_0 λ̃_0 −
+    Δ_0. A *stretch* starts at an update, a mode change or L samples after the last
+    start; within one (mode m, start s, next start t), λ̃_k = (Fᵀ)^{t−k} λ̃_t and
+    ``ε_{s+g} = F^g ε_s + pow_q[g] λ̃_{s+g}``, so the smoothed torque at k = s + g is
+    ``yf[k] + hpf[m, g]·ε_s + cq[m, g, t−k]·λ̃_t`` — 18 products a sample, the 9×9 work
+    once per stretch.
+
+    Parameters
+    ----------
+    pow_f, pow_q : as :func:`kf_filter`; hh : (M, 9); hpf : (M, L+1, 9) ``h F^g``
+    cq : (M, L+1, L+1, 9) ``F^r pow_q[g] hᵀ`` (g + r ≤ L)
+    ev_k, ev_gid, ev_w, g_k, g_s, g_mask, nev : :func:`kf_filter`'s events and gains
+    yf : (n,) the filtered clutch torque; out : (n,) receives the smoothed one
     """
     n = mode.shape[0]
-    M = F.shape[0]
-    Ft = np.empty((M, NS, NS))
-    FQG = np.empty((M, NS, 2 * NS + 3))     # [F | Q | G], rows contiguous
-    for i in range(M):
-        Ft[i] = F[i].T
-        FQG[i, :, :NS] = F[i]
-        FQG[i, :, NS:2 * NS] = Q[i]
-        FQG[i, :, 2 * NS:] = G[i]
+    L = pow_f.shape[1] - 1
+    # the stretch starts
+    nb = 1
+    e = 0
+    last = 0
+    for k in range(1, n):
+        while e < nev and ev_k[e] < k:
+            e += 1
+        if (e < nev and ev_k[e] == k) or mode[k] != mode[k - 1] or k - last >= L:
+            nb += 1
+            last = k
+    bnd = np.empty(nb + 1, dtype=np.int64)
+    bev = np.full(nb, -1, dtype=np.int64)
+    j = 0
+    e = 0
+    last = 0
+    bnd[0] = 0
+    for k in range(0, n):
+        while e < nev and ev_k[e] < k:
+            e += 1
+        isev = e < nev and ev_k[e] == k
+        if k > 0 and (isev or mode[k] != mode[k - 1] or k - last >= L):
+            j += 1
+            bnd[j] = k
+            last = k
+        if isev and bnd[j] == k:
+            bev[j] = e
+    bnd[nb] = n
+    lamb = np.empty((nb, NS))
     lt = np.zeros(NS)
     ln = np.empty(NS)
-    e = nev - 1
-    for k in range(n - 1, -1, -1):
-        if k < n - 1:
-            mk = mode[k]
+    # backward: λ̃ at the stretch starts, the λ̃ part of the correction in between
+    for j in range(nb - 1, -1, -1):
+        s, t = bnd[j], bnd[j + 1]
+        m = mode[s]
+        for k in range(s + 1, t):
+            out[k] = yf[k] + _dot(cq[m, k - s, t - k], lt)
+        pf = pow_f[m, t - s] if t < n else pow_f[m, 0]
+        for a in range(NS):
+            v = 0.0
+            for b in range(NS):
+                v += pf[b, a] * lt[b]
+            ln[a] = v
+        if t == n:
             for a in range(NS):
-                s = 0.0
-                for b in range(NS):
-                    s += Ft[mk, a, b] * lt[b]
-                ln[a] = s
-            for a in range(NS):
-                lt[a] = ln[a]
-        if e >= 0 and ev_k[e] == k:
+                ln[a] = 0.0
+        for a in range(NS):
+            lt[a] = ln[a]
+        e = bev[j]
+        if e >= 0:
             gid = ev_gid[e]
             am = g_mask[gid]
             for ch in range(2, -1, -1):
                 if (am >> ch) & 1:
-                    s = 0.0
-                    for a in range(NS):
-                        s += g_k[gid, ch, a] * lt[a]
-                    lt[meas_state[ch]] += ev_w[e, ch] - s
-            e -= 1
+                    lt[meas_state[ch]] += ev_w[e, ch] - _dot(g_k[gid, ch], lt)
         for a in range(NS):
-            lam[k, a] = lt[a]
-    xs = np.empty(NS)
-    xn = np.empty(NS)
-    v = np.empty(2 * NS + 3)
+            lamb[j, a] = lt[a]
+    # forward: ε at the stretch starts, its part of the correction in between
+    eps = np.empty(NS)
+    en = np.empty(NS)
     for a in range(NS):
-        s = x0[a]
-        for b in range(NS):
-            s += P0[a, b] * lam[0, b]
-        xs[a] = s
-        v[a] = s
-    for k in range(n):
-        m = mode[k]
-        s = 0.0
-        for a in range(NS):
-            s += hh[m, a] * xs[a]
-        for c in range(3):
-            s += dd[m, c] * u[k, c]
-        out[k] = s
-        if k == n - 1:
-            break
-        for b in range(NS):
-            v[NS + b] = lam[k + 1, b]
-        for c in range(3):
-            v[2 * NS + c] = u[k, c]
-        for a in range(NS):
-            s = 0.0
-            for b in range(2 * NS + 3):
-                s += FQG[m, a, b] * v[b]
-            xn[a] = s
-        for a in range(NS):
-            xs[a] = xn[a]
-            v[a] = xn[a]
+        eps[a] = _dot(P0[a], lamb[0])
+    for j in range(nb):
+        s, t = bnd[j], bnd[j + 1]
+        if j > 0:
+            m = mode[bnd[j - 1]]
+            g = s - bnd[j - 1]
+            for a in range(NS):
+                en[a] = _dot(pow_f[m, g, a], eps) + _dot(pow_q[m, g, a], lamb[j])
+            for a in range(NS):
+                eps[a] = en[a]
+        e = bev[j]
+        if e >= 0:       # minus the update: Δ = Σ K ν, ν = (ν/s) s
+            gid = ev_gid[e]
+            for ch in range(3):
+                w = ev_w[e, ch] * g_s[gid, ch]
+                if w != 0.0:
+                    for a in range(NS):
+                        eps[a] -= g_k[gid, ch, a] * w
+        m = mode[s]
+        out[s] = yf[s] + _dot(hh[m], eps)
+        for k in range(s + 1, t):
+            out[k] += _dot(hpf[m, k - s], eps)
     return out

@@ -198,30 +198,40 @@ def clutch_output(md: ModelData, x: np.ndarray) -> np.ndarray:
 class _Run:
     """What the smoother needs of the fast filter, and its counts."""
 
-    arrays: tuple
+    tables: dict
+    yf: np.ndarray
     events: int
     groups: tuple
     accepted: np.ndarray
     rejected: int
 
 
-def _stack(md: ModelData, L: int):
-    """Per-mode arrays of the kernels, and ``F^g``, ``Σ_{j<g} F^j Q F^jᵀ`` for g ≤ L."""
+def _stack(md: ModelData, L: int) -> dict:
+    """The per-mode arrays of the kernels (:mod:`._kalman_kernels`), for g ≤ L:
+    ``pow_f`` F^g, ``pow_q`` Σ_{j<g} F^j Q F^jᵀ, ``pow_g`` Σ_{j<g} F^j G, ``hpf``
+    h F^g, ``hpg`` h pow_g, ``cq`` F^r pow_q[g] hᵀ (g + r ≤ L), and R, h, d."""
     M = len(md.modes)
-    F = np.ascontiguousarray([mo.F for mo in md.modes])
-    G = np.ascontiguousarray([mo.G for mo in md.modes])
-    Q = np.ascontiguousarray([mo.Q for mo in md.modes])
-    R = np.ascontiguousarray([np.diag(mo.R) for mo in md.modes])
+    F = np.array([mo.F for mo in md.modes])
+    G = np.array([mo.G for mo in md.modes])
+    Q = np.array([mo.Q for mo in md.modes])
     h = np.ascontiguousarray([mo.h for mo in md.modes])
-    d = np.ascontiguousarray([mo.d for mo in md.modes])
     pf = np.empty((M, L + 1, N_STATE, N_STATE))
     pq = np.empty((M, L + 1, N_STATE, N_STATE))
-    for i in range(M):
-        pf[i, 0], pq[i, 0] = np.eye(N_STATE), 0.0
-        for g in range(1, L + 1):
-            pf[i, g] = F[i] @ pf[i, g - 1]
-            pq[i, g] = F[i] @ pq[i, g - 1] @ F[i].T + Q[i]
-    return F, G, Q, R, h, d, pf, pq
+    pg = np.empty((M, L + 1, N_STATE, G.shape[2]))
+    pf[:, 0], pq[:, 0], pg[:, 0] = np.eye(N_STATE), 0.0, 0.0
+    Ft = F.transpose(0, 2, 1)
+    for g in range(1, L + 1):
+        pf[:, g] = F @ pf[:, g - 1]
+        pq[:, g] = F @ pq[:, g - 1] @ Ft + Q
+        pg[:, g] = pf[:, g - 1] @ G + pg[:, g - 1]
+    hpf = np.einsum("ma,mgab->mgb", h, pf)
+    hpg = np.einsum("ma,mgab->mgb", h, pg)
+    qh = np.einsum("mgab,mb->mga", pq, h)                  # pow_q[g] hᵀ
+    cq = np.ascontiguousarray(np.einsum("mrab,mgb->mgra", pf, qh))
+    return {"R": np.ascontiguousarray([np.diag(mo.R) for mo in md.modes]), "h": h,
+            "d": np.ascontiguousarray([mo.d for mo in md.modes]), "pow_f": pf,
+            "pow_q": pq, "pow_g": pg, "hpf": np.ascontiguousarray(hpf),
+            "hpg": np.ascontiguousarray(hpg), "cq": cq}
 
 
 def filter_fast(md: ModelData, *, gate: float = 0.0, out: np.ndarray | None = None,
@@ -230,16 +240,16 @@ def filter_fast(md: ModelData, *, gate: float = 0.0, out: np.ndarray | None = No
 
     Returns
     -------
-    y : (n,) clutch torque [N m]; X : (n, 9) states or None; run : :class:`_Run` for
-    :func:`smoother_fast`
+    y : (n,) clutch torque [N m]; X : (n, 9) states or None; trace for
+    :func:`smoother_fast` (events, gain groups, :class:`_Run` last)
     """
     from clutchcal.estimators import _kalman_kernels as kk
 
     n = md.u.shape[0]
     mask = _mask(md)
     per = max(md.meta.get("periods", {}).values(), default=1) if md.meta else 1
-    L = int(min(64, max(4, 2 * per + 2)))
-    F, G, Q, R, h, d, pf, pq = _stack(md, L)
+    L = int(min(32, max(4, 2 * per + 2)))
+    T = _stack(md, L)
     mode = np.ascontiguousarray(md.mode, dtype=np.int64)
     u = np.ascontiguousarray(md.u)
     y = np.ascontiguousarray(md.y)
@@ -251,25 +261,26 @@ def filter_fast(md: ModelData, *, gate: float = 0.0, out: np.ndarray | None = No
     ev_w = np.empty((nev_cap, 3))
     acc = np.zeros(n, np.uint8)
     nev, rej, g_k, g_s, g_m = kk.kf_filter(
-        F, G, Q, R, h, d, pf, pq, mode, u, y, mask, MEAS_STATE, md.x0, md.P0,
-        GATED, float(gate), REUSE_TOL, yf, X, ev_k, ev_gid, ev_w, 4096, acc)
-    run = _Run((F, G, Q, h, d, mode, u), nev, (g_k, g_m), acc.view(bool), rej)
+        T["R"], T["h"], T["d"], T["pow_f"], T["pow_q"], T["pow_g"], T["hpf"], T["hpg"],
+        mode, u, y, mask, MEAS_STATE, md.x0, md.P0, GATED, float(gate), REUSE_TOL, yf, X,
+        ev_k, ev_gid, ev_w, 4096, acc)
+    run = _Run(T, yf, nev, (g_k, g_s, g_m), acc.view(bool), rej)
     return yf, (X if keep_states else None), (ev_k, ev_gid, ev_w, run)
 
 
 def smoother_fast(md: ModelData, trace, *, out: np.ndarray | None = None) -> np.ndarray:
     """The compiled smoother (:func:`._kalman_kernels.kf_smoother`) of
-    :func:`filter_fast`'s ``trace``; returns the smoothed clutch torque (n,) [N m]."""
+    :func:`filter_fast`'s ``trace`` (its filtered torque unchanged since); returns the
+    smoothed clutch torque (n,) [N m]."""
     from clutchcal.estimators import _kalman_kernels as kk
 
     ev_k, ev_gid, ev_w, run = trace
-    F, G, Q, h, d, mode, u = run.arrays
-    g_k, g_m = run.groups
-    n = mode.shape[0]
-    ys = np.empty(n) if out is None else out
-    lam = np.empty((n, N_STATE))
-    kk.kf_smoother(F, G, Q, h, d, mode, u, md.x0, md.P0, MEAS_STATE, ev_k, ev_gid, ev_w,
-                   g_k, g_m, run.events, lam, ys)
+    T = run.tables
+    g_k, g_s, g_m = run.groups
+    mode = np.ascontiguousarray(md.mode, dtype=np.int64)
+    ys = np.empty(mode.shape[0]) if out is None else out
+    kk.kf_smoother(T["pow_f"], T["pow_q"], T["h"], T["hpf"], T["cq"], mode, md.P0,
+                   MEAS_STATE, ev_k, ev_gid, ev_w, g_k, g_s, g_m, run.events, run.yf, ys)
     return ys
 
 
