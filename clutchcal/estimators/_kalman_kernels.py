@@ -47,27 +47,36 @@ def __getattr__(name: str):
 
 
 def _propagate(P, Fg, Qg, tmp):
-    """``P ← Fg P Fgᵀ + Qg`` in place (tmp: 9×9 scratch)."""
+    """``P ← Fg P Fgᵀ + Qg`` in place (tmp: 9×9 scratch), skipping the zeros of Fg
+    (its decoupled and reset rows: about half of it); symmetric to the bit."""
     for a in range(NS):
         for b in range(NS):
-            s = 0.0
-            for c in range(NS):
-                s += Fg[a, c] * P[c, b]
-            tmp[a, b] = s
+            tmp[a, b] = 0.0
+        for c in range(NS):
+            f = Fg[a, c]
+            if f != 0.0:
+                for b in range(NS):
+                    tmp[a, b] += f * P[c, b]
     for a in range(NS):
-        for b in range(a, NS):
-            s = Qg[a, b]
-            for c in range(NS):
-                s += tmp[a, c] * Fg[b, c]
-            P[a, b] = s
-            P[b, a] = s
+        for b in range(NS):
+            P[a, b] = Qg[a, b]
+    for b in range(NS):
+        for c in range(NS):
+            f = Fg[b, c]
+            if f != 0.0:
+                for a in range(b + 1):
+                    P[a, b] += tmp[a, c] * f
+    for b in range(NS):
+        for a in range(b):
+            P[b, a] = P[a, b]
 
 
 def _close(A, B, tol):
     """Element-wise ``|A−B| ≤ tol √(A_aa A_bb)`` (both symmetric PSD)."""
     for a in range(NS):
+        sa = np.sqrt(abs(A[a, a]))
         for b in range(a, NS):
-            sc = np.sqrt(abs(A[a, a] * A[b, b])) + 1e-300
+            sc = sa * np.sqrt(abs(A[b, b])) + 1e-300
             if abs(A[a, b] - B[a, b]) > tol * sc:
                 return False
     return True
@@ -141,8 +150,7 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
     s0 = 0              # the run: x is the state at sample s0, of mode rm, input us
     rm = mode[0]
     us = np.empty(3)
-    for c in range(3):
-        us[c] = u[0, c]
+    u0, u1, u2 = u[0, 0], u[0, 1], u[0, 2]     # us, in registers
     for k in range(n):
         m = mode[k]
         if k > 0:
@@ -160,28 +168,27 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
             pg += 1
             # the state: x_k = F^g x_s0 + Γ_g u_s0 while mode and input hold (no
             # sample-by-sample recursion); else rebase the run at k - 1
-            if not (mk == rm and k - s0 <= L and u[k - 1, 0] == us[0]
-                    and u[k - 1, 1] == us[1] and u[k - 1, 2] == us[2]):
+            if not (mk == rm and k - s0 <= L and u[k - 1, 0] == u0
+                    and u[k - 1, 1] == u1 and u[k - 1, 2] == u2):
                 if k - 1 > s0:
+                    us[0], us[1], us[2] = u0, u1, u2
                     _advance(x, pow_f[rm, k - 1 - s0], pow_g[rm, k - 1 - s0], us, xn)
                 s0 = k - 1
                 rm = mk
-                for c in range(3):
-                    us[c] = u[k - 1, c]
+                u0, u1, u2 = u[k - 1, 0], u[k - 1, 1], u[k - 1, 2]
             g = k - s0
             if mask[k] == 0 and m == rm and not full:
-                s = 0.0
+                s = (hpg[rm, g, 0] * u0 + hpg[rm, g, 1] * u1 + hpg[rm, g, 2] * u2
+                     + dd[m, 0] * u[k, 0] + dd[m, 1] * u[k, 1] + dd[m, 2] * u[k, 2])
                 for a in range(NS):
                     s += hpf[rm, g, a] * x[a]
-                for c in range(3):
-                    s += hpg[rm, g, c] * us[c] + dd[m, c] * u[k, c]
                 out[k] = s
                 continue
+            us[0], us[1], us[2] = u0, u1, u2
             _advance(x, pow_f[rm, g], pow_g[rm, g], us, xn)
             s0 = k
             rm = m
-            for c in range(3):
-                us[c] = u[k, c]
+            u0, u1, u2 = u[k, 0], u[k, 1], u[k, 2]
         mb = mask[k]
         if mb != 0:
             for a in range(NS):
@@ -395,7 +402,11 @@ def _kf_smoother(pow_f, pow_q, hh, hpf, cq, mode, P0, meas_state, ev_k, ev_gid, 
         s, t = bnd[j], bnd[j + 1]
         m = mode[s]
         for k in range(s + 1, t):
-            out[k] = yf[k] + _dot(cq[m, k - s, t - k], lt)
+            g, r = k - s, t - k
+            v = yf[k]
+            for a in range(NS):
+                v += cq[m, g, r, a] * lt[a]
+            out[k] = v
         pf = pow_f[m, t - s] if t < n else pow_f[m, 0]
         for a in range(NS):
             v = 0.0
@@ -441,5 +452,9 @@ def _kf_smoother(pow_f, pow_q, hh, hpf, cq, mode, P0, meas_state, ev_k, ev_gid, 
         m = mode[s]
         out[s] = yf[s] + _dot(hh[m], eps)
         for k in range(s + 1, t):
-            out[k] += _dot(hpf[m, k - s], eps)
+            g = k - s
+            v = out[k]
+            for a in range(NS):
+                v += hpf[m, g, a] * eps[a]
+            out[k] = v
     return out

@@ -291,15 +291,13 @@ def _engine_only(md: ModelData, accepted: np.ndarray) -> np.ndarray:
     side is cut (neutral, shift) or de-weighted (brake, ABS, TCS)."""
     n = accepted.size
     per = md.meta.get("periods", {}).get("wheel_speed", 1) if md.meta else 1
-    idx = np.flatnonzero(accepted)
-    last = np.full(n, -10**9, dtype=np.int64)
-    if idx.size:
-        pos = np.searchsorted(idx, np.arange(n), side="right") - 1
-        ok = pos >= 0
-        last[ok] = idx[pos[ok]]
-    stale = np.arange(n) - last > 2 * per
+    k = np.arange(n)
+    last = np.where(accepted, k, -10**9)       # the last wheel speed used, up to k
+    np.maximum.accumulate(last, out=last)
+    k -= last
+    stale = k > 2 * per
     cut = np.array([not (mo.key[2] == COUPLED and mo.key[3] == 0) for mo in md.modes])
-    return stale | cut[md.mode]
+    return np.logical_or(stale, cut[md.mode], out=stale)
 
 
 def _torque_bound(log: Log, ci: float, factor: float) -> float:
