@@ -3,28 +3,40 @@
 The filter of :mod:`clutchcal.estimators.kalman` is time varying: a measurement
 updates it only where its signal has a new value (:mod:`.kalman_sensors`), the model
 switches mode, and an inconsistent wheel speed is not used (NIS gate). These kernels
-run that exact recursion with three economies that change no result beyond rounding:
+run that exact recursion with economies that change no result beyond rounding:
 
-- *lazy covariance*: between measurements the state is predicted every sample
-  (``x = F x + G u``, 9×9) but the covariance only when it is needed, ``g`` steps at
-  once with the cached ``F^g`` and ``Σ F^j Q F^jᵀ`` of the mode (``pow_f``, ``pow_q``);
+- *runs*: while the mode and the input hold and nothing is measured (a held sample on
+  a 1 kHz raster of a 10 ms bus), the state is not stepped sample by sample: x_{s+g} =
+  F^g x_s + Γ_g u_s (``pow_f``, ``pow_g``) is formed only where it is needed (the next
+  update, an input change), and the clutch torque of the held samples in between is
+  ``hF^g·x_s + hΓ_g·u_s + d·u_k`` (``hpf``, ``hpg``: 15 products a sample);
+- *lazy covariance*: the covariance is propagated only when it is needed, ``g`` steps
+  at once with the cached ``F^g`` and ``Σ F^j Q F^jᵀ`` of the mode (``pow_f``,
+  ``pow_q``), skipping the zeros of F^g;
 - *sequential scalar updates*: the measurement noise is diagonal and each measurement
   selects one state, so an update is three rank-one corrections (no inverse);
 - *covariance reuse*: the covariance before an update is a function of the previous
   covariance and of (mode, steps, measurement pattern). A small table of *slots*
   remembers, per such key, the prior covariance, its gains and posterior and which slot
   followed it; once the pattern repeats (a periodic bus schedule) and the prior agrees
-  with the remembered one to ``tol`` (element-wise, relative to its σ's: 1e-10),
-  every later update of that pattern reuses the gains without a matrix product.
+  with the remembered one to ``tol`` (element-wise, relative to its σ's;
+  ``kalman.REUSE_TOL``), every later update of that pattern reuses the gains (a *gain
+  group*) without a matrix product.
 
-The smoother is the modified Bryson–Frazier form of the RTS smoother, which needs
-no covariance at all after the filter: backwards, ``λ̃_k = F_kᵀ λ_{k+1}`` and at an
-update ``λ_i += ν/s − K·λ`` per scalar measurement (in reverse order); then the
-smoothed states forwards, ``x̃_0 = x_0 + P_0 λ_0``, ``x̃_{k+1} = F_k x̃_k + G_k u_k +
-Q_k λ_{k+1}``. Equal to the RTS smoother (tests/test_kalman.py holds both kernels to
-the per-sample numpy reference of :mod:`.kalman`).
+The smoother (:func:`kf_smoother`) is the modified Bryson–Frazier form of the RTS
+smoother: the adjoint λ backwards over the filter's updates and gain groups, and the
+smoothed torque as the filtered one plus its correction, anchored to the filter's
+covariance at the updates (see its docstring; 18 products a sample, no per-sample
+array). tests/test_kalman.py holds both kernels to the per-sample numpy reference of
+:mod:`.kalman` (Joseph-form filter, classic RTS smoother).
 
-Compiled on first use (``cache=True``), as :mod:`._kernels`.
+Interface: every model number is an input — the per-mode tables that
+``kalman._stack`` builds from the model's F, G, Q, R, h, d (``pow_f``, ``pow_q``,
+``pow_g``, ``hpf``, ``hpg``, ``cq``), the measurement → state map ``meas_state`` and
+the prior x0, P0 — so a change of the model (kalman_model.py) needs no kernel change as
+long as it has :data:`NS` states, 3 inputs and 3 scalar measurements of single states.
+
+Compiled on first use (``cache=True``, ``nogil``, no thread pool), as :mod:`._kernels`.
 """
 
 from __future__ import annotations
@@ -38,12 +50,14 @@ _lock = threading.Lock()
 
 NS = 9          # states
 NSLOT = 16      # covariance slots
+ANCHOR = 8      # the smoother anchors at the covariance of every ANCHOR-th new gain
+                # group (and of every group used more than once)
 
 
 def __getattr__(name: str):
     from clutchcal.estimators._kernels import compile_lazily
 
-    return compile_lazily(globals(), name, KERNELS, ("_propagate", "_close", "_advance", "_dot"), _lock)
+    return compile_lazily(globals(), name, KERNELS, ("_propagate", "_close", "_advance", "_dot", "_anchor"), _lock)
 
 
 def _propagate(P, Fg, Qg, tmp):
@@ -82,6 +96,18 @@ def _close(A, B, tol):
     return True
 
 
+def _anchor(g_p, npo, g_pi, gid, P):
+    """Keep ``P`` as gain group ``gid``'s posterior covariance (g_p grown as needed);
+    returns g_p and the new count."""
+    if npo >= g_p.shape[0]:
+        nw = np.empty((2 * g_p.shape[0] + 1, NS, NS))
+        nw[:npo] = g_p[:npo]
+        g_p = nw
+    g_p[npo] = P
+    g_pi[gid] = npo
+    return g_p, npo + 1
+
+
 def _advance(x, Fg, Gg, us, xn):
     """``x ← Fg x + Gg us`` in place (xn: scratch)."""
     for a in range(NS):
@@ -117,7 +143,9 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
 
     Returns
     -------
-    events, rejected, and the gain groups: K (G, 3, 9), s (G, 3), applied channels (G,)
+    events, rejected, and the gain groups: K (G, 3, 9), s (G, 3), applied channels (G,),
+    index (G,) into the posterior covariances kept (A, 9, 9) or -1: those of every
+    ANCHOR-th group and of every group used more than once
     """
     n = mode.shape[0]
     L = pow_f.shape[1] - 1
@@ -125,6 +153,9 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
     g_k = np.empty((cap, 3, NS))
     g_s = np.empty((cap, 3))
     g_mask = np.empty(cap, dtype=np.uint8)
+    g_pi = np.empty(cap, dtype=np.int64)
+    g_p = np.empty((cap // ANCHOR + 1, NS, NS))
+    npo = 0
     full = xout.shape[0] == n
     x = x0.copy()
     xn = np.empty(NS)
@@ -226,6 +257,8 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
                     if (mb >> gate_ch) & 1:
                         accepted[k] = 1
                     cur = hit
+                    if g_pi[gid] < 0:      # used again: keep its covariance
+                        g_p, npo = _anchor(g_p, npo, g_pi, gid, slot_post[cur])
                     pg = 0
                     pm = m
                     done = True
@@ -282,6 +315,8 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
                 if j >= 0 and _close(slot_pp[j], Pp, tol):
                     gid = slot_gid[j]
                     cur = j
+                    if g_pi[gid] < 0:
+                        g_p, npo = _anchor(g_p, npo, g_pi, gid, slot_post[cur])
                 else:
                     # a rewritten slot no longer follows from its old self
                     link = j != prev or j < 0
@@ -290,10 +325,12 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
                         nk = np.empty((cap, 3, NS))
                         ns_ = np.empty((cap, 3))
                         nm = np.empty(cap, dtype=np.uint8)
+                        npi = np.empty(cap, dtype=np.int64)
                         nk[:ngr] = g_k[:ngr]
                         ns_[:ngr] = g_s[:ngr]
                         nm[:ngr] = g_mask[:ngr]
-                        g_k, g_s, g_mask = nk, ns_, nm
+                        npi[:ngr] = g_pi[:ngr]
+                        g_k, g_s, g_mask, g_pi = nk, ns_, nm, npi
                     gid = ngr
                     ngr += 1
                     for ch in range(3):
@@ -301,6 +338,9 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
                         for a in range(NS):
                             g_k[gid, ch, a] = Kt[ch, a] if (applied >> ch) & 1 else 0.0
                     g_mask[gid] = applied
+                    g_pi[gid] = -1
+                    if gid % ANCHOR == 0:
+                        g_p, npo = _anchor(g_p, npo, g_pi, gid, P)
                     if applied == mb:
                         if j < 0:
                             j = victim
@@ -334,7 +374,7 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
         if full:
             for a in range(NS):
                 xout[k, a] = x[a]
-    return nev, rej, g_k[:ngr], g_s[:ngr], g_mask[:ngr]
+    return nev, rej, g_k[:ngr], g_s[:ngr], g_mask[:ngr], g_pi[:ngr], g_p[:npo]
 
 
 def _dot(a, b):
@@ -346,14 +386,20 @@ def _dot(a, b):
 
 
 def _kf_smoother(pow_f, pow_q, hh, hpf, cq, mode, P0, meas_state, ev_k, ev_gid, ev_w,
-                 g_k, g_s, g_mask, nev, yf, out):
+                 g_k, g_s, g_mask, g_pi, g_p, nev, yf, out):
     """The modified Bryson–Frazier smoother over :func:`kf_filter`'s events, as the
     correction of the filtered clutch torque ``yf``, stretch by stretch.
 
-    With ε_k = x̃_k − x_k (smoothed minus filtered state) and Δ_k = x_k − x_k⁻ the
-    update at k (0 where none): ε_{k+1} = F ε_k + Q λ̃_{k+1} − Δ_{k+1}, ε_0 = P_0 λ̃_0 −
-    Δ_0. A *stretch* starts at an update, a mode change or L samples after the last
-    start; within one (mode m, start s, next start t), λ̃_k = (Fᵀ)^{t−k} λ̃_t and
+    Backwards, the adjoint: λ̂_k = F_kᵀ λ̃_{k+1}, and at an update λ̃_i = λ̂_i + ν/s −
+    K·λ̂ per scalar measurement (in reverse order). The smoothed state is anchored to
+    the filter at the updates k whose gain group kept its posterior covariance P_k
+    (:data:`ANCHOR`), ε_k = x̃_k − x_k = P_k λ̂_k, and in between ε_{k+1} = F ε_k +
+    Q λ̃_{k+1} − Δ_{k+1} (Δ = K ν, the update): open-loop over a few updates only (the
+    Bryson–Frazier forward pass ``x̃_{k+1} = F x̃_k + G u_k + Q λ̃_{k+1}`` over a whole
+    log drifts through the integrating states, by hundreds of N m through a shift).
+
+    A *stretch* starts at an update, a mode change or L samples after the last start;
+    within one (mode m, start s, next start t), λ̃_k = (Fᵀ)^{t−k} λ̃_t and
     ``ε_{s+g} = F^g ε_s + pow_q[g] λ̃_{s+g}``, so the smoothed torque at k = s + g is
     ``yf[k] + hpf[m, g]·ε_s + cq[m, g, t−k]·λ̃_t`` — 18 products a sample, the 9×9 work
     once per stretch.
@@ -362,7 +408,9 @@ def _kf_smoother(pow_f, pow_q, hh, hpf, cq, mode, P0, meas_state, ev_k, ev_gid, 
     ----------
     pow_f, pow_q : as :func:`kf_filter`; hh : (M, 9); hpf : (M, L+1, 9) ``h F^g``
     cq : (M, L+1, L+1, 9) ``F^r pow_q[g] hᵀ`` (g + r ≤ L)
-    ev_k, ev_gid, ev_w, g_k, g_s, g_mask, nev : :func:`kf_filter`'s events and gains
+    P0 : the prior covariance (anchors sample 0 when it has no update)
+    ev_k, ev_gid, ev_w, g_k, g_s, g_mask, g_pi, g_p, nev : :func:`kf_filter`'s events
+        and gain groups
     yf : (n,) the filtered clutch torque; out : (n,) receives the smoothed one
     """
     n = mode.shape[0]
@@ -394,7 +442,9 @@ def _kf_smoother(pow_f, pow_q, hh, hpf, cq, mode, P0, meas_state, ev_k, ev_gid, 
         if isev and bnd[j] == k:
             bev[j] = e
     bnd[nb] = n
-    lamb = np.empty((nb, NS))
+    # per stretch start: ε_s where it is anchored (an update, or sample 0), else λ̃_s
+    anc = np.empty((nb, NS))
+    anchored = np.zeros(nb, dtype=np.uint8)
     lt = np.zeros(NS)
     ln = np.empty(NS)
     # backward: λ̃ at the stretch starts, the λ̃ part of the correction in between
@@ -407,42 +457,51 @@ def _kf_smoother(pow_f, pow_q, hh, hpf, cq, mode, P0, meas_state, ev_k, ev_gid, 
             for a in range(NS):
                 v += cq[m, g, r, a] * lt[a]
             out[k] = v
-        pf = pow_f[m, t - s] if t < n else pow_f[m, 0]
-        for a in range(NS):
-            v = 0.0
-            for b in range(NS):
-                v += pf[b, a] * lt[b]
-            ln[a] = v
-        if t == n:
+        if t < n:
+            pf = pow_f[m, t - s]
             for a in range(NS):
-                ln[a] = 0.0
-        for a in range(NS):
-            lt[a] = ln[a]
+                v = 0.0
+                for b in range(NS):
+                    v += pf[b, a] * lt[b]
+                ln[a] = v
+            for a in range(NS):
+                lt[a] = ln[a]
         e = bev[j]
         if e >= 0:
             gid = ev_gid[e]
+            ip = g_pi[gid]
+            if ip >= 0:
+                for a in range(NS):              # ε_s = P_s λ̂_s
+                    anc[j, a] = _dot(g_p[ip, a], lt)
+                anchored[j] = 1
             am = g_mask[gid]
             for ch in range(2, -1, -1):
                 if (am >> ch) & 1:
                     lt[meas_state[ch]] += ev_w[e, ch] - _dot(g_k[gid, ch], lt)
-        for a in range(NS):
-            lamb[j, a] = lt[a]
+        if anchored[j] == 0:
+            if j == 0:
+                for a in range(NS):              # ε_0 = P_0 λ̃_0 − Δ_0
+                    anc[j, a] = _dot(P0[a], lt)
+            else:
+                for a in range(NS):
+                    anc[j, a] = lt[a]
     # forward: ε at the stretch starts, its part of the correction in between
     eps = np.empty(NS)
     en = np.empty(NS)
-    for a in range(NS):
-        eps[a] = _dot(P0[a], lamb[0])
     for j in range(nb):
         s, t = bnd[j], bnd[j + 1]
-        if j > 0:
+        if j == 0 or anchored[j]:
+            for a in range(NS):
+                eps[a] = anc[j, a]
+        else:            # from the last start
             m = mode[bnd[j - 1]]
             g = s - bnd[j - 1]
             for a in range(NS):
-                en[a] = _dot(pow_f[m, g, a], eps) + _dot(pow_q[m, g, a], lamb[j])
+                en[a] = _dot(pow_f[m, g, a], eps) + _dot(pow_q[m, g, a], anc[j])
             for a in range(NS):
                 eps[a] = en[a]
         e = bev[j]
-        if e >= 0:       # minus the update: Δ = Σ K ν, ν = (ν/s) s
+        if e >= 0 and anchored[j] == 0:      # minus the update: Δ = Σ K ν, ν = (ν/s) s
             gid = ev_gid[e]
             for ch in range(3):
                 w = ev_w[e, ch] * g_s[gid, ch]

@@ -29,10 +29,11 @@ how much of the log that was.
 
 Two implementations of the same recursion:
 
-- ``method="fast"`` (default): compiled kernels (:mod:`._kalman_kernels`), the
-  covariance propagated lazily between measurements and reused once a periodic bus
-  schedule has converged (1e-10 relative); the smoother in the modified Bryson–Frazier
-  form;
+- ``method="fast"`` (default): compiled kernels (:mod:`._kalman_kernels`), held
+  samples jumped over (F^g, Σ F^j G), the covariance propagated lazily between
+  measurements and reused once a periodic bus schedule has converged
+  (:data:`REUSE_TOL` relative); the smoother in the modified Bryson–Frazier form,
+  anchored to the filter's covariance at its updates;
 - ``method="exact"``: the per-sample numpy reference, full predict (``F P Fᵀ + Q``
   every sample) and update (the engine and motor speeds jointly, then the gated wheel
   speed; Joseph form) and the classic RTS backward pass, as filterpy computes them
@@ -260,11 +261,11 @@ def filter_fast(md: ModelData, *, gate: float = 0.0, out: np.ndarray | None = No
     ev_gid = np.empty(nev_cap, np.int64)
     ev_w = np.empty((nev_cap, 3))
     acc = np.zeros(n, np.uint8)
-    nev, rej, g_k, g_s, g_m = kk.kf_filter(
+    nev, rej, g_k, g_s, g_m, g_pi, g_p = kk.kf_filter(
         T["R"], T["h"], T["d"], T["pow_f"], T["pow_q"], T["pow_g"], T["hpf"], T["hpg"],
         mode, u, y, mask, MEAS_STATE, md.x0, md.P0, GATED, float(gate), REUSE_TOL, yf, X,
         ev_k, ev_gid, ev_w, 4096, acc)
-    run = _Run(T, yf, nev, (g_k, g_s, g_m), acc.view(bool), rej)
+    run = _Run(T, yf, nev, (g_k, g_s, g_m, g_pi, g_p), acc.view(bool), rej)
     return yf, (X if keep_states else None), (ev_k, ev_gid, ev_w, run)
 
 
@@ -276,11 +277,12 @@ def smoother_fast(md: ModelData, trace, *, out: np.ndarray | None = None) -> np.
 
     ev_k, ev_gid, ev_w, run = trace
     T = run.tables
-    g_k, g_s, g_m = run.groups
+    g_k, g_s, g_m, g_pi, g_p = run.groups
     mode = np.ascontiguousarray(md.mode, dtype=np.int64)
     ys = np.empty(mode.shape[0]) if out is None else out
     kk.kf_smoother(T["pow_f"], T["pow_q"], T["h"], T["hpf"], T["cq"], mode, md.P0,
-                   MEAS_STATE, ev_k, ev_gid, ev_w, g_k, g_s, g_m, run.events, run.yf, ys)
+                   MEAS_STATE, ev_k, ev_gid, ev_w, g_k, g_s, g_m, g_pi, g_p, run.events,
+                   run.yf, ys)
     return ys
 
 
