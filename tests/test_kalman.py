@@ -143,16 +143,18 @@ def test_fast_equals_reference(params, rate, start, length, spike):
 
 def test_fast_close_to_exact_over_a_drive(paper, params):
     """Over the whole paper drive (some 50 mode switches) the fast path with its
-    covariance reuse stays within 1e-4 N m RMS of the exact per-sample filter and
-    smoother (measured: 5e-9 / 3.5e-7 N m RMS, at most 6e-8 / 5e-6 N m; the filter's
-    own error is ~10 N m; the old steady-state path was 6.4 N m RMS away from its exact
-    one and the old test allowed 10)."""
+    covariance reuse stays within 1e-6 N m of the exact per-sample filter and smoother
+    at every sample (measured: 5e-8 / 6e-8 N m; the filter's own error is ~10 N m).
+    The smoother's old open-loop Bryson–Frazier forward pass drifted away from the RTS
+    reference as the log went on: 5e-6 N m here, 2e-4 on the proving ground and up to
+    683 N m through a shift on a fleet vehicle (dev seed 7, v006); anchored to the
+    filter's covariance at its updates it stays at rounding (1e-6 N m there)."""
     ex = kalman_estimate(paper, params, method="exact")
     fa = kalman_estimate(paper, params)
     assert ex.switches > 40     # 47 with the TCU's engine-clutch flag
     for a, b in ((fa.clutch_torque, ex.clutch_torque),
                  (fa.clutch_torque_smoothed, ex.clutch_torque_smoothed)):
-        assert np.sqrt(np.mean((a - b) ** 2)) < 1e-4
+        assert np.abs(a - b).max() < 1e-6
 
 
 def test_public_functions(paper, params):
