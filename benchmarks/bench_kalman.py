@@ -1,19 +1,21 @@
 """Throughput of the driveline Kalman filter and RTS smoother.
 
 A synthetic one-hour log at 1 kHz (3.6 M samples) whose engine clutch, gear, DCT and
-brake states switch every 2–20 s. Measured in the same run, medians of repeats:
+brake states switch every 2–20 s. Measured in the same run, medians of ``--repeat``
+runs (≥ 5), wall clock and the process's own CPU time (the machine is shared: CPU time
+is what the code costs, wall what a user waits):
 
-- the numpy floor: one ``a*b+c`` pass over the same number of samples;
-- the compiled filter and smoother kernels (:mod:`clutchcal.estimators._kalman_kernels`:
-  lazy covariance, covariance reuse on a periodic schedule, the Bryson–Frazier
-  smoother) on the prepared model, and the model preparation (new-sample masks, noise,
-  modes, ``prepare``) and ``kalman_estimate`` end to end (filter + smoother);
+- the references: the numpy floor (one ``a*b+c`` pass over the same number of
+  samples) and the forward observer of eq. (15)–(16) on the same log
+  (``run_estimators(only=("forward",))``);
+- the compiled filter and smoother kernels (:mod:`clutchcal.estimators._kalman_kernels`)
+  on the prepared model, alone and together (the issue-12 target: ≤ 0.5 s), the model
+  preparation (``prepare``) and ``kalman_estimate`` end to end (filter + smoother, with
+  the new-sample masks, noise levels and mode runs);
 - filterpy's ``KalmanFilter`` predict/update and ``rts_smoother`` and this module's
   exact per-sample path on a short slice, extrapolated to the hour.
 
-Run: ``python benchmarks/bench_kalman.py [--hours H] [--repeat N]``. OpenBLAS threads
-on tiny matrices cost a lot on this 2-core machine; compare with
-``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_kalman.py``.
+Run: ``python benchmarks/bench_kalman.py [--hours H] [--repeat N] [--every-sample]``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,6 @@ import os
 import time
 
 import numpy as np
-from _timing import median_time
 
 
 def _hold(x: np.ndarray, every: int) -> np.ndarray:
@@ -109,18 +110,32 @@ def filterpy_time(md, n_slice: int) -> tuple[float, float]:
     return t_f / n_slice, t_s / n_slice
 
 
+def _times(fn, repeat: int) -> tuple[float, float]:
+    """Median wall and CPU seconds of ``repeat`` calls of ``fn``."""
+    wall, cpu = [], []
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - t0)
+    return float(np.median(wall)), float(np.median(cpu))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--slice", type=int, default=20000, help="samples for filterpy")
+    ap.add_argument("--slice", type=int, default=2000, help="samples for filterpy")
     ap.add_argument("--every-sample", action="store_true",
                     help="every signal new at every sample (no bus hold): the worst case")
     a = ap.parse_args()
 
-    from clutchcal.estimators.kalman import (filter_exact, kalman_estimate, kalman_filter,
-                                             rts_smoother)
-    from clutchcal.estimators.kalman_model import prepare
+    from threadpoolctl import threadpool_limits
+
+    from clutchcal.estimators import run_estimators
+    from clutchcal.estimators.kalman import (filter_exact, filter_fast, kalman_estimate,
+                                             smoother_fast)
+    from clutchcal.estimators.kalman_model import measurement_masks, prepare
     from clutchcal.params import default_params
 
     params = default_params()
@@ -128,48 +143,51 @@ def main() -> None:
     n = len(log)
     print(f"{log.describe()}; {'every sample new' if a.every_sample else 'CAN bus hold'}; "
           f"{switches} mode switches; "
-          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; "
+          f"load average {os.getloadavg()[0]:.1f}")
     x, y, z = (np.random.default_rng(1).standard_normal(n) for _ in range(3))
-    t_floor = median_time(lambda: x * y + z, a.repeat)
-    from clutchcal.estimators.kalman import filter_fast, smoother_fast
-    from clutchcal.estimators.kalman_model import measurement_masks
-
     r = kalman_estimate(log, params)      # compiles (or loads) the kernels
-    masks = measurement_masks(log)
-    md_all = prepare(log, params, torque_constant=r.torque_constant, masks=masks)
+    run_estimators(log.slice(0, 10000), params, only=("forward",))
+    md_all = prepare(log, params, torque_constant=r.torque_constant,
+                     masks=measurement_masks(log))
     gate = params.kalman.nis_gate
-    t_f = median_time(lambda: filter_fast(md_all, gate=gate), a.repeat)
     tr = filter_fast(md_all, gate=gate)[2]
-    t_s = median_time(lambda: smoother_fast(md_all, tr), a.repeat)
-    from threadpoolctl import threadpool_limits
+
+    def both():
+        smoother_fast(md_all, filter_fast(md_all, gate=gate)[2])
+
+    rows = [("numpy a*b+c (floor)", _times(lambda: x * y + z, a.repeat)),
+            ("forward observer, run_estimators (reference)",
+             _times(lambda: run_estimators(log, params, only=("forward",)), a.repeat)),
+            ("filter kernel (prepared model)",
+             _times(lambda: filter_fast(md_all, gate=gate), a.repeat)),
+            ("smoother kernel", _times(lambda: smoother_fast(md_all, tr), a.repeat)),
+            ("filter + smoother kernels", _times(both, a.repeat))]
     with threadpool_limits(limits=1, user_api="blas"):    # as kalman_estimate runs it
-        t_p = median_time(lambda: prepare(log, params, torque_constant=r.torque_constant),
-                          a.repeat)
-    t_e = median_time(lambda: kalman_estimate(log, params), a.repeat)
+        rows.append(("model preparation (prepare)", _times(
+            lambda: prepare(log, params, torque_constant=r.torque_constant), a.repeat)))
+    rows.append(("kalman_estimate (filter + smoother, all)",
+                 _times(lambda: kalman_estimate(log, params), a.repeat)))
+    t_floor, t_fwd = rows[0][1][0], rows[1][1][0]
+    print(f"samples {n}, medians of {a.repeat}: wall [s], CPU [s], M samples/s (wall), "
+          f"wall / forward observer's")
+    for name, (w, c) in rows:
+        print(f"  {name:<46} {w:8.3f} {c:8.3f}  {n / w / 1e6:8.2f}  {w / t_fwd:6.2f}x")
     events = tr[3].events
-    groups = int(np.count_nonzero(np.unique(tr[1][:events]) >= 0))
+    groups = len(tr[3].groups[0])
     sl = log.slice(0, a.slice)
     md = prepare(sl, params, torque_constant=r.torque_constant)
     fp_f, fp_s = filterpy_time(md, a.slice)
     t0 = time.perf_counter()
     filter_exact(md, gate=gate)
     ex_f = (time.perf_counter() - t0) / a.slice
-
-    def row(name, sec):
-        print(f"  {name:<42} {sec:9.3f} s  {n / sec / 1e6:8.2f} M samples/s"
-              f"  {sec / t_floor:9.1f}x floor")
-    print(f"samples {n}, medians of {a.repeat}")
-    row("numpy a*b+c (floor)", t_floor)
-    row("filter kernel (prepared model)", t_f)
-    row("smoother kernel (backward + forward pass)", t_s)
-    row("filter + smoother kernels", t_f + t_s)
-    row("model preparation (prepare)", t_p)
-    row("kalman_estimate (filter + smoother, all)", t_e)
-    row(f"filterpy KalmanFilter (x{n / a.slice:.0f} of {a.slice})", fp_f * n)
-    row(f"filterpy KF + rts_smoother (x{n / a.slice:.0f})", (fp_f + fp_s) * n)
-    row(f"exact per-sample path (x{n / a.slice:.0f})", ex_f * n)
-    print(f"update events {events} ({groups} distinct gain groups); smoother / filter: "
-          f"{t_s / t_f:.2f}; filter speed-up over filterpy: {fp_f * n / t_f:.0f}x")
+    t_k = dict(rows)["filter + smoother kernels"][0]
+    print(f"  filterpy KalmanFilter (x{n / a.slice:.0f} of {a.slice})     {fp_f * n:9.1f} s")
+    print(f"  filterpy KF + rts_smoother (x{n / a.slice:.0f})          {(fp_f + fp_s) * n:9.1f} s")
+    print(f"  exact per-sample filter (x{n / a.slice:.0f})             {ex_f * n:9.1f} s")
+    print(f"update events {events} ({groups} gain groups); floor {t_floor:.3f} s; "
+          f"filter + smoother {t_k:.3f} s = {t_k / t_fwd:.2f}x the forward observer, "
+          f"{(fp_f + fp_s) * n / t_k:.0f}x faster than filterpy")
 
 
 if __name__ == "__main__":

@@ -57,7 +57,7 @@ ANCHOR = 8      # the smoother anchors at the covariance of every ANCHOR-th new 
 def __getattr__(name: str):
     from clutchcal.estimators._kernels import compile_lazily
 
-    return compile_lazily(globals(), name, KERNELS, ("_propagate", "_close", "_advance", "_dot", "_anchor"), _lock)
+    return compile_lazily(globals(), name, KERNELS, ("_propagate", "_close", "_advance", "_dot", "_anchor", "_copy"), _lock)
 
 
 def _propagate(P, Fg, Qg, tmp):
@@ -96,6 +96,13 @@ def _close(A, B, tol):
     return True
 
 
+def _copy(dst, src):
+    """``dst[:, :] = src`` for 9×9 (a plain loop: numba's slice assignment is slower)."""
+    for a in range(NS):
+        for b in range(NS):
+            dst[a, b] = src[a, b]
+
+
 def _anchor(g_p, npo, g_pi, gid, P):
     """Keep ``P`` as gain group ``gid``'s posterior covariance (g_p grown as needed);
     returns g_p and the new count."""
@@ -103,7 +110,7 @@ def _anchor(g_p, npo, g_pi, gid, P):
         nw = np.empty((2 * g_p.shape[0] + 1, NS, NS))
         nw[:npo] = g_p[:npo]
         g_p = nw
-    g_p[npo] = P
+    _copy(g_p[npo], P)
     g_pi[gid] = npo
     return g_p, npo + 1
 
@@ -189,7 +196,7 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
             if mk != pm:       # a mode change between updates: materialise
                 if pg > 0:
                     if cur >= 0:
-                        P[:, :] = slot_post[cur]
+                        _copy(P, slot_post[cur])
                         cur = -1
                     while pg > 0:
                         g = min(pg, L)
@@ -267,13 +274,13 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
                         x[a] = xp[a]
             if not done:
                 if cur >= 0:
-                    P[:, :] = slot_post[cur]
+                    _copy(P, slot_post[cur])
                 while pg > 0:
                     g = min(pg, L)
                     _propagate(P, pow_f[pm, g], pow_q[pm, g], tmp)
                     pg -= g
                 pm = m
-                Pp[:, :] = P
+                _copy(Pp, P)
                 applied = 0
                 for ch in range(3):
                     st[ch] = 0.0
@@ -286,8 +293,9 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
                     if ch == gate_ch and gate > 0 and nu * nu > gate * s:
                         rej += 1
                         continue
+                    rs = 1.0 / s
                     for a in range(NS):
-                        Kt[ch, a] = P[a, i] / s
+                        Kt[ch, a] = P[a, i] * rs
                     for a in range(NS):
                         x[a] += Kt[ch, a] * nu
                     for a in range(NS):
@@ -350,8 +358,8 @@ def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_
                                 slot_succ[q] = -1
                         slot_key[j, 0], slot_key[j, 1] = key0, key1
                         slot_key[j, 2], slot_key[j, 3] = key2, key3
-                        slot_pp[j] = Pp
-                        slot_post[j] = P
+                        _copy(slot_pp[j], Pp)
+                        _copy(slot_post[j], P)
                         slot_gid[j] = gid
                         slot_succ[j] = -1
                         cur = j
