@@ -10,9 +10,8 @@ run that exact recursion with economies that change no result beyond rounding:
   F^g x_s + Γ_g u_s (``pow_f``, ``pow_g``) is formed only where it is needed (the next
   update, an input change), and the clutch torque of the held samples in between is
   ``hF^g·x_s + hΓ_g·u_s + d·u_k`` (``hpf``, ``hpg``: 15 products a sample);
-- *lazy covariance*: the covariance is propagated only when it is needed, ``g`` steps
-  at once with the cached ``F^g`` and ``Σ F^j Q F^jᵀ`` of the mode (``pow_f``,
-  ``pow_q``), skipping the zeros of F^g;
+- *lazy covariance*: propagated only when needed, ``g`` steps at once (``pow_f``,
+  ``pow_q``: F^g and Σ F^j Q F^jᵀ of the mode), skipping the zeros of F^g;
 - *sequential scalar updates*: the measurement noise is diagonal and each measurement
   selects one state, so an update is three rank-one corrections (no inverse);
 - *covariance reuse*: the covariance before an update is a function of the previous
@@ -24,17 +23,15 @@ run that exact recursion with economies that change no result beyond rounding:
   group*) without a matrix product.
 
 The smoother (:func:`kf_smoother`) is the modified Bryson–Frazier form of the RTS
-smoother: the adjoint λ backwards over the filter's updates and gain groups, and the
-smoothed torque as the filtered one plus its correction, anchored to the filter's
-covariance at the updates (see its docstring; 18 products a sample, no per-sample
-array). tests/test_kalman.py holds both kernels to the per-sample numpy reference of
+smoother, anchored to the filter's covariance at its updates (see there).
+tests/test_kalman.py holds both kernels to the per-sample numpy reference of
 :mod:`.kalman` (Joseph-form filter, classic RTS smoother).
 
-Interface: every model number is an input — the per-mode tables that
-``kalman._stack`` builds from the model's F, G, Q, R, h, d (``pow_f``, ``pow_q``,
-``pow_g``, ``hpf``, ``hpg``, ``cq``), the measurement → state map ``meas_state`` and
-the prior x0, P0 — so a change of the model (kalman_model.py) needs no kernel change as
-long as it has :data:`NS` states, 3 inputs and 3 scalar measurements of single states.
+Interface: every model number is an input — the per-mode tables ``kalman._stack``
+builds from the model's F, G, Q, R, h, d (``pow_f``, ``pow_q``, ``pow_g``, ``hpf``,
+``hpg``, ``cq``), ``meas_state`` and the prior x0, P0 — so a model change
+(kalman_model.py) needs no kernel change while it has :data:`NS` states, 3 inputs and
+3 scalar measurements of single states.
 
 Compiled on first use (``cache=True``, ``nogil``, no thread pool), as :mod:`._kernels`.
 """
@@ -46,6 +43,8 @@ import threading
 import numpy as np
 
 KERNELS = ("kf_filter", "kf_smoother")
+#: Small functions the kernels call (compiled inline into them).
+_HELPERS = ("_propagate", "_close", "_advance", "_dot", "_anchor", "_copy")
 _lock = threading.Lock()
 
 NS = 9          # states
@@ -57,7 +56,7 @@ ANCHOR = 8      # the smoother anchors at the covariance of every ANCHOR-th new 
 def __getattr__(name: str):
     from clutchcal.estimators._kernels import compile_lazily
 
-    return compile_lazily(globals(), name, KERNELS, ("_propagate", "_close", "_advance", "_dot", "_anchor", "_copy"), _lock)
+    return compile_lazily(globals(), name, KERNELS, _HELPERS, _lock)
 
 
 def _propagate(P, Fg, Qg, tmp):
@@ -423,32 +422,25 @@ def _kf_smoother(pow_f, pow_q, hh, hpf, cq, mode, P0, meas_state, ev_k, ev_gid, 
     """
     n = mode.shape[0]
     L = pow_f.shape[1] - 1
-    # the stretch starts
-    nb = 1
-    e = 0
-    last = 0
+    # the stretch starts (bnd) and the event at each (bev, -1: none)
+    nb = 0
+    nmc = 0
     for k in range(1, n):
-        while e < nev and ev_k[e] < k:
-            e += 1
-        if (e < nev and ev_k[e] == k) or mode[k] != mode[k - 1] or k - last >= L:
-            nb += 1
-            last = k
-    bnd = np.empty(nb + 1, dtype=np.int64)
-    bev = np.full(nb, -1, dtype=np.int64)
-    j = 0
+        if mode[k] != mode[k - 1]:
+            nmc += 1
+    cap = nev + nmc + n // L + 2
+    bnd = np.empty(cap + 1, dtype=np.int64)
+    bev = np.full(cap, -1, dtype=np.int64)
     e = 0
-    last = 0
-    bnd[0] = 0
-    for k in range(0, n):
+    for k in range(n):
         while e < nev and ev_k[e] < k:
             e += 1
         isev = e < nev and ev_k[e] == k
-        if k > 0 and (isev or mode[k] != mode[k - 1] or k - last >= L):
-            j += 1
-            bnd[j] = k
-            last = k
-        if isev and bnd[j] == k:
-            bev[j] = e
+        if k == 0 or isev or mode[k] != mode[k - 1] or k - bnd[nb - 1] >= L:
+            bnd[nb] = k
+            nb += 1
+        if isev:
+            bev[nb - 1] = e
     bnd[nb] = n
     # per stretch start: ε_s where it is anchored (an update, or sample 0), else λ̃_s
     anc = np.empty((nb, NS))

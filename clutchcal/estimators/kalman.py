@@ -246,6 +246,8 @@ def filter_fast(md: ModelData, *, gate: float = 0.0, out: np.ndarray | None = No
     """
     from clutchcal.estimators import _kalman_kernels as kk
 
+    if md.P0.shape != (kk.NS, kk.NS):      # the kernels' fixed state count
+        raise ValueError(f"the Kalman kernels take {kk.NS} states, not {md.P0.shape[0]}")
     n = md.u.shape[0]
     mask = _mask(md)
     per = max(md.meta.get("periods", {}).values(), default=1) if md.meta else 1
