@@ -3,28 +3,37 @@
 The filter of :mod:`clutchcal.estimators.kalman` is time varying: a measurement
 updates it only where its signal has a new value (:mod:`.kalman_sensors`), the model
 switches mode, and an inconsistent wheel speed is not used (NIS gate). These kernels
-run that exact recursion with three economies that change no result beyond rounding:
+run that exact recursion with economies that change no result beyond rounding:
 
-- *lazy covariance*: between measurements the state is predicted every sample
-  (``x = F x + G u``, 9×9) but the covariance only when it is needed, ``g`` steps at
-  once with the cached ``F^g`` and ``Σ F^j Q F^jᵀ`` of the mode (``pow_f``, ``pow_q``);
+- *runs*: while the mode and the input hold and nothing is measured (a held sample on
+  a 1 kHz raster of a 10 ms bus), the state is not stepped sample by sample: x_{s+g} =
+  F^g x_s + Γ_g u_s (``pow_f``, ``pow_g``) is formed only where it is needed (the next
+  update, an input change), and the clutch torque of the held samples in between is
+  ``hF^g·x_s + hΓ_g·u_s + d·u_k`` (``hpf``, ``hpg``: 15 products a sample);
+- *lazy covariance*: propagated only when needed, ``g`` steps at once (``pow_f``,
+  ``pow_q``: F^g and Σ F^j Q F^jᵀ of the mode), skipping the zeros of F^g;
 - *sequential scalar updates*: the measurement noise is diagonal and each measurement
   selects one state, so an update is three rank-one corrections (no inverse);
 - *covariance reuse*: the covariance before an update is a function of the previous
   covariance and of (mode, steps, measurement pattern). A small table of *slots*
   remembers, per such key, the prior covariance, its gains and posterior and which slot
   followed it; once the pattern repeats (a periodic bus schedule) and the prior agrees
-  with the remembered one to ``tol`` (element-wise, relative to its σ's: 1e-10),
-  every later update of that pattern reuses the gains without a matrix product.
+  with the remembered one to ``tol`` (element-wise, relative to its σ's;
+  ``kalman.REUSE_TOL``), every later update of that pattern reuses the gains (a *gain
+  group*) without a matrix product.
 
-The smoother is the modified Bryson–Frazier form of the RTS smoother, which needs
-no covariance at all after the filter: backwards, ``λ̃_k = F_kᵀ λ_{k+1}`` and at an
-update ``λ_i += ν/s − K·λ`` per scalar measurement (in reverse order); then the
-smoothed states forwards, ``x̃_0 = x_0 + P_0 λ_0``, ``x̃_{k+1} = F_k x̃_k + G_k u_k +
-Q_k λ_{k+1}``. Equal to the RTS smoother (tests/test_kalman.py holds both kernels to
-the per-sample numpy reference of :mod:`.kalman`).
+The smoother (:func:`kf_smoother`) is the modified Bryson–Frazier form of the RTS
+smoother, anchored to the filter's covariance at its updates (see there).
+tests/test_kalman.py holds both kernels to the per-sample numpy reference of
+:mod:`.kalman` (Joseph-form filter, classic RTS smoother).
 
-Compiled on first use (``cache=True``), as :mod:`._kernels`.
+Interface: every model number is an input — the per-mode tables ``kalman._stack``
+builds from the model's F, G, Q, R, h, d (``pow_f``, ``pow_q``, ``pow_g``, ``hpf``,
+``hpg``, ``cq``), ``meas_state`` and the prior x0, P0 — so a model change
+(kalman_model.py) needs no kernel change while it has :data:`NS` states, 3 inputs and
+3 scalar measurements of single states.
+
+Compiled on first use (``cache=True``, ``nogil``, no thread pool), as :mod:`._kernels`.
 """
 
 from __future__ import annotations
@@ -34,54 +43,101 @@ import threading
 import numpy as np
 
 KERNELS = ("kf_filter", "kf_smoother")
+#: Small functions the kernels call (compiled inline into them).
+_HELPERS = ("_propagate", "_close", "_advance", "_dot", "_anchor", "_copy")
 _lock = threading.Lock()
 
 NS = 9          # states
 NSLOT = 16      # covariance slots
+ANCHOR = 8      # the smoother anchors at the covariance of every ANCHOR-th new gain
+                # group (and of every group used more than once)
 
 
 def __getattr__(name: str):
     from clutchcal.estimators._kernels import compile_lazily
 
-    return compile_lazily(globals(), name, KERNELS, ("_propagate", "_close"), _lock)
+    return compile_lazily(globals(), name, KERNELS, _HELPERS, _lock)
 
 
 def _propagate(P, Fg, Qg, tmp):
-    """``P ← Fg P Fgᵀ + Qg`` in place (tmp: 9×9 scratch)."""
+    """``P ← Fg P Fgᵀ + Qg`` in place (tmp: 9×9 scratch), skipping the zeros of Fg
+    (its decoupled and reset rows: about half of it); symmetric to the bit."""
     for a in range(NS):
         for b in range(NS):
-            s = 0.0
-            for c in range(NS):
-                s += Fg[a, c] * P[c, b]
-            tmp[a, b] = s
+            tmp[a, b] = 0.0
+        for c in range(NS):
+            f = Fg[a, c]
+            if f != 0.0:
+                for b in range(NS):
+                    tmp[a, b] += f * P[c, b]
     for a in range(NS):
-        for b in range(a, NS):
-            s = Qg[a, b]
-            for c in range(NS):
-                s += tmp[a, c] * Fg[b, c]
-            P[a, b] = s
-            P[b, a] = s
+        for b in range(NS):
+            P[a, b] = Qg[a, b]
+    for b in range(NS):
+        for c in range(NS):
+            f = Fg[b, c]
+            if f != 0.0:
+                for a in range(b + 1):
+                    P[a, b] += tmp[a, c] * f
+    for b in range(NS):
+        for a in range(b):
+            P[b, a] = P[a, b]
 
 
 def _close(A, B, tol):
     """Element-wise ``|A−B| ≤ tol √(A_aa A_bb)`` (both symmetric PSD)."""
     for a in range(NS):
+        sa = np.sqrt(abs(A[a, a]))
         for b in range(a, NS):
-            sc = np.sqrt(abs(A[a, a] * A[b, b])) + 1e-300
+            sc = sa * np.sqrt(abs(A[b, b])) + 1e-300
             if abs(A[a, b] - B[a, b]) > tol * sc:
                 return False
     return True
 
 
-def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x0, P0,
-               gate_ch, gate, tol, out, xout, ev_k, ev_gid, ev_w, cap, accepted):
+def _copy(dst, src):
+    """``dst[:, :] = src`` for 9×9 (a plain loop: numba's slice assignment is slower)."""
+    for a in range(NS):
+        for b in range(NS):
+            dst[a, b] = src[a, b]
+
+
+def _anchor(g_p, npo, g_pi, gid, P):
+    """Keep ``P`` as gain group ``gid``'s posterior covariance (g_p grown as needed);
+    returns g_p and the new count."""
+    if npo >= g_p.shape[0]:
+        nw = np.empty((2 * g_p.shape[0] + 1, NS, NS))
+        nw[:npo] = g_p[:npo]
+        g_p = nw
+    _copy(g_p[npo], P)
+    g_pi[gid] = npo
+    return g_p, npo + 1
+
+
+def _advance(x, Fg, Gg, us, xn):
+    """``x ← Fg x + Gg us`` in place (xn: scratch)."""
+    for a in range(NS):
+        s = 0.0
+        for b in range(NS):
+            s += Fg[a, b] * x[b]
+        for c in range(3):
+            s += Gg[a, c] * us[c]
+        xn[a] = s
+    for a in range(NS):
+        x[a] = xn[a]
+
+
+def _kf_filter(R, hh, dd, pow_f, pow_q, pow_g, hpf, hpg, mode, u, y, mask, meas_state,
+               x0, P0, gate_ch, gate, tol, out, xout, ev_k, ev_gid, ev_w, cap, accepted):
     """Run the filter over one segment.
 
     Parameters
     ----------
-    F, G, Q : (M, 9, 9), (M, 9, 3), (M, 9, 9) per mode; R : (M, 3) measurement
-        variances; hh, dd : (M, 9), (M, 3) clutch torque output rows
-    pow_f, pow_q : (M, L+1, 9, 9) ``F^g`` and ``Σ_{j<g} F^j Q F^jᵀ`` for g ≤ L
+    R : (M, 3) measurement variances per mode; hh, dd : (M, 9), (M, 3) clutch torque
+        output rows
+    pow_f, pow_q, pow_g : (M, L+1, 9, 9), (M, L+1, 9, 9), (M, L+1, 9, 3) ``F^g``,
+        ``Σ_{j<g} F^j Q F^jᵀ`` and ``Σ_{j<g} F^j G`` for g ≤ L
+    hpf, hpg : (M, L+1, 9), (M, L+1, 3) ``h F^g`` and ``h Σ_{j<g} F^j G``
     mode : (n,) int64; u, y : (n, 3); mask : (n,) uint8, bit j: measurement j is new
     meas_state : (3,) the state each measurement observes
     gate_ch, gate : the channel gated on its NIS and the χ² gate (≤ 0: none)
@@ -93,7 +149,9 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
 
     Returns
     -------
-    events, rejected, and the gain groups: K (G, 3, 9), s (G, 3), applied channels (G,)
+    events, rejected, and the gain groups: K (G, 3, 9), s (G, 3), applied channels (G,),
+    index (G,) into the posterior covariances kept (A, 9, 9) or -1: those of every
+    ANCHOR-th group and of every group used more than once
     """
     n = mode.shape[0]
     L = pow_f.shape[1] - 1
@@ -101,15 +159,13 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
     g_k = np.empty((cap, 3, NS))
     g_s = np.empty((cap, 3))
     g_mask = np.empty(cap, dtype=np.uint8)
+    g_pi = np.empty(cap, dtype=np.int64)
+    g_p = np.empty((cap // ANCHOR + 1, NS, NS))
+    npo = 0
     full = xout.shape[0] == n
     x = x0.copy()
     xn = np.empty(NS)
     xp = np.empty(NS)
-    FG = np.empty((F.shape[0], NS, NS + 3))      # [F | G], rows contiguous
-    FG[:, :, :NS] = F
-    FG[:, :, NS:] = G
-    xu = np.zeros(NS + 3)
-    xu[:NS] = x0
     P = P0.copy()
     tmp = np.empty((NS, NS))
     Pp = np.empty((NS, NS))
@@ -128,24 +184,18 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
     nev = 0
     ngr = 0
     rej = 0
+    s0 = 0              # the run: x is the state at sample s0, of mode rm, input us
+    rm = mode[0]
+    us = np.empty(3)
+    u0, u1, u2 = u[0, 0], u[0, 1], u[0, 2]     # us, in registers
     for k in range(n):
         m = mode[k]
         if k > 0:
             mk = mode[k - 1]
-            for c in range(3):
-                xu[NS + c] = u[k - 1, c]
-            for a in range(NS):
-                s = 0.0
-                for b in range(NS + 3):
-                    s += FG[mk, a, b] * xu[b]
-                xn[a] = s
-            for a in range(NS):
-                x[a] = xn[a]
-                xu[a] = xn[a]
             if mk != pm:       # a mode change between updates: materialise
                 if pg > 0:
                     if cur >= 0:
-                        P[:, :] = slot_post[cur]
+                        _copy(P, slot_post[cur])
                         cur = -1
                     while pg > 0:
                         g = min(pg, L)
@@ -153,6 +203,29 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                         pg -= g
                 pm = mk
             pg += 1
+            # the state: x_k = F^g x_s0 + Γ_g u_s0 while mode and input hold (no
+            # sample-by-sample recursion); else rebase the run at k - 1
+            if not (mk == rm and k - s0 <= L and u[k - 1, 0] == u0
+                    and u[k - 1, 1] == u1 and u[k - 1, 2] == u2):
+                if k - 1 > s0:
+                    us[0], us[1], us[2] = u0, u1, u2
+                    _advance(x, pow_f[rm, k - 1 - s0], pow_g[rm, k - 1 - s0], us, xn)
+                s0 = k - 1
+                rm = mk
+                u0, u1, u2 = u[k - 1, 0], u[k - 1, 1], u[k - 1, 2]
+            g = k - s0
+            if mask[k] == 0 and m == rm and not full:
+                s = (hpg[rm, g, 0] * u0 + hpg[rm, g, 1] * u1 + hpg[rm, g, 2] * u2
+                     + dd[m, 0] * u[k, 0] + dd[m, 1] * u[k, 1] + dd[m, 2] * u[k, 2])
+                for a in range(NS):
+                    s += hpf[rm, g, a] * x[a]
+                out[k] = s
+                continue
+            us[0], us[1], us[2] = u0, u1, u2
+            _advance(x, pow_f[rm, g], pow_g[rm, g], us, xn)
+            s0 = k
+            rm = m
+            u0, u1, u2 = u[k, 0], u[k, 1], u[k, 2]
         mb = mask[k]
         if mb != 0:
             for a in range(NS):
@@ -190,6 +263,8 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                     if (mb >> gate_ch) & 1:
                         accepted[k] = 1
                     cur = hit
+                    if g_pi[gid] < 0:      # used again: keep its covariance
+                        g_p, npo = _anchor(g_p, npo, g_pi, gid, slot_post[cur])
                     pg = 0
                     pm = m
                     done = True
@@ -198,13 +273,13 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                         x[a] = xp[a]
             if not done:
                 if cur >= 0:
-                    P[:, :] = slot_post[cur]
+                    _copy(P, slot_post[cur])
                 while pg > 0:
                     g = min(pg, L)
                     _propagate(P, pow_f[pm, g], pow_q[pm, g], tmp)
                     pg -= g
                 pm = m
-                Pp[:, :] = P
+                _copy(Pp, P)
                 applied = 0
                 for ch in range(3):
                     st[ch] = 0.0
@@ -217,8 +292,9 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                     if ch == gate_ch and gate > 0 and nu * nu > gate * s:
                         rej += 1
                         continue
+                    rs = 1.0 / s
                     for a in range(NS):
-                        Kt[ch, a] = P[a, i] / s
+                        Kt[ch, a] = P[a, i] * rs
                     for a in range(NS):
                         x[a] += Kt[ch, a] * nu
                     for a in range(NS):
@@ -246,6 +322,8 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                 if j >= 0 and _close(slot_pp[j], Pp, tol):
                     gid = slot_gid[j]
                     cur = j
+                    if g_pi[gid] < 0:
+                        g_p, npo = _anchor(g_p, npo, g_pi, gid, slot_post[cur])
                 else:
                     # a rewritten slot no longer follows from its old self
                     link = j != prev or j < 0
@@ -254,10 +332,12 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                         nk = np.empty((cap, 3, NS))
                         ns_ = np.empty((cap, 3))
                         nm = np.empty(cap, dtype=np.uint8)
+                        npi = np.empty(cap, dtype=np.int64)
                         nk[:ngr] = g_k[:ngr]
                         ns_[:ngr] = g_s[:ngr]
                         nm[:ngr] = g_mask[:ngr]
-                        g_k, g_s, g_mask = nk, ns_, nm
+                        npi[:ngr] = g_pi[:ngr]
+                        g_k, g_s, g_mask, g_pi = nk, ns_, nm, npi
                     gid = ngr
                     ngr += 1
                     for ch in range(3):
@@ -265,6 +345,9 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                         for a in range(NS):
                             g_k[gid, ch, a] = Kt[ch, a] if (applied >> ch) & 1 else 0.0
                     g_mask[gid] = applied
+                    g_pi[gid] = -1
+                    if gid % ANCHOR == 0:
+                        g_p, npo = _anchor(g_p, npo, g_pi, gid, P)
                     if applied == mb:
                         if j < 0:
                             j = victim
@@ -274,8 +357,8 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                                 slot_succ[q] = -1
                         slot_key[j, 0], slot_key[j, 1] = key0, key1
                         slot_key[j, 2], slot_key[j, 3] = key2, key3
-                        slot_pp[j] = Pp
-                        slot_post[j] = P
+                        _copy(slot_pp[j], Pp)
+                        _copy(slot_post[j], P)
                         slot_gid[j] = gid
                         slot_succ[j] = -1
                         cur = j
@@ -289,9 +372,6 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
                     ev_w[nev, ch] = wt[ch]
                 nev += 1
                 pg = 0
-        if mb != 0:
-            for a in range(NS):
-                xu[a] = x[a]
         s = 0.0
         for a in range(NS):
             s += hh[m, a] * x[a]
@@ -301,78 +381,139 @@ def _kf_filter(F, G, Q, R, hh, dd, pow_f, pow_q, mode, u, y, mask, meas_state, x
         if full:
             for a in range(NS):
                 xout[k, a] = x[a]
-    return nev, rej, g_k[:ngr], g_s[:ngr], g_mask[:ngr]
+    return nev, rej, g_k[:ngr], g_s[:ngr], g_mask[:ngr], g_pi[:ngr], g_p[:npo]
 
 
-def _kf_smoother(F, G, Q, hh, dd, mode, u, x0, P0, meas_state, ev_k, ev_gid, ev_w,
-                 g_k, g_mask, nev, lam, out):
-    """The modified Bryson–Frazier smoother over :func:`kf_filter`'s events.
+def _dot(a, b):
+    """``a · b`` of two 1-d arrays of equal length."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
 
-    ``lam`` (n, 9) scratch receives λ_k; ``out`` (n,) the smoothed clutch torque.
+
+def _kf_smoother(pow_f, pow_q, hh, hpf, cq, mode, P0, meas_state, ev_k, ev_gid, ev_w,
+                 g_k, g_s, g_mask, g_pi, g_p, nev, yf, out):
+    """The modified Bryson–Frazier smoother over :func:`kf_filter`'s events, as the
+    correction of the filtered clutch torque ``yf``, stretch by stretch.
+
+    Backwards, the adjoint: λ̂_k = F_kᵀ λ̃_{k+1}, and at an update λ̃_i = λ̂_i + ν/s −
+    K·λ̂ per scalar measurement (in reverse order). The smoothed state is anchored to
+    the filter at the updates k whose gain group kept its posterior covariance P_k
+    (:data:`ANCHOR`), ε_k = x̃_k − x_k = P_k λ̂_k, and in between ε_{k+1} = F ε_k +
+    Q λ̃_{k+1} − Δ_{k+1} (Δ = K ν, the update): open-loop over a few updates only (the
+    Bryson–Frazier forward pass ``x̃_{k+1} = F x̃_k + G u_k + Q λ̃_{k+1}`` over a whole
+    log drifts through the integrating states, by hundreds of N m through a shift).
+
+    A *stretch* starts at an update, a mode change or L samples after the last start;
+    within one (mode m, start s, next start t), λ̃_k = (Fᵀ)^{t−k} λ̃_t and
+    ``ε_{s+g} = F^g ε_s + pow_q[g] λ̃_{s+g}``, so the smoothed torque at k = s + g is
+    ``yf[k] + hpf[m, g]·ε_s + cq[m, g, t−k]·λ̃_t`` — 18 products a sample, the 9×9 work
+    once per stretch.
+
+    Parameters
+    ----------
+    pow_f, pow_q : as :func:`kf_filter`; hh : (M, 9); hpf : (M, L+1, 9) ``h F^g``
+    cq : (M, L+1, L+1, 9) ``F^r pow_q[g] hᵀ`` (g + r ≤ L)
+    P0 : the prior covariance (anchors sample 0 when it has no update)
+    ev_k, ev_gid, ev_w, g_k, g_s, g_mask, g_pi, g_p, nev : :func:`kf_filter`'s events
+        and gain groups
+    yf : (n,) the filtered clutch torque; out : (n,) receives the smoothed one
     """
     n = mode.shape[0]
-    M = F.shape[0]
-    Ft = np.empty((M, NS, NS))
-    FQG = np.empty((M, NS, 2 * NS + 3))     # [F | Q | G], rows contiguous
-    for i in range(M):
-        Ft[i] = F[i].T
-        FQG[i, :, :NS] = F[i]
-        FQG[i, :, NS:2 * NS] = Q[i]
-        FQG[i, :, 2 * NS:] = G[i]
+    L = pow_f.shape[1] - 1
+    # the stretch starts (bnd) and the event at each (bev, -1: none)
+    nb = 0
+    nmc = 0
+    for k in range(1, n):
+        if mode[k] != mode[k - 1]:
+            nmc += 1
+    cap = nev + nmc + n // L + 2
+    bnd = np.empty(cap + 1, dtype=np.int64)
+    bev = np.full(cap, -1, dtype=np.int64)
+    e = 0
+    for k in range(n):
+        while e < nev and ev_k[e] < k:
+            e += 1
+        isev = e < nev and ev_k[e] == k
+        if k == 0 or isev or mode[k] != mode[k - 1] or k - bnd[nb - 1] >= L:
+            bnd[nb] = k
+            nb += 1
+        if isev:
+            bev[nb - 1] = e
+    bnd[nb] = n
+    # per stretch start: ε_s where it is anchored (an update, or sample 0), else λ̃_s
+    anc = np.empty((nb, NS))
+    anchored = np.zeros(nb, dtype=np.uint8)
     lt = np.zeros(NS)
     ln = np.empty(NS)
-    e = nev - 1
-    for k in range(n - 1, -1, -1):
-        if k < n - 1:
-            mk = mode[k]
+    # backward: λ̃ at the stretch starts, the λ̃ part of the correction in between
+    for j in range(nb - 1, -1, -1):
+        s, t = bnd[j], bnd[j + 1]
+        m = mode[s]
+        for k in range(s + 1, t):
+            g, r = k - s, t - k
+            v = yf[k]
             for a in range(NS):
-                s = 0.0
+                v += cq[m, g, r, a] * lt[a]
+            out[k] = v
+        if t < n:
+            pf = pow_f[m, t - s]
+            for a in range(NS):
+                v = 0.0
                 for b in range(NS):
-                    s += Ft[mk, a, b] * lt[b]
-                ln[a] = s
+                    v += pf[b, a] * lt[b]
+                ln[a] = v
             for a in range(NS):
                 lt[a] = ln[a]
-        if e >= 0 and ev_k[e] == k:
+        e = bev[j]
+        if e >= 0:
             gid = ev_gid[e]
+            ip = g_pi[gid]
+            if ip >= 0:
+                for a in range(NS):              # ε_s = P_s λ̂_s
+                    anc[j, a] = _dot(g_p[ip, a], lt)
+                anchored[j] = 1
             am = g_mask[gid]
             for ch in range(2, -1, -1):
                 if (am >> ch) & 1:
-                    s = 0.0
+                    lt[meas_state[ch]] += ev_w[e, ch] - _dot(g_k[gid, ch], lt)
+        if anchored[j] == 0:
+            if j == 0:
+                for a in range(NS):              # ε_0 = P_0 λ̃_0 − Δ_0
+                    anc[j, a] = _dot(P0[a], lt)
+            else:
+                for a in range(NS):
+                    anc[j, a] = lt[a]
+    # forward: ε at the stretch starts, its part of the correction in between
+    eps = np.empty(NS)
+    en = np.empty(NS)
+    for j in range(nb):
+        s, t = bnd[j], bnd[j + 1]
+        if j == 0 or anchored[j]:
+            for a in range(NS):
+                eps[a] = anc[j, a]
+        else:            # from the last start
+            m = mode[bnd[j - 1]]
+            g = s - bnd[j - 1]
+            for a in range(NS):
+                en[a] = _dot(pow_f[m, g, a], eps) + _dot(pow_q[m, g, a], anc[j])
+            for a in range(NS):
+                eps[a] = en[a]
+        e = bev[j]
+        if e >= 0 and anchored[j] == 0:      # minus the update: Δ = Σ K ν, ν = (ν/s) s
+            gid = ev_gid[e]
+            for ch in range(3):
+                w = ev_w[e, ch] * g_s[gid, ch]
+                if w != 0.0:
                     for a in range(NS):
-                        s += g_k[gid, ch, a] * lt[a]
-                    lt[meas_state[ch]] += ev_w[e, ch] - s
-            e -= 1
-        for a in range(NS):
-            lam[k, a] = lt[a]
-    xs = np.empty(NS)
-    xn = np.empty(NS)
-    v = np.empty(2 * NS + 3)
-    for a in range(NS):
-        s = x0[a]
-        for b in range(NS):
-            s += P0[a, b] * lam[0, b]
-        xs[a] = s
-        v[a] = s
-    for k in range(n):
-        m = mode[k]
-        s = 0.0
-        for a in range(NS):
-            s += hh[m, a] * xs[a]
-        for c in range(3):
-            s += dd[m, c] * u[k, c]
-        out[k] = s
-        if k == n - 1:
-            break
-        for b in range(NS):
-            v[NS + b] = lam[k + 1, b]
-        for c in range(3):
-            v[2 * NS + c] = u[k, c]
-        for a in range(NS):
-            s = 0.0
-            for b in range(2 * NS + 3):
-                s += FQG[m, a, b] * v[b]
-            xn[a] = s
-        for a in range(NS):
-            xs[a] = xn[a]
-            v[a] = xn[a]
+                        eps[a] -= g_k[gid, ch, a] * w
+        m = mode[s]
+        out[s] = yf[s] + _dot(hh[m], eps)
+        for k in range(s + 1, t):
+            g = k - s
+            v = out[k]
+            for a in range(NS):
+                v += hpf[m, g, a] * eps[a]
+            out[k] = v
     return out
