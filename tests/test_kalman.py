@@ -99,8 +99,9 @@ def test_exact_equals_filterpy(paper, params, start):
 
 def _spiked(log: Log, at: int, width: int, size: float) -> Log:
     """The log with the wheel speed ``size`` rad/s high over ``width`` samples (a spin
-    with no TCS flag)."""
-    sig = dict(log.signals)
+    with no TCS flag), without ``vehicle_speed`` (so that only the NIS gate, not the
+    wheel-slip test of the degraded condition, can see a small spike)."""
+    sig = {k: v for k, v in log.signals.items() if k != "vehicle_speed"}
     w = sig["wheel_speed"].copy()
     w[at:at + width] += size
     sig["wheel_speed"] = w
@@ -115,11 +116,12 @@ def test_fast_equals_reference(params, rate, start, length, spike):
     smoother) equal the per-sample numpy filter and RTS smoother: held samples
     (1 kHz: engine and motor speed new every 10th sample, wheel speed every 20th), mode
     switches and wheel speeds rejected by the NIS gate. Measured: filter within
-    1e-9 N m, smoother within 1e-7 N m; bound 1e-5 N m (a gain one part in 10⁶ off
-    breaks it)."""
+    1e-9 N m, smoother within 1e-7 N m (1.1e-5 N m at 50 Hz with degraded shift modes,
+    whose free transmission torque conditions the backward pass worse); bound 1e-5 N m
+    on the filter, 3e-5 N m on the smoother (a gain one part in 10⁶ off breaks it)."""
     log = simulate("paper", seed=1, rate=rate).slice(start, start + length)
     if spike:
-        log = _spiked(log, length // 2, max(2, length // 20), 3.0)
+        log = _spiked(log, length // 2, max(2, length // 20), 0.5)
     md = prepare(log, params, torque_constant=1.25)
     assert np.count_nonzero(np.diff(md.mode)) >= 1
     gate = params.kalman.nis_gate
@@ -131,7 +133,7 @@ def test_fast_equals_reference(params, rate, start, length, spike):
         assert trace[3].rejected > 0
     assert np.array_equal(trace[3].accepted, acc)
     assert np.abs(yf - clutch_output(md, xf)).max() < 1e-5
-    assert np.abs(ys - clutch_output(md, xs)).max() < 1e-5
+    assert np.abs(ys - clutch_output(md, xs)).max() < 3e-5
     assert _close(X, xf) < 1e-8
 
 
@@ -143,7 +145,7 @@ def test_fast_close_to_exact_over_a_drive(paper, params):
     one and the old test allowed 10)."""
     ex = kalman_estimate(paper, params, method="exact")
     fa = kalman_estimate(paper, params)
-    assert ex.switches > 40     # 47 with the TCU's engine-clutch flag
+    assert ex.switches > 30     # 39 with the TCU's engine-clutch flag, speed-checked
     for a, b in ((fa.clutch_torque, ex.clutch_torque),
                  (fa.clutch_torque_smoothed, ex.clutch_torque_smoothed)):
         assert np.sqrt(np.mean((a - b) ** 2)) < 1e-4

@@ -335,7 +335,7 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
     if method not in ("fast", "exact"):
         raise ValueError(f"method must be 'fast' or 'exact', got {method!r}")
     from clutchcal.estimators.kalman_model import (change_starts, estimate_torque_constant,
-                                                   noise_levels)
+                                                   mode_signals, noise_levels)
     n = len(log)
     yf = np.zeros(n)
     ys = np.zeros(n) if smooth else None
@@ -343,8 +343,9 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
     eng = np.ones(n, dtype=bool)
     nmodes = switches = rejected = measured = 0
     tu = tuning or params.kalman
-    cs = change_starts(log)
-    ci = estimate_torque_constant(log, params, _starts=cs) if torque_constant is None \
+    signals = mode_signals(log, params)
+    cs = change_starts(log, extra=signals)
+    ci = estimate_torque_constant(log, params) if torque_constant is None \
         else float(torque_constant)
     masks = measurement_masks(log)
     noise = noise_levels(log, tu, masks)
@@ -353,7 +354,7 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
             continue
         seg_cs = cs[np.searchsorted(cs, a, "right"):np.searchsorted(cs, b, "left")] - a
         md = prepare(log, params, torque_constant=ci, tuning=tu, segment=(a, b),
-                     noise=noise, masks=masks, _starts=seg_cs)
+                     noise=noise, masks=masks, signals=signals, _starts=seg_cs)
         nmodes = max(nmodes, len(md.modes))
         switches += len(md.meta["runs"]) - 2
         measured += int(np.count_nonzero((md.mask >> GATED) & 1))

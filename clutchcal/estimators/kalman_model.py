@@ -62,10 +62,11 @@ import scipy.linalg as sla
 
 from clutchcal.estimators.kalman_modes import (  # noqa: F401 (re-exported)
     COUPLED, DISCRETE, NEUTRAL, SHIFT, _code, _dense_runs, change_starts,
-    estimate_torque_constant, median_step, mode_runs, sample_modes)
+    estimate_torque_constant, median_step, mode_runs, mode_signals, sample_modes)
 from clutchcal.estimators.kalman_sensors import (  # noqa: F401 (re-exported)
     measurement_noise, new_samples, update_period)
-from clutchcal.params import G, Kalman, Params
+from clutchcal.estimators.road_load import road_load
+from clutchcal.params import Kalman, Params
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
 
 STATES = ("engine_speed", "motor_speed", "wheel_speed", "shaft_twist", "clutch_torque",
@@ -138,40 +139,11 @@ class ModelData:
 
 def road_load_model(log: Log, params: Params, sl: slice = slice(None), *,
                     out: np.ndarray | None = None) -> np.ndarray:
-    """T_v of eq. (13) at the measured wheel speed [N m] (rolling resistance smoothed
-    through zero speed); written into ``out`` when given."""
-    v = params.vehicle
-    ww = log["wheel_speed"][sl]
-    r = v.wheel_radius
-    if "road_grade" in log:
-        speed = r * ww
-        grade = log["road_grade"][sl]
-        roll = v.rolling_resistance * v.mass * G * np.cos(grade) * np.tanh(speed / 0.3)
-        aero = 0.5 * v.air_density * v.drag_area * speed * np.abs(speed)
-        res = r * (v.mass * G * np.sin(grade) + roll + aero)
-        if out is None:
-            return res
-        out[...] = res
-        return out
-    # no grade: r (K_rr m g tanh(r ω / 0.3) + ½ ρ C_d A r² ω |ω|), in place, in
-    # cache-sized chunks
-    if out is None:
-        out = np.empty(ww.shape)
-    c_roll = r * v.rolling_resistance * v.mass * G
-    c_aero = r * 0.5 * v.air_density * v.drag_area * r * r
-    ch = 1 << 14
-    tmp = np.empty(min(ww.size, ch))
-    for i in range(0, ww.size, ch):
-        w, o = ww[i:i + ch], out[i:i + ch]
-        t = tmp[:w.size]
-        np.multiply(w, r / 0.3, out=o)
-        np.tanh(o, out=o)
-        o *= c_roll
-        np.abs(w, out=t)
-        t *= w
-        t *= c_aero
-        o += t
-    return out
+    """T_v of eq. (13) at the measured wheel speed [N m]: the road load of every
+    estimator (:func:`clutchcal.estimators.road_load.road_load`), with the log's
+    ``road_grade`` where it has one; written into ``out`` when given."""
+    grade = log["road_grade"][sl] if "road_grade" in log else None
+    return road_load(log["wheel_speed"][sl], params.vehicle, grade, out=out)
 
 
 def build_mode(key: tuple[int, int, int, int], params: Params, tuning: Kalman,
@@ -319,13 +291,16 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: Kalman,
 def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
             tuning: Kalman | None = None, segment: tuple[int, int] | None = None,
             noise: dict[str, float] | None = None, masks: dict | None = None,
+            signals: tuple[np.ndarray, np.ndarray] | None = None,
             _starts: np.ndarray | None = None) -> ModelData:
     """The model data of one segment of ``log`` (the whole log by default).
 
     ``tuning`` None: ``params.kalman``. ``torque_constant`` None:
     :func:`estimate_torque_constant` over the whole log (1.0 when the log has no
     neutral idle charging). ``masks``: the new samples of each measured speed over the
-    whole log (:func:`measurement_masks`; computed when None).
+    whole log (:func:`measurement_masks`; computed when None). ``signals``: the engine
+    clutch state and degraded condition of the whole log (:func:`mode_signals`;
+    computed when None); ``_starts``, when given, must include their change points.
     """
     log.require(REQUIRED_SIGNALS, needed_by="the driveline Kalman filter")
     tu = tuning or params.kalman
@@ -341,8 +316,9 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
         noise = noise_levels(log, tu, masks)
     sigma = np.array([noise[k] for k in MEASUREMENTS])
     # the runs of equal mode keys (the keys are evaluated per run, not per sample)
-    edges, rkeys = mode_runs(log, params, sl, slip_threshold=tu.dct_slip_threshold,
-                             starts=_starts)
+    if signals is None:
+        signals = mode_signals(log, params)
+    edges, rkeys = mode_runs(log, params, sl, starts=_starts, signals=signals)
     rcode = _code(rkeys)
     ucode, first = np.unique(rcode, return_index=True)
     run_idx = np.searchsorted(ucode, rcode)

@@ -3,9 +3,20 @@
 Each sample of a log gets a mode key ``(engine_clutch_state, gear, kind, degraded)``
 (:func:`sample_modes`; :func:`mode_runs` evaluates it per run of the discrete signals),
 kind being neutral, coupled or shift (a DCT clutch slipping, detected from the motor
-against the input-shaft speed beyond ``[kalman] dct_slip_threshold``).
-:func:`estimate_torque_constant` fits C_i of eq. (26) over neutral idle charging
-(eq. 25) when no calibrated value is given. Split from :mod:`.kalman_model`, which
+against the input-shaft speed beyond ``[modes] dct_slip_threshold``).
+
+The engine clutch state and the degraded condition are those of
+:mod:`clutchcal.estimators.modes` (:func:`mode_signals`): the clutch state of
+:func:`~clutchcal.estimators.modes.log_clutch_state`, except that a reported *locked*
+with the engine and motor speeds apart by more than ``[modes] lock_speed_tolerance`` is
+taken as *slipping* (a late or wrong flag: the locked model cannot explain two
+speeds); degraded where a :data:`~clutchcal.estimators.modes.DEGRADING_FLAGS` flag is
+set or the driven wheels slip (:func:`~clutchcal.estimators.modes.wheel_slip`). A
+degraded sample in gear is of kind *shift*: the transmission's torque on the motor is
+then a free state and the wheel side (braked, spinning) does not drive the engine-side
+estimate, which falls back on the engine and motor speeds alone.
+:func:`estimate_torque_constant` is C_i of eq. (26) from the log's idle charging
+(eq. 25) when no calibrated value is given (clutchcal's one batch fit). Split from :mod:`.kalman_model`, which
 builds the per-mode systems.
 """
 
@@ -13,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from clutchcal.estimators import modes as _modes
 from clutchcal.estimators.modes import DEGRADING_FLAGS
 from clutchcal.params import Params
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
@@ -22,86 +34,66 @@ NEUTRAL, COUPLED, SHIFT = 0, 1, 2
 
 # -- torque constant ----------------------------------------------------------------
 
-def estimate_torque_constant(log: Log, params: Params, *, min_samples: int = 50,
-                             _starts: np.ndarray | None = None) -> float:
-    """C_i of eq. (26) by least squares over neutral idle charging (eq. 25).
+def estimate_torque_constant(log: Log, params: Params) -> float:
+    """C_i of eq. (26) from the log's idle charging (eq. 25), when no calibrated value
+    is given: the one batch fit of clutchcal
+    (:func:`clutchcal.estimators.scaling.torque_constant_fit` over the idle-charging
+    windows of :func:`clutchcal.estimators.modes.idle_charging`, as the forward
+    observers' start value). 1.0 when the log has no usable window or the fit is not
+    physical."""
+    from clutchcal.estimators.scaling import batch_torque_constant, idle_charging_inputs
 
-    With the engine clutch locked and the transmission in neutral, ``(J_d + J_m) ω̇ =
-    C_i T'_e,n + T_m``; the speeds are differentiated centrally (offline) after a
-    light smoothing. Returns 1.0 when the log has fewer than ``min_samples`` such
-    samples or the fit is not physical (outside 0.5–2).
-    """
-    need = ("engine_speed", "motor_speed", "engine_torque_nominal", "motor_torque")
-    if any(n not in log for n in need) or len(log) < 10:
-        return 1.0
-    dt = median_step(log.time)
-    n = len(log)
-    k = max(1, int(round(0.02 / dt)))
-    gear = log.get("gear", 0.0)
-    c1, c2 = log.get("clutch1_engaged", 0.0), log.get("clutch2_engaged", 0.0)
-    state = log.get("engine_clutch_state", np.nan)
-    # the window mask is a function of the discrete signals: evaluated once per
-    # stretch between their change points
-    if _starts is None:
-        _starts = change_starts(log)
-    e = np.r_[0, _starts, n].astype(np.int64)
-    at = e[:-1]
-    raw = ((gear[at] == 0) | ((c1[at] == 0) & (c2[at] == 0))) & (state[at] == CLUTCH_LOCKED)
-    rp = np.r_[False, raw, False]
-    w0 = np.flatnonzero(rp[1:-1] & ~rp[:-2])
-    w1 = np.flatnonzero(rp[1:-1] & ~rp[2:])
-    # keep away from the edges of the windows (the derivative straddles them): a
-    # sample counts when its ±2k neighbourhood is inside one window (run erosion)
-    starts, stops = e[w0] + 2 * k, e[w1 + 1] - 2 * k
-    keep = stops > starts
-    starts, stops = starts[keep], stops[keep]
-    if int(np.sum(stops - starts)) < min_samples:
-        return 1.0
-    te_all = log["engine_torque_nominal"]
-    idx_l, acc_l = [], []
-    ker = np.ones(2 * k + 1) / (2 * k + 1)
-    for s0, s1 in zip(starts.tolist(), stops.tolist()):
-        # the smoothed speed and its gradient, computed on a margin wide enough
-        # that the values at s0..s1-1 equal those over the whole log
-        lo, hi = max(0, s0 - k - 2), min(n, s1 + k + 2)
-        w = 0.5 * (log["engine_speed"][lo:hi] + log["motor_speed"][lo:hi])
-        ws = np.convolve(w, ker, mode="same")
-        acc = np.gradient(ws, log.time[lo:hi])
-        idx_l.append(np.arange(s0, s1))
-        acc_l.append(acc[s0 - lo:s1 - lo])
-    idx = np.concatenate(idx_l)
-    acc_sel = np.concatenate(acc_l)
-    te_sel = te_all[idx]
-    big = np.abs(te_sel) > 5.0
-    idx, acc_sel, te_sel = idx[big], acc_sel[big], te_sel[big]
-    if idx.size < min_samples:
-        return 1.0
-    jt = params.driveline.engine_inertia + params.driveline.motor_inertia
-    rhs = jt * acc_sel - log["motor_torque"][idx]
-    c = float(np.dot(te_sel, rhs) / np.dot(te_sel, te_sel))
-    return c if 0.5 <= c <= 2.0 else 1.0
+    inputs = idle_charging_inputs(log, params)
+    fit = batch_torque_constant(inputs) if inputs is not None else None
+    return 1.0 if fit is None else float(fit[0])
 
 
 # -- modes --------------------------------------------------------------------------
 
+def mode_signals(log: Log, params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """``(engine_clutch_state, degraded)`` of every sample, as the Kalman model uses
+    them (module docstring): (n,) int64 and (n,) bool."""
+    th = params.modes
+    n = len(log)
+    st = _modes.log_clutch_state(log, th)
+    if st is None:
+        ec = np.full(n, CLUTCH_SLIPPING, dtype=np.int64)
+    else:
+        ec = np.clip(st.astype(np.int64), CLUTCH_OPEN, CLUTCH_LOCKED)
+    if "engine_speed" in log and "motor_speed" in log:
+        apart = np.abs(log["engine_speed"] - log["motor_speed"]) > th.lock_speed_tolerance
+        ec[(ec == CLUTCH_LOCKED) & apart] = CLUTCH_SLIPPING
+    deg = np.zeros(n, dtype=bool)
+    for f in DEGRADING_FLAGS:
+        if f in log:
+            deg |= log[f] > 0.5
+    slip = _modes.wheel_slip(log, params, th)
+    if slip is not None:
+        deg |= slip
+    return ec, deg
+
+
 def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
-                 slip_threshold: float = 2.0) -> np.ndarray:
+                 slip_threshold: float | None = None,
+                 signals: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(n, 4) int mode keys of each sample: engine clutch state, gear, kind, degraded.
 
     kind is neutral (gear 0 or no DCT clutch engaged), coupled (the gear's clutch alone
-    engaged and not slipping by more than ``slip_threshold`` [rad/s]) or shift (a DCT
-    clutch transmits an unknown torque: clutch-to-clutch shifts, launch slip).
+    engaged and not slipping by more than ``slip_threshold`` [rad/s], default ``[modes]
+    dct_slip_threshold``) or shift (a DCT clutch transmits an unknown torque:
+    clutch-to-clutch shifts, launch slip; and any degraded sample in gear).
+    ``signals``: :func:`mode_signals` of the whole log (computed when None).
     """
+    if slip_threshold is None:
+        slip_threshold = params.modes.dct_slip_threshold
+    if signals is None:
+        signals = mode_signals(log, params)
     n = len(log.time[sl])
     gear = np.rint(log.get("gear", 0.0)[sl]).astype(np.int64)
     c1 = log.get("clutch1_engaged", 0.0)[sl] > 0.5
     c2 = log.get("clutch2_engaged", 0.0)[sl] > 0.5
-    if "engine_clutch_state" in log:
-        ec = np.rint(log["engine_clutch_state"][sl]).astype(np.int64)
-    else:  # derived from the speeds
-        slip = np.abs(log["engine_speed"][sl] - log["motor_speed"][sl])
-        ec = np.where(slip < 2.0, CLUTCH_LOCKED, CLUTCH_SLIPPING)
-    ec = np.clip(ec, CLUTCH_OPEN, CLUTCH_LOCKED)
+    ec = signals[0][sl]
+    deg = signals[1][sl]
     odd = gear % 2 == 1
     own = np.where(odd, c1 & ~c2, c2 & ~c1)
     # a DCT clutch that is engaged but slips (launch, shifts) transmits an unknown
@@ -137,10 +129,7 @@ def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
             better = ok & (ww > 1.0) & (np.abs(ws_other - rc * ww) < np.abs(ws_other - ra * ww))
             alt = np.where(better, cand, alt)
         gear = np.where(other_only, np.clip(alt, 1, ng), gear)
-    deg = np.zeros(n, dtype=bool)
-    for f in DEGRADING_FLAGS:
-        if f in log:
-            deg |= log[f][sl] > 0.5
+    kind = np.where(deg & (kind == COUPLED), SHIFT, kind)
     gear = np.where(kind == NEUTRAL, 0, gear)
     return np.stack([ec, gear, kind, deg.astype(np.int64)], axis=1)
 
@@ -165,17 +154,18 @@ def median_step(t: np.ndarray) -> float:
     return float(np.median(d))
 
 
-def change_starts(log: Log, sl: slice = slice(None), names=DISCRETE) -> np.ndarray:
-    """Indices (into ``sl``, > 0) where any of the signals ``names`` the log has
-    changes value (NaN counts as a change)."""
-    present = [k for k in names if k in log]
+def change_starts(log: Log, sl: slice = slice(None), names=DISCRETE,
+                  extra: tuple[np.ndarray, ...] = ()) -> np.ndarray:
+    """Indices (into ``sl``, > 0) where any of the signals ``names`` the log has, or
+    any of the whole-log arrays ``extra``, changes value (NaN counts as a change)."""
+    present = [log[k] for k in names if k in log] + list(extra)
     n = len(log.time[sl])
     if n < 2 or not present:
         return np.zeros(0, np.int64)
     ne = np.zeros(n - 1, dtype=bool)
     tmp = np.empty(n - 1, dtype=bool)
-    for k in present:
-        x = log[k][sl]
+    for x in present:
+        x = x[sl]
         np.not_equal(x[1:], x[:-1], out=tmp)
         ne |= tmp
     return np.flatnonzero(ne) + 1
@@ -192,7 +182,8 @@ def _dense_runs(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
-              slip_threshold: float = 2.0, starts: np.ndarray | None = None
+              slip_threshold: float | None = None, starts: np.ndarray | None = None,
+              signals: tuple[np.ndarray, np.ndarray] | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
     """The runs of equal :func:`sample_modes` keys: ``edges`` (r+1,) and ``keys``
     (r, 4), without the per-sample keys.
@@ -200,28 +191,31 @@ def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
     The discrete signals (:data:`DISCRETE`) are constant between their change points
     (``starts``, :func:`change_starts` when None); within such a stretch only the DCT
     slip test (in gear, own clutch engaged) and a shift's preselected gear depend on
-    the sample, and only those are evaluated per sample. Equal to
+    the sample, and only those are evaluated per sample. ``starts`` must include the
+    change points of ``signals`` (:func:`mode_signals`, computed when None). Equal to
     ``sample_modes`` run-length encoded (tests/test_kalman.py).
     """
+    if slip_threshold is None:
+        slip_threshold = params.modes.dct_slip_threshold
+    if signals is None:
+        signals = mode_signals(log, params)
     n = len(log.time[sl])
     s0 = sl.start or 0
-    if "engine_clutch_state" not in log or n < 2:
-        return _dense_runs(sample_modes(log, params, sl, slip_threshold=slip_threshold))
+    dense = lambda: _dense_runs(sample_modes(  # noqa: E731
+        log, params, sl, slip_threshold=slip_threshold, signals=signals))
+    if n < 2:
+        return dense()
     if starts is None:
-        starts = change_starts(log, sl)
+        starts = change_starts(log, sl, extra=signals)
     if starts.size > n // 64:
-        return _dense_runs(sample_modes(log, params, sl, slip_threshold=slip_threshold))
+        return dense()
     e = np.r_[0, starts, n].astype(np.int64)
     at = e[:-1] + s0
     gear = np.rint(log.get("gear", 0.0)[at]).astype(np.int64)
     c1 = log.get("clutch1_engaged", 0.0)[at] > 0.5
     c2 = log.get("clutch2_engaged", 0.0)[at] > 0.5
-    ec = np.clip(np.rint(log["engine_clutch_state"][at]).astype(np.int64),
-                 CLUTCH_OPEN, CLUTCH_LOCKED)
-    deg = np.zeros(at.size, dtype=bool)
-    for f in DEGRADING_FLAGS:
-        if f in log:
-            deg |= log[f][at] > 0.5
+    ec = signals[0][at]
+    deg = signals[1][at]
     odd = gear % 2 == 1
     neutral = (gear <= 0) | (~c1 & ~c2)
     own = np.where(odd, c1 & ~c2, c2 & ~c1)
@@ -246,7 +240,9 @@ def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
             put(a, (ecj, 0, NEUTRAL, dj))
             continue
         g = int(gear[j])
-        if own[j]:
+        if dj and own[j]:      # degraded in gear: the wheel side is cut (kind shift)
+            put(a, (ecj, g, SHIFT, dj))
+        elif own[j]:
             lo, hi = s0 + a, s0 + b
             if shafts:
                 wc = log["input_shaft1_speed" if odd[j] else "input_shaft2_speed"][lo:hi]
@@ -261,7 +257,8 @@ def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
                 put(a + i, (ecj, g, COUPLED if ok[i] else SHIFT, dj))
         elif other[j]:
             ed, ks = _dense_runs(sample_modes(log, params, slice(s0 + a, s0 + b),
-                                              slip_threshold=slip_threshold))
+                                              slip_threshold=slip_threshold,
+                                              signals=signals))
             for i, kk in zip(ed[:-1].tolist(), ks.tolist()):
                 put(a + i, tuple(kk))
         else:

@@ -32,11 +32,11 @@ _POSITIVE = {
     "engine_torque_noise", "motor_torque_noise", "wheel_torque_noise",
     "clutch_torque_rate", "locked_clutch_noise", "engine_error_std", "engine_error_time",
     "road_load_std", "road_load_time", "shift_torque_rate", "shift_start_std",
-    "damper_speed_noise", "dct_slip_threshold", "degraded_deweight", "wheel_noise_factor",
+    "damper_speed_noise", "degraded_deweight", "wheel_noise_factor",
     "divergence_factor",
     # [modes]
     "lock_speed_tolerance", "engine_running_speed", "wheel_slip_ratio",
-    "wheel_slip_min_speed", "max_road_acceleration",
+    "wheel_slip_min_speed", "max_road_acceleration", "dct_slip_threshold",
 }
 _NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
                 "feedback_gain_degraded", "scaling_gain", "wheel_speed_period",

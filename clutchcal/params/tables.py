@@ -177,6 +177,10 @@ class Modes:
     torque_bound : |T̂_ec,r| [N m] beyond which the wheel side has left any physical
         range (0: 2 x the largest engine or motor torque of the log plus 100 N m); the
         combination then runs on the engine side
+    dct_slip_threshold : |ω_m - ω_c| [rad/s], motor against the engaged input shaft
+        (or i_t i_f ω_w without shaft speeds), beyond which an engaged transmission
+        clutch slips and carries an unknown torque (the Kalman model's mode *shift*);
+        a few quanta (~3 rpm each) of a TCU speed signal
     """
 
     lock_speed_tolerance: float = 40.0 * RPM
@@ -191,6 +195,7 @@ class Modes:
     wheel_slip_min_speed: float = 2.0
     max_road_acceleration: float = 12.0
     torque_bound: float = 0.0
+    dct_slip_threshold: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -235,8 +240,6 @@ class Kalman:
         locked, at any instant (the torsional damper's twist rate; a deviation, not an
         increment, so it does not scale with the step: ~0.02 rad/s, a tenth of a
         2 rpm speed quantum)
-    dct_slip_threshold : [rad/s] motor against input-shaft speed beyond which an
-        engaged DCT clutch slips (mode *shift*); a few quanta of a TCU speed signal
     degraded_deweight : wheel-speed variance factor while brake, ABS or TCS is active
         (the wheel is braked or spinning: its speed says little about the driveline)
     degraded_load_factor : road-load intensity factor while degraded (brake torque:
@@ -267,7 +270,6 @@ class Kalman:
     shift_torque_rate: float = 2000.0
     shift_start_std: float = 0.5
     damper_speed_noise: float = 0.02
-    dct_slip_threshold: float = 2.0
     degraded_deweight: float = 1e4
     degraded_load_factor: float = 3000.0
     engine_speed_std: float = 0.0
