@@ -9,8 +9,9 @@ The engine clutch state and the degraded condition are those of
 :mod:`clutchcal.estimators.modes` (:func:`mode_signals`): the clutch state of
 :func:`~clutchcal.estimators.modes.log_clutch_state`, except that a reported *locked*
 with the engine and motor speeds apart by more than ``[modes] lock_speed_tolerance`` is
-taken as *slipping* (a late or wrong flag: the locked model cannot explain two
-speeds); degraded where a :data:`~clutchcal.estimators.modes.DEGRADING_FLAGS` flag is
+taken as *slipping* where that lasts ``[modes] min_lock_time`` or longer (a late or
+wrong flag: the locked model cannot explain two speeds; a shorter disagreement is the
+two signals' timing skew in a fast speed change, or a crossing); degraded where a :data:`~clutchcal.estimators.modes.DEGRADING_FLAGS` flag is
 set or the driven wheels slip (:func:`~clutchcal.estimators.modes.wheel_slip`). A
 degraded sample in gear is of kind *shift*: the transmission's torque on the motor is
 then a free state and the wheel side (braked, spinning) does not drive the engine-side
@@ -27,7 +28,7 @@ import numpy as np
 from clutchcal.estimators import modes as _modes
 from clutchcal.estimators.modes import DEGRADING_FLAGS
 from clutchcal.params import Params
-from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
+from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log, runs
 
 NEUTRAL, COUPLED, SHIFT = 0, 1, 2
 
@@ -50,6 +51,11 @@ def estimate_torque_constant(log: Log, params: Params) -> float:
 
 # -- modes --------------------------------------------------------------------------
 
+def _speeds_apart(log: Log, tol: float) -> np.ndarray:
+    """(n,) bool: ``|ω_e - ω_m| > tol``."""
+    return np.abs(log["engine_speed"] - log["motor_speed"]) > tol
+
+
 def mode_signals(log: Log, params: Params) -> tuple[np.ndarray, np.ndarray]:
     """``(engine_clutch_state, degraded)`` of every sample, as the Kalman model uses
     them (module docstring): (n,) int64 and (n,) bool."""
@@ -60,9 +66,11 @@ def mode_signals(log: Log, params: Params) -> tuple[np.ndarray, np.ndarray]:
         ec = np.full(n, CLUTCH_SLIPPING, dtype=np.int64)
     else:
         ec = np.clip(st.astype(np.int64), CLUTCH_OPEN, CLUTCH_LOCKED)
-    if "engine_speed" in log and "motor_speed" in log:
-        apart = np.abs(log["engine_speed"] - log["motor_speed"]) > th.lock_speed_tolerance
-        ec[(ec == CLUTCH_LOCKED) & apart] = CLUTCH_SLIPPING
+    if "engine_speed" in log and "motor_speed" in log and n > 2:
+        bad = (ec == CLUTCH_LOCKED) & _speeds_apart(log, th.lock_speed_tolerance)
+        for a, b in runs(bad, log.segments):
+            if log.time[b - 1] - log.time[a] >= th.min_lock_time:
+                ec[a:b] = CLUTCH_SLIPPING
     deg = np.zeros(n, dtype=bool)
     for f in DEGRADING_FLAGS:
         if f in log:
