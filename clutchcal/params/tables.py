@@ -224,9 +224,13 @@ class Kalman:
     clutch_torque_rate : [N m /√s] random walk of a slipping clutch's torque: an
         actuator closes from kiss point to ~400 N m capacity in ~0.5 s
     locked_clutch_noise : [N m √s] on the algebraic clutch torque while locked
-    engine_error_std : [N m] stationary σ of the engine torque report's error: the
-        ±10 % steady-state accuracy of an ECU's torque map (DESIGN.md) on ~150 N m,
-        taken as ±2σ with transients
+    engine_error_std : [N m] stationary σ of the engine torque report's error left
+        after C_i (eq. 26) has scaled it: the ±10 % steady-state accuracy of an ECU's
+        torque map (DESIGN.md) is mostly a scale, which C_i removes; what remains is
+        the map's shape error over its operating range, ~±2 % of a ~150 N m engine
+        taken as ±1σ (3 N m; 8 N m, the whole ±10 % as ±2σ, was the value before: with
+        it the error state, observable in a locked driveline only through the wheel
+        side, took up that side's model errors)
     engine_error_time : [s] its correlation time: the ECU torque model's transient
         error (fuel film, manifold filling) lasts a few tenths of a second
     road_load_std : [N m] stationary σ of the road load beyond eq. (13) at the wheel:
@@ -263,7 +267,7 @@ class Kalman:
     wheel_torque_noise: float = 60.0
     clutch_torque_rate: float = 600.0
     locked_clutch_noise: float = 1.0
-    engine_error_std: float = 8.0
+    engine_error_std: float = 3.0
     engine_error_time: float = 0.3
     road_load_std: float = 200.0
     road_load_time: float = 5.0
