@@ -170,7 +170,14 @@ def test_public_functions(paper, params):
     r = kalman_estimate(paper, params)
     assert len(r.notes) == 2 and "engine side alone" in r.notes[0]
     assert 0.05 < r.engine_only.mean() < 0.95
-    assert not r.fallback["kalman"].any() and not r.fallback["smoother"].any()
+    # the forward estimate stands in only where the clutch's capacity bound is left:
+    # 10 / 8 samples (0.2 %) at the first engine start and a lock-up of the paper drive
+    for k in ("kalman", "smoother"):
+        assert 0 < r.fallback[k].sum() <= 12
+    assert "beyond the clutch's capacity on 0.2 %" in r.notes[0]
+    loose = kalman_estimate(paper, params.__class__(**{
+        **params.__dict__, "kalman": params.kalman.replace(capacity_factor=0.0)}))
+    assert not loose.fallback["kalman"].any() and not loose.fallback["smoother"].any()
 
 
 def test_segments_restart(paper, params):
@@ -316,9 +323,13 @@ def test_divergence_falls_back_bounded(params):
     is bounded and the note says where."""
     log = simulate("paper", seed=1, rate=100)
     bad = _spiked(log, 1000, 300, 400.0)
-    p = dataclasses.replace(params, kalman=params.kalman.replace(nis_gate=0.0))
+    # a fault neither the wheel-slip test of the degraded condition (off here) nor the
+    # NIS gate (off) sees; without them the wheel side is cut and nothing diverges
+    p = dataclasses.replace(params, kalman=params.kalman.replace(nis_gate=0.0),
+                            modes=dataclasses.replace(params.modes, wheel_slip_ratio=1e9,
+                                                      max_road_acceleration=1e9))
     raw = kalman_estimate(bad, dataclasses.replace(
-        p, kalman=p.kalman.replace(divergence_factor=1e9)))
+        p, kalman=p.kalman.replace(divergence_factor=1e9, capacity_factor=0.0)))
     bound = K._torque_bound(bad, raw.torque_constant, p.kalman.divergence_factor)
     assert np.abs(raw.clutch_torque_smoothed).max() > bound
     res = kalman_estimate(bad, p)
@@ -328,6 +339,9 @@ def test_divergence_falls_back_bounded(params):
     assert "forward estimate on 0.0 %" not in res.notes[1]
     # where it did not diverge, the estimate is its own
     keep = ~res.fallback["smoother"]
+    guarded = kalman_estimate(bad, dataclasses.replace(
+        params, kalman=params.kalman.replace(nis_gate=0.0)))
+    assert np.abs(guarded.clutch_torque_smoothed).max() < 0.6 * bound
     assert np.array_equal(res.clutch_torque_smoothed[keep], raw.clutch_torque_smoothed[keep])
 
 

@@ -23,9 +23,10 @@ Robust: a wheel-speed measurement whose normalized innovation squared exceeds
 not follow) is not used; where no wheel speed was used for two of its periods, or the
 wheel is cut from the driveline (neutral, a shift) or de-weighted (brake, ABS, TCS),
 the estimate runs on the engine side alone (``engine_only``, noted). Where an estimate
-leaves physical bounds (non-finite, or beyond ``divergence_factor`` times the log's
-engine plus motor torque) the forward observer's estimate stands in, and the note says
-how much of the log that was.
+leaves physical bounds (non-finite, beyond ``divergence_factor`` times the log's
+engine plus motor torque, or, where the log has the clutch's nominal capacity, beyond
+``capacity_factor`` times it plus ``capacity_margin``) the forward observer's estimate
+stands in, and the note says how much of the log that was.
 
 Two implementations of the same recursion:
 
@@ -298,6 +299,15 @@ def _torque_bound(log: Log, ci: float, factor: float) -> float:
     return factor * peak + 50.0
 
 
+def _capacity_bound(log: Log, tu: KalmanTuning) -> np.ndarray | None:
+    """(n,) [N m] ``capacity_factor |T_ec,nom| + capacity_margin`` where the log has
+    the nominal capacity (NaN: no bound there), else None."""
+    if not tu.capacity_factor or "clutch_torque_nominal" not in log:
+        return None
+    c = np.abs(log["clutch_torque_nominal"]) * tu.capacity_factor + tu.capacity_margin
+    return np.where(np.isfinite(c), c, np.inf)
+
+
 def _frac(x: np.ndarray) -> str:
     return f"{100.0 * np.count_nonzero(x) / max(x.size, 1):.1f} %"
 
@@ -378,11 +388,14 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
             states[a:b] = X
     # bounded: where an estimate leaves the physical range the forward one stands in
     bound = _torque_bound(log, ci, tu.divergence_factor)
+    cap = _capacity_bound(log, tu)
     fb, notes = {}, []
     for name, est in (("kalman", yf), ("smoother", ys)):
         if est is None:
             continue
         bad = ~np.isfinite(est) | (np.abs(est) > bound)
+        over = np.zeros(n, dtype=bool) if cap is None else (np.abs(est) > cap) & ~bad
+        bad |= over
         fb[name] = bad
         if bad.any():
             if fallback is None:
@@ -391,7 +404,8 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
         notes.append(f"{name}: engine side alone on {_frac(eng)} of the log (wheel speed "
                      f"unused or cut); {rejected} of {measured} wheel-speed measurements "
                      f"failed the NIS gate; forward estimate on {_frac(bad)} (diverged "
-                     f"beyond {bound:.0f} N m)")
+                     f"beyond {bound:.0f} N m, or beyond the clutch's capacity on "
+                     f"{_frac(over)})")
     return KalmanResult(log.time, yf, ys, states, ci, method, nmodes, switches, noise,
                         eng, fb, rejected, measured, tuple(notes))
 

@@ -260,6 +260,13 @@ class Kalman:
         multiple of the largest |C_i T'_e,n| + |T_m| in the log (plus 50 N m); the
         forward observer's estimate stands in there (a clutch carries no more than
         the engine and motor can drive)
+    capacity_factor : where the log has ``clutch_torque_nominal`` (the clutch map's
+        capacity), the estimate also counts as out of bounds where |T| exceeds this
+        multiple of it plus ``capacity_margin``: a clutch carries no more than its
+        capacity, and a production clutch map is within ~±20 % of the real one (0
+        disables)
+    capacity_margin : [N m], see ``capacity_factor`` (the map's error at a small
+        capacity: its kiss point)
     """
 
     engine_torque_noise: float = 4.0
@@ -282,6 +289,8 @@ class Kalman:
     wheel_noise_factor: float = 4.0
     nis_gate: float = 9.0
     divergence_factor: float = 3.0
+    capacity_factor: float = 1.25
+    capacity_margin: float = 20.0
 
     def replace(self, **changes: Any) -> Kalman:
         """A copy with fields changed (validated)."""
