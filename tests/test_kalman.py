@@ -181,13 +181,15 @@ def test_public_functions(paper, params):
 
 
 def test_segments_restart(paper, params):
-    """A gap restarts the filter: each segment equals the filter run on it alone."""
+    """A gap restarts the filter: each segment equals the filter run on it alone (the
+    filter's own recursion: without the forward observer's slow part while locked,
+    whose C_i law of eq. 27 carries across gaps)."""
     n = len(paper)
     cut = 2500
     log = Log(paper.time, dict(paper.signals), dict(paper.units), paper.source,
               ((0, cut), (cut, n)), paper.meta)
     tu = params.kalman.replace(engine_speed_std=0.06, motor_speed_std=0.035,
-                               wheel_speed_std=0.14)
+                               wheel_speed_std=0.14, locked_crossover_time=0.0)
     y = kalman_filter(log, params, torque_constant=1.25, tuning=tu)
     alone = kalman_filter(paper.slice(cut, n), params, torque_constant=1.25, tuning=tu)
     assert np.allclose(y[cut:], alone, atol=1e-9)

@@ -22,7 +22,13 @@ Robust: a wheel-speed measurement whose normalized innovation squared exceeds
 ``[kalman] nis_gate`` (wheel slip, spin before a TCS flag, a model the wheel side does
 not follow) is not used; where no wheel speed was used for two of its periods, or the
 wheel is cut from the driveline (neutral, a shift) or de-weighted (brake, ABS, TCS),
-the estimate runs on the engine side alone (``engine_only``, noted). Where an estimate
+the estimate runs on the engine side alone (``engine_only``, noted). With the engine
+clutch locked and the wheel side coupled (not degraded), the clutch torque is the
+engine side's algebraic value and the model cannot tell the engine torque error from
+the wheel side's model errors (J_M, J_v, shaft, road load, grade): there the slow part
+of the estimate, below ``1/(2π [kalman] locked_crossover_time)``, is the forward
+observer's (eq. 15-16) and the fast part the model's (:func:`_engine_side_slow`;
+causal for the filter, zero phase for the smoother; noted). Where an estimate
 leaves physical bounds (non-finite, beyond ``divergence_factor`` times the log's
 engine plus motor torque, or, where the log has the clutch's nominal capacity, beyond
 ``capacity_factor`` times it plus ``capacity_margin``) the forward observer's estimate
@@ -57,7 +63,7 @@ from clutchcal.estimators.kalman_model import (
     COUPLED, IWE, IWM, IWS, MEASUREMENTS, N_STATE, STATES, KalmanTuning, ModelData,
     measurement_masks, prepare)
 from clutchcal.params import Params
-from clutchcal.signals import Log
+from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, Log
 
 __all__ = ["kalman_filter", "rts_smoother", "kalman_estimate", "KalmanResult",
            "KalmanTuning", "filter_exact", "smoother_exact", "filter_fast",
@@ -299,6 +305,54 @@ def _torque_bound(log: Log, ci: float, factor: float) -> float:
     return factor * peak + 50.0
 
 
+def _locked_coupled(md: ModelData) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) bool twice: the engine clutch locked, in gear, the wheel side coupled and
+    not degraded; and the engine clutch not open."""
+    ok = np.array([mo.key[0] == CLUTCH_LOCKED and mo.key[2] == COUPLED and mo.key[3] == 0
+                   for mo in md.modes])
+    closed = np.array([mo.key[0] != CLUTCH_OPEN for mo in md.modes])
+    return ok[md.mode], closed[md.mode]
+
+
+def _engine_side_slow(log: Log, est: np.ndarray, engine_side: np.ndarray,
+                      where: np.ndarray, closed: np.ndarray, tau: float, *,
+                      zero_phase: bool) -> np.ndarray:
+    """Replace, in place, the slow part of ``est`` by ``engine_side``'s where ``where``.
+
+    In a locked, coupled driveline the clutch torque is the engine side's algebraic
+    value, ``C_i T'_e,n + ΔT_e - J_d ω̇``; beyond the engine torque error's correlation
+    time ΔT_e has no mean, so a slow difference from the engine side alone (the forward
+    observer, eq. 15-16) is the wheel side's model error (J_M, J_v, shaft, road load
+    and grade, which the model cannot tell from ΔT_e there), not clutch torque. The
+    difference ``engine_side - est`` over ``where`` (0 elsewhere) is low-passed (first
+    order, time constant ``tau``; forward and backward for the smoother) and added,
+    per log segment: the estimate keeps its fast part, and the correction fades out
+    with ``tau`` after ``where`` ends (but is 0 where the clutch is open, ``closed``
+    False: an open clutch carries nothing). Returns ``where``.
+    """
+    from scipy.signal import lfilter
+
+    for a, b in log.segments:
+        if b - a < 2:
+            continue
+        dt = float(np.median(np.diff(log.time[a:b])))
+        al = float(np.exp(-dt / tau))
+        f, e = engine_side[a:b], est[a:b]
+        d = np.where(where[a:b] & np.isfinite(f) & np.isfinite(e), f - e, 0.0)
+        c = _zero_phase(d, al) if zero_phase else lfilter([1.0 - al], [1.0, -al], d)
+        est[a:b] += np.where(closed[a:b], c, 0.0)
+    return where
+
+
+def _zero_phase(d: np.ndarray, al: float) -> np.ndarray:
+    """The first-order low pass ``(1-al)/(1 - al z⁻¹)`` run forward then backward
+    (zero phase, unit gain at DC; the smoother's correction is offline too)."""
+    from scipy.signal import lfilter
+
+    c = lfilter([1.0 - al], [1.0, -al], d)
+    return lfilter([1.0 - al], [1.0, -al], c[::-1])[::-1]
+
+
 def _capacity_bound(log: Log, tu: KalmanTuning) -> np.ndarray | None:
     """(n,) [N m] ``capacity_factor |T_ec,nom| + capacity_margin`` where the log has
     the nominal capacity (NaN: no bound there), else None."""
@@ -351,6 +405,8 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
     ys = np.zeros(n) if smooth else None
     states = np.zeros((n, N_STATE)) if keep_states else None
     eng = np.ones(n, dtype=bool)
+    lockc = np.zeros(n, dtype=bool)
+    closed = np.zeros(n, dtype=bool)
     nmodes = switches = rejected = measured = 0
     tu = tuning or params.kalman
     signals = mode_signals(log, params)
@@ -384,8 +440,17 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
             acc = trace[3].accepted
             rejected += trace[3].rejected
         eng[a:b] = _engine_only(md, acc)
+        lockc[a:b], closed[a:b] = _locked_coupled(md)
         if states is not None:
             states[a:b] = X
+    # locked and coupled: the slow part of the estimate is the engine side's
+    if tu.locked_crossover_time > 0:
+        if fallback is None:
+            fallback = _forward(log, params, ci)
+        for name, est in (("kalman", yf), ("smoother", ys)):
+            if est is not None:
+                _engine_side_slow(log, est, fallback, lockc, closed,
+                                  tu.locked_crossover_time, zero_phase=name == "smoother")
     # bounded: where an estimate leaves the physical range the forward one stands in
     bound = _torque_bound(log, ci, tu.divergence_factor)
     cap = _capacity_bound(log, tu)
@@ -402,7 +467,8 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
                 fallback = _forward(log, params, ci)
             est[bad] = fallback[bad]
         notes.append(f"{name}: engine side alone on {_frac(eng)} of the log (wheel speed "
-                     f"unused or cut); {rejected} of {measured} wheel-speed measurements "
+                     f"unused or cut); below 1/(2π {tu.locked_crossover_time:g} s) the "
+                     f"forward estimate's on {_frac(lockc)} (locked, coupled); {rejected} of {measured} wheel-speed measurements "
                      f"failed the NIS gate; forward estimate on {_frac(bad)} (diverged "
                      f"beyond {bound:.0f} N m, or beyond the clutch's capacity on "
                      f"{_frac(over)})")

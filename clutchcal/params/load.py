@@ -44,7 +44,7 @@ _NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
                 "shaft_damping", "wheel_speed_resolution", "reverse_torque_noise",
                 # [kalman]
                 "degraded_load_factor", "engine_speed_std", "motor_speed_std",
-                "wheel_speed_std", "nis_gate", "capacity_factor", "capacity_margin",
+                "wheel_speed_std", "nis_gate", "capacity_factor", "capacity_margin", "locked_crossover_time",
                 # [modes]
                 "min_lock_time", "open_capacity", "idle_min_torque", "idle_settle_time",
                 "ratio_min_wheel_speed", "standstill_speed", "torque_bound"}

@@ -260,6 +260,12 @@ class Kalman:
         multiple of the largest |C_i T'_e,n| + |T_m| in the log (plus 50 N m); the
         forward observer's estimate stands in there (a clutch carries no more than
         the engine and motor can drive)
+    locked_crossover_time : [s] with the engine clutch locked and the wheel side
+        coupled, the estimate's part slower than this (first order) is replaced by the
+        forward observer's (:func:`clutchcal.estimators.kalman._engine_side_slow`):
+        beyond the engine torque error's correlation time the model's difference from
+        the engine side is the wheel side's model error, not clutch torque; default
+        ``engine_error_time``'s 0.3 s (0: off)
     capacity_factor : where the log has ``clutch_torque_nominal`` (the clutch map's
         capacity), the estimate also counts as out of bounds where |T| exceeds this
         multiple of it plus ``capacity_margin``: a clutch carries no more than its
@@ -289,6 +295,7 @@ class Kalman:
     wheel_noise_factor: float = 4.0
     nis_gate: float = 9.0
     divergence_factor: float = 3.0
+    locked_crossover_time: float = 0.3
     capacity_factor: float = 1.25
     capacity_margin: float = 20.0
 
