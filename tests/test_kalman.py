@@ -327,7 +327,9 @@ def test_divergence_falls_back_bounded(params):
     bad = _spiked(log, 1000, 300, 400.0)
     # a fault neither the wheel-slip test of the degraded condition (off here) nor the
     # NIS gate (off) sees; without them the wheel side is cut and nothing diverges
-    p = dataclasses.replace(params, kalman=params.kalman.replace(nis_gate=0.0),
+    # (the locked engine-side slow part off: the comparison below is of the fallback)
+    p = dataclasses.replace(params, kalman=params.kalman.replace(nis_gate=0.0,
+                                                                 locked_crossover_time=0.0),
                             modes=dataclasses.replace(params.modes, wheel_slip_ratio=1e9,
                                                       max_road_acceleration=1e9))
     raw = kalman_estimate(bad, dataclasses.replace(
@@ -345,6 +347,11 @@ def test_divergence_falls_back_bounded(params):
         params, kalman=params.kalman.replace(nis_gate=0.0)))
     assert np.abs(guarded.clutch_torque_smoothed).max() < 0.6 * bound
     assert np.array_equal(res.clutch_torque_smoothed[keep], raw.clutch_torque_smoothed[keep])
+    # with it on, the slow part is taken from the bounded estimate: still bounded
+    on = kalman_estimate(bad, dataclasses.replace(p, kalman=p.kalman.replace(
+        locked_crossover_time=params.kalman.locked_crossover_time)))
+    for y in (on.clutch_torque, on.clutch_torque_smoothed):
+        assert np.abs(y).max() <= bound
 
 
 # -- the parameter file --------------------------------------------------------------

@@ -72,8 +72,12 @@ __all__ = ["kalman_filter", "rts_smoother", "kalman_estimate", "KalmanResult",
 #: The state each measurement observes, and the channel gated on its NIS (wheel).
 MEAS_STATE = np.array([IWE, IWM, IWS], dtype=np.int64)
 GATED = 2
-#: Relative agreement of two prior covariances for the fast path to reuse gains.
-REUSE_TOL = 1e-8
+#: Relative agreement of two prior covariances for the fast path to reuse gains: 1e-10,
+#: as the module docstring says (1e-8 let the smoother reuse gains that were not
+#: converged where a DCT's shift and coupled modes alternate with the wheel side cut:
+#: 217 N m RMS against the exact smoother's 6.3 over 1.5 s of one fleet drive;
+#: 1e-10: 7.6, no slower on the paper drive at 1 kHz).
+REUSE_TOL = 1e-10
 
 
 @dataclass(frozen=True)
@@ -353,6 +357,17 @@ def _zero_phase(d: np.ndarray, al: float) -> np.ndarray:
     return lfilter([1.0 - al], [1.0, -al], c[::-1])[::-1]
 
 
+def _bounded(est: np.ndarray, fallback: np.ndarray, bound: float,
+             cap: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Where ``est`` is non-finite, beyond ``bound`` or beyond ``cap`` (per sample),
+    ``fallback`` stands in (in place). Returns those samples and the capacity ones."""
+    bad = ~np.isfinite(est) | (np.abs(est) > bound)
+    over = np.zeros(est.shape[0], dtype=bool) if cap is None else (np.abs(est) > cap) & ~bad
+    bad |= over
+    est[bad] = fallback[bad]
+    return bad, over
+
+
 def _capacity_bound(log: Log, tu: KalmanTuning) -> np.ndarray | None:
     """(n,) [N m] ``capacity_factor |T_ec,nom| + capacity_margin`` where the log has
     the nominal capacity (NaN: no bound there), else None."""
@@ -443,35 +458,30 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
         lockc[a:b], closed[a:b] = _locked_coupled(md)
         if states is not None:
             states[a:b] = X
-    # locked and coupled: the slow part of the estimate is the engine side's
-    if tu.locked_crossover_time > 0:
-        if fallback is None:
-            fallback = _forward(log, params, ci)
-        for name, est in (("kalman", yf), ("smoother", ys)):
-            if est is not None:
-                _engine_side_slow(log, est, fallback, lockc, closed,
-                                  tu.locked_crossover_time, zero_phase=name == "smoother")
-    # bounded: where an estimate leaves the physical range the forward one stands in
+    # bounded: where an estimate leaves the physical range the forward one stands in;
+    # then, locked and coupled, its slow part is the engine side's (from the bounded
+    # estimate, so that a diverged sample does not spread), and bounded again
     bound = _torque_bound(log, ci, tu.divergence_factor)
     cap = _capacity_bound(log, tu)
+    if fallback is None:
+        fallback = _forward(log, params, ci)
     fb, notes = {}, []
     for name, est in (("kalman", yf), ("smoother", ys)):
         if est is None:
             continue
-        bad = ~np.isfinite(est) | (np.abs(est) > bound)
-        over = np.zeros(n, dtype=bool) if cap is None else (np.abs(est) > cap) & ~bad
-        bad |= over
+        bad, over = _bounded(est, fallback, bound, cap)
+        if tu.locked_crossover_time > 0:
+            _engine_side_slow(log, est, fallback, lockc, closed, tu.locked_crossover_time,
+                              zero_phase=name == "smoother")
+            bad2, over2 = _bounded(est, fallback, bound, cap)
+            bad, over = bad | bad2, over | over2
         fb[name] = bad
-        if bad.any():
-            if fallback is None:
-                fallback = _forward(log, params, ci)
-            est[bad] = fallback[bad]
         notes.append(f"{name}: engine side alone on {_frac(eng)} of the log (wheel speed "
                      f"unused or cut); below 1/(2π {tu.locked_crossover_time:g} s) the "
-                     f"forward estimate's on {_frac(lockc)} (locked, coupled); {rejected} of {measured} wheel-speed measurements "
-                     f"failed the NIS gate; forward estimate on {_frac(bad)} (diverged "
-                     f"beyond {bound:.0f} N m, or beyond the clutch's capacity on "
-                     f"{_frac(over)})")
+                     f"forward estimate's on {_frac(lockc)} (locked, coupled); "
+                     f"{rejected} of {measured} wheel-speed measurements failed the NIS "
+                     f"gate; forward estimate on {_frac(bad)} (diverged beyond "
+                     f"{bound:.0f} N m, or beyond the clutch's capacity on {_frac(over)})")
     return KalmanResult(log.time, yf, ys, states, ci, method, nmodes, switches, noise,
                         eng, fb, rejected, measured, tuple(notes))
 

@@ -61,7 +61,10 @@ def mode_signals(log: Log, params: Params) -> tuple[np.ndarray, np.ndarray]:
     them (module docstring): (n,) int64 and (n,) bool."""
     th = params.modes
     n = len(log)
-    st = _modes.log_clutch_state(log, th)
+    # the reported flag as it is (clutch_state without speeds), then the speed check
+    # below; without a flag, the state derived from the speeds
+    st = (_modes.clutch_state(None, None, None, log["engine_clutch_state"])
+          if "engine_clutch_state" in log else _modes.log_clutch_state(log, th))
     if st is None:
         ec = np.full(n, CLUTCH_SLIPPING, dtype=np.int64)
     else:
