@@ -334,8 +334,6 @@ def _engine_side_slow(log: Log, est: np.ndarray, engine_side: np.ndarray,
     with ``tau`` after ``where`` ends (but is 0 where the clutch is open, ``closed``
     False: an open clutch carries nothing). Returns ``where``.
     """
-    from scipy.signal import lfilter
-
     for a, b in log.segments:
         if b - a < 2:
             continue
@@ -343,18 +341,23 @@ def _engine_side_slow(log: Log, est: np.ndarray, engine_side: np.ndarray,
         al = float(np.exp(-dt / tau))
         f, e = engine_side[a:b], est[a:b]
         d = np.where(where[a:b] & np.isfinite(f) & np.isfinite(e), f - e, 0.0)
-        c = _zero_phase(d, al) if zero_phase else lfilter([1.0 - al], [1.0, -al], d)
+        c = _lowpass(d, al)
+        if zero_phase:
+            c = _lowpass(c[::-1], al)[::-1]
         est[a:b] += np.where(closed[a:b], c, 0.0)
     return where
 
 
-def _zero_phase(d: np.ndarray, al: float) -> np.ndarray:
-    """The first-order low pass ``(1-al)/(1 - al z⁻¹)`` run forward then backward
-    (zero phase, unit gain at DC; the smoother's correction is offline too)."""
-    from scipy.signal import lfilter
+def _lowpass(d: np.ndarray, al: float) -> np.ndarray:
+    """The first-order low pass ``(1-al)/(1 - al z⁻¹)`` from rest (unit gain at DC):
+    ``scipy.signal.lfilter``'s result by the compiled :func:`._kernels.lfilter3` (no
+    scipy.signal import at ``estimate``)."""
+    from clutchcal.estimators import _kernels
 
-    c = lfilter([1.0 - al], [1.0, -al], d)
-    return lfilter([1.0 - al], [1.0, -al], c[::-1])[::-1]
+    num = np.array([1.0 - al, 0.0, 0.0])
+    den = np.array([1.0, -al, 0.0])
+    x = np.ascontiguousarray(d, dtype=np.float64)
+    return _kernels.lfilter3(num, den, x, np.empty_like(x))
 
 
 def _bounded(est: np.ndarray, fallback: np.ndarray, bound: float,
