@@ -38,8 +38,8 @@ Two implementations of the same recursion:
 
 - ``method="fast"`` (default): compiled kernels (:mod:`._kalman_kernels`), the
   covariance propagated lazily between measurements and reused once a periodic bus
-  schedule has converged (1e-10 relative); the smoother in the modified Bryson–Frazier
-  form;
+  schedule has converged (:data:`REUSE_TOL`: now an exact repeat only, see there);
+  the smoother in the modified Bryson–Frazier form;
 - ``method="exact"``: the per-sample numpy reference, full predict (``F P Fᵀ + Q``
   every sample) and update (the engine and motor speeds jointly, then the gated wheel
   speed; Joseph form) and the classic RTS backward pass, as filterpy computes them
@@ -72,12 +72,14 @@ __all__ = ["kalman_filter", "rts_smoother", "kalman_estimate", "KalmanResult",
 #: The state each measurement observes, and the channel gated on its NIS (wheel).
 MEAS_STATE = np.array([IWE, IWM, IWS], dtype=np.int64)
 GATED = 2
-#: Relative agreement of two prior covariances for the fast path to reuse gains: 1e-10,
-#: as the module docstring says (1e-8 let the smoother reuse gains that were not
-#: converged where a DCT's shift and coupled modes alternate with the wheel side cut:
-#: 217 N m RMS against the exact smoother's 6.3 over 1.5 s of one fleet drive;
-#: 1e-10: 7.6, no slower on the paper drive at 1 kHz).
-REUSE_TOL = 1e-10
+#: Relative agreement of two prior covariances for the fast path to reuse gains; 0: no
+#: reuse. The reuse is not safe with the modes of a DCT's shifts and the degraded wheel
+#: side (kind shift alternating with coupled): smoother RMS on a development-fleet drive
+#: (seed 7, v006) 21.0 / 50.4 / 15.8 / 12.6 N m at 1e-8 / 1e-10 / 1e-12 / 0 (the exact
+#: smoother's value), with 3.2 / 1.5 / 0.3 / 0.1 % of it out of bounds; the filter is
+#: the same at all four. Off until the kernel's reuse test is fixed (+50 % time on the
+#: paper drive at 1 kHz).
+REUSE_TOL = 0.0
 
 
 @dataclass(frozen=True)
