@@ -27,7 +27,7 @@ clutch locked and the wheel side coupled (not degraded), the clutch torque is th
 engine side's algebraic value and the model cannot tell the engine torque error from
 the wheel side's model errors (J_M, J_v, shaft, road load, grade): there the slow part
 of the estimate, below ``1/(2π [kalman] locked_crossover_time)``, is the forward
-observer's (eq. 15-16) and the fast part the model's (:func:`_engine_side_slow`;
+observer's (eq. 15-16) and the fast part the model's (:func:`.kalman_guard.engine_side_slow`;
 causal for the filter, zero phase for the smoother; noted). Where an estimate
 leaves physical bounds (non-finite, beyond ``divergence_factor`` times the log's
 engine plus motor torque, or, where the log has the clutch's nominal capacity, beyond
@@ -62,8 +62,11 @@ from threadpoolctl import threadpool_limits
 from clutchcal.estimators.kalman_model import (
     COUPLED, IWE, IWM, IWS, MEASUREMENTS, N_STATE, STATES, KalmanTuning, ModelData,
     measurement_masks, prepare)
+from clutchcal.estimators.kalman_guard import bounded, capacity_bound, engine_side_slow, \
+    locked_coupled
+from clutchcal.estimators.kalman_guard import torque_bound as _torque_bound
 from clutchcal.params import Params
-from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, Log
+from clutchcal.signals import Log
 
 __all__ = ["kalman_filter", "rts_smoother", "kalman_estimate", "KalmanResult",
            "KalmanTuning", "filter_exact", "smoother_exact", "filter_fast",
@@ -304,84 +307,6 @@ def _engine_only(md: ModelData, accepted: np.ndarray) -> np.ndarray:
     return stale | cut[md.mode]
 
 
-def _torque_bound(log: Log, ci: float, factor: float) -> float:
-    te = np.abs(log["engine_torque_nominal"]) * abs(ci)
-    tm = np.abs(log["motor_torque"])
-    peak = float(np.nanmax(te, initial=0.0)) + float(np.nanmax(tm, initial=0.0))
-    return factor * peak + 50.0
-
-
-def _locked_coupled(md: ModelData) -> tuple[np.ndarray, np.ndarray]:
-    """(n,) bool twice: the engine clutch locked, in gear, the wheel side coupled and
-    not degraded; and the engine clutch not open."""
-    ok = np.array([mo.key[0] == CLUTCH_LOCKED and mo.key[2] == COUPLED and mo.key[3] == 0
-                   for mo in md.modes])
-    closed = np.array([mo.key[0] != CLUTCH_OPEN for mo in md.modes])
-    return ok[md.mode], closed[md.mode]
-
-
-def _engine_side_slow(log: Log, est: np.ndarray, engine_side: np.ndarray,
-                      where: np.ndarray, closed: np.ndarray, tau: float, *,
-                      zero_phase: bool) -> np.ndarray:
-    """Replace, in place, the slow part of ``est`` by ``engine_side``'s where ``where``.
-
-    In a locked, coupled driveline the clutch torque is the engine side's algebraic
-    value, ``C_i T'_e,n + ΔT_e - J_d ω̇``; beyond the engine torque error's correlation
-    time ΔT_e has no mean, so a slow difference from the engine side alone (the forward
-    observer, eq. 15-16) is the wheel side's model error (J_M, J_v, shaft, road load
-    and grade, which the model cannot tell from ΔT_e there), not clutch torque. The
-    difference ``engine_side - est`` over ``where`` (0 elsewhere) is low-passed (first
-    order, time constant ``tau``; forward and backward for the smoother) and added,
-    per log segment: the estimate keeps its fast part, and the correction fades out
-    with ``tau`` after ``where`` ends (but is 0 where the clutch is open, ``closed``
-    False: an open clutch carries nothing). Returns ``where``.
-    """
-    for a, b in log.segments:
-        if b - a < 2:
-            continue
-        dt = float(np.median(np.diff(log.time[a:b])))
-        al = float(np.exp(-dt / tau))
-        f, e = engine_side[a:b], est[a:b]
-        d = np.where(where[a:b] & np.isfinite(f) & np.isfinite(e), f - e, 0.0)
-        c = _lowpass(d, al)
-        if zero_phase:
-            c = _lowpass(c[::-1], al)[::-1]
-        est[a:b] += np.where(closed[a:b], c, 0.0)
-    return where
-
-
-def _lowpass(d: np.ndarray, al: float) -> np.ndarray:
-    """The first-order low pass ``(1-al)/(1 - al z⁻¹)`` from rest (unit gain at DC):
-    ``scipy.signal.lfilter``'s result by the compiled :func:`._kernels.lfilter3` (no
-    scipy.signal import at ``estimate``)."""
-    from clutchcal.estimators import _kernels
-
-    num = np.array([1.0 - al, 0.0, 0.0])
-    den = np.array([1.0, -al, 0.0])
-    x = np.ascontiguousarray(d, dtype=np.float64)
-    return _kernels.lfilter3(num, den, x, np.empty_like(x))
-
-
-def _bounded(est: np.ndarray, fallback: np.ndarray, bound: float,
-             cap: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """Where ``est`` is non-finite, beyond ``bound`` or beyond ``cap`` (per sample),
-    ``fallback`` stands in (in place). Returns those samples and the capacity ones."""
-    bad = ~np.isfinite(est) | (np.abs(est) > bound)
-    over = np.zeros(est.shape[0], dtype=bool) if cap is None else (np.abs(est) > cap) & ~bad
-    bad |= over
-    est[bad] = fallback[bad]
-    return bad, over
-
-
-def _capacity_bound(log: Log, tu: KalmanTuning) -> np.ndarray | None:
-    """(n,) [N m] ``capacity_factor |T_ec,nom| + capacity_margin`` where the log has
-    the nominal capacity (NaN: no bound there), else None."""
-    if not tu.capacity_factor or "clutch_torque_nominal" not in log:
-        return None
-    c = np.abs(log["clutch_torque_nominal"]) * tu.capacity_factor + tu.capacity_margin
-    return np.where(np.isfinite(c), c, np.inf)
-
-
 def _frac(x: np.ndarray) -> str:
     return f"{100.0 * np.count_nonzero(x) / max(x.size, 1):.1f} %"
 
@@ -460,25 +385,25 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
             acc = trace[3].accepted
             rejected += trace[3].rejected
         eng[a:b] = _engine_only(md, acc)
-        lockc[a:b], closed[a:b] = _locked_coupled(md)
+        lockc[a:b], closed[a:b] = locked_coupled(md)
         if states is not None:
             states[a:b] = X
     # bounded: where an estimate leaves the physical range the forward one stands in;
     # then, locked and coupled, its slow part is the engine side's (from the bounded
     # estimate, so that a diverged sample does not spread), and bounded again
     bound = _torque_bound(log, ci, tu.divergence_factor)
-    cap = _capacity_bound(log, tu)
+    cap = capacity_bound(log, tu)
     if fallback is None:
         fallback = _forward(log, params, ci)
     fb, notes = {}, []
     for name, est in (("kalman", yf), ("smoother", ys)):
         if est is None:
             continue
-        bad, over = _bounded(est, fallback, bound, cap)
+        bad, over = bounded(est, fallback, bound, cap)
         if tu.locked_crossover_time > 0:
-            _engine_side_slow(log, est, fallback, lockc, closed, tu.locked_crossover_time,
+            engine_side_slow(log, est, fallback, lockc, closed, tu.locked_crossover_time,
                               zero_phase=name == "smoother")
-            bad2, over2 = _bounded(est, fallback, bound, cap)
+            bad2, over2 = bounded(est, fallback, bound, cap)
             bad, over = bad | bad2, over | over2
         fb[name] = bad
         notes.append(f"{name}: engine side alone on {_frac(eng)} of the log (wheel speed "

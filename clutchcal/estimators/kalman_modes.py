@@ -6,19 +6,20 @@ kind being neutral, coupled or shift (a DCT clutch slipping, detected from the m
 against the input-shaft speed beyond ``[modes] dct_slip_threshold``).
 
 The engine clutch state and the degraded condition are those of
-:mod:`clutchcal.estimators.modes` (:func:`mode_signals`): the clutch state of
-:func:`~clutchcal.estimators.modes.log_clutch_state`, except that a reported *locked*
-with the engine and motor speeds apart by more than ``[modes] lock_speed_tolerance`` is
-taken as *slipping* where that lasts ``[modes] min_lock_time`` or longer (a late or
-wrong flag: the locked model cannot explain two speeds; a shorter disagreement is the
-two signals' timing skew in a fast speed change, or a crossing); degraded where a :data:`~clutchcal.estimators.modes.DEGRADING_FLAGS` flag is
-set or the driven wheels slip (:func:`~clutchcal.estimators.modes.wheel_slip`). A
-degraded sample in gear is of kind *shift*: the transmission's torque on the motor is
-then a free state and the wheel side (braked, spinning) does not drive the engine-side
-estimate, which falls back on the engine and motor speeds alone.
+:mod:`clutchcal.estimators.modes` (:func:`mode_signals`): the reported clutch flag
+(without one, :func:`~clutchcal.estimators.modes.log_clutch_state` from the speeds),
+except that a reported *locked* with the engine and motor speeds apart by more than
+``[modes] lock_speed_tolerance`` is taken as *slipping* where that lasts ``[modes]
+min_lock_time`` or longer (a late or wrong flag: the locked model cannot explain two
+speeds; a shorter disagreement is the two signals' timing skew in a fast speed change,
+or a crossing); degraded where a :data:`~clutchcal.estimators.modes.DEGRADING_FLAGS`
+flag is set or the driven wheels slip (:func:`~clutchcal.estimators.modes.wheel_slip`).
+A degraded sample in gear is of kind *shift*: the transmission's torque on the motor
+is then a free state and the wheel side (braked, spinning) does not drive the
+engine-side estimate, which falls back on the engine and motor speeds alone.
 :func:`estimate_torque_constant` is C_i of eq. (26) from the log's idle charging
-(eq. 25) when no calibrated value is given (clutchcal's one batch fit). Split from :mod:`.kalman_model`, which
-builds the per-mode systems.
+(eq. 25) when no calibrated value is given (clutchcal's one batch fit). Split from
+:mod:`.kalman_model`, which builds the per-mode systems.
 """
 
 from __future__ import annotations
