@@ -99,8 +99,9 @@ def test_exact_equals_filterpy(paper, params, start):
 
 def _spiked(log: Log, at: int, width: int, size: float) -> Log:
     """The log with the wheel speed ``size`` rad/s high over ``width`` samples (a spin
-    with no TCS flag)."""
-    sig = dict(log.signals)
+    with no TCS flag), without ``vehicle_speed`` (so that only the NIS gate, not the
+    wheel-slip test of the degraded condition, can see a small spike)."""
+    sig = {k: v for k, v in log.signals.items() if k != "vehicle_speed"}
     w = sig["wheel_speed"].copy()
     w[at:at + width] += size
     sig["wheel_speed"] = w
@@ -115,11 +116,12 @@ def test_fast_equals_reference(params, rate, start, length, spike):
     smoother) equal the per-sample numpy filter and RTS smoother: held samples
     (1 kHz: engine and motor speed new every 10th sample, wheel speed every 20th), mode
     switches and wheel speeds rejected by the NIS gate. Measured: filter within
-    1e-9 N m, smoother within 1e-7 N m; bound 1e-5 N m (a gain one part in 10⁶ off
-    breaks it)."""
+    1e-9 N m, smoother within 1e-7 N m (1.1e-5 N m at 50 Hz with degraded shift modes,
+    whose free transmission torque conditions the backward pass worse); bound 1e-5 N m
+    on the filter, 3e-5 N m on the smoother (a gain one part in 10⁶ off breaks it)."""
     log = simulate("paper", seed=1, rate=rate).slice(start, start + length)
     if spike:
-        log = _spiked(log, length // 2, max(2, length // 20), 3.0)
+        log = _spiked(log, length // 2, max(2, length // 20), 0.5)
     md = prepare(log, params, torque_constant=1.25)
     assert np.count_nonzero(np.diff(md.mode)) >= 1
     gate = params.kalman.nis_gate
@@ -131,7 +133,7 @@ def test_fast_equals_reference(params, rate, start, length, spike):
         assert trace[3].rejected > 0
     assert np.array_equal(trace[3].accepted, acc)
     assert np.abs(yf - clutch_output(md, xf)).max() < 1e-5
-    assert np.abs(ys - clutch_output(md, xs)).max() < 1e-5
+    assert np.abs(ys - clutch_output(md, xs)).max() < 3e-5
     assert _close(X, xf) < 1e-8
     # without the states the filter jumps over held samples (F^g, Σ F^j G)
     yf2, _, trace2 = filter_fast(md, gate=gate)
@@ -151,7 +153,7 @@ def test_fast_close_to_exact_over_a_drive(paper, params):
     filter's covariance at its updates it stays at rounding (1e-6 N m there)."""
     ex = kalman_estimate(paper, params, method="exact")
     fa = kalman_estimate(paper, params)
-    assert ex.switches > 40     # 47 with the TCU's engine-clutch flag
+    assert ex.switches > 30     # 39 with the TCU's engine-clutch flag, speed-checked
     for a, b in ((fa.clutch_torque, ex.clutch_torque),
                  (fa.clutch_torque_smoothed, ex.clutch_torque_smoothed)):
         assert np.abs(a - b).max() < 1e-6
@@ -176,17 +178,26 @@ def test_public_functions(paper, params):
     r = kalman_estimate(paper, params)
     assert len(r.notes) == 2 and "engine side alone" in r.notes[0]
     assert 0.05 < r.engine_only.mean() < 0.95
-    assert not r.fallback["kalman"].any() and not r.fallback["smoother"].any()
+    # the forward estimate stands in only where the clutch's capacity bound is left:
+    # 10 / 8 samples (0.2 %) at the first engine start and a lock-up of the paper drive
+    for k in ("kalman", "smoother"):
+        assert 0 < r.fallback[k].sum() <= 12
+    assert "beyond the clutch's capacity on 0.2 %" in r.notes[0]
+    loose = kalman_estimate(paper, params.__class__(**{
+        **params.__dict__, "kalman": params.kalman.replace(capacity_factor=0.0)}))
+    assert not loose.fallback["kalman"].any() and not loose.fallback["smoother"].any()
 
 
 def test_segments_restart(paper, params):
-    """A gap restarts the filter: each segment equals the filter run on it alone."""
+    """A gap restarts the filter: each segment equals the filter run on it alone (the
+    filter's own recursion: without the forward observer's slow part while locked,
+    whose C_i law of eq. 27 carries across gaps)."""
     n = len(paper)
     cut = 2500
     log = Log(paper.time, dict(paper.signals), dict(paper.units), paper.source,
               ((0, cut), (cut, n)), paper.meta)
     tu = params.kalman.replace(engine_speed_std=0.06, motor_speed_std=0.035,
-                               wheel_speed_std=0.14)
+                               wheel_speed_std=0.14, locked_crossover_time=0.0)
     y = kalman_filter(log, params, torque_constant=1.25, tuning=tu)
     alone = kalman_filter(paper.slice(cut, n), params, torque_constant=1.25, tuning=tu)
     assert np.allclose(y[cut:], alone, atol=1e-9)
@@ -322,9 +333,15 @@ def test_divergence_falls_back_bounded(params):
     is bounded and the note says where."""
     log = simulate("paper", seed=1, rate=100)
     bad = _spiked(log, 1000, 300, 400.0)
-    p = dataclasses.replace(params, kalman=params.kalman.replace(nis_gate=0.0))
+    # a fault neither the wheel-slip test of the degraded condition (off here) nor the
+    # NIS gate (off) sees; without them the wheel side is cut and nothing diverges
+    # (the locked engine-side slow part off: the comparison below is of the fallback)
+    p = dataclasses.replace(params, kalman=params.kalman.replace(nis_gate=0.0,
+                                                                 locked_crossover_time=0.0),
+                            modes=dataclasses.replace(params.modes, wheel_slip_ratio=1e9,
+                                                      max_road_acceleration=1e9))
     raw = kalman_estimate(bad, dataclasses.replace(
-        p, kalman=p.kalman.replace(divergence_factor=1e9)))
+        p, kalman=p.kalman.replace(divergence_factor=1e9, capacity_factor=0.0)))
     bound = K._torque_bound(bad, raw.torque_constant, p.kalman.divergence_factor)
     assert np.abs(raw.clutch_torque_smoothed).max() > bound
     res = kalman_estimate(bad, p)
@@ -334,7 +351,15 @@ def test_divergence_falls_back_bounded(params):
     assert "forward estimate on 0.0 %" not in res.notes[1]
     # where it did not diverge, the estimate is its own
     keep = ~res.fallback["smoother"]
+    guarded = kalman_estimate(bad, dataclasses.replace(
+        params, kalman=params.kalman.replace(nis_gate=0.0)))
+    assert np.abs(guarded.clutch_torque_smoothed).max() < 0.6 * bound
     assert np.array_equal(res.clutch_torque_smoothed[keep], raw.clutch_torque_smoothed[keep])
+    # with it on, the slow part is taken from the bounded estimate: still bounded
+    on = kalman_estimate(bad, dataclasses.replace(p, kalman=p.kalman.replace(
+        locked_crossover_time=params.kalman.locked_crossover_time)))
+    for y in (on.clutch_torque, on.clutch_torque_smoothed):
+        assert np.abs(y).max() <= bound
 
 
 # -- the parameter file --------------------------------------------------------------

@@ -22,10 +22,17 @@ Robust: a wheel-speed measurement whose normalized innovation squared exceeds
 ``[kalman] nis_gate`` (wheel slip, spin before a TCS flag, a model the wheel side does
 not follow) is not used; where no wheel speed was used for two of its periods, or the
 wheel is cut from the driveline (neutral, a shift) or de-weighted (brake, ABS, TCS),
-the estimate runs on the engine side alone (``engine_only``, noted). Where an estimate
-leaves physical bounds (non-finite, or beyond ``divergence_factor`` times the log's
-engine plus motor torque) the forward observer's estimate stands in, and the note says
-how much of the log that was.
+the estimate runs on the engine side alone (``engine_only``, noted). With the engine
+clutch locked and the wheel side coupled (not degraded), the clutch torque is the
+engine side's algebraic value and the model cannot tell the engine torque error from
+the wheel side's model errors (J_M, J_v, shaft, road load, grade): there the slow part
+of the estimate, below ``1/(2π [kalman] locked_crossover_time)``, is the forward
+observer's (eq. 15-16) and the fast part the model's (:func:`.kalman_guard.engine_side_slow`;
+causal for the filter, zero phase for the smoother; noted). Where an estimate
+leaves physical bounds (non-finite, beyond ``divergence_factor`` times the log's
+engine plus motor torque, or, where the log has the clutch's nominal capacity, beyond
+``capacity_factor`` times it plus ``capacity_margin``) the forward observer's estimate
+stands in, and the note says how much of the log that was.
 
 Two implementations of the same recursion:
 
@@ -56,6 +63,9 @@ from threadpoolctl import threadpool_limits
 from clutchcal.estimators.kalman_model import (
     COUPLED, IWE, IWM, IWS, MEASUREMENTS, N_STATE, STATES, KalmanTuning, ModelData,
     measurement_masks, prepare)
+from clutchcal.estimators.kalman_guard import bounded, capacity_bound, engine_side_slow, \
+    locked_coupled
+from clutchcal.estimators.kalman_guard import torque_bound as _torque_bound
 from clutchcal.params import Params
 from clutchcal.signals import Log
 
@@ -66,7 +76,12 @@ __all__ = ["kalman_filter", "rts_smoother", "kalman_estimate", "KalmanResult",
 #: The state each measurement observes, and the channel gated on its NIS (wheel).
 MEAS_STATE = np.array([IWE, IWM, IWS], dtype=np.int64)
 GATED = 2
-#: Relative agreement of two prior covariances for the fast path to reuse gains.
+#: Relative agreement of two prior covariances for the fast path to reuse gains (0: no
+#: reuse). With the earlier open-loop smoother, reuse at 1e-8 was not safe on DCT shifts
+#: alternating with a degraded wheel side (development fleet seed 7, v006: smoother RMS
+#: 21.0 N m against 12.6 without reuse); the smoother anchored to the filter's covariance
+#: at its updates removed that: on the 40 second drives of that fleet, RMS of filter and
+#: smoother at 1e-8 and at 0 agree to 0.01 N m on every one.
 REUSE_TOL = 1e-8
 
 
@@ -304,13 +319,6 @@ def _engine_only(md: ModelData, accepted: np.ndarray) -> np.ndarray:
     return np.logical_or(stale, cut[md.mode], out=stale)
 
 
-def _torque_bound(log: Log, ci: float, factor: float) -> float:
-    te = np.abs(log["engine_torque_nominal"]) * abs(ci)
-    tm = np.abs(log["motor_torque"])
-    peak = float(np.nanmax(te, initial=0.0)) + float(np.nanmax(tm, initial=0.0))
-    return factor * peak + 50.0
-
-
 def _frac(x: np.ndarray) -> str:
     return f"{100.0 * np.count_nonzero(x) / max(x.size, 1):.1f} %"
 
@@ -348,16 +356,19 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
     if method not in ("fast", "exact"):
         raise ValueError(f"method must be 'fast' or 'exact', got {method!r}")
     from clutchcal.estimators.kalman_model import (change_starts, estimate_torque_constant,
-                                                   noise_levels)
+                                                   mode_signals, noise_levels)
     n = len(log)
     yf = np.zeros(n)
     ys = np.zeros(n) if smooth else None
     states = np.zeros((n, N_STATE)) if keep_states else None
     eng = np.ones(n, dtype=bool)
+    lockc = np.zeros(n, dtype=bool)
+    closed = np.zeros(n, dtype=bool)
     nmodes = switches = rejected = measured = 0
     tu = tuning or params.kalman
-    cs = change_starts(log)
-    ci = estimate_torque_constant(log, params, _starts=cs) if torque_constant is None \
+    signals = mode_signals(log, params)
+    cs = change_starts(log, extra=signals)
+    ci = estimate_torque_constant(log, params) if torque_constant is None \
         else float(torque_constant)
     masks = measurement_masks(log)
     noise = noise_levels(log, tu, masks)
@@ -366,7 +377,7 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
             continue
         seg_cs = cs[np.searchsorted(cs, a, "right"):np.searchsorted(cs, b, "left")] - a
         md = prepare(log, params, torque_constant=ci, tuning=tu, segment=(a, b),
-                     noise=noise, masks=masks, _starts=seg_cs)
+                     noise=noise, masks=masks, signals=signals, _starts=seg_cs)
         nmodes = max(nmodes, len(md.modes))
         switches += len(md.meta["runs"]) - 2
         measured += int(np.count_nonzero((md.mask >> GATED) & 1))
@@ -386,24 +397,33 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
             acc = trace[3].accepted
             rejected += trace[3].rejected
         eng[a:b] = _engine_only(md, acc)
+        lockc[a:b], closed[a:b] = locked_coupled(md)
         if states is not None:
             states[a:b] = X
-    # bounded: where an estimate leaves the physical range the forward one stands in
+    # bounded: where an estimate leaves the physical range the forward one stands in;
+    # then, locked and coupled, its slow part is the engine side's (from the bounded
+    # estimate, so that a diverged sample does not spread), and bounded again
     bound = _torque_bound(log, ci, tu.divergence_factor)
+    cap = capacity_bound(log, tu)
+    if fallback is None:
+        fallback = _forward(log, params, ci)
     fb, notes = {}, []
     for name, est in (("kalman", yf), ("smoother", ys)):
         if est is None:
             continue
-        bad = ~np.isfinite(est) | (np.abs(est) > bound)
+        bad, over = bounded(est, fallback, bound, cap)
+        if tu.locked_crossover_time > 0:
+            engine_side_slow(log, est, fallback, lockc, closed, tu.locked_crossover_time,
+                              zero_phase=name == "smoother")
+            bad2, over2 = bounded(est, fallback, bound, cap)
+            bad, over = bad | bad2, over | over2
         fb[name] = bad
-        if bad.any():
-            if fallback is None:
-                fallback = _forward(log, params, ci)
-            est[bad] = fallback[bad]
         notes.append(f"{name}: engine side alone on {_frac(eng)} of the log (wheel speed "
-                     f"unused or cut); {rejected} of {measured} wheel-speed measurements "
-                     f"failed the NIS gate; forward estimate on {_frac(bad)} (diverged "
-                     f"beyond {bound:.0f} N m)")
+                     f"unused or cut); below 1/(2π {tu.locked_crossover_time:g} s) the "
+                     f"forward estimate's on {_frac(lockc)} (locked, coupled); "
+                     f"{rejected} of {measured} wheel-speed measurements failed the NIS "
+                     f"gate; forward estimate on {_frac(bad)} (diverged beyond "
+                     f"{bound:.0f} N m, or beyond the clutch's capacity on {_frac(over)})")
     return KalmanResult(log.time, yf, ys, states, ci, method, nmodes, switches, noise,
                         eng, fb, rejected, measured, tuple(notes))
 

@@ -177,6 +177,10 @@ class Modes:
     torque_bound : |T̂_ec,r| [N m] beyond which the wheel side has left any physical
         range (0: 2 x the largest engine or motor torque of the log plus 100 N m); the
         combination then runs on the engine side
+    dct_slip_threshold : |ω_m - ω_c| [rad/s], motor against the engaged input shaft
+        (or i_t i_f ω_w without shaft speeds), beyond which an engaged transmission
+        clutch slips and carries an unknown torque (the Kalman model's mode *shift*);
+        a few quanta (~3 rpm each) of a TCU speed signal
     """
 
     lock_speed_tolerance: float = 40.0 * RPM
@@ -191,6 +195,7 @@ class Modes:
     wheel_slip_min_speed: float = 2.0
     max_road_acceleration: float = 12.0
     torque_bound: float = 0.0
+    dct_slip_threshold: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -219,9 +224,13 @@ class Kalman:
     clutch_torque_rate : [N m /√s] random walk of a slipping clutch's torque: an
         actuator closes from kiss point to ~400 N m capacity in ~0.5 s
     locked_clutch_noise : [N m √s] on the algebraic clutch torque while locked
-    engine_error_std : [N m] stationary σ of the engine torque report's error: the
-        ±10 % steady-state accuracy of an ECU's torque map (DESIGN.md) on ~150 N m,
-        taken as ±2σ with transients
+    engine_error_std : [N m] stationary σ of the engine torque report's error left
+        after C_i (eq. 26) has scaled it: the ±10 % steady-state accuracy of an ECU's
+        torque map (DESIGN.md) is mostly a scale, which C_i removes; what remains is
+        the map's shape error over its operating range, ~±2 % of a ~150 N m engine
+        taken as ±1σ (3 N m; 8 N m, the whole ±10 % as ±2σ, was the value before: with
+        it the error state, observable in a locked driveline only through the wheel
+        side, took up that side's model errors)
     engine_error_time : [s] its correlation time: the ECU torque model's transient
         error (fuel film, manifold filling) lasts a few tenths of a second
     road_load_std : [N m] stationary σ of the road load beyond eq. (13) at the wheel:
@@ -235,8 +244,6 @@ class Kalman:
         locked, at any instant (the torsional damper's twist rate; a deviation, not an
         increment, so it does not scale with the step: ~0.02 rad/s, a tenth of a
         2 rpm speed quantum)
-    dct_slip_threshold : [rad/s] motor against input-shaft speed beyond which an
-        engaged DCT clutch slips (mode *shift*); a few quanta of a TCU speed signal
     degraded_deweight : wheel-speed variance factor while brake, ABS or TCS is active
         (the wheel is braked or spinning: its speed says little about the driveline)
     degraded_load_factor : road-load intensity factor while degraded (brake torque:
@@ -253,6 +260,19 @@ class Kalman:
         multiple of the largest |C_i T'_e,n| + |T_m| in the log (plus 50 N m); the
         forward observer's estimate stands in there (a clutch carries no more than
         the engine and motor can drive)
+    locked_crossover_time : [s] with the engine clutch locked and the wheel side
+        coupled, the estimate's part slower than this (first order) is replaced by the
+        forward observer's (:func:`clutchcal.estimators.kalman._engine_side_slow`):
+        beyond the engine torque error's correlation time the model's difference from
+        the engine side is the wheel side's model error, not clutch torque; default
+        ``engine_error_time``'s 0.3 s (0: off)
+    capacity_factor : where the log has ``clutch_torque_nominal`` (the clutch map's
+        capacity), the estimate also counts as out of bounds where |T| exceeds this
+        multiple of it plus ``capacity_margin``: a clutch carries no more than its
+        capacity, and a production clutch map is within ~±20 % of the real one (0
+        disables)
+    capacity_margin : [N m], see ``capacity_factor`` (the map's error at a small
+        capacity: its kiss point)
     """
 
     engine_torque_noise: float = 4.0
@@ -260,14 +280,13 @@ class Kalman:
     wheel_torque_noise: float = 60.0
     clutch_torque_rate: float = 600.0
     locked_clutch_noise: float = 1.0
-    engine_error_std: float = 8.0
+    engine_error_std: float = 3.0
     engine_error_time: float = 0.3
     road_load_std: float = 200.0
     road_load_time: float = 5.0
     shift_torque_rate: float = 2000.0
     shift_start_std: float = 0.5
     damper_speed_noise: float = 0.02
-    dct_slip_threshold: float = 2.0
     degraded_deweight: float = 1e4
     degraded_load_factor: float = 3000.0
     engine_speed_std: float = 0.0
@@ -276,6 +295,9 @@ class Kalman:
     wheel_noise_factor: float = 4.0
     nis_gate: float = 9.0
     divergence_factor: float = 3.0
+    locked_crossover_time: float = 0.3
+    capacity_factor: float = 1.25
+    capacity_margin: float = 20.0
 
     def replace(self, **changes: Any) -> Kalman:
         """A copy with fields changed (validated)."""
