@@ -116,6 +116,75 @@ def combination_reference(fwd, rev, degraded, dt, params):
     return out
 
 
+def fusion_reference(fwd, rev, unused, dt, params, quantum, log):
+    """clutchcal's combination (clutchcal.estimators.combined, "clutchcal's
+    combination"), rebuilt from its definition in continuous time: the forward estimate
+    D samples late through n first-order lags of τ_r/n (the reverse path's, per gear),
+    the matched innovation ν = T_r - that, its high-pass h (dh/dt = dν/dt - L h: ν's
+    increment at the start of each interval, then the decay over it), the power s²
+    (ds²/dt = L (h² - s²), h² held), the Wiener weight K = clip(1 - σ²/s², 0, 1), the
+    hold after each unused sample (D + c τ_r samples, c from P^n's gamma tail), the gate,
+    and T = T_f + e, de/dt = K dν/dt - L e (L_degraded and K = 0 where held)."""
+    import math
+
+    dl, veh, obs = params.driveline, params.vehicle, params.observer
+    _, d = alignment(dt, params)
+    n = fwd.size
+    late = np.maximum(np.arange(n) - d, 0)
+    mode = reverse_mode(log["gear"], log["clutch1_engaged"], log["clutch2_engaged"])
+    ratio = engaged_ratio_reference(mode, log["gear"], log["wheel_speed"],
+                                    log["input_shaft1_speed"], log["input_shaft2_speed"],
+                                    dl.gear_ratios, dl.final_drive)
+    md, rt = mode[late], ratio[late]
+    c = (obs.wheel_speed_period / 6) ** (1 / 3) * (
+        veh.equivalent_inertia * quantum / obs.reverse_torque_noise) ** (2 / 3)
+    tau = np.where(md != 0, np.maximum(obs.reverse_filter_time_constant,
+                                       c * np.abs(rt) ** (-2 / 3)),
+                   obs.reverse_filter_time_constant)
+    sig2 = np.where(md != 0, (veh.equivalent_inertia * quantum * np.sqrt(
+        obs.wheel_speed_period / (6 * tau ** 3)) / np.abs(rt)) ** 2, 0.0)
+    order = int(obs.reverse_filter_order)
+    # c of the hold: the tail of a gamma(order) density beyond c tau is the tolerance
+    tol = obs.fusion_settle_tolerance
+    grid = np.linspace(0, 20, 200001)
+    tails = np.exp(-grid * order) * sum((grid * order) ** i / math.factorial(i)
+                                        for i in range(order))
+    settle = float(grid[np.argmax(tails <= tol)])
+    lfb, lfbd, gate = obs.fusion_feedback_gain, obs.feedback_gain_degraded, obs.fusion_gate
+    x = np.full(order, fwd[0])
+    h = s2 = e = 0.0
+    left = 0
+    nu_prev = None
+    out = np.empty(n)
+    for k in range(n):
+        inp = fwd[late[k]]
+        ts = tau[k] / order
+        for i in range(order):
+            x[i] = rk4(lambda s, u=inp: (u - s) / ts, np.array([x[i]]), dt)[0]
+            inp = x[i]
+        nu = rev[k] - x[-1]
+        inc = 0.0 if nu_prev is None else nu - nu_prev
+        nu_prev = nu
+        hk = rk4(lambda z: -lfb * z, np.array([h + inc]), dt)[0]
+        bad = unused[k] or (gate > 0 and hk * hk > gate * gate * (sig2[k] + s2))
+        if bad:
+            left, held = d + math.ceil(settle * tau[k] / dt - 1e-6), True
+        elif left > 0:
+            left, held = left - 1, True
+        else:
+            held = False
+        if held:
+            h = rk4(lambda z: -lfb * z, np.array([h]), dt)[0]
+            e = rk4(lambda z: -lfbd * z, np.array([e]), dt)[0]
+        else:
+            h = hk
+            s2 = rk4(lambda z: lfb * (h * h - z), np.array([s2]), dt)[0]
+            kk = min(1.0, max(0.0, 1.0 - sig2[k] / s2)) if s2 > 0 else 1.0
+            e = rk4(lambda z: -lfb * z, np.array([e + kk * inc]), dt)[0]
+        out[k] = fwd[k] + e
+    return out
+
+
 def close(a, b, tol):
     a, b = np.asarray(a), np.asarray(b)
     scale = max(1.0, float(np.max(np.abs(b))))
@@ -141,9 +210,12 @@ def test_chain_equals_the_continuous_time_reference(paper, start, stop):
     close(est.columns["forward"], fwd, 1e-7)
     rev = reverse_reference(log, PARAMS, est.meta["wheel_speed_resolution"], dt)
     close(est.columns["reverse"], rev, 1e-7)
-    # clutchcal's eq. (28) with the mask it reports; the paper's with the flags alone
+    # clutchcal's combination with the mask it reports; the paper's with the flags alone
+    unused = np.asarray(est.meta["combined_unused"])
     close(est.columns["combined"],
-          combination_reference(fwd, rev, est.engine_side["combined"], dt, PARAMS), 1e-7)
+          fusion_reference(fwd, rev, unused, dt, PARAMS, est.meta["wheel_speed_resolution"],
+                           log), 1e-6)
+    assert np.all(est.engine_side["combined"][unused])
     flags = np.zeros(len(log), dtype=bool)
     for f in DEGRADING_FLAGS:
         flags |= log[f] > 0.5

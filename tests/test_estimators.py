@@ -227,17 +227,23 @@ def test_degraded_mask_is_what_the_combination_uses(paper):
                               paper["clutch2_engaged"])
     np.testing.assert_array_equal(mask, expect)
     assert mask.any() and not mask.all()
-    # the combined column is eq. (28) with these gains, segment by segment
+    # the combined column is clutchcal's combination given this mask (or more: where
+    # the reverse estimate left its bound or was too coarse), segment by segment
     est = run_estimators(paper, PARAMS, only=["forward", "reverse", "combined"])
-    # where the reverse estimate left its bound or was too coarse it falls back too
-    assert np.all(est.engine_side["combined"][mask])
-    used = np.asarray(est.engine_side["combined"])
-    lff, lfb = combination_gains(used, 1.0, PARAMS.observer.feedback_gain,
+    unused = np.asarray(est.meta["combined_unused"])
+    assert np.all(unused[mask])
+    weight = np.asarray(est.meta["combined_weight"])
+    assert np.all(weight[unused] == 0.0) and np.all((weight >= 0) & (weight <= 1))
+    np.testing.assert_array_equal(est.engine_side["combined"], unused | (weight == 0.0))
+    # and the paper's row is eq. (28) with the flags alone
+    est = run_estimators(paper, PARAMS, only=["forward", "reverse", "combined_paper"])
+    lff, lfb = combination_gains(flags, 1.0, PARAMS.observer.feedback_gain,
                                  PARAMS.observer.feedback_gain_degraded)
     (s, e), = paper.segments
     dt = float((paper.time[e - 1] - paper.time[s]) / (e - s - 1))
-    close(est.columns["combined"], combined_estimate(est.columns["forward"],
-                                                     est.columns["reverse"], lff, lfb, dt))
+    close(est.columns["combined_paper"], combined_estimate(est.columns["forward"],
+                                                           est.columns["reverse"], lff, lfb,
+                                                           dt))
     held = degraded_mask(paper, PARAMS.with_observer(degraded_hold=0.5))
     assert held.sum() > mask.sum() and np.all(held[mask])
 

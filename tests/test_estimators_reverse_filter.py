@@ -118,23 +118,26 @@ def _mean_improvement(scenario, params=PARAMS, truth=None, seeds=(1, 2, 3)):
 def test_table4_on_the_paper_scenario_within_a_point_of_the_measured_figures():
     """Table 4's order, causal, default gains, production sensors, seeds 1-3 at 100 Hz.
 
-    Measured (README, accuracy): forward 27.9 %, clutchcal's combined 33.8 %, the
-    paper's eq. (28) 34.0 % better than the scaled nominal torque (the paper's bars:
+    Measured (README, accuracy): forward 27.9 %, clutchcal's combined 35.5 % (its
+    delay-matched, noise-weighted form; 33.8 % as eq. 28 with the shift mask), the
+    paper's eq. (28) 33.7 % better than the scaled nominal torque (the paper's bars:
     12.4 % and 30.4 %). A regression of 1.5 % in a row's RMS fails here.
     """
     imp, rms = _mean_improvement("paper")
     assert imp["forward"] >= 27.0
-    assert imp["combined"] >= 32.9
+    assert imp["combined"] >= 34.6
     assert imp["combined_paper"] >= 33.2
     assert rms["nominal_scaled"] > rms["forward"] > rms["combined"]
 
 
 def test_proving_ground_keeps_its_measured_order():
-    # measured: forward 26.1 %, combined 29.4 %, combined_paper 22.8 % (without the
-    # shift degradation the paper's rule passes the shifts' reverse error)
+    # measured: forward 26.2 %, combined 28.3 % (29.4 % as eq. 28 with the shift mask
+    # before the delay-matched form: this scenario lost 0.2 N m to it, the development
+    # fleets gained), combined_paper 22.8 % (without the shift degradation the paper's
+    # rule passes the shifts' reverse error)
     imp, rms = _mean_improvement("proving-ground", seeds=(1,))
     assert imp["forward"] >= 25.2
-    assert imp["combined"] >= 28.5
+    assert imp["combined"] >= 27.4
     assert rms["combined"] < rms["forward"] < rms["nominal_scaled"]
 
 
@@ -156,24 +159,28 @@ def _variation(fields):
 def test_other_plants_heavy_with_soft_shafts_and_light_with_stiff_ones():
     """Plant variations (mass, drive-shaft stiffness: a different J_v and driveline
     mode, so the seeds' checks are not the same drive with other noise). Measured,
-    seeds 1-3: heavy forward 30.3 / combined 35.4 / paper 36.4 %; light 23.2 / 23.2 /
-    22.6 % (on the light car the combination gains nothing over the forward observer:
-    what its wheel side wins in the first two gears it loses in third, README)."""
+    seeds 1-3: heavy forward 30.4 / combined 37.8 / paper 36.1 %; light 23.0 / 23.9 /
+    22.2 % (on the light car the combination gains little over the forward observer,
+    README)."""
     truth, params = _variation(HEAVY)
     imp, rms = _mean_improvement("paper", params, truth)
-    assert imp["forward"] >= 29.4 and imp["combined"] >= 34.5
+    assert imp["forward"] >= 29.4 and imp["combined"] >= 36.9
     assert imp["combined_paper"] >= 35.5
     assert rms["combined"] < rms["forward"]
     truth, params = _variation(LIGHT)
     imp, rms = _mean_improvement("paper", params, truth)
-    assert imp["forward"] >= 22.3 and imp["combined"] >= 22.3
-    assert rms["combined"] < 1.01 * rms["forward"]
+    assert imp["forward"] >= 22.1 and imp["combined"] >= 23.0
+    assert rms["combined"] < rms["forward"]
 
 
-def test_per_gear_filter_sizing_helps_the_heavy_vehicle():
-    # one τ_r for every gear (reverse_torque_noise = 0) against the per-gear law
+def test_per_gear_filter_sizing_and_the_noise_weight_agree_on_the_heavy_vehicle():
+    # one τ_r for every gear (reverse_torque_noise = 0) against the per-gear law: with
+    # eq. (28) the law won 4.5 % of the combined RMS; clutchcal's combination weighs the
+    # wheel side by its quantization noise for the gear (from the same J_v q / R), so
+    # the shorter lag's extra noise is weighed out instead (measured 13.53 / 13.51 N m)
     truth, params = _variation(HEAVY)
     _, sized = _mean_improvement("paper", params, truth, seeds=(1,))
     _, flat = _mean_improvement("paper", params.with_observer(reverse_torque_noise=0.0),
                                 truth, seeds=(1,))
-    assert sized["combined"] < 0.99 * flat["combined"]
+    assert abs(sized["combined"] / flat["combined"] - 1.0) < 0.01
+    assert max(sized["combined"], flat["combined"]) < 0.92 * sized["forward"]

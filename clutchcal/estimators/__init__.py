@@ -106,12 +106,16 @@ class Estimates:
     segments : the log's segments (filters restart at each)
     notes : what was assumed or left out, one line each
     meta : ``observer`` (the gains used), ``wheel_speed_resolution`` (the q the reverse
-        path was sized with [rad/s]), ``torque_bound`` [N m]
+        path was sized with [rad/s]), ``torque_bound`` [N m]; with ``combined``:
+        ``combined_weight`` ((n,) the wheel side's weight K per sample,
+        :func:`.combined.fused_estimate`) and ``combined_unused`` ((n,) bool, the
+        degraded-or-fallen-back mask it was given)
     causality : estimator -> ``"causal"``, ``"calibrated on this log"`` (it uses a C_i
         fitted on this log's idle-charging windows) or ``"zero-phase (offline,
         non-causal)"``
     engine_side : estimator -> (n,) bool, True where it ran on the engine side alone
-        (``forward``: everywhere; ``combined``: where degraded or fallen back;
+        (``forward``: everywhere; ``combined``: where degraded or fallen back, or
+        where the wheel side's weight was 0;
         ``combined_paper``: under brake, ABS, TCS)
     """
 
@@ -276,13 +280,15 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
         derivative="zero-phase (offline, non-causal)" if offline else "causal",
         segments=log.segments, notes=tuple(notes),
         meta={"observer": params.to_dict()["observer"],
-              "wheel_speed_resolution": rev.quantum, "torque_bound": rev.bound},
+              "wheel_speed_resolution": rev.quantum, "torque_bound": rev.bound,
+              **_fusion_meta(rev)},
         causality=MappingProxyType(causality),
         engine_side=MappingProxyType(engine_side))
 
 
 _WHY = {"combined": " (brake, ABS, TCS, shifts, unknown gear, wheel slip, reverse out of "
-                    "bound or too coarse; clutchcal's condition)",
+                    "bound or too coarse, the reverse filter settling after those, or an "
+                    "innovation within the wheel side's own noise: clutchcal's condition)",
         "combined_paper": " (brake, ABS, TCS: the paper's condition)"}
 #: Rows that use no C_i (so no fit on the log): nominal_raw, reverse.
 _NO_CI = ("nominal_raw", "reverse")
@@ -298,6 +304,17 @@ def _causality(name: str, offline: bool, calibrated_here: bool) -> str:
     return "causal"
 
 
+def _fusion_meta(rev) -> dict[str, np.ndarray]:
+    """``combined_weight`` (K of clutchcal's combination per sample) and
+    ``combined_unused`` (the mask it was given: degraded or fallen back), read-only."""
+    if rev.weight is None or rev.degraded is None:
+        return {}
+    w, m = rev.weight.view(), rev.degraded.copy()
+    for a in (w, m):
+        a.setflags(write=False)
+    return {"combined_weight": w, "combined_unused": m}
+
+
 def _engine_side(cols, rev, n) -> dict[str, np.ndarray]:
     """Where each estimator ran on the engine side alone (see :class:`Estimates`)."""
     out = {}
@@ -308,6 +325,8 @@ def _engine_side(cols, rev, n) -> dict[str, np.ndarray]:
         out["reverse"] = np.zeros(n, dtype=bool)
     if "combined" in cols and rev.degraded is not None:
         out["combined"] = rev.degraded.copy()
+        if rev.weight is not None:              # the wheel side's weight 0
+            out["combined"] |= rev.weight == 0.0
     if "combined_paper" in cols and rev.degraded_paper is not None:
         out["combined_paper"] = rev.degraded_paper.copy()
     for v in out.values():

@@ -31,6 +31,9 @@ from clutchcal.estimators.combined import (
     combination_gains,
     combined_estimate,
     combined_estimate_switched,
+    fused_estimate,
+    quantization_noise,
+    settle_factor,
 )
 from clutchcal.estimators.forward import (
     feedforward_form,
@@ -39,7 +42,9 @@ from clutchcal.estimators.forward import (
 )
 from clutchcal.estimators.nominal import nominal_torque
 from clutchcal.estimators.reverse import (
+    alignment,
     filter_law,
+    filter_time_constants,
     reverse_torque,
     wheel_speed_quantum,
 )
@@ -149,6 +154,10 @@ class ReverseInputs:
     shortest lag (``reverse_filter_time_constant``) leaves more quantization noise than
     ``[observer] reverse_torque_noise`` (the wheel side is too coarse there:
     :func:`~.reverse.filter_law`), run on the engine side too (``fallback`` marks them).
+    ``weight`` is the wheel side's weight K in clutchcal's combination per sample
+    (:func:`~.combined.fused_estimate`; 0 where ``degraded``, in the reverse filter's
+    settling after it, where gated, or where the innovation is within the wheel side's
+    own noise).
     """
 
     mode: np.ndarray | None = None
@@ -158,6 +167,7 @@ class ReverseInputs:
     bound: float = np.inf
     fallback: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
+    weight: np.ndarray | None = None           # K of clutchcal's combination per sample
 
 
 def torque_bound(log: Log, params: Params) -> float:
@@ -275,7 +285,27 @@ def reverse_inputs(log: Log, params: Params, wanted: set[str]) -> ReverseInputs:
     part.quantum = wheel_speed_quantum(log["wheel_speed"], log_dt(log), params)
     part.bound = torque_bound(log, params)
     part.fallback = np.zeros(len(log), dtype=bool)
+    if "combined" in wanted:
+        part.weight = np.zeros(len(log))
     return part
+
+
+def wheel_side_timing(mode: np.ndarray, ratio: np.ndarray, dt: float, params: Params,
+                      law: tuple[float, float], *, offline: bool, shaft_form: bool
+                      ) -> tuple[int, np.ndarray]:
+    """``(D, τ)`` of the reverse path over one segment, as :func:`.reverse.reverse_torque`
+    runs it: its input delay ``D`` [samples] and its filter's lag per sample [s]
+    (following the delayed sample's gear, like :func:`._kernels.balance`). The shaft
+    form delays nothing and keeps ``reverse_filter_time_constant``; the offline
+    (zero-phase) form has no lag."""
+    n = mode.shape[0]
+    if shaft_form:
+        return 0, np.full(n, float(params.observer.reverse_filter_time_constant))
+    d = alignment(dt, params)[1]
+    if offline:
+        return d, np.zeros(n)
+    idx = np.maximum(np.arange(n) - d, 0)
+    return d, filter_time_constants(mode[idx], ratio[idx], law)
 
 
 def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.ndarray],
@@ -310,6 +340,9 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
     obs_kw = _observer(params)
     obs = params.observer
     gains = (obs.feedforward_gain, obs.feedback_gain, obs.feedback_gain_degraded)
+    settle = settle_factor(int(round(obs.reverse_filter_order)), obs.fusion_settle_tolerance)
+    shaft_form = (get("input_shaft1_speed") is not None
+                  and get("input_shaft2_speed") is not None and obs.shaft_acceleration > 0.5)
     for s, e in log.segments:
         sl = slice(s, e)
         if e - s < 2:
@@ -355,8 +388,23 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
                 rev.fallback[sl] = fb
             if rev.degraded is not None:
                 rev.degraded[sl] |= fb
-        for name, mask in (("combined", rev.degraded), ("combined_paper",
-                                                         rev.degraded_paper)):
+        if "combined" in out:      # clutchcal's: delay-matched, noise-weighted, fallback
+            d_in, tau = wheel_side_timing(mode[sl], ratio, dt, params, law,
+                                          offline=offline, shaft_form=shaft_form)
+            idx = np.maximum(np.arange(e - s) - d_in, 0)
+            noise2 = quantization_noise(mode[sl][idx], ratio[idx], tau, rev.quantum or 0.0,
+                                        obs.wheel_speed_period,
+                                        params.vehicle.equivalent_inertia)
+            c_seg, k_seg = fused_estimate(
+                f_seg, r_seg, rev.degraded[sl], tau, noise2, d_in,
+                int(round(obs.reverse_filter_order)), dt, obs.fusion_feedback_gain,
+                obs.feedback_gain_degraded, obs.fusion_gate, settle,
+                reference=reference, out=None if reference else out["combined"][sl],
+                weight=None if reference else rev.weight[sl])
+            if reference:
+                out["combined"][sl] = c_seg
+                rev.weight[sl] = k_seg
+        for name, mask in (("combined_paper", rev.degraded_paper),):
             if name not in out:    # eq. (28)
                 continue
             r_use = r_seg      # the paper's row: its own condition only, no fallback

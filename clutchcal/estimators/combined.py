@@ -36,6 +36,43 @@ The combination beats the forward observer where the reverse estimate's content 
 27.9 %; proving ground 14.3 against 14.6 N m. With ``L_fb = 8`` rad/s the crossover sits
 below the balance filter's 50 rad/s corner, so the quantization noise it leaves is not
 passed at full gain; L_fb 4-16 rad/s changes the result by less than 0.3 N m.
+
+clutchcal's combination (the ``combined`` row; ``combined_paper`` is eq. 28 above)
+----------------------------------------------------------------------------------
+Measured on development fleets (``simulate --fleet 40 --seed 7`` and ``8``, calibrate
+on drive 1, estimate drive 2), eq. (28) as above was worse than the forward observer
+on 28-30 of 40 vehicles (median 1.02-1.03 x, worst 1.5-1.6 x). Three causes, each
+fixed by construction in :func:`fused_estimate`:
+
+1. *The reverse filter's memory after a degraded window.* ``L_ff`` switched back to 1
+   while ``P^n`` still held the shift's disturbance (hundreds of N m on a DCT 1-2
+   upshift): its decay was fed forward. The weight stays 0 for ``D + c τ_r`` samples
+   after each degraded sample, ``D`` the reverse path's input delay and ``c τ_r`` the
+   time ``P^n`` takes to forget all but ``[observer] fusion_settle_tolerance`` of an
+   input (:func:`settle_factor`).
+2. *Lag against the wheel side's lag.* With ``L_ff = 1`` eq. (28) adds the reverse
+   estimate's fast part, which is ``D`` samples plus ``τ_r`` late; where the forward
+   observer already follows a change (a tip-in with the clutch locked: the nominal
+   engine torque moves first), that late step is pure error. The innovation is formed
+   on the reverse path's time base instead: ``ν = T̂_ec,r - P^n(T̂_ec,f[k - D])`` (the
+   forward estimate through the same delay and filter), and its high-pass part is
+   added to the *current* forward estimate: ``T̂_ec = T̂_ec,f + e``, ``de/dt = K dν/dt
+   - L_fb e``. A change both paths see cancels in ``ν``; what the wheel side knows and
+   the engine side does not (the forward path's error) comes through, ``D + τ_r``
+   late.
+3. *Noise the wheel side brings.* One wheel-speed quantum per bus period through J_v and
+   a top gear's ratio is several N m at the clutch (:func:`~.reverse.filter_law`). The
+   weight is the Wiener gain ``K = max(0, 1 - σ² / s²)``, ``σ`` that quantization noise
+   for the gear (from J_v, q, T, τ_r and the ratio), ``s²`` the high-passed
+   innovation's recent power (time constant ``1 / L_fb``): where the innovation is no
+   larger than the wheel side's own noise, the estimate is the forward one.
+
+Where the weight is 0 (degraded, held, gated) the estimate *follows the forward one*
+(``T̂_ec - T̂_ec,f`` decays at ``feedback_gain_degraded``) instead of lagging it as
+eq. (28) does with ``L_ff = 0``. ``[observer] fusion_gate`` > 0 also holds the weight
+at 0 where the high-passed innovation exceeds ``fusion_gate`` times its expected
+spread ``sqrt(σ² + s²)`` (a wheel side inconsistent with the engine side); the
+crossover is ``[observer] fusion_feedback_gain``.
 """
 
 from __future__ import annotations
@@ -113,3 +150,144 @@ def _combined_reference(forward, reverse, lff, lfb, dt):
         w = a * w + (1.0 - a) * (tf[k] - r)    # feedback over (t_k-1, t_k], sample k held
         out[k] = w + r
     return np.asarray(out)
+
+
+def settle_factor(order: int, tolerance: float) -> float:
+    """``c`` such that ``P^n`` (``n = order`` stages of ``τ/n``) has forgotten all but
+    ``tolerance`` of an input ``c τ`` after it: the impulse response of ``P^n`` is a
+    gamma density of shape ``n`` and mean ``τ``, its tail beyond ``x τ / n`` is
+    ``exp(-x) Σ_{i<n} x^i / i!``; solved by bisection. ``tolerance <= 0``: 0 (no
+    hold beyond the input delay)."""
+    n = max(1, int(round(order)))
+    if tolerance <= 0 or tolerance >= 1:
+        return 0.0
+
+    def tail(x: float) -> float:
+        term, acc = 1.0, 1.0
+        for i in range(1, n):
+            term *= x / i
+            acc += term
+        return float(np.exp(-x) * acc)
+
+    lo, hi = 0.0, 1.0
+    while tail(hi) > tolerance:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if tail(mid) > tolerance else (lo, mid)
+    return hi / n
+
+
+def quantization_noise(mode: np.ndarray, ratio: np.ndarray, tau: np.ndarray,
+                       quantum: float, period: float, vehicle_inertia: float
+                       ) -> np.ndarray:
+    """σ² [N² m²] per sample: the wheel speed's quantization after the reverse filter,
+    at the clutch, ``(J_v q sqrt(T / (6 τ³)) / (i_t i_f))²`` (:func:`.reverse.filter_law`,
+    white quantization error of variance ``q²/12`` at the update period ``T`` through
+    ``P^2`` of lag ``τ``); 0 in neutral (eq. 25 has no wheel term), with ``q = 0``, or
+    ``T = 0``, or where ``τ = 0``."""
+    from clutchcal.estimators.modes import NEUTRAL
+
+    mode = np.asarray(mode)
+    tau = np.asarray(tau, dtype=np.float64)
+    r = np.where(mode != NEUTRAL, np.abs(np.asarray(ratio, dtype=np.float64)), np.inf)
+    if quantum <= 0 or period <= 0:
+        return np.zeros(tau.shape[0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = vehicle_inertia * quantum * np.sqrt(period / (6.0 * tau ** 3)) / r
+    s = np.where(np.isfinite(s) & (tau > 0), s, 0.0)
+    return s * s
+
+
+def fused_estimate(forward: np.ndarray, reverse: np.ndarray, degraded: np.ndarray,
+                   tau: np.ndarray, noise2: np.ndarray, delay: int, order: int,
+                   dt: float, feedback_gain: float, feedback_gain_degraded: float,
+                   gate: float, settle: float, *, reference: bool = False,
+                   out: np.ndarray | None = None, weight: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """clutchcal's combination over one segment (module docstring): ``(T̂_ec, K)``.
+
+    Parameters
+    ----------
+    forward : T̂_ec,f [N m]
+    reverse : T̂_ec,r [N m] (eq. 22-25, delay ``delay`` samples and filter ``P^n``)
+    degraded : (n,) bool, where the wheel side is not used (brake, ABS, TCS, shifts,
+        slip, out of bound, coarse gear)
+    tau : (n,) lag τ_r of the reverse filter per sample [s] (0: none)
+    noise2 : (n,) σ² of the wheel side's noise per sample (:func:`quantization_noise`)
+    delay : D [samples], the reverse path's input delay (:func:`.reverse.alignment`)
+    order : n, stages of ``P^n``
+    dt : sample interval [s]
+    feedback_gain : L_fb [1/s], the crossover (``[observer] fusion_feedback_gain``)
+    feedback_gain_degraded : [1/s], the decay of ``T̂_ec - T̂_ec,f`` where held
+    gate : normalized-innovation gate (0: none)
+    settle : ``c`` of the hold ``D + c τ`` after each held sample (:func:`settle_factor`)
+    reference : per-sample Python loop (:func:`_fused_reference`)
+    out, weight : (n,) arrays to write T̂_ec and K into (fast path), or None
+
+    Returns
+    -------
+    (T̂_ec, K) : the estimate [N m] and the weight of the wheel side per sample [-]
+    """
+    args = (f64(forward), f64(reverse), np.ascontiguousarray(degraded, dtype=np.bool_),
+            f64(tau), f64(noise2), int(delay), int(round(order)), float(dt),
+            float(feedback_gain), float(feedback_gain_degraded), float(gate), float(settle))
+    if reference:
+        return _fused_reference(*args)
+    n = args[0].shape[0]
+    res = np.empty(n) if out is None else out
+    k = np.empty(n) if weight is None else weight
+    _kernels.matched_fusion(*args, res, k)
+    return res, k
+
+
+def _fused_reference(forward, reverse, degraded, tau, noise2, d, order, dt, lfb, lfbd,
+                     gate, settle):
+    """Per-sample loop of :func:`fused_estimate`, independent of the kernel."""
+    import math
+
+    n = len(forward)
+    out, gain = [0.0] * n, [0.0] * n
+    nst = max(order, 1)
+    st = [float(forward[0])] * nst if n else []
+    a, ad = math.exp(-lfb * dt), math.exp(-lfbd * dt)
+    e = h = s2 = 0.0
+    left = 0
+    nu_prev = math.nan
+    for k in range(n):
+        j = max(k - d, 0)
+        t = float(tau[k])
+        p = math.exp(-dt * nst / t) if t > 0 else 0.0
+        u = float(forward[j])
+        for i in range(nst):             # P^n of the delayed forward estimate
+            u = p * st[i] + (1.0 - p) * u
+            st[i] = u
+        nu = float(reverse[k]) - u       # matched innovation
+        ok = math.isfinite(nu)
+        inc = nu - nu_prev if ok and math.isfinite(nu_prev) else 0.0
+        if ok:
+            nu_prev = nu
+        hk = a * (h + inc)
+        bad = bool(degraded[k]) or not ok or (
+            gate > 0 and hk * hk > gate * gate * (noise2[k] + s2))
+        if bad:
+            left = d + (math.ceil(settle * t / dt) if t > 0 else 0)
+            held = True
+        elif left > 0:
+            left -= 1
+            held = True
+        else:
+            held = False
+        if held:
+            h *= a
+            e *= ad
+            kk = 0.0
+        else:
+            h = hk
+            s2 = a * s2 + (1.0 - a) * h * h
+            kk = min(1.0, max(0.0, 1.0 - noise2[k] / s2)) if s2 > 0 else (
+                1.0 if noise2[k] <= 0 else 0.0)
+            e = a * (e + kk * inc)
+        gain[k] = kk
+        out[k] = float(forward[k]) + e
+    return np.asarray(out), np.asarray(gain)

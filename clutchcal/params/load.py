@@ -42,6 +42,7 @@ _NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
                 "feedback_gain_degraded", "scaling_gain", "wheel_speed_period",
                 "wheel_speed_latency", "degrade_in_shifts", "degraded_hold",
                 "shaft_damping", "wheel_speed_resolution", "reverse_torque_noise",
+                "fusion_feedback_gain", "fusion_settle_tolerance", "fusion_gate",
                 # [kalman]
                 "degraded_load_factor", "engine_speed_std", "motor_speed_std",
                 "wheel_speed_std", "nis_gate",
@@ -69,6 +70,8 @@ def check_value(key: str, v: float, path: str, section: str) -> None:
         raise ParameterError(f"{qual} must be >= 0, got {v:g}", path=path)
     if key == "feedforward_gain" and not 0 <= v <= 1:
         raise ParameterError(f"{qual} must be within [0, 1], got {v:g}", path=path)
+    if key == "fusion_settle_tolerance" and not v < 1:
+        raise ParameterError(f"{qual} must be below 1, got {v:g}", path=path)
 
 
 def _vector(value: Any, key: str, path: str) -> tuple[float, ...]:

@@ -120,6 +120,21 @@ class Observer:
         ``J_v q sqrt(T / (6 τ³)) / (i_t i_f)`` below it (q the resolution, T the period;
         :func:`clutchcal.estimators.reverse.filter_time_constants`). 0: one τ_r in every
         gear
+    fusion_feedback_gain : L_fb [1/s] of clutchcal's combination (the ``combined`` row,
+        :func:`clutchcal.estimators.combined.fused_estimate`): the crossover below which
+        the estimate is the forward one; ``feedback_gain`` stays the paper row's
+        (``combined_paper``). Default 16 rad/s, chosen on the development fleets (seeds
+        7 and 8, calibrate on one drive, estimate another): 8 rad/s passed the reverse
+        path's 1-2 Hz errors (J_v times the acceleration, road load) on more vehicles
+    fusion_settle_tolerance : [-] after a degraded sample the wheel side stays unused
+        until the reverse filter P^n has forgotten all but this fraction of it (the
+        input delay plus ``c τ_r``, :func:`clutchcal.estimators.combined.settle_factor`;
+        1 % is 3.3 τ_r for n = 2); 0: only the input delay
+    fusion_gate : normalized-innovation gate of clutchcal's combination: where the
+        high-passed innovation (reverse against the delay-matched forward estimate)
+        exceeds this many times its expected spread, sqrt(wheel-side noise² + its
+        recent power), the wheel side is inconsistent with the engine side and the
+        estimate falls back to the forward one (0: no gate)
     shaft_acceleration : 1 to take the vehicle acceleration of eq. (24) from the engaged
         input shaft (ω̇_c / (i_t i_f), TCU speed, no wheel-speed latency), 0 for the
         paper's wheel speed (default: the input shaft sits on the light side of the drive
@@ -143,6 +158,9 @@ class Observer:
     reverse_filter_order: float = 2.0
     wheel_speed_resolution: float = 0.0
     reverse_torque_noise: float = 6.0
+    fusion_feedback_gain: float = 16.0
+    fusion_settle_tolerance: float = 0.01
+    fusion_gate: float = 8.0
 
 
 @dataclass(frozen=True)
