@@ -41,7 +41,7 @@ ROW_LABELS = {
     "forward": "Forward-direction (unknown input observer)",
     "forward_feedforward": "Forward-direction with map feedforward",
     "reverse": "Reverse-direction (wheel speed)",
-    "combined": "Combined, clutchcal's variant (eq. 28, also degraded in shifts)",
+    "combined": "Combined, clutchcal's (eq. 28 delay-matched, noise-weighted, gated)",
     "combined_paper": "Combined, the paper's eq. (28) (L_ff = 0 under brake/ABS/TCS)",
     "kalman": "Kalman filter",
     "smoother": "RTS smoother (offline)",

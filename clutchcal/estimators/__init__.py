@@ -11,9 +11,11 @@ column                    what                                                  
 ``forward``               PI unknown input observer                              (15)–(16)
 ``forward_feedforward``   the same with the clutch-map feedforward               (17)–(20)
 ``reverse``               driveline balance from the wheel speed                 (21)–(25)
-``combined``              clutchcal's variant of the combination: degraded also  (28)
-                          in DCT shifts, with an unknown gear, wheel slip, where
-                          the wheel side leaves its bound or is too coarse
+``combined``              clutchcal's combination: eq. (28)'s structure, the     (28)
+                          innovation delay-matched to the wheel side, weighted by
+                          its noise, gated; degraded also in DCT shifts, with an
+                          unknown gear, wheel slip, where the wheel side leaves
+                          its bound or is too coarse (:func:`.combined.fused_estimate`)
 ``combined_paper``        the paper's combination exactly: ``L_ff = 0`` under    (28)
                           brake, ABS or TCS only, no hold
 ``torque_constant``       the C_i trajectory of the scaling law                  (26)–(27)
