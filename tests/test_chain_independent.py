@@ -99,7 +99,7 @@ def reverse_reference(log, params, quantum, dt):
 
 
 def combination_reference(fwd, rev, degraded, dt, params):
-    """Eq. (28): dT/dt = L_ff dT_r/dt + L_fb (T_f - T), in the w-form (w = T - r, r the
+    """Eq. (28) (``L_fb`` = ``[observer] paper_feedback_gain``): dT/dt = L_ff dT_r/dt + L_fb (T_f - T), in the w-form (w = T - r, r the
     running sum of L_ff ΔT_r), the sample just received held over (t_k-1, t_k]."""
     obs = params.observer
     r = 0.0
@@ -107,7 +107,7 @@ def combination_reference(fwd, rev, degraded, dt, params):
     out = np.empty(fwd.size)
     for k in range(fwd.size):
         lff = 0.0 if degraded[k] else obs.feedforward_gain
-        lfb = obs.feedback_gain_degraded if degraded[k] else obs.feedback_gain
+        lfb = obs.feedback_gain_degraded if degraded[k] else obs.paper_feedback_gain
         if k:
             r += lff * (rev[k] - rev[k - 1])
         target = fwd[k] - r
@@ -150,7 +150,7 @@ def fusion_reference(fwd, rev, unused, dt, params, quantum, log):
     tails = np.exp(-grid * order) * sum((grid * order) ** i / math.factorial(i)
                                         for i in range(order))
     settle = float(grid[np.argmax(tails <= tol)])
-    lfb, lfbd, gate = obs.fusion_feedback_gain, obs.feedback_gain_degraded, obs.fusion_gate
+    lfb, lfbd, gate = obs.feedback_gain, obs.feedback_gain_degraded, obs.fusion_gate
     x = np.full(order, fwd[0])
     h = s2 = e = 0.0
     left = 0

@@ -195,13 +195,16 @@ def test_gain_tuning_shows_progress_and_a_gain_at_its_bound(tmp_path, short_csv,
 
     from clutchcal.calibration import gains
 
-    # one gain, few iterations: the test is about what the command says
+    # one gain, few iterations: the test is about what the command says. This short log
+    # wants the combination's crossover low (measured: 12.5 rad/s after 3 evaluations
+    # from 16): a lower bound of 20 puts the optimum beyond it
     monkeypatch.setattr(gains, "tune_gains", partial(
-        gains.tune_gains, keys=("feedback_gain_degraded",), max_nfev=3))
+        gains.tune_gains, keys=("feedback_gain",), max_nfev=3,
+        bounds={"feedback_gain": (20.0, 60.0)}))
     monkeypatch.setattr(common, "stderr_is_terminal", lambda: True)
     r = run("calibrate", short_csv, "--tune-gains", "-o", tmp_path / "cal.toml")
     assert r.exit_code == 0, r.output
     assert "tuning the observer gains" in r.stderr and " evaluations/s" in r.stderr
-    # this short log does not determine the degraded gain: at its bound, said so
+    # the degraded gain at its bound, said so
     assert "at bound" in r.stdout
-    assert "Warning: gain tuning: [observer] feedback_gain_degraded" in r.stderr
+    assert "Warning: gain tuning: [observer] feedback_gain " in r.stderr

@@ -237,7 +237,7 @@ def test_degraded_mask_is_what_the_combination_uses(paper):
     np.testing.assert_array_equal(est.engine_side["combined"], unused | (weight == 0.0))
     # and the paper's row is eq. (28) with the flags alone
     est = run_estimators(paper, PARAMS, only=["forward", "reverse", "combined_paper"])
-    lff, lfb = combination_gains(flags, 1.0, PARAMS.observer.feedback_gain,
+    lff, lfb = combination_gains(flags, 1.0, PARAMS.observer.paper_feedback_gain,
                                  PARAMS.observer.feedback_gain_degraded)
     (s, e), = paper.segments
     dt = float((paper.time[e - 1] - paper.time[s]) / (e - s - 1))

@@ -195,6 +195,8 @@ class _Problem:
                            offline=False, reference=False)
         self.segments = [(s, e, chain.segment_dt(log.time[s:e])) for s, e in log.segments
                          if e - s >= 2]
+        # the wheel side of clutchcal's combination (delay, filter lag, noise): no gains
+        self.sides = [w for w in chain.wheel_sides(log, params, rev) if w is not None]
 
     def _forward(self, obs) -> np.ndarray:
         from clutchcal.estimators.forward import forward_observer
@@ -223,14 +225,14 @@ class _Problem:
         return fwd
 
     def _fast(self, obs) -> np.ndarray:
-        from clutchcal.estimators.combined import combined_estimate_switched
+        from clutchcal.estimators import chain
 
         fwd = self._forward(obs)
         out = np.full(len(self.log), np.nan)
-        for s, e, dt in self.segments:
-            combined_estimate_switched(fwd[s:e], self.rev[s:e], self.degraded[s:e],
-                                       obs.feedforward_gain, obs.feedback_gain,
-                                       obs.feedback_gain_degraded, dt, out=out[s:e])
+        params = replace(self.params, observer=obs)
+        for (s, e, dt), side in zip(self.segments, self.sides):
+            chain.combine(fwd[s:e], self.rev[s:e], self.degraded[s:e], side, params, dt,
+                          out=out[s:e])
         return out
 
     def combined(self, obs) -> np.ndarray:

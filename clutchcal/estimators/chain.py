@@ -290,22 +290,81 @@ def reverse_inputs(log: Log, params: Params, wanted: set[str]) -> ReverseInputs:
     return part
 
 
-def wheel_side_timing(mode: np.ndarray, ratio: np.ndarray, dt: float, params: Params,
-                      law: tuple[float, float], *, offline: bool, shaft_form: bool
-                      ) -> tuple[int, np.ndarray]:
-    """``(D, τ)`` of the reverse path over one segment, as :func:`.reverse.reverse_torque`
-    runs it: its input delay ``D`` [samples] and its filter's lag per sample [s]
-    (following the delayed sample's gear, like :func:`._kernels.balance`). The shaft
-    form delays nothing and keeps ``reverse_filter_time_constant``; the offline
-    (zero-phase) form has no lag."""
+@dataclass(frozen=True)
+class WheelSide:
+    """What clutchcal's combination needs of one segment's reverse path
+    (:func:`.combined.fused_estimate`): its input delay ``delay`` [samples], its
+    filter's lag ``tau`` per sample [s] (following the delayed sample's gear, like
+    :func:`._kernels.balance`) and the wheel speed's quantization noise ``noise2`` at
+    the clutch per sample [N² m²] (:func:`.combined.quantization_noise`)."""
+
+    delay: int
+    tau: np.ndarray
+    noise2: np.ndarray
+
+
+def wheel_side(mode: np.ndarray, ratio: np.ndarray, dt: float, params: Params,
+               quantum: float, *, offline: bool = False,
+               shaft_form: bool = False) -> WheelSide:
+    """:class:`WheelSide` of one segment, as :func:`.reverse.reverse_torque` runs it
+    (``mode``, ``ratio``: that segment's equation and engaged ratio). The shaft form
+    delays nothing and keeps ``reverse_filter_time_constant``; the offline (zero-phase)
+    form has no lag (and so no noise figure: the weight is then the innovation's)."""
     n = mode.shape[0]
+    obs = params.observer
     if shaft_form:
-        return 0, np.full(n, float(params.observer.reverse_filter_time_constant))
-    d = alignment(dt, params)[1]
-    if offline:
-        return d, np.zeros(n)
+        d, tau = 0, np.full(n, float(obs.reverse_filter_time_constant))
+    else:
+        d = alignment(dt, params)[1]
+        idx = np.maximum(np.arange(n) - d, 0)
+        tau = np.zeros(n) if offline else filter_time_constants(
+            mode[idx], ratio[idx], filter_law(params, quantum))
     idx = np.maximum(np.arange(n) - d, 0)
-    return d, filter_time_constants(mode[idx], ratio[idx], law)
+    noise2 = quantization_noise(mode[idx], ratio[idx], tau, quantum,
+                                obs.wheel_speed_period, params.vehicle.equivalent_inertia)
+    return WheelSide(d, tau, noise2)
+
+
+def wheel_sides(log: Log, params: Params, rev: ReverseInputs, *, offline: bool = False
+                ) -> list[WheelSide | None]:
+    """:class:`WheelSide` of every segment of ``log`` (None for one shorter than two
+    samples), for a caller that runs the combination again and again on the same
+    reverse estimate (the gain tuner, :mod:`clutchcal.calibration.gains`)."""
+    out: list[WheelSide | None] = []
+    dl, get = params.driveline, log.get
+    shaft_form = _shaft_form(log, params)
+    for s, e in log.segments:
+        if e - s < 2:
+            out.append(None)
+            continue
+        sl = slice(s, e)
+        s1, s2 = get("input_shaft1_speed"), get("input_shaft2_speed")
+        ratio = modes.engaged_ratio(rev.mode[sl], log["gear"][sl], log["wheel_speed"][sl],
+                                    None if s1 is None else s1[sl],
+                                    None if s2 is None else s2[sl],
+                                    dl.gear_ratios, dl.final_drive, thresholds=params.modes)
+        out.append(wheel_side(rev.mode[sl], ratio, segment_dt(log.time[sl]), params,
+                              rev.quantum or 0.0, offline=offline, shaft_form=shaft_form))
+    return out
+
+
+def combine(forward: np.ndarray, reverse: np.ndarray, unused: np.ndarray, side: WheelSide,
+            params: Params, dt: float, *, reference: bool = False,
+            out: np.ndarray | None = None, weight: np.ndarray | None = None
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """clutchcal's combination of one segment (:func:`.combined.fused_estimate`) with
+    the ``[observer]`` gains of ``params``: ``(T̂_ec, K)``."""
+    obs = params.observer
+    order = int(round(obs.reverse_filter_order))
+    return fused_estimate(forward, reverse, unused, side.tau, side.noise2, side.delay,
+                          order, dt, obs.feedback_gain, obs.feedback_gain_degraded,
+                          obs.fusion_gate, settle_factor(order, obs.fusion_settle_tolerance),
+                          reference=reference, out=out, weight=weight)
+
+
+def _shaft_form(log: Log, params: Params) -> bool:
+    return ("input_shaft1_speed" in log and "input_shaft2_speed" in log
+            and params.observer.shaft_acceleration > 0.5)
 
 
 def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.ndarray],
@@ -339,10 +398,8 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
         check_coarse = r_coarse > 0 and bool(np.any(all_r < r_coarse))
     obs_kw = _observer(params)
     obs = params.observer
-    gains = (obs.feedforward_gain, obs.feedback_gain, obs.feedback_gain_degraded)
-    settle = settle_factor(int(round(obs.reverse_filter_order)), obs.fusion_settle_tolerance)
-    shaft_form = (get("input_shaft1_speed") is not None
-                  and get("input_shaft2_speed") is not None and obs.shaft_acceleration > 0.5)
+    gains = (obs.feedforward_gain, obs.paper_feedback_gain, obs.feedback_gain_degraded)
+    shaft_form = _shaft_form(log, params)
     for s, e in log.segments:
         sl = slice(s, e)
         if e - s < 2:
@@ -389,18 +446,12 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
             if rev.degraded is not None:
                 rev.degraded[sl] |= fb
         if "combined" in out:      # clutchcal's: delay-matched, noise-weighted, fallback
-            d_in, tau = wheel_side_timing(mode[sl], ratio, dt, params, law,
-                                          offline=offline, shaft_form=shaft_form)
-            idx = np.maximum(np.arange(e - s) - d_in, 0)
-            noise2 = quantization_noise(mode[sl][idx], ratio[idx], tau, rev.quantum or 0.0,
-                                        obs.wheel_speed_period,
-                                        params.vehicle.equivalent_inertia)
-            c_seg, k_seg = fused_estimate(
-                f_seg, r_seg, rev.degraded[sl], tau, noise2, d_in,
-                int(round(obs.reverse_filter_order)), dt, obs.fusion_feedback_gain,
-                obs.feedback_gain_degraded, obs.fusion_gate, settle,
-                reference=reference, out=None if reference else out["combined"][sl],
-                weight=None if reference else rev.weight[sl])
+            side = wheel_side(mode[sl], ratio, dt, params, rev.quantum or 0.0,
+                              offline=offline, shaft_form=shaft_form)
+            c_seg, k_seg = combine(f_seg, r_seg, rev.degraded[sl], side, params, dt,
+                                   reference=reference,
+                                   out=None if reference else out["combined"][sl],
+                                   weight=None if reference else rev.weight[sl])
             if reference:
                 out["combined"][sl] = c_seg
                 rev.weight[sl] = k_seg

@@ -72,7 +72,7 @@ Where the weight is 0 (degraded, held, gated) the estimate *follows the forward 
 eq. (28) does with ``L_ff = 0``. ``[observer] fusion_gate`` > 0 also holds the weight
 at 0 where the high-passed innovation exceeds ``fusion_gate`` times its expected
 spread ``sqrt(σ² + s²)`` (a wheel side inconsistent with the engine side); the
-crossover is ``[observer] fusion_feedback_gain``.
+crossover is ``[observer] feedback_gain`` (the paper row's is ``paper_feedback_gain``).
 """
 
 from __future__ import annotations
@@ -218,7 +218,7 @@ def fused_estimate(forward: np.ndarray, reverse: np.ndarray, degraded: np.ndarra
     delay : D [samples], the reverse path's input delay (:func:`.reverse.alignment`)
     order : n, stages of ``P^n``
     dt : sample interval [s]
-    feedback_gain : L_fb [1/s], the crossover (``[observer] fusion_feedback_gain``)
+    feedback_gain : L_fb [1/s], the crossover (``[observer] feedback_gain``)
     feedback_gain_degraded : [1/s], the decay of ``T̂_ec - T̂_ec,f`` where held
     gate : normalized-innovation gate (0: none)
     settle : ``c`` of the hold ``D + c τ`` after each held sample (:func:`settle_factor`)

@@ -42,7 +42,7 @@ _NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
                 "feedback_gain_degraded", "scaling_gain", "wheel_speed_period",
                 "wheel_speed_latency", "degrade_in_shifts", "degraded_hold",
                 "shaft_damping", "wheel_speed_resolution", "reverse_torque_noise",
-                "fusion_feedback_gain", "fusion_settle_tolerance", "fusion_gate",
+                "paper_feedback_gain", "fusion_settle_tolerance", "fusion_gate",
                 # [kalman]
                 "degraded_load_factor", "engine_speed_std", "motor_speed_std",
                 "wheel_speed_std", "nis_gate",

@@ -79,8 +79,9 @@ class Observer:
     balance filter, two critically damped stages with τ_r = 40 ms of total lag (two
     wheel-speed bus periods), filters the quantized 50 Hz wheel speed to a few N m at the
     clutch;
-    L_fb = 8 rad/s puts the complementary crossover between the reverse path's offset
-    (slow) and the forward path's lag (fast); while degraded L_fb = 100 rad/s so the
+    L_fb = 8 rad/s (``paper_feedback_gain``, eq. 28) puts the complementary crossover
+    between the reverse path's offset (slow) and the forward path's lag (fast), 16 rad/s
+    (``feedback_gain``) in clutchcal's delay-matched combination; while degraded L_fb = 100 rad/s so the
     estimate follows the forward one within a few samples; γ_s = 0.02 gives a 1.2 s
     time constant at a 40 N m charging load (§4.2 tuned the law to finish within one
     short idle-charging window).
@@ -91,7 +92,14 @@ class Observer:
         19–20): l_f1 = 2ζω_o, l_f2 = J_d ω_o²
     forward_damping : ζ [-]
     feedforward_gain : L_ff [-] of eq. (28), normally 1
-    feedback_gain : L_fb [1/s] of eq. (28), the crossover of the complementary filter
+    feedback_gain : L_fb [1/s], the crossover of clutchcal's combination (the
+        ``combined`` row, :func:`clutchcal.estimators.combined.fused_estimate`): below it
+        the estimate is the forward one. Default 16 rad/s, chosen on the development
+        fleets (seeds 7 and 8, calibrate on one drive, estimate another; 12-32 rad/s
+        within 0.3 % of each other, 8 rad/s 1 % worse: it passed more of the reverse
+        path's 1-2 Hz errors, J_v times the acceleration and the road load)
+    paper_feedback_gain : L_fb [1/s] of the paper's eq. (28) (the ``combined_paper``
+        row), chosen on the built-in paper scenario (seeds 1-3)
     feedback_gain_degraded : L_fb [1/s] while brake, ABS or TCS is active (L_ff = 0)
     scaling_gain : γ_s [1/(N m s)] of eq. (27), torque-constant update gain
     derivative_time_constant : τ [s] of the causal filtered derivative s/(τs+1) (the
@@ -120,12 +128,6 @@ class Observer:
         ``J_v q sqrt(T / (6 τ³)) / (i_t i_f)`` below it (q the resolution, T the period;
         :func:`clutchcal.estimators.reverse.filter_time_constants`). 0: one τ_r in every
         gear
-    fusion_feedback_gain : L_fb [1/s] of clutchcal's combination (the ``combined`` row,
-        :func:`clutchcal.estimators.combined.fused_estimate`): the crossover below which
-        the estimate is the forward one; ``feedback_gain`` stays the paper row's
-        (``combined_paper``). Default 16 rad/s, chosen on the development fleets (seeds
-        7 and 8, calibrate on one drive, estimate another): 8 rad/s passed the reverse
-        path's 1-2 Hz errors (J_v times the acceleration, road load) on more vehicles
     fusion_settle_tolerance : [-] after a degraded sample the wheel side stays unused
         until the reverse filter P^n has forgotten all but this fraction of it (the
         input delay plus ``c τ_r``, :func:`clutchcal.estimators.combined.settle_factor`;
@@ -145,7 +147,8 @@ class Observer:
     forward_bandwidth: float = 20.0
     forward_damping: float = 0.8
     feedforward_gain: float = 1.0
-    feedback_gain: float = 8.0
+    feedback_gain: float = 16.0
+    paper_feedback_gain: float = 8.0
     feedback_gain_degraded: float = 100.0
     scaling_gain: float = 0.02
     derivative_time_constant: float = 0.06
@@ -158,7 +161,6 @@ class Observer:
     reverse_filter_order: float = 2.0
     wheel_speed_resolution: float = 0.0
     reverse_torque_noise: float = 6.0
-    fusion_feedback_gain: float = 16.0
     fusion_settle_tolerance: float = 0.01
     fusion_gate: float = 8.0
 
