@@ -19,8 +19,7 @@ samples/s.
   torques, every input but the wheel speed ``D`` samples late — and its filter ``P^n``
   as ``n`` first-order stages;
 - :func:`switched_first_order`: the combination of eq. (28) with its switched gain (the
-  paper's row), :func:`matched_fusion`: clutchcal's delay-matched, noise-weighted form
-  of it (:mod:`clutchcal.estimators.combined`);
+  paper's row; clutchcal's delay-matched form is :mod:`._fusion_kernels`);
 - :func:`scaling_inputs` and :func:`torque_constant_law`: the filtered inputs of the
   C_i law of eq. (26)–(27) over the idle-charging windows, and the law itself, held
   between its window samples;
@@ -45,7 +44,7 @@ _JIT = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 
 #: The kernels; each is compiled (or loaded from numba's cache) on first use, so that
 #: importing clutchcal does not import numba (~0.5 s with its first cache load).
-KERNELS = ("observer2", "engaged_ratio", "balance", "switched_first_order", "matched_fusion",
+KERNELS = ("observer2", "engaged_ratio", "balance", "switched_first_order",
            "reverse_mode_degraded", "idle_charging", "torque_constant_law",
            "feedforward_form", "scaling_inputs", "lfilter3", "wheel_slip")
 
@@ -298,88 +297,6 @@ def _switched_first_order(forward, reverse, lff, lfb, degraded, gains, dt, out):
         inc = (reverse[k] - reverse[k - 1]) * gf if k > 0 else 0.0
         prev = a * prev + (forward[k] * (1.0 - a) + inc * a)
         out[k] = prev
-    return out
-
-
-def _matched_fusion(forward, reverse, degraded, tau, noise2, d, order, dt, lfb,
-                    lfb_degraded, gate, settle, out, gain):
-    """clutchcal's combination (:func:`clutchcal.estimators.combined.fused_estimate`)::
-
-        u[k]  = P^n(T_f[k - d])                     forward, on the reverse's time base
-        ν[k]  = T_r[k] - u[k]                       matched innovation
-        h     = HPF(ν), s² = LPF(h²)                both at L_fb (a = exp(-L_fb dt))
-        K[k]  = clip(1 - σ²[k] / s², 0, 1)          Wiener weight (0 where held)
-        e[k]  = a (e[k-1] + K Δν[k])                T[k] = T_f[k] + e[k]
-
-    ``P^n``: ``order`` stages ``x = p x + (1 - p) w``, ``p = exp(-order dt / tau[k])``
-    (``tau[k] = 0``: none), at rest on ``T_f[0]``. Held (``K = 0``, ``e`` decays at
-    ``lfb_degraded``, ``h`` decays, ``s²`` frozen): where ``degraded``, where ``ν`` is
-    not finite, where ``h² > gate² (σ² + s²)`` (``gate > 0``; the wheel side
-    inconsistent with the engine side), and ``d + ceil(settle tau / dt)`` samples after
-    each (the reverse filter still holds the disturbance). Writes ``out`` and ``gain``.
-    """
-    n = forward.shape[0]
-    if (reverse.shape[0] != n or degraded.shape[0] != n or tau.shape[0] != n
-            or noise2.shape[0] != n or out.shape[0] != n or gain.shape[0] != n):
-        raise ValueError("arrays of different lengths")
-    if n == 0:
-        return out
-    nst = max(order, 1)
-    st = np.empty(nst)
-    for i in range(nst):
-        st[i] = forward[0]
-    a = np.exp(-lfb * dt)
-    ad = np.exp(-lfb_degraded * dt)
-    e = 0.0
-    h = 0.0
-    s2 = 0.0
-    left = 0
-    nu_prev = np.nan
-    last_tau = -1.0
-    pole = 0.0
-    for k in range(n):
-        j = k - d if k >= d else 0
-        t = tau[k]
-        if t != last_tau:
-            last_tau = t
-            pole = np.exp(-dt * nst / t) if t > 0 else 0.0
-        u = forward[j]
-        if order >= 1:
-            for i in range(nst):
-                u = pole * st[i] + (1.0 - pole) * u
-                st[i] = u
-        nu = reverse[k] - u
-        ok = np.isfinite(nu)
-        inc = nu - nu_prev if (ok and np.isfinite(nu_prev)) else 0.0
-        if ok:
-            nu_prev = nu
-        hk = a * (h + inc)
-        bad = degraded[k] or not ok
-        if not bad and gate > 0 and hk * hk > gate * gate * (noise2[k] + s2):
-            bad = True
-        if bad:
-            left = d + int(np.ceil(settle * t / dt)) if t > 0 else d
-            held = True
-        elif left > 0:
-            left -= 1
-            held = True
-        else:
-            held = False
-        if held:
-            h = a * h
-            e = ad * e
-            gain[k] = 0.0
-        else:
-            h = hk
-            s2 = a * s2 + (1.0 - a) * h * h
-            if s2 > 0:
-                kk = 1.0 - noise2[k] / s2
-                kk = 0.0 if kk < 0.0 else (1.0 if kk > 1.0 else kk)
-            else:
-                kk = 1.0 if noise2[k] <= 0 else 0.0
-            e = a * (e + kk * inc)
-            gain[k] = kk
-        out[k] = forward[k] + e
     return out
 
 

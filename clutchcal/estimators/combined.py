@@ -79,7 +79,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from clutchcal.estimators import _kernels
+from clutchcal.estimators import _fusion_kernels, _kernels
 from clutchcal.estimators._kernels import EMPTY, EMPTY_MASK, f64
 
 
@@ -237,7 +237,7 @@ def fused_estimate(forward: np.ndarray, reverse: np.ndarray, degraded: np.ndarra
     n = args[0].shape[0]
     res = np.empty(n) if out is None else out
     k = np.empty(n) if weight is None else weight
-    _kernels.matched_fusion(*args, res, k)
+    _fusion_kernels.matched_fusion(*args, res, k)
     return res, k
 
 
