@@ -312,16 +312,32 @@ def wheel_side(mode: np.ndarray, ratio: np.ndarray, dt: float, params: Params,
     form has no lag (and so no noise figure: the weight is then the innovation's)."""
     n = mode.shape[0]
     obs = params.observer
+    d = 0 if shaft_form else alignment(dt, params)[1]
+    # per run of one equation and ratio (a few per gear change), not per sample; then
+    # delayed by d like the balance's inputs
+    mode = np.asarray(mode)
+    ratio = np.asarray(ratio, dtype=np.float64)
+    change = np.empty(n, dtype=bool)
+    change[0] = True
+    np.not_equal(mode[1:], mode[:-1], out=change[1:])
+    change[1:] |= ratio[1:] != ratio[:-1]
+    starts = np.flatnonzero(change)
+    lens = np.diff(np.append(starts, n))
+    md, rt = mode[starts], ratio[starts]
     if shaft_form:
-        d, tau = 0, np.full(n, float(obs.reverse_filter_time_constant))
+        tau_u = np.full(starts.size, float(obs.reverse_filter_time_constant))
+    elif offline:
+        tau_u = np.zeros(starts.size)
     else:
-        d = alignment(dt, params)[1]
-        idx = np.maximum(np.arange(n) - d, 0)
-        tau = np.zeros(n) if offline else filter_time_constants(
-            mode[idx], ratio[idx], filter_law(params, quantum))
-    idx = np.maximum(np.arange(n) - d, 0)
-    noise2 = quantization_noise(mode[idx], ratio[idx], tau, quantum,
-                                obs.wheel_speed_period, params.vehicle.equivalent_inertia)
+        tau_u = filter_time_constants(md, rt, filter_law(params, quantum))
+    noise_u = quantization_noise(md, rt, tau_u, quantum, obs.wheel_speed_period,
+                                 params.vehicle.equivalent_inertia)
+    tau, noise2 = np.repeat(tau_u, lens), np.repeat(noise_u, lens)
+    if d >= n:
+        tau[:], noise2[:] = tau[0], noise2[0]
+    elif d > 0:
+        tau[d:], noise2[d:] = tau[:-d].copy(), noise2[:-d].copy()
+        tau[:d], noise2[:d] = tau[0], noise2[0]
     return WheelSide(d, tau, noise2)
 
 
