@@ -18,7 +18,8 @@ samples/s.
 - :func:`balance`: the reverse balance of eq. (22)–(25) — momentum increments and
   torques, every input but the wheel speed ``D`` samples late — and its filter ``P^n``
   as ``n`` first-order stages;
-- :func:`switched_first_order`: the combination of eq. (28) with its switched gain;
+- :func:`switched_first_order`: the combination of eq. (28) with its switched gain (the
+  paper's row; clutchcal's delay-matched form is :mod:`._fusion_kernels`);
 - :func:`scaling_inputs` and :func:`torque_constant_law`: the filtered inputs of the
   C_i law of eq. (26)–(27) over the idle-charging windows, and the law itself, held
   between its window samples;

@@ -31,6 +31,9 @@ from clutchcal.estimators.combined import (
     combination_gains,
     combined_estimate,
     combined_estimate_switched,
+    fused_estimate,
+    quantization_noise,
+    settle_factor,
 )
 from clutchcal.estimators.forward import (
     feedforward_form,
@@ -39,7 +42,9 @@ from clutchcal.estimators.forward import (
 )
 from clutchcal.estimators.nominal import nominal_torque
 from clutchcal.estimators.reverse import (
+    alignment,
     filter_law,
+    filter_time_constants,
     reverse_torque,
     wheel_speed_quantum,
 )
@@ -149,6 +154,10 @@ class ReverseInputs:
     shortest lag (``reverse_filter_time_constant``) leaves more quantization noise than
     ``[observer] reverse_torque_noise`` (the wheel side is too coarse there:
     :func:`~.reverse.filter_law`), run on the engine side too (``fallback`` marks them).
+    ``weight`` is the wheel side's weight K in clutchcal's combination per sample
+    (:func:`~.combined.fused_estimate`; 0 where ``degraded``, in the reverse filter's
+    settling after it, where gated, or where the innovation is within the wheel side's
+    own noise).
     """
 
     mode: np.ndarray | None = None
@@ -158,6 +167,7 @@ class ReverseInputs:
     bound: float = np.inf
     fallback: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
+    weight: np.ndarray | None = None           # K of clutchcal's combination per sample
 
 
 def torque_bound(log: Log, params: Params) -> float:
@@ -275,7 +285,102 @@ def reverse_inputs(log: Log, params: Params, wanted: set[str]) -> ReverseInputs:
     part.quantum = wheel_speed_quantum(log["wheel_speed"], log_dt(log), params)
     part.bound = torque_bound(log, params)
     part.fallback = np.zeros(len(log), dtype=bool)
+    if "combined" in wanted:
+        part.weight = np.zeros(len(log))
     return part
+
+
+@dataclass(frozen=True)
+class WheelSide:
+    """What clutchcal's combination needs of one segment's reverse path
+    (:func:`.combined.fused_estimate`): its input delay ``delay`` [samples], its
+    filter's lag ``tau`` per sample [s] (following the delayed sample's gear, like
+    :func:`._kernels.balance`) and the wheel speed's quantization noise ``noise2`` at
+    the clutch per sample [N² m²] (:func:`.combined.quantization_noise`)."""
+
+    delay: int
+    tau: np.ndarray
+    noise2: np.ndarray
+
+
+def wheel_side(mode: np.ndarray, ratio: np.ndarray, dt: float, params: Params,
+               quantum: float, *, offline: bool = False,
+               shaft_form: bool = False) -> WheelSide:
+    """:class:`WheelSide` of one segment, as :func:`.reverse.reverse_torque` runs it
+    (``mode``, ``ratio``: that segment's equation and engaged ratio). The shaft form
+    delays nothing and keeps ``reverse_filter_time_constant``; the offline (zero-phase)
+    form has no lag (and so no noise figure: the weight is then the innovation's)."""
+    n = mode.shape[0]
+    obs = params.observer
+    d = 0 if shaft_form else alignment(dt, params)[1]
+    # per run of one equation and ratio (a few per gear change), not per sample; then
+    # delayed by d like the balance's inputs
+    mode = np.asarray(mode)
+    ratio = np.asarray(ratio, dtype=np.float64)
+    change = np.empty(n, dtype=bool)
+    change[0] = True
+    np.not_equal(mode[1:], mode[:-1], out=change[1:])
+    change[1:] |= ratio[1:] != ratio[:-1]
+    starts = np.flatnonzero(change)
+    lens = np.diff(np.append(starts, n))
+    md, rt = mode[starts], ratio[starts]
+    if shaft_form:
+        tau_u = np.full(starts.size, float(obs.reverse_filter_time_constant))
+    elif offline:
+        tau_u = np.zeros(starts.size)
+    else:
+        tau_u = filter_time_constants(md, rt, filter_law(params, quantum))
+    noise_u = quantization_noise(md, rt, tau_u, quantum, obs.wheel_speed_period,
+                                 params.vehicle.equivalent_inertia)
+    tau, noise2 = np.repeat(tau_u, lens), np.repeat(noise_u, lens)
+    if d >= n:
+        tau[:], noise2[:] = tau[0], noise2[0]
+    elif d > 0:
+        tau[d:], noise2[d:] = tau[:-d].copy(), noise2[:-d].copy()
+        tau[:d], noise2[:d] = tau[0], noise2[0]
+    return WheelSide(d, tau, noise2)
+
+
+def wheel_sides(log: Log, params: Params, rev: ReverseInputs, *, offline: bool = False
+                ) -> list[WheelSide | None]:
+    """:class:`WheelSide` of every segment of ``log`` (None for one shorter than two
+    samples), for a caller that runs the combination again and again on the same
+    reverse estimate (the gain tuner, :mod:`clutchcal.calibration.gains`)."""
+    out: list[WheelSide | None] = []
+    dl, get = params.driveline, log.get
+    shaft_form = _shaft_form(log, params)
+    for s, e in log.segments:
+        if e - s < 2:
+            out.append(None)
+            continue
+        sl = slice(s, e)
+        s1, s2 = get("input_shaft1_speed"), get("input_shaft2_speed")
+        ratio = modes.engaged_ratio(rev.mode[sl], log["gear"][sl], log["wheel_speed"][sl],
+                                    None if s1 is None else s1[sl],
+                                    None if s2 is None else s2[sl],
+                                    dl.gear_ratios, dl.final_drive, thresholds=params.modes)
+        out.append(wheel_side(rev.mode[sl], ratio, segment_dt(log.time[sl]), params,
+                              rev.quantum or 0.0, offline=offline, shaft_form=shaft_form))
+    return out
+
+
+def combine(forward: np.ndarray, reverse: np.ndarray, unused: np.ndarray, side: WheelSide,
+            params: Params, dt: float, *, reference: bool = False,
+            out: np.ndarray | None = None, weight: np.ndarray | None = None
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """clutchcal's combination of one segment (:func:`.combined.fused_estimate`) with
+    the ``[observer]`` gains of ``params``: ``(T̂_ec, K)``."""
+    obs = params.observer
+    order = int(round(obs.reverse_filter_order))
+    return fused_estimate(forward, reverse, unused, side.tau, side.noise2, side.delay,
+                          order, dt, obs.feedback_gain, obs.feedback_gain_degraded,
+                          obs.fusion_gate, settle_factor(order, obs.fusion_settle_tolerance),
+                          reference=reference, out=out, weight=weight)
+
+
+def _shaft_form(log: Log, params: Params) -> bool:
+    return ("input_shaft1_speed" in log and "input_shaft2_speed" in log
+            and params.observer.shaft_acceleration > 0.5)
 
 
 def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.ndarray],
@@ -309,7 +414,8 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
         check_coarse = r_coarse > 0 and bool(np.any(all_r < r_coarse))
     obs_kw = _observer(params)
     obs = params.observer
-    gains = (obs.feedforward_gain, obs.feedback_gain, obs.feedback_gain_degraded)
+    gains = (obs.feedforward_gain, obs.paper_feedback_gain, obs.feedback_gain_degraded)
+    shaft_form = _shaft_form(log, params)
     for s, e in log.segments:
         sl = slice(s, e)
         if e - s < 2:
@@ -355,8 +461,17 @@ def run_segments(log: Log, params: Params, wanted: set[str], out: dict[str, np.n
                 rev.fallback[sl] = fb
             if rev.degraded is not None:
                 rev.degraded[sl] |= fb
-        for name, mask in (("combined", rev.degraded), ("combined_paper",
-                                                         rev.degraded_paper)):
+        if "combined" in out:      # clutchcal's: delay-matched, noise-weighted, fallback
+            side = wheel_side(mode[sl], ratio, dt, params, rev.quantum or 0.0,
+                              offline=offline, shaft_form=shaft_form)
+            c_seg, k_seg = combine(f_seg, r_seg, rev.degraded[sl], side, params, dt,
+                                   reference=reference,
+                                   out=None if reference else out["combined"][sl],
+                                   weight=None if reference else rev.weight[sl])
+            if reference:
+                out["combined"][sl] = c_seg
+                rev.weight[sl] = k_seg
+        for name, mask in (("combined_paper", rev.degraded_paper),):
             if name not in out:    # eq. (28)
                 continue
             r_use = r_seg      # the paper's row: its own condition only, no fallback
