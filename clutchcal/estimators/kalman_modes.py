@@ -7,13 +7,9 @@ against the input-shaft speed beyond ``[modes] dct_slip_threshold``).
 
 The engine clutch state and the degraded condition are those of
 :mod:`clutchcal.estimators.modes` (:func:`mode_signals`): the reported clutch flag
-(without one, :func:`~clutchcal.estimators.modes.log_clutch_state` from the speeds),
-except that a reported *locked* with the engine and motor speeds apart by more than
-``[modes] lock_speed_tolerance`` is taken as *slipping* where that lasts ``[modes]
-min_lock_time`` or longer (a late or wrong flag: the locked model cannot explain two
-speeds; a shorter disagreement is the two signals' timing skew in a fast speed change,
-or a crossing); degraded where a :data:`~clutchcal.estimators.modes.DEGRADING_FLAGS`
-flag is set or the driven wheels slip (:func:`~clutchcal.estimators.modes.wheel_slip`).
+confirmed by the speeds (:func:`~clutchcal.estimators.modes.confirm_reported`; without
+a flag, :func:`~clutchcal.estimators.modes.log_clutch_state` from the speeds);
+degraded where a :data:`~clutchcal.estimators.modes.DEGRADING_FLAGS` flag is set or the driven wheels slip (:func:`~clutchcal.estimators.modes.wheel_slip`).
 A degraded sample in gear is of kind *shift*: the transmission's torque on the motor
 is then a free state and the wheel side (braked, spinning) does not drive the
 engine-side estimate, which falls back on the engine and motor speeds alone.
@@ -29,7 +25,7 @@ import numpy as np
 from clutchcal.estimators import modes as _modes
 from clutchcal.estimators.modes import DEGRADING_FLAGS
 from clutchcal.params import Params
-from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log, runs
+from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
 
 NEUTRAL, COUPLED, SHIFT = 0, 1, 2
 
@@ -52,29 +48,16 @@ def estimate_torque_constant(log: Log, params: Params) -> float:
 
 # -- modes --------------------------------------------------------------------------
 
-def _speeds_apart(log: Log, tol: float) -> np.ndarray:
-    """(n,) bool: ``|ω_e - ω_m| > tol``."""
-    return np.abs(log["engine_speed"] - log["motor_speed"]) > tol
-
-
 def mode_signals(log: Log, params: Params) -> tuple[np.ndarray, np.ndarray]:
     """``(engine_clutch_state, degraded)`` of every sample, as the Kalman model uses
     them (module docstring): (n,) int64 and (n,) bool."""
     th = params.modes
     n = len(log)
-    # the reported flag as it is (clutch_state without speeds), then the speed check
-    # below; without a flag, the state derived from the speeds
-    st = (_modes.clutch_state(None, None, None, log["engine_clutch_state"])
-          if "engine_clutch_state" in log else _modes.log_clutch_state(log, th))
+    st = _modes.log_clutch_state(log, th)          # the flag confirmed by the speeds
     if st is None:
         ec = np.full(n, CLUTCH_SLIPPING, dtype=np.int64)
     else:
         ec = np.clip(st.astype(np.int64), CLUTCH_OPEN, CLUTCH_LOCKED)
-    if "engine_speed" in log and "motor_speed" in log and n > 2:
-        bad = (ec == CLUTCH_LOCKED) & _speeds_apart(log, th.lock_speed_tolerance)
-        for a, b in runs(bad, log.segments):
-            if log.time[b - 1] - log.time[a] >= th.min_lock_time:
-                ec[a:b] = CLUTCH_SLIPPING
     deg = np.zeros(n, dtype=bool)
     for f in DEGRADING_FLAGS:
         if f in log:
@@ -100,7 +83,6 @@ def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
         slip_threshold = params.modes.dct_slip_threshold
     if signals is None:
         signals = mode_signals(log, params)
-    n = len(log.time[sl])
     gear = np.rint(log.get("gear", 0.0)[sl]).astype(np.int64)
     c1 = log.get("clutch1_engaged", 0.0)[sl] > 0.5
     c2 = log.get("clutch2_engaged", 0.0)[sl] > 0.5

@@ -80,7 +80,7 @@ def clutch_state(engine_speed: np.ndarray | None, motor_speed: np.ndarray | None
         state = np.rint(reported).astype(np.int8)
         if engine_speed is None or motor_speed is None:
             return state
-        return confirm_reported(state, engine_speed, motor_speed, thresholds)
+        return confirm_reported(state, engine_speed, motor_speed, thresholds, time=time)
     if engine_speed is None or motor_speed is None:
         raise ValueError("clutch_state needs the speeds or the reported state")
     args = (engine_speed, motor_speed, clutch_torque_nominal)
@@ -111,33 +111,40 @@ def clutch_state(engine_speed: np.ndarray | None, motor_speed: np.ndarray | None
 
 
 def confirm_reported(state: np.ndarray, engine_speed: np.ndarray, motor_speed: np.ndarray,
-                     thresholds: Modes = DEFAULT_MODES) -> np.ndarray:
-    """The reported clutch state corrected by the speeds, sample by sample (causal).
+                     thresholds: Modes = DEFAULT_MODES, *, time: np.ndarray | None = None
+                     ) -> np.ndarray:
+    """The reported clutch state corrected by the speeds.
 
     Where the clutch is reported closed (slipping or locked), the engine runs and
-    ``|ω_e - ω_m| < lock_speed_tolerance``, it is *locked*; where it is reported locked
-    but the speeds differ by more, it is *slipping*. *Open* stays as reported, and so
-    does every sample where a speed is missing (NaN). The
-    flag of a real controller (and of the simulator's TCU) switches to locked some
-    40-70 ms after the speeds meet: read as slipping, that stretch feeds the clutch
-    map's capacity ramp into the feedforward of eq. (17)-(20), which then holds it
-    while locked (on the development fleet, seed 7: eq. 17-20's RMS 1.23 x the forward
-    observer's with the flag alone, 1.006 x with it confirmed by the speeds).
-    No minimum lock time applies here: the flag already says the clutch is closing, so
-    a speed crossing of a slipping clutch costs a few samples of "locked" at most.
+    ``|ω_e - ω_m| < lock_speed_tolerance``, it is *locked* at once (causal). The flag
+    of a real controller (and of the simulator's TCU) switches to locked some 40-70 ms
+    after the speeds meet: read as slipping, that stretch feeds the clutch map's
+    capacity ramp into the feedforward of eq. (17)-(20), which then holds it while
+    locked (development fleet, seed 7: eq. 17-20's RMS 1.23 x the forward observer's
+    with the flag alone, 1.006 x with it confirmed by the speeds). A speed crossing of
+    a slipping clutch costs a few samples of "locked" at most.
+
+    Where it is reported *locked* but the speeds are further apart, it is *slipping*
+    where that lasts ``min_lock_time`` or longer (with ``time``; a shorter
+    disagreement is the two signals' timing skew in a fast speed change): the locked
+    model cannot explain two speeds. *Open* stays as reported, and so does every
+    sample where a speed is missing (NaN).
     """
     out = np.asarray(state, dtype=np.int8).copy()
     n = out.shape[0]
     th = thresholds
+    apart = np.zeros(n, dtype=bool)
     for s in range(0, n, _CHUNK):
         sl = slice(s, min(s + _CHUNK, n))
         we, wm = (a if np.ndim(a) == 0 else a[sl] for a in (engine_speed, motor_speed))
         slip = np.abs(we - wm)
         agree = (slip < th.lock_speed_tolerance) & (we > th.engine_running_speed)
-        differ = slip >= th.lock_speed_tolerance               # NaN speeds: neither
         st = out[sl]
         st[(st != CLUTCH_OPEN) & agree] = CLUTCH_LOCKED
-        st[(st == CLUTCH_LOCKED) & differ] = CLUTCH_SLIPPING
+        apart[sl] = (st == CLUTCH_LOCKED) & (slip >= th.lock_speed_tolerance)  # NaN: no
+    for a, b in runs(apart, ((0, n),)):
+        if time is None or time[b - 1] - time[a] >= th.min_lock_time:
+            out[a:b] = CLUTCH_SLIPPING
     return out
 
 
@@ -146,7 +153,8 @@ def log_clutch_state(log, thresholds: Modes = DEFAULT_MODES) -> np.ndarray | Non
     neither ``engine_clutch_state`` nor both speeds)."""
     if "engine_clutch_state" in log:
         return clutch_state(log.get("engine_speed"), log.get("motor_speed"), None,
-                            log["engine_clutch_state"], thresholds=thresholds)
+                            log["engine_clutch_state"], time=log.time,
+                            thresholds=thresholds)
     if "engine_speed" not in log or "motor_speed" not in log:
         return None
     return clutch_state(log["engine_speed"], log["motor_speed"],
