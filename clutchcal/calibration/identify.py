@@ -129,7 +129,8 @@ class Identification:
         return rows
 
 
-def identify(logs: Sequence[Log], params: Params) -> Identification:
+def identify(logs: Sequence[Log], params: Params, *,
+             sensor_inertia: float | None = None) -> Identification:
     """Identify drive shaft, vehicle inertia, road load, wheel-speed timing and speed
     noise from ``logs`` (module docstring). Never raises for a fit that cannot be made;
     see :attr:`Identification.skipped`."""
@@ -148,14 +149,15 @@ def identify(logs: Sequence[Log], params: Params) -> Identification:
     except CalibrationError as e:
         skipped.append(("wheel_speed_latency", e.what))
     try:
-        jv, krr, cda = fit_road_load(logs, params, latency=latency)
+        jv, krr, cda = fit_road_load(logs, params, latency=latency,
+                                     sensor_inertia=sensor_inertia)
         fits["equivalent_inertia"], fits["rolling_resistance"], fits["drag_area"] = \
             jv, krr, cda
     except CalibrationError as e:
         skipped += [(n, e.what) for n in ("equivalent_inertia", "rolling_resistance",
                                           "drag_area")]
     try:
-        k, b = fit_shaft(logs, params, latency=latency)
+        k, b = fit_shaft(logs, params, latency=latency, sensor_inertia=sensor_inertia)
         fits["shaft_stiffness"], fits["shaft_damping"] = k, b
     except CalibrationError as e:
         skipped += [("shaft_stiffness", e.what), ("shaft_damping", e.what)]

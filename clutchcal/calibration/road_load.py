@@ -1,35 +1,39 @@
 """Vehicle equivalent inertia J_v and road load (eq. 6, 13), grade as a nuisance.
 
-With the engine clutch open and one gear locked (ratio ``R = i_t i_f``), the motor
+With one gear locked (ratio ``R = i_t i_f``), the gearbox's input torque ``T_in``
 drives transmission and vehicle together; summing eq. (10)–(13) over both sides of the
 drive shafts, their torque cancels:
 
-    R T_m = J_t ω̇_t + J_v ω̇_w + r_w (K_rr m g cos γ + m g sin γ + ½ ρ C_dA v²)
+    R T_in = J_t ω̇_t + J_v ω̇_w + r_w (K_rr m g cos γ + m g sin γ + ½ ρ C_dA v²)
 
-With both sides through one zero-phase low-pass (:data:`CUTOFF_HZ`, which also
-averages the wheel speed's quantization away), the transmission side's acceleration
-from the motor speed and the vehicle's from the wheel speed (held-free, shifted back
-by its latency; not ω̇_t, which leads it by the twist's θ̈ in every tip-in):
+``T_in`` is the motor's torque with the engine clutch open; where the log has the
+flywheel torque sensor (a calibration vehicle's, the one J_s is calibrated with) it is
+``T_m + T_ec``, the engine clutch's torque measured (:func:`drive_torque`), and every
+in-gear span enters whatever the engine clutch does: the accelerations in gear with
+the engine on, not only the motor-only ones. Every term through one zero-phase
+low-pass (:data:`CUTOFF_HZ`, which also averages the wheel speed's quantization
+away), each derivative taken before the filter so that the relation holds to the
+span's edges; the transmission side's acceleration from the motor speed and the
+vehicle's from the wheel speed (held-free, shifted back by its latency; not ω̇_t,
+which leads it by the twist's θ̈ in every tip-in):
 
-    R T_m − J_t ω̇_t = J_v ω̇_w + C_dA (½ ρ r_w³ ω_w²) + c_w                (fit)
+    R T_in − J_t ω̇_t = J_v ω̇_w + C_dA (½ ρ r_w³ ω_w²) + c(x)               (fit)
 
 ``J_t = (J_m + J_e,k) R²`` is the parameter file's transmission side (gear on shaft
 k), so the ``J_v`` found is the one that closes the estimator's own balance. The grade
-γ and the wind are unknown: each window ``w`` gets its own constant
-``c_w = r_w m g (K_rr + sin γ_w)`` (windows at most ``max_window`` long, so a grade
-that varies slowly is constant within one), and, in the J_v fit, its own linear drift
-(a slowly varying offset: the road's grade and the wind changing within the window). J_v is then identified from the torque
-changing *within* windows (tip-ins, tip-outs, regenerative coasting steps), in a first
-fit with the parameter file's C_dA (drag changes little within a window; a free C_dA
-there picks up any wind gust and passes it to J_v); then C_dA from the speed changing
-within the windows, J_v given, and K_rr from the constants, assuming the road is
-level on most of the windows: ``K_rr`` is the duration-weighted median of
-``c_w / (r_w m g)``. A headwind gust during a tip-in is a load the model cannot tell
-from inertia; windows whose own J_v disagree beyond their errors inflate the standard
-error (Birge ratio, :func:`_birge`); with three or more such windows the most deviant
-is set aside while they disagree (:data:`MAX_BIRGE`), with two the J_v is then not
-identifiable rather than wrong. Samples with a brake, ABS or TCS active are left out (friction
-brake torque and wheel spin are not in the balance).
+γ and the wind are unknown: ``c(x) = r_w m g (K_rr cos γ + sin γ)`` is a function of
+the position ``x`` (:mod:`clutchcal.calibration.grade`: piecewise linear over the
+distance travelled, shared by all windows that pass a place), fitted with J_v and
+the parameter file's C_dA (a free C_dA picks up the wind's gusts and passes them to
+J_v). J_v is thus determined by the acceleration changing at one place — tip-ins,
+tip-outs, shifts — over the windows where the drive torque swings
+(:data:`MIN_SWING_SHARE`); its standard error is the autocorrelation-consistent one,
+the jackknife over windows is reported beside it. Then C_dA from the speed changing
+within the windows (at most ``max_window`` long), J_v given, each window with its own
+constant ``c_w``, and K_rr from the constants, assuming the road is level on most of
+the windows: ``K_rr`` is the duration-weighted median of ``c_w / (r_w m g)``. Samples
+with a brake, ABS or TCS active are left out (friction brake torque and wheel spin are
+not in the balance).
 
 What the logs do not determine (relative standard error above the limits, or outside
 the physical bounds) is reported as not identifiable, with no value.
@@ -42,6 +46,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from clutchcal.calibration.derivative import lowpass
+from clutchcal.calibration.grade import KNOT_SPACING, hat_basis, inertia_fit
 from clutchcal.calibration.in_gear import decimation, gear_spans
 from clutchcal.calibration.lsq import linear_fit
 from clutchcal.calibration.result import FitResult, Window
@@ -57,15 +62,20 @@ CUTOFF_HZ = 1.0
 INERTIA_BOUNDS = (10.0, 2000.0)
 ROLLING_BOUNDS = (0.0, 0.05)
 DRAG_BOUNDS = (0.0, 3.0)
-#: Largest relative standard errors for J_v and C_dA to count as identified [-].
-MAX_INERTIA_RSE = 0.05
+#: Largest relative standard error for J_v to count as identified [-]: the 3 % the
+#: reverse path needs of J_v (issue 12) at 1.5 standard errors.
+MAX_INERTIA_RSE = 0.02
+#: Windows whose drive torque swings by less than this share of the largest swing
+#: carry no information on J_v, only the grade's, and are left out of its fit [-].
+MIN_SWING_SHARE = 0.25
+#: Largest relative standard error for C_dA to count as identified [-].
 MAX_DRAG_RSE = 0.3
-#: Birge ratio above which the most deviant of three or more windows is set aside [-].
-MAX_BIRGE = 2.0
 #: Fewest windows for K_rr (the median of per-window constants) and C_d·A [-].
 MIN_ROLLING_WINDOWS = 3
 
 NEEDS = ("motor_speed", "wheel_speed", "motor_torque", "gear")
+#: The flywheel torque sensor: with it, the engine clutch's torque is measured.
+TORQUE_SENSOR = ("flywheel_torque_raw", "engine_speed")
 _EXCLUDE_FLAGS = ("brake_active", "abs_active", "tcs_active")
 
 
@@ -76,56 +86,114 @@ def _shaft_inertia(params: Params, gear: int) -> float:
     return (d.motor_inertia + je) * d.total_ratio(gear) ** 2
 
 
+def uses_torque_sensor(lg: Log) -> bool:
+    """Whether the balance of ``lg`` adds the engine clutch's torque from the flywheel
+    torque sensor (``flywheel_torque_raw`` and ``engine_speed`` logged): then every
+    in-gear span enters, whatever the engine clutch does."""
+    return all(n in lg for n in TORQUE_SENSOR)
+
+
+def drive_torque(lg: Log, i0: int, i1: int, sensor_inertia: float | None) -> np.ndarray:
+    """Torque into the gearbox's input over ``[i0, i1)`` [N m]: ``T_m``, plus the
+    engine clutch's ``T_ec = T_raw − J_s ω̇_e`` (eq. 14's sensor, its inertia J_s
+    compensated; ``sensor_inertia`` None counts it 0) where the torque sensor is logged
+    (:func:`uses_torque_sensor`)."""
+    tm = np.asarray(lg["motor_torque"][i0:i1], dtype=np.float64)
+    if not uses_torque_sensor(lg):
+        return tm
+    tec = np.asarray(lg["flywheel_torque_raw"][i0:i1], dtype=np.float64)
+    if sensor_inertia:
+        tec = tec - sensor_inertia * np.gradient(
+            np.asarray(lg["engine_speed"][i0:i1], dtype=np.float64), lg.time[i0:i1])
+    return tm + tec
+
+
+def distance(lg: Log, wheel_radius: float, grid: tuple[int, int] | None = None
+             ) -> np.ndarray:
+    """Distance travelled [m] from the log's start: ``r_w ∫ ω_w dt`` of the held-free
+    wheel speed (restarting at 0 in each segment of a log with gaps, where the position
+    is lost)."""
+    if grid is None:
+        grid = update_grid(lg, "wheel_speed")[:2]
+    t = lg.time
+    out = np.zeros(t.size)
+    for a, b in lg.segments or ((0, t.size),):
+        w = held_free(t, lg["wheel_speed"], a, b, grid)
+        step = 0.5 * (w[1:] + w[:-1]) * np.diff(t[a:b])
+        out[a:b] = wheel_radius * np.concatenate([[0.0], np.cumsum(step)])
+    return out
+
+
 def _windows(lg: Log, params: Params, *, cutoff_hz: float, min_span: float,
-             max_window: float, edge_s: float, latency: float = 0.0):
-    """Per window of ``lg``: time, ω̇_w, ½ρ r_w³ ω_w², R T_m − J_t ω̇_t (low-passed,
+             max_window: float, edge_s: float, latency: float = 0.0,
+             sensor_inertia: float | None = None, knot_spacing: float = KNOT_SPACING):
+    """Per window of ``lg``: time, ω̇_w, ½ρ r_w³ ω_w², R T_in − J_t ω̇_t (low-passed,
     the filter's edges cut; the wheel speed held-free and shifted back by its
-    ``latency`` behind the motor speed)."""
+    ``latency`` behind the motor speed; ``T_in`` of :func:`drive_torque`)."""
     if not all(n in lg for n in NEEDS):
         return
     veh = params.vehicle
     r, rho = veh.wheel_radius, veh.air_density
     fs = 1.0 / lg.dt
     k = int(np.ceil(edge_s * fs))
-    state, _ = clutch_state(lg)
-    ok = state == CLUTCH_OPEN
+    if uses_torque_sensor(lg):
+        ok = np.ones(lg.time.size, dtype=bool)
+    else:
+        state, _ = clutch_state(lg)
+        ok = state == CLUTCH_OPEN
     for flag in _EXCLUDE_FLAGS:
         if flag in lg:
             ok &= lg[flag] < 0.5
     gm = update_grid(lg, "motor_speed")[:2]
     gw = update_grid(lg, "wheel_speed")[:2]
     t = lg.time
+    dist = distance(lg, r, gw)
+    lg_key = lg.source
     for sp in gear_spans(lg, params, mask=ok, min_duration=min_span + 2 * edge_s):
-        n_split = max(1, int(np.ceil((t[sp.i1 - 1] - t[sp.i0]) / max_window)))
-        bounds = np.linspace(sp.i0, sp.i1, n_split + 1).astype(int)
-        for i0, i1 in zip(bounds[:-1], bounds[1:]):
-            if i1 - i0 < 2 * k + 10:
+        # the whole span through one filter, every term of the balance filtered as it
+        # is (derivatives before the filter, so that the relation holds to the edges)
+        i0, i1 = sp.i0, sp.i1
+        tt = t[i0:i1]
+        wt = held_free(t, lg["motor_speed"], i0, i1, gm) / sp.ratio
+        ww = held_free(t, lg["wheel_speed"], i0, i1, gw)
+        ww = np.interp(tt + latency, tt, ww)
+
+        def filt(z):
+            return lowpass(z, fs, cutoff_hz=cutoff_hz)
+
+        acc_w = filt(np.gradient(ww, tt))
+        y = filt(sp.ratio * drive_torque(lg, i0, i1, sensor_inertia)
+                 - _shaft_inertia(params, sp.gear) * np.gradient(wt, tt))
+        drag = filt(0.5 * rho * r ** 3 * ww * np.abs(ww))
+        B, ids = hat_basis(dist[i0:i1], knot_spacing)
+        B = np.column_stack([filt(c) for c in B.T])
+        keys = [(lg_key, int(j)) for j in ids]
+        n_split = max(1, int(np.ceil((tt[-1] - tt[0] - 2 * edge_s) / max_window)))
+        bounds = np.linspace(k, tt.size - k, n_split + 1).astype(int)
+        q = decimation(fs, 5.0 * cutoff_hz)                        # low-passed
+        for j0, j1 in zip(bounds[:-1], bounds[1:]):
+            if j1 - j0 < 10 * q:
                 continue
-            tt = t[i0:i1]
-            wt = lowpass(held_free(t, lg["motor_speed"], i0, i1, gm) / sp.ratio, fs,
-                         cutoff_hz=cutoff_hz)
-            ww = held_free(t, lg["wheel_speed"], i0, i1, gw)
-            ww = lowpass(np.interp(tt + latency, tt, ww), fs, cutoff_hz=cutoff_hz)
-            acc_w = np.gradient(ww, tt)
-            y = lowpass(sp.ratio * lg["motor_torque"][i0:i1], fs, cutoff_hz=cutoff_hz)
-            y = y - _shaft_inertia(params, sp.gear) * np.gradient(wt, tt)
-            drag = 0.5 * rho * r ** 3 * ww * np.abs(ww)
-            sl = slice(k, tt.size - k, decimation(fs, 5.0 * cutoff_hz))   # low-passed
-            yield tt[sl], acc_w[sl], drag[sl], y[sl]
+            sl = slice(j0, j1, q)
+            Bs = B[sl]
+            used = np.flatnonzero(np.abs(Bs).max(axis=0) > 1e-6)
+            yield (tt[sl], acc_w[sl], drag[sl], y[sl], Bs[:, used],
+                   [keys[u] for u in used])
 
 
 def road_load_trace(log: Log, params: Params, inertia: FitResult, drag: FitResult, *,
                     cutoff_hz: float = CUTOFF_HZ, min_span: float = 2.0,
-                    max_window: float = 15.0, edge_s: float = 0.8, latency: float = 0.0
-                    ) -> dict[str, np.ndarray] | None:
+                    max_window: float = 15.0, edge_s: float = 0.8, latency: float = 0.0,
+                    sensor_inertia: float | None = None) -> dict[str, np.ndarray] | None:
     """The window of ``log`` where the drive torque varies most, measured
     ``R T_m − J_t ω̇_t`` against the fitted ``J_v ω̇ + C_dA ½ρ r³ ω² + c`` [N m] (its
     constant ``c`` the window's mean residual); None without a window."""
     if not inertia.success:
         return None
     best = None
-    for tt, acc, dr, y in _windows(log, params, cutoff_hz=cutoff_hz, min_span=min_span,
-                                   max_window=max_window, edge_s=edge_s, latency=latency):
+    for tt, acc, dr, y, _, _ in _windows(log, params, cutoff_hz=cutoff_hz, min_span=min_span,
+                                   max_window=max_window, edge_s=edge_s, latency=latency,
+                                   sensor_inertia=sensor_inertia):
         spread = float(np.ptp(y))
         if best is None or spread > best[0]:
             best = (spread, tt, acc, dr, y)
@@ -136,59 +204,11 @@ def road_load_trace(log: Log, params: Params, inertia: FitResult, drag: FitResul
     return {"time": tt, "measured": y, "model": model + float(np.mean(y - model))}
 
 
-def _window_estimates(blocks, lags, jv: float, cda: float, *, max_rse: float = 0.2
-                      ) -> list[tuple[int, float, float]]:
-    """``(window, J_v, stderr)`` of each window that determines J_v on its own to
-    ``max_rse`` and where the drive torque swings by at least a quarter of the largest
-    swing (10 N m at least); elsewhere a window's J_v is its unmodelled load's."""
-    est = []
-    swing = [float(np.ptp(y)) for _, _, y in blocks]
-    for j, ((acc, drag, y), L, sw) in enumerate(zip(blocks, lags, swing)):
-        if sw < max(0.25 * max(swing), 10.0):
-            continue
-        X = np.column_stack([acc, np.ones_like(acc), np.linspace(-1.0, 1.0, acc.size)])
-        try:
-            f = linear_fit([(X, y - cda * drag)], hac_lags=int(L), intercept_column=1)
-        except np.linalg.LinAlgError:
-            continue
-        v, se = float(f.coef[0]), float(f.stderr[0])
-        if np.isfinite(se) and se > 0 and abs(se / jv) <= max_rse:
-            est.append((j, v, se))
-    return est
-
-
-def _birge(est: list[tuple[int, float, float]], jv: float) -> tuple[float, float]:
-    """Birge ratio ``sqrt(χ²/dof)`` of the window estimates about ``jv`` and the
-    standard error they give the mean (the weighted mean's, at least the scatter/√n),
-    times that ratio; (1, 0) for fewer than two windows."""
-    if len(est) < 2:
-        return 1.0, 0.0
-    _, v, se = (np.array(c) for c in zip(*est))
-    birge = float(np.sqrt(np.sum(((v - jv) / se) ** 2) / (len(est) - 1)))
-    mean_se = max(float(1.0 / np.sqrt(np.sum(se ** -2.0))),
-                  float(np.std(v, ddof=1)) / np.sqrt(v.size) / birge)
-    return birge, birge * mean_se
-
-
-def _inertia_fit(blocks, lags, cda: float, exclude: set[int]):
-    """J_v over the windows not in ``exclude``, each with its own constant and linear
-    drift; drag from ``cda``. (Excluded windows are left out whole: their unexplained
-    residual would otherwise enter the white-noise floor of J_v's standard error.)"""
-    keep = [j for j in range(len(blocks)) if j not in exclude] or list(range(len(blocks)))
-    nw = len(keep)
-    mats = []
-    for i, j in enumerate(keep):
-        acc, drag, y = blocks[j]
-        X = np.zeros((y.size, 1 + 2 * nw))
-        X[:, 0], X[:, 1 + i] = acc, 1.0
-        X[:, 1 + nw + i] = np.linspace(-1.0, 1.0, y.size)   # the load's slow drift
-        mats.append((X, y - cda * drag))
-    return linear_fit(mats, hac_lags=[lags[j] for j in keep], intercept_column=1)
-
-
 def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
                   cutoff_hz: float = CUTOFF_HZ, min_span: float = 2.0,
-                  max_window: float = 15.0, edge_s: float = 0.8, hac_lag_s: float = 1.0
+                  max_window: float = 15.0, edge_s: float = 0.8, hac_lag_s: float = 1.0,
+                  sensor_inertia: float | None = None, knot_spacing: float = KNOT_SPACING,
+                  max_inertia_rse: float = MAX_INERTIA_RSE
                   ) -> tuple[FitResult, FitResult, FitResult]:
     """Fit J_v, K_rr and C_dA over the in-gear, engine-clutch-open spans.
 
@@ -211,6 +231,14 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
         Time cut at both ends of a window after filtering [s].
     hac_lag_s
         Bandwidth of the autocorrelation-consistent standard errors [s].
+    sensor_inertia
+        J_s of the flywheel torque sensor [kg m²] (calibrated on the same logs), for
+        the engine clutch's torque in logs that have the sensor (:func:`drive_torque`).
+    knot_spacing
+        Knot spacing of the grade profile over distance [m]
+        (:data:`~clutchcal.calibration.grade.KNOT_SPACING`).
+    max_inertia_rse
+        Largest relative standard error of an identified J_v [-].
 
     Returns
     -------
@@ -225,12 +253,14 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
     """
     veh = params.vehicle
     r, m = veh.wheel_radius, veh.mass
-    blocks, lags, windows, weights = [], [], [], []
+    blocks, lags, windows, weights, grade_blocks = [], [], [], [], []
     for lg in logs:
-        for tt, acc, drag, y in _windows(lg, params, cutoff_hz=cutoff_hz, min_span=min_span,
-                                         max_window=max_window, edge_s=edge_s,
-                                         latency=latency):
+        for tt, acc, drag, y, B, keys in _windows(
+                lg, params, cutoff_hz=cutoff_hz, min_span=min_span, max_window=max_window,
+                edge_s=edge_s, latency=latency, sensor_inertia=sensor_inertia,
+                knot_spacing=knot_spacing):
             blocks.append((acc, drag, y))
+            grade_blocks.append((acc, y - veh.drag_area * drag, B, keys))
             lags.append(max(1, int(round(hac_lag_s / float(np.median(np.diff(tt)))))))
             windows.append(Window(lg.source, float(tt[0]), float(tt[-1]), int(tt.size)))
             weights.append(float(tt[-1] - tt[0]))
@@ -241,27 +271,16 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
             hint="needs motor-only driving with the torque changing (motor_torque, "
             "motor_speed, wheel_speed, gear)")
     nw = len(blocks)
-    cda0 = veh.drag_area          # stage 1: J_v, with the parameter file's drag
-    fit1 = _inertia_fit(blocks, lags, cda0, set())
-    jv = float(fit1.coef[0])
-    est = _window_estimates(blocks, lags, jv, cda0)
-    n_inf, dropped = len(est), []
-    # only windows where the drive torque swings inform J_v (elsewhere the acceleration
-    # follows the loads the model lacks); the others keep their constants for K_rr
-    quiet = set(range(len(blocks))) - {e[0] for e in est} if est else set()
-    if quiet:
-        fit1 = _inertia_fit(blocks, lags, cda0, quiet)
-        jv = float(fit1.coef[0])
-    # a window that disagrees with the others beyond their errors (a headwind gust in
-    # its tip-in) is set aside while three or more remain and they still disagree
-    while len(est) >= 3 and _birge(est, jv)[0] > MAX_BIRGE:
-        v = np.array([e[1] for e in est])
-        worst = int(np.argmax(np.abs(v - np.median(v)) / np.array([e[2] for e in est])))
-        dropped.append(est.pop(worst)[0])
-        fit1 = _inertia_fit(blocks, lags, cda0, quiet | set(dropped))
-        jv = float(fit1.coef[0])
-    birge, spread_se = _birge(est, jv)
-    jv_se = max(float(fit1.stderr[0]), spread_se)
+    # stage 1: J_v, the grade a function of position, the parameter file's drag (a free
+    # C_d·A picks up the wind's gusts and passes them to J_v)
+    # (only windows where the drive torque swings: in the others, e.g. a cruise
+    # controller holding the speed while the grade changes, the acceleration is the
+    # grade's, and what the grade profile misses of it pulls J_v toward zero)
+    swing = np.array([float(np.ptp(y)) for _, _, y in blocks])
+    informative = [j for j in range(nw) if swing[j] >= MIN_SWING_SHARE * swing.max()]
+    f1 = inertia_fit([grade_blocks[j] for j in informative],
+                     [lags[j] for j in informative])
+    jv, jv_se = f1.value, f1.stderr_hac
     mats = []                     # stage 2: drag and the windows' constants, J_v given
     for j, (acc, drag, y) in enumerate(blocks):
         X = np.zeros((y.size, 1 + nw))
@@ -302,10 +321,14 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
                          extra=extra or {}, **common)
 
     inertia = result("equivalent_inertia", jv, jv_se, "kg m^2", INERTIA_BOUNDS,
-                     MAX_INERTIA_RSE, "J_v", fit1.n_effective[0],
+                     max_inertia_rse, "J_v", f1.n_effective,
                      extra={"cutoff_hz": float(cutoff_hz), "windows_used": nw,
-                            "informative_windows": n_inf, "set_aside_windows": len(dropped),
-                            "birge_ratio": birge})
+                            "grade_knots": f1.nuisance,
+                            "knot_spacing_m": float(knot_spacing),
+                            "informative_windows": len(informative),
+                            "stderr_hac": f1.stderr_hac,
+                            "stderr_jackknife": f1.stderr_jackknife,
+                            "torque_sensor": int(any(uses_torque_sensor(lg) for lg in logs))})
     drag = result("drag_area", cda, cda_se, "m^2", DRAG_BOUNDS, MAX_DRAG_RSE, "C_d·A",
                   fit.n_effective[0], ok_extra=nw >= MIN_ROLLING_WINDOWS,
                   why=f"{nw} window(s), fewer than {MIN_ROLLING_WINDOWS}: within one "

@@ -251,7 +251,8 @@ def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
         skipped.append(("torque_constant", e.what))
     ident = None
     if identify_vehicle and logs:
-        ident = identify(logs, params)
+        ident = identify(logs, params, sensor_inertia=sensor.value
+                         if sensor is not None and sensor.success else None)
     elif identify_vehicle:
         skipped.append(("vehicle identification", "needs the whole logs, not their "
                         "calibration windows"))

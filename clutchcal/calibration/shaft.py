@@ -11,6 +11,11 @@ driven by the motor alone (no engine torque map, no C_i in the way):
 
     J_t ω̇_t = i_t i_f T_m − T_o                                        (10)–(12)
 
+Where the log has the flywheel torque sensor (a calibration vehicle's), the engine
+clutch's torque is measured, ``T_m`` becomes ``T_m + T_ec``
+(:func:`~.road_load.drive_torque`) and the spans with the engine clutch closed enter
+too: the tip-ins and shifts with the engine on ring as well.
+
 where ``J_t`` is everything on that side seen at the transmission output (motor rotor,
 input shafts, gears; ``(J_m + J_e) (i_t i_f)²`` in the parameter file's terms, but
 fitted here, since a model's effective inertia is rarely right to the 10 % that would
@@ -50,6 +55,7 @@ from scipy.signal import butter, sosfiltfilt
 
 from clutchcal.calibration.in_gear import decimation, gear_spans
 from clutchcal.calibration.lsq import linear_fit
+from clutchcal.calibration.road_load import drive_torque, uses_torque_sensor
 from clutchcal.calibration.result import FitResult, Window
 from clutchcal.calibration.sensor_timing import held_free, update_grid
 from clutchcal.calibration.windows import clutch_state
@@ -115,10 +121,15 @@ def _integral4(x: np.ndarray, dt: float) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(step)])
 
 
-def _open_calm(log: Log) -> np.ndarray:
-    """Engine clutch open, no ABS or TCS intervention."""
-    state, _ = clutch_state(log)
-    calm = state == CLUTCH_OPEN
+def _open_calm(log: Log, torque_sensor: bool = False) -> np.ndarray:
+    """Engine clutch open (with ``torque_sensor``, any state where the flywheel torque
+    sensor gives the engine clutch's torque, :func:`~.road_load.uses_torque_sensor`),
+    no ABS or TCS intervention."""
+    if torque_sensor and uses_torque_sensor(log):
+        calm = np.ones(log.time.size, dtype=bool)
+    else:
+        state, _ = clutch_state(log)
+        calm = state == CLUTCH_OPEN
     for flag in ("abs_active", "tcs_active"):
         if flag in log:
             calm &= log[flag] < 0.5
@@ -136,7 +147,7 @@ def shaft_trace(log: Log, params: Params, stiffness: FitResult, damping: FitResu
     band = (stiffness.extra["band_low_hz"], stiffness.extra["band_high_hz"])
     k = int(np.ceil(edge_s / log.dt))
     best = None
-    for sp in gear_spans(log, params, mask=_open_calm(log),
+    for sp in gear_spans(log, params, mask=_open_calm(log, True),
                          min_duration=min_span + 2 * edge_s):
         f = span_columns(log, sp, latency=latency, band_hz=band)
         energy = float(np.sum(f[1][k:-k] ** 2))
@@ -154,9 +165,12 @@ def shaft_trace(log: Log, params: Params, stiffness: FitResult, damping: FitResu
 
 
 def span_columns(log: Log, sp, *, latency: float, band_hz: tuple[float, float] = BAND_HZ,
-                 grids: tuple | None = None) -> list[np.ndarray]:
-    """Band-passed ``[ω̇_t, θ, θ̇, R T_m]`` over one in-gear span (the columns of the
-    fit, whole span; the caller cuts the filter's edges)."""
+                 grids: tuple | None = None, sensor_inertia: float | None = None
+                 ) -> list[np.ndarray]:
+    """Band-passed ``[ω̇_t, θ, θ̇, R T_in]`` over one in-gear span (the columns of the
+    fit, whole span; the caller cuts the filter's edges; ``T_in`` the motor's torque
+    plus the engine clutch's where the torque sensor is logged,
+    :func:`~.road_load.drive_torque`)."""
     if grids is None:
         grids = (update_grid(log, "motor_speed")[:2],
                  update_grid(log, "wheel_speed")[:2])
@@ -171,15 +185,16 @@ def span_columns(log: Log, sp, *, latency: float, band_hz: tuple[float, float] =
     dt = log.dt
     theta = _integral4(rate, dt)
     acc = _derivative4(wt, dt)
-    y = sp.ratio * log["motor_torque"][i0:i1]
+    y = sp.ratio * drive_torque(log, i0, i1, sensor_inertia)
     return [_bandpass(c, fs, band_hz) for c in (acc, theta, rate, y)]
 
 
 def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
               band_hz: tuple[float, float] = BAND_HZ, min_span: float = 1.0,
               edge_s: float = 0.5, hac_lag_s: float = 0.3,
-              max_relative_stderr: float = MAX_RELATIVE_STDERR) -> tuple[FitResult,
-                                                                           FitResult]:
+              max_relative_stderr: float = MAX_RELATIVE_STDERR,
+              sensor_inertia: float | None = None, torque_sensor: bool = True
+              ) -> tuple[FitResult, FitResult]:
     """Fit k_o and b_o of eq. (12) over the in-gear, engine-clutch-open spans.
 
     Parameters
@@ -203,6 +218,12 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
         Bandwidth of the autocorrelation-consistent standard errors [s].
     max_relative_stderr
         Largest relative standard error of k_o for it to count as identified.
+    sensor_inertia
+        J_s of the flywheel torque sensor [kg m²], for the engine clutch's torque in
+        logs that have the sensor (:func:`~.road_load.drive_torque`).
+    torque_sensor
+        Also fit the spans with the engine clutch closed where the flywheel torque
+        sensor is logged (the engine clutch's torque added to the motor's).
 
     Returns
     -------
@@ -224,13 +245,14 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
             continue
         fs = 1.0 / lg.dt
         k = int(np.ceil(edge_s * fs))
-        calm = _open_calm(lg)
+        calm = _open_calm(lg, torque_sensor)
         gw = update_grid(lg, "wheel_speed")[:2]
         gm = update_grid(lg, "motor_speed")[:2]
         t = lg.time
         for sp in gear_spans(lg, params, mask=calm, min_duration=min_span + 2 * edge_s):
             tt = t[sp.i0:sp.i1]
-            f = span_columns(lg, sp, latency=latency, band_hz=band_hz, grids=(gm, gw))
+            f = span_columns(lg, sp, latency=latency, band_hz=band_hz, grids=(gm, gw),
+                             sensor_inertia=sensor_inertia)
             q = decimation(fs, band_hz[1])            # band-limited: no need for more
             sl = slice(k, tt.size - k, q)
             n_used = len(range(*sl.indices(tt.size)))
