@@ -31,11 +31,11 @@ def fleet_case(request):
                    sensors=vehicle.sensors, cache=False)
     js = fit_sensor_inertia([log])
     ident = identify([log], vehicle.params, sensor_inertia=js.value if js.success else None)
-    return ident, truth_summary(vehicle)
+    return ident, truth_summary(vehicle), log, vehicle.params
 
 
 def test_fleet_vehicle_inertia_within_3_percent(fleet_case):
-    ident, truth = fleet_case
+    ident, truth, *_ = fleet_case
     jv = ident.fits["equivalent_inertia"]
     assert jv.success, jv.message
     assert abs(jv.value / truth["equivalent_inertia"] - 1) < 0.03
@@ -44,17 +44,29 @@ def test_fleet_vehicle_inertia_within_3_percent(fleet_case):
 
 
 def test_fleet_vehicle_stiffness_within_10_percent(fleet_case):
-    ident, truth = fleet_case
+    ident, truth, *_ = fleet_case
     k = ident.fits["shaft_stiffness"]
     assert k.success, k.message
     assert abs(k.value / truth["shaft_stiffness"] - 1) < 0.10
 
 
 def test_fleet_vehicle_latency_within_2_ms(fleet_case):
-    ident, truth = fleet_case
+    ident, truth, *_ = fleet_case
     lat = ident.fits["wheel_speed_latency"]
     assert lat.success, lat.message
     assert abs(lat.value - truth["wheel_speed_latency_behind_motor"]) < 0.002
+
+
+def test_the_report_figure_of_the_inertia_fit_closes_the_balance(fleet_case):
+    from clutchcal.calibration.road_load import road_load_trace
+
+    ident, _, log, params = fleet_case
+    f = ident.fits
+    lat = f["wheel_speed_latency"].value
+    tr = road_load_trace(log, params, f["equivalent_inertia"], f["drag_area"], latency=lat)
+    assert tr is not None
+    miss = np.sqrt(np.mean((tr["measured"] - tr["model"]) ** 2))
+    assert miss < 0.05 * np.ptp(tr["measured"])
 
 
 def _grade_case(rng, *, steps: bool):

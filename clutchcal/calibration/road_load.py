@@ -184,24 +184,30 @@ def _windows(lg: Log, params: Params, *, cutoff_hz: float, min_span: float,
 def road_load_trace(log: Log, params: Params, inertia: FitResult, drag: FitResult, *,
                     cutoff_hz: float = CUTOFF_HZ, min_span: float = 2.0,
                     max_window: float = 15.0, edge_s: float = 0.8, latency: float = 0.0,
-                    sensor_inertia: float | None = None) -> dict[str, np.ndarray] | None:
+                    sensor_inertia: float | None = None,
+                    knot_spacing: float = KNOT_SPACING) -> dict[str, np.ndarray] | None:
     """The window of ``log`` where the drive torque varies most, measured
-    ``R T_m − J_t ω̇_t`` against the fitted ``J_v ω̇ + C_dA ½ρ r³ ω² + c`` [N m] (its
-    constant ``c`` the window's mean residual); None without a window."""
+    ``R T_in − J_t ω̇_t`` against the fitted ``J_v ω̇ + C_dA ½ρ r³ ω² + c(x)`` [N m]
+    (the grade term ``c(x)`` that window's own least-squares profile over position);
+    None without a window."""
     if not inertia.success:
         return None
     best = None
-    for tt, acc, dr, y, _, _ in _windows(log, params, cutoff_hz=cutoff_hz, min_span=min_span,
-                                   max_window=max_window, edge_s=edge_s, latency=latency,
-                                   sensor_inertia=sensor_inertia):
+    for tt, acc, dr, y, B, _ in _windows(log, params, cutoff_hz=cutoff_hz,
+                                         min_span=min_span, max_window=max_window,
+                                         edge_s=edge_s, latency=latency,
+                                         sensor_inertia=sensor_inertia,
+                                         knot_spacing=knot_spacing):
         spread = float(np.ptp(y))
         if best is None or spread > best[0]:
-            best = (spread, tt, acc, dr, y)
+            best = (spread, tt, acc, dr, y, B)
     if best is None:
         return None
-    _, tt, acc, dr, y = best
-    model = inertia.value * acc + (drag.value if drag.success else 0.0) * dr
-    return {"time": tt, "measured": y, "model": model + float(np.mean(y - model))}
+    _, tt, acc, dr, y, B = best
+    cda = drag.value if drag.success else params.vehicle.drag_area
+    model = inertia.value * acc + cda * dr
+    coef, *_ = np.linalg.lstsq(B, y - model, rcond=None)
+    return {"time": tt, "measured": y, "model": model + B @ coef}
 
 
 def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,

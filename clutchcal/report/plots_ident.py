@@ -133,8 +133,9 @@ def identification_figures(logs: Sequence[Log], params: Params, ident=None
             if tr is not None:
                 out.append(("shaft-stiffness",
                             "Drive-shaft stiffness and damping (eq. 12, twist between "
-                            "the transmission output and the wheels): with the engine "
-                            "clutch open and a gear locked, the band-passed motor torque "
+                            "the transmission output and the wheels): with a gear locked "
+                            "(and the engine clutch open, or its torque measured by the "
+                            "flywheel torque sensor), the band-passed drive torque "
                             "at the wheel must equal the transmission side's inertial "
                             "torque plus the shaft torque k_o θ + b_o θ̇.",
                             lambda tr=tr: shaft_figure(tr, k, b)))
@@ -146,9 +147,10 @@ def identification_figures(logs: Sequence[Log], params: Params, ident=None
             if tr is not None:
                 out.append(("vehicle-inertia",
                             "Vehicle equivalent inertia and road load (eq. 6, 13): motor "
-                            "torque at the wheel, less the transmission side's inertial "
-                            "torque, against J_v ω̇ + drag + a constant per window (grade "
-                            "and rolling resistance).",
+                            "torque (plus the engine clutch's, where the flywheel torque "
+                            "sensor is logged) at the wheel, less the transmission side's "
+                            "inertial torque, against J_v ω̇ + drag + grade and rolling "
+                            "resistance (a piecewise-linear function of position).",
                             lambda tr=tr: road_load_figure(tr, jv, f["rolling_resistance"],
                                                            f["drag_area"])))
                 break
