@@ -11,6 +11,11 @@
    the wheel speed shifted by the latency of 2.),
 5. the noise of the speed signals (:func:`~.noise.speed_noise`).
 
+Where the logs have the flywheel torque sensor, 3. and 4. add the engine clutch's
+torque it measures (less ``sensor_inertia`` J_s times ω̇_e; ``calibrate`` passes the
+J_s it fitted on the same logs) to the motor's and use the spans with the engine clutch
+closed as well (:func:`~.road_load.drive_torque`).
+
 A fit that cannot be made is recorded with its reason and the others go on; a fit made
 but not determined by the logs is a result with ``success`` False and no value ("not
 identifiable"). :class:`Identification` says which parameter-file key each result
@@ -132,8 +137,9 @@ class Identification:
 def identify(logs: Sequence[Log], params: Params, *,
              sensor_inertia: float | None = None) -> Identification:
     """Identify drive shaft, vehicle inertia, road load, wheel-speed timing and speed
-    noise from ``logs`` (module docstring). Never raises for a fit that cannot be made;
-    see :attr:`Identification.skipped`."""
+    noise from ``logs`` (module docstring; ``sensor_inertia`` the flywheel torque
+    sensor's J_s [kg m²], None to take the sensor's torque as the clutch's). Never
+    raises for a fit that cannot be made; see :attr:`Identification.skipped`."""
     fits: dict[str, FitResult] = {}
     skipped: list[tuple[str, str]] = []
     try:
