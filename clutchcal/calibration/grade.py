@@ -9,7 +9,8 @@ every window of the log that passes there. J_v is then determined by what the gr
 cannot be: the acceleration changing at one place (tip-ins, tip-outs, shifts, the
 torque changing within a few metres), not the slow change of speed on a hill.
 
-The fit (:func:`inertia_fit`) projects the grade columns out (Frisch–Waugh–Lovell),
+The fit (:func:`inertia_fit`) projects the grade columns out (Frisch–Waugh–Lovell,
+separately over each group of windows that share knots),
 fits J_v on what is left, and gives it two standard errors: the
 autocorrelation-consistent one of the residuals (:func:`~.lsq.linear_fit`) and the
 jackknife over windows (each window left out in turn). Wind gusts and what else the
@@ -77,15 +78,46 @@ class InertiaFit:
     nuisance: int
 
 
-def _solve(acc, y, N):
-    """J_v and residualized (acc, y) after projecting the columns of ``N`` out."""
-    Z = np.column_stack([acc, y])
-    if N.shape[1]:
-        coef, *_ = np.linalg.lstsq(N, Z, rcond=None)
-        Z = Z - N @ coef
-    a, e = Z[:, 0], Z[:, 1]
-    aa = float(a @ a)
-    return (float(a @ e) / aa if aa > 0 else float("nan")), a, e
+def _residualize(blocks, members) -> tuple[np.ndarray, np.ndarray]:
+    """``(a, y)`` of the windows ``members`` (one group that shares grade knots) with
+    their grade columns projected out."""
+    keys = sorted({k for j in members for k in blocks[j][3]})
+    col = {k: i for i, k in enumerate(keys)}
+    sizes = [blocks[j][0].size for j in members]
+    N = np.zeros((int(sum(sizes)), len(keys)))
+    pos = 0
+    for j, size in zip(members, sizes):
+        N[pos:pos + size, [col[k] for k in blocks[j][3]]] = blocks[j][2]
+        pos += size
+    Z = np.column_stack([np.concatenate([blocks[j][0] for j in members]),
+                         np.concatenate([blocks[j][1] for j in members])])
+    coef, *_ = np.linalg.lstsq(N, Z, rcond=None)
+    Z = Z - N @ coef
+    return Z[:, 0], Z[:, 1]
+
+
+def _groups(blocks) -> list[list[int]]:
+    """Windows joined by a shared grade knot (connected components): the projection
+    separates over them, so each is solved on its own."""
+    parent = list(range(len(blocks)))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    owner: dict = {}
+    for j, b in enumerate(blocks):
+        for k in b[3]:
+            if k in owner:
+                parent[find(j)] = find(owner[k])
+            else:
+                owner[k] = j
+    out: dict[int, list[int]] = {}
+    for j in range(len(blocks)):
+        out.setdefault(find(j), []).append(j)
+    return list(out.values())
 
 
 def inertia_fit(blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray, list]],
@@ -105,43 +137,45 @@ def inertia_fit(blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray, list]],
     -------
     InertiaFit
     """
-    keys = sorted({k for *_, ks in blocks for k in ks})
-    col = {k: i for i, k in enumerate(keys)}
-    sizes = [b[0].size for b in blocks]
-    n = int(sum(sizes))
-    N = np.zeros((n, len(keys)))
-    pos = 0
-    for a, _, B, ks in blocks:
-        N[pos:pos + a.size, [col[k] for k in ks]] = B
-        pos += a.size
-    keep = np.flatnonzero(np.abs(N).sum(axis=0) > 0)
-    N = N[:, keep]
-    acc = np.concatenate([b[0] for b in blocks])
-    y = np.concatenate([b[1] for b in blocks])
-    jv, a_res, y_res = _solve(acc, y, N)
-    bounds = np.cumsum(sizes)[:-1]
-    res_blocks = [(ai[:, None], yi) for ai, yi in zip(np.split(a_res, bounds),
-                                                     np.split(y_res, bounds))]
-    fit = linear_fit(res_blocks, hac_lags=lags)
-    dof = max(n - N.shape[1] - 1, 1)
+    groups = _groups(blocks)
+    res = {tuple(g): _residualize(blocks, g) for g in groups}
+    nuisance = len({k for b in blocks for k in b[3]})
+    n = int(sum(b[0].size for b in blocks))
+
+    def pooled(parts):
+        aa = sum(float(a @ a) for a, _ in parts)
+        ay = sum(float(a @ e) for a, e in parts)
+        return ay / aa if aa > 0 else float("nan")
+
+    jv = pooled(res.values())
+    a_blocks, y_blocks, order = [], [], []
+    for g, (a, e) in res.items():
+        bounds = np.cumsum([blocks[j][0].size for j in g])[:-1]
+        a_blocks += np.split(a, bounds)
+        y_blocks += np.split(e, bounds)
+        order += list(g)
+    a_res, y_res = np.concatenate(a_blocks), np.concatenate(y_blocks)
+    fit = linear_fit([(ai[:, None], yi) for ai, yi in zip(a_blocks, y_blocks)],
+                     hac_lags=[lags[j] for j in order])
+    dof = max(n - nuisance - 1, 1)
     se_hac = float(fit.stderr[0]) * float(np.sqrt(n / dof))
-    # jackknife over windows: leave each one out, re-project, refit
+    # jackknife over windows: leave each one out (only its group is solved again)
     se_jack = float("nan")
     if len(blocks) >= 3:
-        starts = np.r_[0, np.cumsum(sizes)]
         loo = []
-        for i in range(len(blocks)):
-            m = np.ones(n, dtype=bool)
-            m[starts[i]:starts[i + 1]] = False
-            Ni = N[m]
-            Ni = Ni[:, np.abs(Ni).sum(axis=0) > 0]
-            v, *_ = _solve(acc[m], y[m], Ni)
-            if np.isfinite(v):
-                loo.append(v)
+        for g in groups:
+            rest = [v for h, v in res.items() if list(h) != g]
+            for j in g:
+                left = [i for i in g if i != j]
+                parts = rest + ([_residualize(blocks, left)] if left else [])
+                v = pooled(parts)
+                if np.isfinite(v):
+                    loo.append(v)
         if len(loo) >= 3:
             loo_a = np.asarray(loo)
             se_jack = float(np.sqrt((loo_a.size - 1) / loo_a.size
                                     * np.sum((loo_a - loo_a.mean()) ** 2)))
+    y = np.concatenate([b[1] for b in blocks])
     e_full = y_res - jv * a_res
     ss_tot = float(((y - y.mean()) ** 2).sum())
     se = max(se_hac, se_jack) if np.isfinite(se_jack) else se_hac
@@ -149,4 +183,4 @@ def inertia_fit(blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray, list]],
                       n=n, n_effective=float(fit.n_effective[0]),
                       residual_rms=float(np.sqrt(np.mean(e_full ** 2))),
                       r_squared=1.0 - float(e_full @ e_full) / ss_tot if ss_tot > 0
-                      else float("nan"), nuisance=int(N.shape[1]))
+                      else float("nan"), nuisance=int(nuisance))
