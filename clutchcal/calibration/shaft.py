@@ -195,7 +195,8 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
               max_relative_stderr: float = MAX_RELATIVE_STDERR,
               sensor_inertia: float | None = None, torque_sensor: bool = True
               ) -> tuple[FitResult, FitResult]:
-    """Fit k_o and b_o of eq. (12) over the in-gear, engine-clutch-open spans.
+    """Fit k_o and b_o of eq. (12) over the in-gear spans (engine clutch open, or any
+    state where the flywheel torque sensor is logged and ``torque_sensor``).
 
     Parameters
     ----------
@@ -324,8 +325,8 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
              "birge_ratio": birge,
              "at_bound": int(bool(not reasons) and not k_ok), **inertias}
     if k_ok:
-        kmsg = (f"k_o = {kv:.5g} ± {ks:.2g} N m/rad from {len(windows)} clutch-open "
-                f"in-gear span(s)")
+        kmsg = (f"k_o = {kv:.5g} ± {ks:.2g} N m/rad from {len(windows)} in-gear "
+                "span(s) (engine clutch open, or its torque measured)")
     else:
         kmsg = "not identifiable: " + "; ".join(reasons)
     stiffness = FitResult(
