@@ -8,7 +8,8 @@ is what the code costs, wall what a user waits):
 - the references: the numpy floor (one ``a*b+c`` pass over the same number of
   samples) and the forward observer of eq. (15)–(16) on the same log
   (``run_estimators(only=("forward",))``);
-- the compiled filter and smoother kernels (:mod:`clutchcal.estimators._kalman_kernels`)
+- the compiled filter and smoother kernels (:mod:`clutchcal.estimators._kalman_kernels`,
+  :mod:`clutchcal.estimators._kalman_smoother_kernels`)
   on the prepared model, alone and together (the issue-12 target: ≤ 0.5 s), the model
   preparation (``prepare``) and ``kalman_estimate`` end to end (filter + smoother, with
   the new-sample masks, noise levels and mode runs);

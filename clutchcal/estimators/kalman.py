@@ -287,10 +287,10 @@ def filter_fast(md: ModelData, *, gate: float = 0.0, out: np.ndarray | None = No
 
 
 def smoother_fast(md: ModelData, trace, *, out: np.ndarray | None = None) -> np.ndarray:
-    """The compiled smoother (:func:`._kalman_kernels.kf_smoother`) of
+    """The compiled smoother (:func:`._kalman_smoother_kernels.kf_smoother`) of
     :func:`filter_fast`'s ``trace`` (its filtered torque unchanged since); returns the
     smoothed clutch torque (n,) [N m]."""
-    from clutchcal.estimators import _kalman_kernels as kk
+    from clutchcal.estimators import _kalman_smoother_kernels as kk
 
     ev_k, ev_gid, ev_w, run = trace
     T = run.tables
