@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from clutchcal.errors import MissingSignalsError
-from clutchcal.estimators import _buffers, _kernels, modes
+from clutchcal.estimators import _buffers, _kernels, _wheel_kernels, modes
 from clutchcal.estimators.combined import (
     combination_gains,
     combined_estimate,
@@ -85,7 +85,7 @@ def mode_and_degraded(log: Log, obs, params: Params | None = None, *,
     """``(mode, degraded)``: :func:`.modes.reverse_mode` over the log (None if it lacks
     the gear or a clutch), and the degraded-gain mask of eq. (28) (None without
     ``obs``), the mode and the flag part in one compiled pass
-    (:func:`._kernels.reverse_mode_degraded`; the numpy definitions are
+    (:func:`._wheel_kernels.reverse_mode_degraded`; the numpy definitions are
     :func:`.modes.reverse_mode`, :func:`.modes.shifting`, :func:`.modes.unknown_gear`).
 
     clutchcal's mask (:func:`.modes.degraded`): brake, ABS, TCS, an unknown gear with a
@@ -111,7 +111,7 @@ def mode_and_degraded(log: Log, obs, params: Params | None = None, *,
     if have:
         mode = np.empty(n, dtype=np.int8)
         padded = [f64(f) for f in flags] + [_kernels.EMPTY] * (3 - len(flags))
-        _kernels.reverse_mode_degraded(
+        _wheel_kernels.reverse_mode_degraded(
             f64(log["gear"]), f64(log["clutch1_engaged"]), f64(log["clutch2_engaged"]),
             *padded, -1 if paper else int(shifts), mode,
             _kernels.EMPTY_MASK if degraded is None else degraded,
@@ -295,7 +295,7 @@ class WheelSide:
     """What clutchcal's combination needs of one segment's reverse path
     (:func:`.combined.fused_estimate`): its input delay ``delay`` [samples], its
     filter's lag ``tau`` per sample [s] (following the delayed sample's gear, like
-    :func:`._kernels.balance`) and the wheel speed's quantization noise ``noise2`` at
+    :func:`._wheel_kernels.balance`) and the wheel speed's quantization noise ``noise2`` at
     the clutch per sample [N² m²] (:func:`.combined.quantization_noise`)."""
 
     delay: int

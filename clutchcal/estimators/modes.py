@@ -28,7 +28,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from clutchcal.estimators import _kernels
+from clutchcal.estimators import _wheel_kernels
 from clutchcal.estimators._kernels import EMPTY, GEAR_UNKNOWN, f64
 from clutchcal.params import Modes
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, runs
@@ -219,7 +219,7 @@ def engaged_ratio(mode: np.ndarray, gear: np.ndarray, wheel_speed: np.ndarray,
     ratios = np.asarray(gear_ratios, dtype=np.float64) * np.asarray(final_drive)
     lut, (mids1, mids2, base) = _ratio_tables(tuple(ratios.tolist()))
     shafts = shaft1 is not None and shaft2 is not None
-    return _kernels.engaged_ratio(
+    return _wheel_kernels.engaged_ratio(
         np.ascontiguousarray(mode, dtype=np.int8), f64(gear), f64(wheel_speed),
         f64(shaft1) if shafts else EMPTY, f64(shaft2) if shafts else EMPTY,
         ratios, lut, mids1, mids2, base, float(thresholds.ratio_min_wheel_speed),
@@ -293,7 +293,7 @@ def idle_charging(gear: np.ndarray, clutch1: np.ndarray, clutch2: np.ndarray,
     calibration's fit and the events' ``idle_charging`` all use it (the first
     ``idle_settle_time`` of each window is left out where C_i is fitted).
     """
-    return _kernels.idle_charging(
+    return _wheel_kernels.idle_charging(
         f64(gear), f64(clutch1), f64(clutch2), np.ascontiguousarray(state, np.int8),
         f64(engine_speed), f64(engine_torque_nominal), CLUTCH_LOCKED,
         float(thresholds.engine_running_speed), float(thresholds.idle_min_torque),
@@ -334,7 +334,7 @@ def wheel_slip(log, params, thresholds: Modes | None = None) -> np.ndarray | Non
       sample): an acceleration the road cannot give a car (every sample of that period
       is marked).
 
-    One compiled pass (:func:`._kernels.wheel_slip`).
+    One compiled pass (:func:`._wheel_kernels.wheel_slip`).
 
     Returns None when the log has no ``wheel_speed``.
     """
@@ -348,7 +348,7 @@ def wheel_slip(log, params, thresholds: Modes | None = None) -> np.ndarray | Non
     dts = np.array([float((t[e - 1] - t[s]) / (e - s - 1)) for s, e in segs])
     periods = np.array([max(1, int(round(params.observer.wheel_speed_period / d)))
                         for d in dts], dtype=np.int64)
-    return _kernels.wheel_slip(
+    return _wheel_kernels.wheel_slip(
         f64(ww), EMPTY if v is None else f64(v), float(params.vehicle.wheel_radius),
         float(th.wheel_slip_ratio), float(th.wheel_slip_min_speed),
         np.array([s for s, _ in segs], dtype=np.int64),

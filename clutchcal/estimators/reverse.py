@@ -91,7 +91,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from clutchcal.estimators import _kernels
+from clutchcal.estimators import _wheel_kernels
 from clutchcal.estimators._kernels import EMPTY, f64
 from clutchcal.estimators.derivative import (
     balance_filter,
@@ -238,7 +238,7 @@ def _balance_compiled(motor_torque, motor_speed, wheel_speed, mode, ratio, param
                       m_avg, d, shaft1, shaft2, road_grade, *, dt=1.0,
                       law=(0.0, 0.0), filter_order=0, out=None):
     """:func:`balance_terms` (wheel-speed form) in one compiled pass
-    (:func:`._kernels.balance`): the delayed inputs are read ``d`` samples back, never
+    (:func:`._wheel_kernels.balance`): the delayed inputs are read ``d`` samples back, never
     copied. Returns ``(q, v)``, or with ``filter_order = n >= 1`` ``P^n (Δq / dt + v)``
     alone (into ``out``), the lag per gear by ``law`` (:func:`filter_law`)."""
     dl, veh = params.driveline, params.vehicle
@@ -248,7 +248,7 @@ def _balance_compiled(motor_torque, motor_speed, wheel_speed, mode, ratio, param
     dq = np.empty(n) if out is None else out
     v = np.empty(n if filter_order == 0 else 0)
     shafts = shaft1 is not None and shaft2 is not None
-    _kernels.balance(
+    _wheel_kernels.balance(
         f64(motor_torque), f64(motor_speed), f64(wheel_speed),
         np.ascontiguousarray(mode, dtype=np.int8), f64(ratio),
         f64(shaft1) if shafts else EMPTY, f64(shaft2) if shafts else EMPTY,
@@ -288,7 +288,7 @@ def reverse_torque(motor_torque: np.ndarray, motor_speed: np.ndarray,
         estimated from this segment)
     out : (n,) array the fast (compiled, causal) path writes into, or None
 
-    The fast path is one compiled pass (:func:`._kernels.balance`), the filter ``P^n``
+    The fast path is one compiled pass (:func:`._wheel_kernels.balance`), the filter ``P^n``
     run as ``n`` first-order stages like :func:`~.derivative.balance_filter_reference`,
     its lag per gear by :func:`filter_law`. The shaft form
     (``shaft_acceleration = 1``) keeps ``reverse_filter_time_constant`` in every gear.

@@ -6,7 +6,7 @@ with ``v_x = r_w ω_w`` and ``s(v) = clip(v / v_0, -1, 1)``: rolling resistance 
 the sign of the speed and fades linearly to zero below :data:`ROLLING_FADE_SPEED`
 (static friction at standstill carries no rolling-resistance torque; a sign function
 would put ``K_rr m g r_w`` ≈ 50 N m steps at the wheel into every stop). The reverse
-path (:mod:`.reverse`, and its compiled balance :func:`._kernels.balance`, which
+path (:mod:`.reverse`, and its compiled balance :func:`._wheel_kernels.balance`, which
 computes exactly this, from :func:`coefficients`) and the Kalman model use it; both
 compute it at the wheel and divide by the ratio afterwards, so a gear change is not a
 jump in the load.
