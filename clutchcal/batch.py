@@ -174,27 +174,38 @@ def calibration_data_fleet(items: Sequence[str | Path | Log], *, fleet: Fleet, p
 
 def report_analysis(task: tuple[int, str | Path | Log], *, count: int, params: Params,
                     calibration: Calibration | None = None, kalman: bool | None = None,
-                    channel_map=None, dbc=(), rate: float | None = None):
+                    channel_map=None, dbc=(), rate: float | None = None,
+                    spill: str | None = None):
     """Read the log of ``task`` (its index among ``count`` logs, and the log) and
     analyse it for the report (:func:`clutchcal.report.compute.analyse_log`): the
     job of ``clutchcal report`` on a fleet. The result holds the log and its
-    estimates (the report's figures draw them)."""
+    estimates (the report's figures draw them); with ``spill`` (a folder), they are
+    written there and the result holds stand-ins that load them when drawn
+    (:func:`clutchcal.report.spill.spill`): a few kB come back, whatever the log."""
     from clutchcal.report.compute import analyse_log, log_name
 
     i, item = task
     params = params_of(item, params)
     log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
-    return analyse_log(log, params, calibration, name=log_name(log, i, count), kalman=kalman)
+    result = analyse_log(log, params, calibration, name=log_name(log, i, count),
+                         kalman=kalman)
+    if spill is None:
+        return result
+    from clutchcal.calibration.provenance import input_record
+    from clutchcal.report.spill import spill as spill_result
+
+    return spill_result(result, spill, i, record=input_record(log))
 
 
 def report_analysis_fleet(items: Sequence[str | Path | Log], *, fleet: Fleet, params: Params,
                           calibration: Calibration | None = None, kalman: bool | None = None,
-                          channel_map=None, dbc=(), rate: float | None = None):
+                          channel_map=None, dbc=(), rate: float | None = None,
+                          spill: str | None = None):
     """:func:`report_analysis` over ``items`` on ``fleet``: an
-    :class:`~clutchcal.fleet.Outcome` per log, in input order."""
+    :class:`~clutchcal.fleet.Outcome` per log, in input order (``spill``: see there)."""
     cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(report_analysis, count=len(items), params=params, calibration=calibration,
-                  kalman=kalman, channel_map=cmap, dbc=dbc, rate=rate)
+                  kalman=kalman, channel_map=cmap, dbc=dbc, rate=rate, spill=spill)
     return fleet.imap(job, list(enumerate(items)))
 
 

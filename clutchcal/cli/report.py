@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
+from pathlib import Path
 
 import click
 
 from clutchcal.cli.common import (builtin_log, calibration_option, canonical_command,
                                   collect, dbc_option, examples, fleet_exit, force_option,
-                                  input_files, load_params_option, logs_argument,
+                                  given_params, input_files, logs_argument,
                                   map_option, note, params_option, progress_bar,
                                   quiet_option, rate_option, scheduler_option,
                                   workers_option)
@@ -60,11 +62,11 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
     failed.
     """
     from clutchcal.calibration import load_calibration
-    from clutchcal.report import build_report, prepare_dir, write_report
+    from clutchcal.report import prepare_dir
 
     t0 = time.perf_counter()
     prepare_dir(output, force=force, create=False)  # refuse early, before the work
-    params = load_params_option(params_path)
+    params = given_params(params_path)  # None: each log's own params.toml
     calibration = load_calibration(calibration_path)
     from clutchcal.batch import prepare_worker, report_analysis_fleet
     from clutchcal.fleet import Fleet
@@ -77,13 +79,61 @@ def report(logs: tuple[str, ...], params_path: str | None, calibration_path: str
                              kalman=kalman, map_path=map_path, dbc_paths=dbc_paths,
                              rate=rate, workers=workers, scheduler=scheduler,
                              formats=formats, t0=t0)
-    with Fleet(workers=workers, scheduler=scheduler, prepare=prepare_worker) as fleet:
-        # the per-log analysis on the workers; the pooling and the figures here
-        loaded, failed = collect(report_analysis_fleet(
-            items, fleet=fleet, params=params, calibration=calibration, kalman=kalman,
-            channel_map=map_path, dbc=dbc_paths, rate=rate), total=len(items))
-    inputs = input_files(params=params_path, calibration=calibration_path, map=map_path,
-                         dbc=tuple(dbc_paths))
+    with _spill_folder(output, len(items)) as spill:
+        with Fleet(workers=workers, scheduler=scheduler, prepare=prepare_worker) as fleet:
+            # the per-log analysis on the workers; the pooling and the figures here
+            loaded, failed = collect(report_analysis_fleet(
+                items, fleet=fleet, params=params, calibration=calibration,
+                kalman=kalman, channel_map=map_path, dbc=dbc_paths, rate=rate,
+                spill=spill), total=len(items))
+        _write_single_report(loaded, failed, items, logs=logs, params=params,
+                             params_path=params_path, calibration=calibration,
+                             calibration_path=calibration_path, map_path=map_path,
+                             dbc_paths=dbc_paths, output=output,
+                             max_event_figures=max_event_figures, formats=formats,
+                             kalman=kalman, rate=rate, t0=t0)
+
+
+@contextmanager
+def _spill_folder(output: str, n_logs: int):
+    """A temporary folder for the analyses of a report over several logs (see
+    :mod:`clutchcal.report.spill`: the calling process then holds a few kB per log,
+    not each log's estimates), beside the output so that a cluster's workers can
+    write there too; None for one log."""
+    if n_logs <= 1:
+        yield None
+        return
+    import tempfile
+
+    from clutchcal.errors import ClutchcalError
+
+    where = Path(output).absolute().parent
+    while not where.is_dir() and where != where.parent:
+        where = where.parent
+    try:
+        folder = tempfile.TemporaryDirectory(prefix=".clutchcal-report-", dir=where)
+    except OSError as e:
+        raise ClutchcalError(f"cannot write: {e.strerror or e}", path=where) from None
+    with folder as name:
+        yield name
+
+
+def _write_single_report(loaded, failed, items, *, logs, params, params_path, calibration,
+                         calibration_path, map_path, dbc_paths, output, max_event_figures,
+                         formats, kalman, rate, t0) -> None:
+    """The report of one vehicle's analysed logs: pooled tables, figures, page; without
+    --params, the vehicle's own params.toml beside its logs (the fleet layout), else
+    the built-in vehicle."""
+    from clutchcal.batch import params_of
+    from clutchcal.campaign import params_file_for_log
+    from clutchcal.report import build_report, write_report
+
+    own = None
+    if params is None:
+        params = params_of(items[0], None)
+        own = None if not isinstance(items[0], str) else params_file_for_log(items[0])
+    inputs = input_files(params=params_path or (str(own) if own else None),
+                         calibration=calibration_path, map=map_path, dbc=tuple(dbc_paths))
     command = canonical_command("report", logs, [
         ("--params", params_path), ("--calibration", calibration_path), ("--map", map_path),
         ("--dbc", dbc_paths),

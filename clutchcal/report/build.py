@@ -77,7 +77,8 @@ def select_events(data: ReportData, per_kind: int = MAX_EVENT_FIGURES) -> list[t
 def _input_records(logs: Sequence[Log]) -> list[dict[str, Any]]:
     from clutchcal.calibration.provenance import input_record
 
-    return [input_record(lg) for lg in logs]
+    # a spilled log (report.spill) carries its record, made where it was read
+    return [getattr(lg, "record", None) or input_record(lg) for lg in logs]
 
 
 def _sensor_fit(data: ReportData, notes: list[str]):

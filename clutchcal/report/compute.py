@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from functools import cached_property
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -305,3 +305,125 @@ def analyse(logs: Sequence[Log], params: Params, calibration=None, *,
     notes = tuple(n for r in results for n in r.notes)
     return ReportData(tuple(results), params, calibration, pool_metrics(results),
                       pool_events(results), notes)
+
+
+# -- the error distribution, streamed over the logs ------------------------------------
+
+#: Estimators left out of the error figure's axis range (their errors are far larger).
+WIDE_ERRORS = ("reverse", "nominal_raw")
+#: Percentile of the absolute error that sets the error figure's axis range, and the
+#: smallest range [N m].
+AXIS_PERCENTILE = 99.0
+MIN_AXIS_NM = 5.0
+#: Bins of the error histograms over the axis range.
+ERROR_BINS = 60
+
+
+@dataclass(frozen=True)
+class ErrorDistribution:
+    """The error histograms of every estimator over all logs (the report's error
+    figure), as counts: nothing per sample is kept.
+
+    Attributes
+    ----------
+    bins : (ERROR_BINS + 1,) bin edges over ``[-limit, limit]`` [N m]
+    limit : the axis range: the :data:`AXIS_PERCENTILE` percentile of the absolute
+        error of the estimators not in :data:`WIDE_ERRORS`, at least
+        :data:`MIN_AXIS_NM`
+    counts : estimator -> (ERROR_BINS,) samples per bin, errors beyond the range in the
+        edge bins; in the order the estimators first appear
+    samples, sum, sum_sq, beyond : estimator -> finite errors, their sum, their sum of
+        squares, and how many lie beyond ``±limit``
+    """
+
+    bins: np.ndarray
+    limit: float
+    counts: dict[str, np.ndarray]
+    samples: dict[str, int]
+    sum: dict[str, float]
+    sum_sq: dict[str, float]
+    beyond: dict[str, int]
+
+    def rms(self, k: str) -> float:
+        """RMS error of ``k`` over every finite sample [N m]."""
+        return math.sqrt(self.sum_sq[k] / self.samples[k])
+
+    def mean(self, k: str) -> float:
+        """Mean error of ``k`` [N m]."""
+        return self.sum[k] / self.samples[k]
+
+
+#: Edges of the coarse histogram that locates a percentile of the absolute errors
+#: (about 1 % wide from 1e-9 to 1e12; a last bin holds everything above).
+_LOCATE = np.concatenate([[0.0], np.geomspace(1e-9, 1e12, 4800)])
+
+
+def _percentile_stream(passes: Callable[[], Iterator[np.ndarray]], q: float) -> float | None:
+    """The ``q`` percentile (linear interpolation between order statistics, as
+    :func:`numpy.percentile`) of the values of every array ``passes()`` yields, in two
+    passes with memory bounded by one array: the first counts them in :data:`_LOCATE`
+    bins, the second sorts only the bins that hold the two order statistics. None
+    without values."""
+    counts = np.zeros(_LOCATE.size, dtype=np.int64)
+    for a in passes():
+        counts += np.bincount(np.searchsorted(_LOCATE, a, side="right") - 1,
+                              minlength=_LOCATE.size)
+    n = int(counts.sum())
+    if n == 0:
+        return None
+    pos = (n - 1) * (q / 100.0)
+    lo = int(math.floor(pos))
+    hi = min(lo + 1, n - 1)
+    cum = np.cumsum(counts)
+    b_lo = int(np.searchsorted(cum, lo, side="right"))
+    b_hi = int(np.searchsorted(cum, hi, side="right"))
+    below = int(cum[b_lo - 1]) if b_lo else 0
+    top = _LOCATE[b_hi + 1] if b_hi + 1 < _LOCATE.size else math.inf
+    inside = np.sort(np.concatenate(
+        [a[(a >= _LOCATE[b_lo]) & (a < top)] for a in passes()] or [np.zeros(0)]))
+    x0, x1 = float(inside[lo - below]), float(inside[hi - below])
+    t = pos - lo
+    return x0 + (x1 - x0) * t if t < 0.5 else x1 - (x1 - x0) * (1 - t)
+
+
+def error_distribution(results: Sequence[LogResult]) -> ErrorDistribution | None:
+    """The :class:`ErrorDistribution` of ``results`` (estimate − reference over each
+    log's evaluation window, all logs pooled), reading one log's errors at a time
+    (:func:`clutchcal.report.spill.errors_of`: a spilled log's from its file). None
+    when no log has a reference torque."""
+    from clutchcal.report.spill import errors_of
+
+    def each() -> Iterator[dict[str, np.ndarray]]:
+        for r in results:
+            if r.estimates.reference is not None:
+                yield errors_of(r)
+
+    keys: list[str] = []
+    for e in each():
+        keys += [k for k, v in e.items() if k not in keys and v.size]
+    if not keys:
+        return None
+
+    def core() -> Iterator[np.ndarray]:
+        for e in each():
+            for k, v in e.items():
+                if k not in WIDE_ERRORS:
+                    yield np.abs(v[np.isfinite(v)])
+
+    m = _percentile_stream(core, AXIS_PERCENTILE)
+    m = max(50.0 if m is None else m, MIN_AXIS_NM)
+    bins = np.linspace(-m, m, ERROR_BINS + 1)
+    counts = {k: np.zeros(ERROR_BINS, dtype=np.int64) for k in keys}
+    n, s, ss, out = ({k: 0 for k in keys}, {k: 0.0 for k in keys}, {k: 0.0 for k in keys},
+                     {k: 0 for k in keys})
+    for e in each():
+        for k, v in e.items():
+            v = v[np.isfinite(v)]
+            if k not in counts or not v.size:
+                continue
+            counts[k] += np.histogram(np.clip(v, -m, m), bins=bins)[0]
+            n[k] += v.size
+            s[k] += float(np.sum(v))
+            ss[k] += float(np.sum(v * v))
+            out[k] += int(np.count_nonzero(np.abs(v) > m))
+    return ErrorDistribution(bins, float(m), counts, n, s, ss, out)

@@ -160,23 +160,13 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
 def error_histograms(data: ReportData) -> Figure | None:
     """Distribution of the error of each estimator over the evaluation window (all
     logs pooled), one small panel per estimator on a common axis."""
-    errs: dict[str, list[np.ndarray]] = {}
-    for r in data.logs:
-        ref = r.estimates.reference
-        if ref is None:
-            continue
-        w = r.window
-        for k in r.estimators:
-            errs.setdefault(k, []).append(r.estimates.columns[k][w] - ref[w])
-    e = {k: np.concatenate(v) for k, v in errs.items()}
-    e = {k: v[np.isfinite(v)] for k, v in e.items() if v.size}
-    if not e:
+    from clutchcal.report.compute import error_distribution
+
+    dist = error_distribution(data.logs)   # counts, streamed over the logs
+    if dist is None:
         return None
-    core = [v for k, v in e.items() if k not in ("reverse", "nominal_raw") and v.size]
-    m = float(np.percentile(np.abs(np.concatenate(core)), 99.0)) if core else 50.0
-    m = max(m, 5.0)
-    bins = np.linspace(-m, m, 61)
-    keys = list(e) or ["none"]
+    m, bins = dist.limit, dist.bins
+    keys = list(dist.counts)
     ncol = 4 if len(keys) > 4 else len(keys)
     nrow = int(math.ceil(len(keys) / ncol))
     fig = _figure(0.8 + 1.55 * nrow)
@@ -186,12 +176,11 @@ def error_histograms(data: ReportData) -> Figure | None:
         for ax in axes.flat[len(keys):]:
             ax.set_visible(False)
         for ax, k in zip(axes.flat, keys):
-            v = e.get(k, np.zeros(0))
-            if v.size:
-                ax.hist(np.clip(v, -m, m), bins=bins, density=True, color=color(k),
-                        alpha=0.85, edgecolor="none")
-                out = float(np.mean(np.abs(v) > m)) * 100
-                txt = f"RMS {np.sqrt(np.mean(v * v)):.1f} N·m\nmean {np.mean(v):+.1f} N·m"
+            if dist.samples[k]:
+                ax.hist(bins[:-1], bins=bins, weights=dist.counts[k], density=True,
+                        color=color(k), alpha=0.85, edgecolor="none")
+                out = dist.beyond[k] / dist.samples[k] * 100
+                txt = f"RMS {dist.rms(k):.1f} N·m\nmean {dist.mean(k):+.1f} N·m"
                 if out >= 0.05:
                     txt += f"\n{out:.1f} % beyond ±{m:.0f}"
                 ax.text(0.98, 0.95, txt, transform=ax.transAxes, ha="right", va="top",
