@@ -133,9 +133,9 @@ class PeakMemory(threading.Thread):
             self.stop.wait(self.period)
 
 
-def run_once(argv: list[str]) -> tuple[float, float, float, float, float]:
+def run_once(argv: list[str]) -> tuple[float, float, float, float, float, float]:
     """``(wall s, parent peak MB, largest descendant peak MB, parent CPU s, busiest
-    descendant CPU s)`` (CPU: user + system, as last sampled)."""
+    descendant CPU s, all descendants' CPU s)`` (CPU: user + system, as last sampled)."""
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "clutchcal", *argv], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -151,7 +151,7 @@ def run_once(argv: list[str]) -> tuple[float, float, float, float, float]:
     kids = [v for p, v in mem.peaks.items() if p != proc.pid]
     cpus = [v for p, v in mem.cpu.items() if p != proc.pid]
     return (wall, parent, (max(kids) / 1024 if kids else 0.0), mem.cpu.get(proc.pid, 0.0),
-            max(cpus) if cpus else 0.0)
+            max(cpus) if cpus else 0.0, sum(cpus))
 
 
 def command_args(command: str, logs: list[Path], out: Path) -> list[str]:
@@ -186,7 +186,7 @@ def measure(command: str, logs: list[Path], work: Path, modes: list[str], k: int
     key = (command, len(logs), tuple(modes), k, repeat)
     if key in _CACHE:
         return _CACHE[key]
-    runs: dict[str, list[tuple[float, float, float, float, float]]] = {m: [] for m in modes}
+    runs: dict[str, list[tuple[float, ...]]] = {m: [] for m in modes}
     for r in range(repeat):
         for m in modes:
             out = work / f"{command}-{m}-{len(logs)}"
@@ -199,6 +199,7 @@ def measure(command: str, logs: list[Path], work: Path, modes: list[str], k: int
                   "worker_mb": max(x[2] for x in rs),
                   "parent_cpu_s": statistics.median(x[3] for x in rs),
                   "worker_cpu_s": statistics.median(x[4] for x in rs),
+                  "workers_cpu_s": statistics.median(x[5] for x in rs),
                   "critical_s": statistics.median(x[3] + x[4] for x in rs)}
     ref = res.get("serial", {})
     for m in res:
@@ -263,7 +264,8 @@ def main() -> None:
         out: dict = {"k": args.workers, "repeat": args.repeat, "load_before": load0,
                      "commands": {}}
         print(f"{'command':<10} {'logs':>4} {'mode':<8} {'wall s':>8} {'speed-up':>8} "
-              f"{'CPU s':>11} {'CPU spd':>7} {'parent MB':>9} {'worker MB':>9}  runs")
+              f"{'CPU s':>11} {'CPU spd':>7} {'all CPU':>7} {'parent MB':>9} "
+              f"{'worker MB':>9}  runs")
         for command in [c for c in args.commands.split(",") if c]:
             n = args.report_logs if command == "report" and args.report_logs else args.logs
             res = measure(command, logs[:n], tmp / "out", modes, args.workers, args.repeat)
@@ -272,6 +274,7 @@ def main() -> None:
                 cpu = f"{r['parent_cpu_s']:.1f}+{r['worker_cpu_s']:.1f}"
                 print(f"{command:<10} {n:>4} {m:<8} {r['wall_s']:>8.2f} {r['speedup']:>7.2f}x "
                       f"{cpu:>11} {r['cpu_speedup']:>6.2f}x "
+                      f"{r['parent_cpu_s'] + r['workers_cpu_s']:>7.1f} "
                       f"{r['parent_mb']:>9.0f} {r['worker_mb']:>9.0f}  {r['walls_s']}")
         if sizes:
             growth = {m: [] for m in modes}

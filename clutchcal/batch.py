@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from clutchcal.calibration.file import Calibration
-from clutchcal.fleet import Fleet, map_logs
+from clutchcal.fleet import Fleet, item_cost, map_logs
 from clutchcal.ingest import prepare_inputs
 from clutchcal.params import Params
 from clutchcal.signals import Log
@@ -169,7 +169,7 @@ def calibration_data_fleet(items: Sequence[str | Path | Log], *, fleet: Fleet, p
     :class:`~clutchcal.fleet.Outcome` per log, in input order."""
     cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(calibration_data, params=params, channel_map=cmap, dbc=dbc, rate=rate)
-    return fleet.imap(job, list(items))
+    return fleet.imap(job, list(items), cost=[item_cost(i) for i in items])
 
 
 def report_analysis(task: tuple[int, str | Path | Log], *, count: int, params: Params,
@@ -206,7 +206,9 @@ def report_analysis_fleet(items: Sequence[str | Path | Log], *, fleet: Fleet, pa
     cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(report_analysis, count=len(items), params=params, calibration=calibration,
                   kalman=kalman, channel_map=cmap, dbc=dbc, rate=rate, spill=spill)
-    return fleet.imap(job, list(enumerate(items)))
+    # spilled results are small: the biggest logs may go first
+    return fleet.imap(job, list(enumerate(items)),
+                      cost=None if spill is None else [item_cost(i) for i in items])
 
 
 # -- the workers' start and the streaming estimate job --------------------------------
@@ -325,7 +327,7 @@ def estimate_fleet(tasks: Sequence[LogTask], *, fleet: Fleet, channel_map=None, 
     DBC files are parsed once here, not once per log."""
     cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(estimate_to_file, force=force, channel_map=cmap, dbc=dbc, **options)
-    return fleet.imap(job, tasks)
+    return fleet.imap(job, tasks, cost=[item_cost(t) for t in tasks])
 
 
 # -- a fleet's rows -----------------------------------------------------------------

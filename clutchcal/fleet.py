@@ -41,9 +41,8 @@ import multiprocessing
 import os
 import sys
 import warnings
-from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from functools import partial
 from typing import Any, Generic, TypeVar
@@ -221,8 +220,18 @@ class Fleet:
 
     # -- running ---------------------------------------------------------------------
 
-    def _stream(self, fn: Callable[[Any], Any], items: list) -> Iterator[Any]:
-        """``fn(item)`` for each item, in order, at most :func:`in_flight` ahead."""
+    def _stream(self, fn: Callable[[Any], Any], items: list,
+                cost: Sequence[float] | None = None) -> Iterator[Any]:
+        """``fn(item)`` for each item, in input order.
+
+        Without ``cost``, the jobs go out in input order, at most :func:`in_flight`
+        ahead of the one whose result is awaited: the results held here stay bounded
+        whatever they are. With ``cost`` (one number per item, e.g. its file size), the
+        costliest go out first (longest processing time first: the workers finish
+        together instead of one ending on the biggest log alone), at most
+        :func:`in_flight` running or queued; finished results wait for their turn, so
+        up to every result may be held: for small results only (rows, summaries).
+        """
         n = len(items)
         if not self.parallel or n == 0 or (n == 1 and not self.scheduler):
             from threadpoolctl import threadpool_limits
@@ -240,34 +249,62 @@ class Fleet:
             pool = self._local_pool(n)
             submit = lambda item: pool.submit(fn, item)  # noqa: E731
         ahead = in_flight(self._size)
-        queue: deque = deque()
-        it = iter(items)
-        for item in it:
-            queue.append(submit(item))
-            if len(queue) >= ahead:
-                break
-        done = 0
+        order = (list(range(n)) if cost is None else
+                 sorted(range(n), key=lambda i: (-float(cost[i]), i)))
+        futures: dict[int, Any] = {}      # submitted, not yet yielded
+        sent = 0                          # jobs submitted, in ``order``
         try:
-            while queue:
-                result = queue.popleft().result()  # re-raises the job's exception
-                nxt = next(it, _END)
-                if nxt is not _END:
-                    queue.append(submit(nxt))
-                done += 1
-                _progress(done, n, self.show)
+            for head in range(n):
+                while head not in futures or not futures[head].done():
+                    running = [f for f in futures.values() if not f.done()]
+                    if sent < n and (len(running) < ahead if cost is not None
+                                     else len(futures) < ahead):
+                        futures[order[sent]] = submit(items[order[sent]])
+                        sent += 1
+                        continue
+                    _wait_first(running)
+                result = futures.pop(head).result()  # re-raises the job's exception
+                _progress(head + 1, n, self.show)
                 yield result
         finally:
-            for f in queue:
+            for f in futures.values():
                 f.cancel()
 
-    def imap(self, job: Callable[[T], R], items: Iterable[T]) -> Iterator[Outcome[R]]:
+    def imap(self, job: Callable[[T], R], items: Iterable[T],
+             cost: Sequence[float] | None = None) -> Iterator[Outcome[R]]:
         """``job(item)`` for each item as :class:`Outcome` objects, in input order, as
-        they finish; a log's :class:`ClutchcalError` is its outcome's error."""
-        return self._stream(partial(guarded, job), list(items))
+        they finish; a log's :class:`ClutchcalError` is its outcome's error. ``cost``:
+        see :meth:`_stream` (the costliest first; for small results)."""
+        return self._stream(partial(guarded, job), list(items), cost)
 
     def map(self, job: Callable[[T], R], items: Iterable[T]) -> list[R]:
         """``[job(item) for item in items]``; the first job's error is raised."""
         return list(self._stream(job, list(items)))
+
+
+def _wait_first(futures: list) -> None:
+    """Block until one of ``futures`` (local or dask) is done."""
+    if not futures:
+        return
+    if isinstance(futures[0], Future):
+        wait(futures, return_when=FIRST_COMPLETED)
+    else:
+        from distributed import wait as dask_wait
+
+        dask_wait(futures, return_when="FIRST_COMPLETED")
+
+
+def item_cost(item: Any) -> float:
+    """How long a log's job may take, for :meth:`Fleet.imap`'s ``cost``: the size of
+    its file [bytes] (samples times signals for a log in memory; 0 when unknown)."""
+    log = getattr(item, "log", item)       # a task holding its log
+    if isinstance(log, (str, os.PathLike)):
+        try:
+            return float(os.path.getsize(log))
+        except OSError:
+            return 0.0
+    signals = getattr(log, "signals", None)
+    return float(len(log) * (len(signals) + 1) * 8) if signals is not None else 0.0
 
 
 _END = object()

@@ -115,3 +115,36 @@ def test_imap_outcomes_in_order_with_errors_warnings_and_prepared_workers(worker
         assert all(n == 1 for n in blas)         # single-threaded BLAS wherever it ran
         if workers:
             assert prepared == 1                 # prepared once, before the first job
+
+
+def _started(x):
+    import time
+
+    t = time.monotonic()     # system-wide on Linux: comparable between processes
+    time.sleep(0.05 * x)
+    if x == 7:
+        raise LogFormatError("seven", path="log7")
+    return x, t
+
+
+@pytest.mark.parametrize("scheduler", [None, "local"])
+def test_costliest_logs_go_first_and_come_back_in_input_order(scheduler):
+    """Longest processing time first: with ``cost``, the jobs start in decreasing cost
+    (the two workers take them in that order) and the outcomes still come in input
+    order, errors included; without, in input order."""
+    from clutchcal.fleet import Fleet
+
+    if scheduler:
+        pytest.importorskip("distributed")
+    items = [1, 2, 7, 3, 8, 4, 6, 5]
+    with Fleet(workers=2, scheduler=scheduler) as fleet:
+        by_cost = list(fleet.imap(_started, items, cost=items))
+        plain = list(fleet.imap(_started, [x for x in items if x != 7]))
+    assert [o.item for o in by_cost] == [str(x) for x in items]
+    assert [o.ok for o in by_cost] == [x != 7 for x in items]
+    started = sorted((o.value[1], o.value[0]) for o in by_cost if o.ok)
+    assert started[0][1] == 8                    # the costliest first, ...
+    assert [x for _, x in started][-2:] in ([1, 2], [2, 1])
+    starts = [o.value[1] for o in plain]
+    assert [o.value[0] for o in plain] == [1, 2, 3, 8, 4, 6, 5]
+    assert starts[0] < starts[3] and starts[1] < starts[5]   # input order when no cost

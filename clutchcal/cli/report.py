@@ -167,7 +167,7 @@ def _fleet_report(items, *, output, calibration, kalman, map_path, dbc_paths, ra
     from clutchcal.batch import fleet_row, params_of, prepare_worker, report_analysis
     from clutchcal.campaign import vehicle_name
     from clutchcal.evaluation import FleetRow, fleet_summary, summary_table
-    from clutchcal.fleet import Fleet
+    from clutchcal.fleet import Fleet, item_cost
     from clutchcal.ingest import prepare_inputs
     from clutchcal.report import build_report
     from clutchcal.report.build import write_files
@@ -177,7 +177,8 @@ def _fleet_report(items, *, output, calibration, kalman, map_path, dbc_paths, ra
     job = partial(fleet_row, calibration=calibration, kalman=kalman, channel_map=cmap,
                   dbc=dbc, rate=rate)
     with Fleet(workers=workers, scheduler=scheduler, prepare=prepare_worker) as fleet:
-        rows, failed = collect(fleet.imap(job, list(items)), total=len(items),
+        outcomes = fleet.imap(job, list(items), cost=[item_cost(i) for i in items])
+        rows, failed = collect(outcomes, total=len(items),
                                stand_in=lambda o: FleetRow(str(o.item), vehicle_name(o.item),
                                                            error=o.error))
 
