@@ -20,7 +20,9 @@ Choose where it runs with ``workers`` and ``scheduler``:
 - ``scheduler="tcp://host:8786"``: an existing dask.distributed cluster
   (``pip install 'clutchcal[cluster]'``); ``scheduler="local"`` starts a
   :class:`distributed.LocalCluster` with ``workers`` processes, for trying it out.
-  One client per :class:`Fleet`; ``prepare`` runs once on every worker.
+  One client per :class:`Fleet`; ``prepare`` runs once on every worker (the local
+  cluster's worker processes are forked too where the platform can, after
+  ``prepare`` ran here, so they start with the modules and kernels loaded).
 
 Every worker runs its numerical libraries single-threaded (BLAS, OpenMP, numba): the
 parallelism is one log per worker, and K workers on K cores must not start K² threads.
@@ -201,9 +203,15 @@ class Fleet:
             raise ClutchcalError("dask.distributed is not installed",
                                  hint="pip install 'clutchcal[cluster]'") from None
         if self.scheduler == "local":
-            self._cluster = LocalCluster(n_workers=self.workers or 2, threads_per_worker=1,
-                                         processes=True, dashboard_address=None,
-                                         env=dict(SINGLE_THREAD_ENV))
+            import dask
+
+            method = start_method()
+            if method == "fork" and self.prepare is not None:
+                self.prepare()  # once here; the forked workers inherit it
+            with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+                self._cluster = LocalCluster(
+                    n_workers=self.workers or 2, threads_per_worker=1, processes=True,
+                    dashboard_address=None, env=dict(SINGLE_THREAD_ENV))
             self._client = Client(self._cluster)
         else:
             try:
