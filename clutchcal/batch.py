@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from clutchcal.calibration.file import Calibration
-from clutchcal.fleet import Fleet, map_logs
+from clutchcal.fleet import Fleet, item_cost, map_logs
 from clutchcal.ingest import prepare_inputs
 from clutchcal.params import Params
 from clutchcal.signals import Log
@@ -169,33 +169,46 @@ def calibration_data_fleet(items: Sequence[str | Path | Log], *, fleet: Fleet, p
     :class:`~clutchcal.fleet.Outcome` per log, in input order."""
     cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(calibration_data, params=params, channel_map=cmap, dbc=dbc, rate=rate)
-    return fleet.imap(job, list(items))
+    return fleet.imap(job, list(items), cost=[item_cost(i) for i in items])
 
 
 def report_analysis(task: tuple[int, str | Path | Log], *, count: int, params: Params,
                     calibration: Calibration | None = None, kalman: bool | None = None,
-                    channel_map=None, dbc=(), rate: float | None = None):
+                    channel_map=None, dbc=(), rate: float | None = None,
+                    spill: str | None = None):
     """Read the log of ``task`` (its index among ``count`` logs, and the log) and
     analyse it for the report (:func:`clutchcal.report.compute.analyse_log`): the
     job of ``clutchcal report`` on a fleet. The result holds the log and its
-    estimates (the report's figures draw them)."""
+    estimates (the report's figures draw them); with ``spill`` (a folder), they are
+    written there and the result holds stand-ins that load them when drawn
+    (:func:`clutchcal.report.spill.spill`): a few kB come back, whatever the log."""
     from clutchcal.report.compute import analyse_log, log_name
 
     i, item = task
     params = params_of(item, params)
     log = read_input(item, channel_map=channel_map, dbc=dbc, params=params, rate=rate)
-    return analyse_log(log, params, calibration, name=log_name(log, i, count), kalman=kalman)
+    result = analyse_log(log, params, calibration, name=log_name(log, i, count),
+                         kalman=kalman)
+    if spill is None:
+        return result
+    from clutchcal.calibration.provenance import input_record
+    from clutchcal.report.spill import spill as spill_result
+
+    return spill_result(result, spill, i, record=input_record(log))
 
 
 def report_analysis_fleet(items: Sequence[str | Path | Log], *, fleet: Fleet, params: Params,
                           calibration: Calibration | None = None, kalman: bool | None = None,
-                          channel_map=None, dbc=(), rate: float | None = None):
+                          channel_map=None, dbc=(), rate: float | None = None,
+                          spill: str | None = None):
     """:func:`report_analysis` over ``items`` on ``fleet``: an
-    :class:`~clutchcal.fleet.Outcome` per log, in input order."""
+    :class:`~clutchcal.fleet.Outcome` per log, in input order (``spill``: see there)."""
     cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(report_analysis, count=len(items), params=params, calibration=calibration,
-                  kalman=kalman, channel_map=cmap, dbc=dbc, rate=rate)
-    return fleet.imap(job, list(enumerate(items)))
+                  kalman=kalman, channel_map=cmap, dbc=dbc, rate=rate, spill=spill)
+    # spilled results are small: the biggest logs may go first
+    return fleet.imap(job, list(enumerate(items)),
+                      cost=None if spill is None else [item_cost(i) for i in items])
 
 
 # -- the workers' start and the streaming estimate job --------------------------------
@@ -314,7 +327,7 @@ def estimate_fleet(tasks: Sequence[LogTask], *, fleet: Fleet, channel_map=None, 
     DBC files are parsed once here, not once per log."""
     cmap, dbc = prepare_inputs(channel_map, dbc)
     job = partial(estimate_to_file, force=force, channel_map=cmap, dbc=dbc, **options)
-    return fleet.imap(job, tasks)
+    return fleet.imap(job, tasks, cost=[item_cost(t) for t in tasks])
 
 
 # -- a fleet's rows -----------------------------------------------------------------
