@@ -56,9 +56,13 @@ def _hac_meat(u: np.ndarray, maxlag: int) -> np.ndarray:
     n, k = u.shape
     L = min(maxlag, n - 1)
     w = 1.0 - np.arange(L + 1) / (L + 1.0)
-    s = np.empty((k, k))
-    for i in range(k):
-        for j in range(i, k):
+    s = np.zeros((k, k))
+    # a span's columns are mostly zero when the model has one constant per span (e.g.
+    # per-window intercepts): their products vanish, and skipping them keeps a fit over
+    # w windows O(w) transforms instead of O(w²) per window
+    live = np.flatnonzero(np.any(u != 0.0, axis=0))
+    for a, i in enumerate(live):
+        for j in live[a:]:
             cij = _xcorr(u[:, i], u[:, j], L)
             cji = _xcorr(u[:, j], u[:, i], L)
             s[i, j] = s[j, i] = cij[0] + np.dot(w[1:], cij[1:] + cji[1:])
