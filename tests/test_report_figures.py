@@ -126,7 +126,7 @@ def test_event_figure_draws_forward_above_combined_and_a_compact_legend(paper_lo
     assert leg.x1 <= fig.bbox.width + 1               # and not cut off at the right
 
 
-def test_event_figures_shade_where_the_combination_ran_on_the_engine_side(paper_log):
+def test_event_figures_shade_where_the_combination_left_the_wheel_side_out(paper_log):
     """Issue 12: the report shades where the combination left the wheel side out, as it
     ran (flags, shifts, wheel slip, bounds, coarse gears), not only the flags."""
     from clutchcal.estimators import degraded_mask
@@ -134,6 +134,10 @@ def test_event_figures_shade_where_the_combination_ran_on_the_engine_side(paper_
     from clutchcal.report.compute import analyse_log
 
     r = analyse_log(paper_log, default_params(), None, kalman=False)
+    left_out = r.estimates.meta["combined_unused"]
+    np.testing.assert_array_equal(r.degraded, left_out)
+    assert left_out.sum() > degraded_mask(paper_log, default_params()).sum()
+    # not where the wheel side's weight is merely 0 (its noise above the innovation):
+    # on this drive 73 % left out, 90 % at weight 0
     side = r.estimates.engine_side["combined"]
-    np.testing.assert_array_equal(r.degraded, side)
-    assert side.sum() > degraded_mask(paper_log, default_params()).sum()
+    assert left_out.sum() < 0.9 * side.sum() and not np.any(left_out & ~side)

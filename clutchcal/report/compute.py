@@ -86,7 +86,7 @@ class LogResult:
     notes: tuple[str, ...] = ()
     proxy_stats: tuple[EventStats, ...] = ()
     wheel_radius: float = 0.33                 # r_w the events and speeds used [m]
-    degraded: np.ndarray | None = None         # where eq. (28) ran on the engine side alone
+    degraded: np.ndarray | None = None         # where the combination left the wheel side out
 
     @cached_property
     def by_kind(self) -> dict[str, dict[str, Any]]:
@@ -278,9 +278,12 @@ def analyse_log(log: Log, params: Params, calibration=None, *, name: str | None 
             notes = [*notes, f"{log.source}: event figures compare the estimators with "
                      f"the {short(proxy)} estimate (no measured reference): deviations, "
                      "not errors"]
-    # where the combination ran on the engine side alone (L_ff = 0 of eq. 28): the
-    # degraded condition, shifts, wheel slip, bounds and coarse gears, as it ran
-    side = getattr(est, "engine_side", {}).get("combined")
+    # where clutchcal's combination left the wheel side out (the degraded condition,
+    # shifts, wheel slip, bounds and coarse gears, as it ran); not where its weight was
+    # merely 0 because the wheel side brought only its noise (most of a quiet drive)
+    side = getattr(est, "meta", {}).get("combined_unused")
+    if side is None:
+        side = getattr(est, "engine_side", {}).get("combined")
     degraded = (np.asarray(side, dtype=bool) if side is not None
                 else degraded_mask(log, params) if "combined" in est.columns else None)
     return LogResult(log, name or log_name(log, 0, 1), est, met, window, desc, events,

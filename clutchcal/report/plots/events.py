@@ -77,7 +77,7 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
             for a_ in (ax, axe):
                 _bands(a_, t, degraded.astype(np.int8), (None, "#ececec"))
             extra_handles.append(Patch(facecolor="#ececec",
-                                       label="engine side alone ($L_{ff}=0$)"))
+                                       label="wheel side left out (degraded, shift, slip, bound)"))
         for a_ in (ax, axe):
             a_.axvspan(ev.t_start, ev.t_end, facecolor="none", edgecolor="#888888",
                        lw=0.6, ls=(0, (2, 2)), zorder=0.5)
