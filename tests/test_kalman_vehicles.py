@@ -3,8 +3,8 @@
 - on development-seed vehicles of :mod:`clutchcal.sim.population` (seed 7, not the
   built-in vehicle: another mass, shafts, sensors, grade and wind), given what a
   calibration finds (C_i, shaft stiffness and damping, J_v, wheel-speed latency: here
-  their true values), the filter beats the forward observer by at least 10 % RMS and
-  the smoother by at least 15 %;
+  their true values), the filter and the smoother beat the forward observer by at
+  least 25 % RMS;
 - the model's modes are :mod:`clutchcal.estimators.modes`': a reported lock with the
   speeds apart for ``[modes] min_lock_time`` is slipping, a shorter disagreement is
   not; wheel slip seen in the log is degraded, and degraded in gear cuts the wheel side
@@ -46,7 +46,8 @@ def _second_drive(index: int):
 def test_kalman_beats_forward_on_another_vehicle(index):
     """Vehicle 18: an AMT car of 2.45 t, wheel speed every 50 ms; 25: a DCT car of 1.56 t,
     20 ms (both 100 Hz, with grade and wind). Measured (filter / smoother of forward):
-    0.805 / 0.751 and 0.755 / 0.591; before the modes of clutchcal.estimators.modes
+    0.559 / 0.615 and 0.521 / 0.476; 0.805 / 0.751 and 0.755 / 0.591 without the
+    locked engine-side slow part; before the modes of clutchcal.estimators.modes
     (speed-checked lock, wheel slip, degraded cuts the wheel side) 3.63 / 1.77 and
     0.94 / 0.70."""
     v, log = _second_drive(index)
@@ -60,8 +61,8 @@ def test_kalman_beats_forward_on_another_vehicle(index):
     est = run_estimators(log, v.params, calibration=cal,
                          only=("forward", "kalman", "smoother"))
     rms = evaluate(log, est).rms_nm
-    assert rms["kalman"] <= 0.90 * rms["forward"], rms
-    assert rms["smoother"] <= 0.85 * rms["forward"], rms
+    assert rms["kalman"] <= 0.75 * rms["forward"], rms
+    assert rms["smoother"] <= 0.75 * rms["forward"], rms
     assert any("engine side alone" in n for n in est.notes)
 
 
