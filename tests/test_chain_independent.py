@@ -24,6 +24,8 @@ from clutchcal.estimators.scaling import idle_charging_inputs
 from clutchcal.params import default_params
 from clutchcal.sim import simulate
 
+from test_estimators import close
+
 PARAMS = default_params()
 SUB = 20      # RK4 steps per sample interval
 
@@ -183,12 +185,6 @@ def fusion_reference(fwd, rev, unused, dt, params, quantum, log):
             e = rk4(lambda z: -lfb * z, np.array([e + kk * inc]), dt)[0]
         out[k] = fwd[k] + e
     return out
-
-
-def close(a, b, tol):
-    a, b = np.asarray(a), np.asarray(b)
-    scale = max(1.0, float(np.max(np.abs(b))))
-    np.testing.assert_allclose(a, b, rtol=0, atol=tol * scale)
 
 
 @pytest.fixture(scope="module")

@@ -23,13 +23,9 @@ from clutchcal.estimators.combined import (
 from clutchcal.metrics import default_window, evaluate
 from clutchcal.params import default_params
 
+from test_estimators import close
+
 PARAMS = default_params()
-
-
-def close(a, b, tol=1e-9):
-    a, b = np.asarray(a), np.asarray(b)
-    scale = max(1.0, float(np.max(np.abs(b)))) if b.size else 1.0
-    np.testing.assert_allclose(a, b, rtol=0, atol=tol * scale)
 
 
 def _p_n(x, d, tau, dt, order):

@@ -34,10 +34,12 @@ def paper():
     return simulate("paper", seed=1)
 
 
-def close(a, b, rtol=1e-9):
+def close(a, b, tol=1e-9):
+    """``a`` equals ``b`` to ``tol`` of ``b``'s largest magnitude (at least 1): the
+    fast paths against their per-sample references (imported by the other tests)."""
     a, b = np.asarray(a), np.asarray(b)
-    scale = max(1.0, float(np.max(np.abs(b))))
-    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * scale)
+    scale = max(1.0, float(np.max(np.abs(b)))) if b.size else 1.0
+    np.testing.assert_allclose(a, b, rtol=0, atol=tol * scale)
 
 
 def test_run_estimators_fast_equals_reference_on_a_slice(paper):

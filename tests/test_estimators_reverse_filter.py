@@ -4,7 +4,6 @@ what they are for: eq. (28) beating the forward observer with production sensors
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -25,13 +24,9 @@ from clutchcal.metrics import evaluate
 from clutchcal.params import default_params
 from clutchcal.sim import simulate
 
+from test_estimators import close
+
 PARAMS = default_params()
-
-
-def close(a, b, rtol=1e-9):
-    a, b = np.asarray(a), np.asarray(b)
-    scale = max(1.0, float(np.max(np.abs(b))))
-    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * scale)
 
 
 @settings(max_examples=20, deadline=None)
@@ -94,8 +89,8 @@ def test_degraded_combination_is_the_forward_estimate_of_the_same_sample():
     f = np.cumsum(rng.standard_normal(n)) * 10
     r = rng.standard_normal(n) * 100
     lff, lfb = np.zeros(n), np.full(n, 1e4)
-    close(combined_estimate(f, r, lff, lfb, 0.01), f, rtol=1e-12)
-    close(combined_estimate(f, r, lff, lfb, 0.01, reference=True), f, rtol=1e-12)
+    close(combined_estimate(f, r, lff, lfb, 0.01), f, 1e-12)
+    close(combined_estimate(f, r, lff, lfb, 0.01, reference=True), f, 1e-12)
 
 
 ROWS = ["nominal_scaled", "forward", "reverse", "combined", "combined_paper"]

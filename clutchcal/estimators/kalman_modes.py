@@ -68,6 +68,16 @@ def mode_signals(log: Log, params: Params) -> tuple[np.ndarray, np.ndarray]:
     return ec, deg
 
 
+def _discrete_at(log: Log, signals: tuple[np.ndarray, np.ndarray], idx):
+    """The discrete inputs of a mode key at ``idx`` (a slice or sample indices): gear,
+    clutch 1 and 2 engaged, engine clutch state and degraded (``signals``:
+    :func:`mode_signals`)."""
+    gear = np.rint(log.get("gear", 0.0)[idx]).astype(np.int64)
+    c1 = log.get("clutch1_engaged", 0.0)[idx] > 0.5
+    c2 = log.get("clutch2_engaged", 0.0)[idx] > 0.5
+    return gear, c1, c2, signals[0][idx], signals[1][idx]
+
+
 def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
                  slip_threshold: float | None = None,
                  signals: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
@@ -83,11 +93,7 @@ def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
         slip_threshold = params.modes.dct_slip_threshold
     if signals is None:
         signals = mode_signals(log, params)
-    gear = np.rint(log.get("gear", 0.0)[sl]).astype(np.int64)
-    c1 = log.get("clutch1_engaged", 0.0)[sl] > 0.5
-    c2 = log.get("clutch2_engaged", 0.0)[sl] > 0.5
-    ec = signals[0][sl]
-    deg = signals[1][sl]
+    gear, c1, c2, ec, deg = _discrete_at(log, signals, sl)
     odd = gear % 2 == 1
     own = np.where(odd, c1 & ~c2, c2 & ~c1)
     # a DCT clutch that is engaged but slips (launch, shifts) transmits an unknown
@@ -205,11 +211,7 @@ def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
         return dense()
     e = np.r_[0, starts, n].astype(np.int64)
     at = e[:-1] + s0
-    gear = np.rint(log.get("gear", 0.0)[at]).astype(np.int64)
-    c1 = log.get("clutch1_engaged", 0.0)[at] > 0.5
-    c2 = log.get("clutch2_engaged", 0.0)[at] > 0.5
-    ec = signals[0][at]
-    deg = signals[1][at]
+    gear, c1, c2, ec, deg = _discrete_at(log, signals, at)
     odd = gear % 2 == 1
     neutral = (gear <= 0) | (~c1 & ~c2)
     own = np.where(odd, c1 & ~c2, c2 & ~c1)
