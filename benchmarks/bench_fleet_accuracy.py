@@ -31,13 +31,21 @@ from functools import partial
 from pathlib import Path
 
 from clutchcal.campaign import read_manifest
-from clutchcal.evaluation.fleet import FleetRow, fitted_values, fleet_summary, summary_table
+from clutchcal.evaluation.fleet import (
+    FleetRow,
+    fitted_values,
+    fleet_goals,
+    fleet_summary,
+    goals_table,
+    kalman_nis,
+    summary_table,
+)
 from clutchcal.parallel import map_jobs
 
 
 def _describe(v: dict) -> dict:
     return {"transmission": v["transmission"], "gears": v["gears"], "rate": v["rate"],
-            "mass": v["truth"]["mass"]}
+            "mass": v["truth"]["mass"], "torque_sensor": v["truth"].get("torque_sensor")}
 
 
 def score_vehicle(v: dict, *, root: str, workflow: str) -> list[FleetRow]:
@@ -66,7 +74,11 @@ def score_vehicle(v: dict, *, root: str, workflow: str) -> list[FleetRow]:
             fit.setdefault("torque_constant", res.torque_constant)
             rows.append(FleetRow(str(path.relative_to(base)), v["name"], m.samples,
                                  dict(m.rms_nm), dict(m.improvement_pct), fit, v["truth"],
-                                 _describe(v)))
+                                 _describe(v), coverage_pct=dict(m.coverage_pct),
+                                 health={k: h["verdict"] for k, h in res.health.items()},
+                                 rms_by_regime_nm={k: dict(x) for k, x in
+                                                   m.rms_by_regime_nm.items()},
+                                 nis=kalman_nis(res.health)))
     except ClutchcalError as e:
         rows.append(FleetRow(str(logs[-1].relative_to(base)), v["name"], error=e.line(),
                              describe=_describe(v)))
@@ -105,13 +117,17 @@ def main() -> None:
     print(f"fleet seed {manifest['seed']}, {len(manifest['vehicles'])} vehicles, "
           f"workflow {a.workflow}")
     print(summary_table(summary))
+    goals = fleet_goals(rows)
+    print()
+    print(goals_table(goals))
     if a.json:
         from dataclasses import asdict
 
         from clutchcal.evaluation.metrics import json_safe
 
         a.json.write_text(json.dumps(json_safe({"rows": [asdict(r) for r in rows],
-                                                "summary": summary}), indent=1) + "\n")
+                                                "summary": summary, "goals": goals}),
+                                      indent=1) + "\n")
 
 
 if __name__ == "__main__":

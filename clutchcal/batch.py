@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from clutchcal.calibration.file import Calibration
-from clutchcal.parallel import Executor, item_cost, map_jobs
 from clutchcal.ingest import prepare_inputs
+from clutchcal.parallel import Executor, item_cost, map_jobs
 from clutchcal.params import Params
 from clutchcal.signals import Log
 
@@ -123,8 +123,13 @@ def _health_document(log: Log, est, params: Params, calibration, metrics):
     log that is not the built-in simulation."""
     import warnings
 
-    from clutchcal.evaluation.health import (BUILTIN_VEHICLE, assess, health_dict,
-                                             is_builtin_simulation, params_origin)
+    from clutchcal.evaluation.health import (
+        BUILTIN_VEHICLE,
+        assess,
+        health_dict,
+        is_builtin_simulation,
+        params_origin,
+    )
     from clutchcal.evaluation.metrics import no_reference_dict
 
     origin = params_origin(params, log, calibration)
@@ -370,9 +375,14 @@ def fleet_row(item: str | Path, *, params: Params | None = None, calibration=Non
     one, its ``calibration.toml``; scored against the manifest's truth when the fleet
     has one. Only the row crosses back: no time series."""
     from clutchcal.calibration.file import load_calibration
-    from clutchcal.campaign import (CALIBRATION_FILE, find_manifest, log_truth,
-                                    read_manifest, vehicle_name)
-    from clutchcal.evaluation.fleet import FleetRow, fitted_values
+    from clutchcal.campaign import (
+        CALIBRATION_FILE,
+        find_manifest,
+        log_truth,
+        read_manifest,
+        vehicle_name,
+    )
+    from clutchcal.evaluation.fleet import FleetRow, fitted_values, kalman_nis
 
     p = Path(item)
     cal = calibration
@@ -400,4 +410,6 @@ def fleet_row(item: str | Path, *, params: Params | None = None, calibration=Non
                         health=health)
     return FleetRow(str(item), vehicle_name(p), m.samples, dict(m.rms_nm),
                     dict(m.improvement_pct), fitted, truth, describe, health=health,
-                    coverage_pct=dict(m.coverage_pct))
+                    coverage_pct=dict(m.coverage_pct),
+                    rms_by_regime_nm={k: dict(v) for k, v in m.rms_by_regime_nm.items()},
+                    nis=kalman_nis(res.health))

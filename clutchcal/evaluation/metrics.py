@@ -23,10 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from clutchcal.signals import log_dt
 from clutchcal.estimators.modes import DEFAULT_MODES, log_clutch_state
 from clutchcal.params import RPM, Modes
-from clutchcal.signals import CLUTCH_OPEN, Log
+from clutchcal.signals import CLUTCH_OPEN, Log, log_dt
 
 #: Seconds left out after each segment start.
 SETTLE_TIME = 1.0
@@ -105,6 +104,10 @@ class Metrics:
         estimators that carry one (:mod:`clutchcal.evaluation.coverage`)
     coverage_by_regime_pct : estimator -> regime -> the same per regime, and
         ``regime_samples`` the window samples of each regime
+    rms_by_regime_nm : estimator -> regime -> RMS error [N m] on the window's samples of
+        that regime (:func:`clutchcal.evaluation.coverage.regime_masks`: engagement,
+        shift, braking, cruise; regimes with no window sample left out): the engagement
+        is its own row, where every estimator does worst
     """
 
     reference: str
@@ -120,6 +123,7 @@ class Metrics:
     coverage_pct: dict[str, float] = field(default_factory=dict)
     coverage_by_regime_pct: dict[str, dict[str, float]] = field(default_factory=dict)
     regime_samples: dict[str, int] = field(default_factory=dict)
+    rms_by_regime_nm: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """The ``--metrics`` JSON (docs/reference/conventions.md) (with ``left_out``,
@@ -133,6 +137,9 @@ class Metrics:
         if self.coverage_by_regime_pct:
             out["coverage_by_regime_pct"] = {k: dict(v) for k, v in
                                              self.coverage_by_regime_pct.items()}
+            out["regime_samples"] = dict(self.regime_samples)
+        if self.rms_by_regime_nm:
+            out["rms_by_regime_nm"] = {k: dict(v) for k, v in self.rms_by_regime_nm.items()}
             out["regime_samples"] = dict(self.regime_samples)
         if self.engine_side_fraction:
             out["engine_side_fraction"] = dict(self.engine_side_fraction)
@@ -200,22 +207,31 @@ def evaluate(log: Log, estimates, *, window: np.ndarray | None = None,
         desc = description or "custom window"
     ref = estimates.reference
     window = window & np.isfinite(ref)
-    rms = {}
+    from clutchcal.evaluation.coverage import band_coverage, regime_masks
+
+    regimes = {r: window & m for r, m in regime_masks(log, params).items()}
+    rms, by_regime_rms = {}, {}
     for k in estimates.estimators:
-        err = estimates.columns[k][window] - ref[window]
-        rms[k] = float(np.sqrt(np.mean(err * err))) if err.size else float("nan")
+        rms[k] = _rms(estimates.columns[k], ref, window)
+        by_regime_rms[k] = {r: _rms(estimates.columns[k], ref, m)
+                            for r, m in regimes.items() if m.any()}
     imp = improvement(rms)
     seconds = float(window.sum()) * log_dt(log)     # the gaps between segments excluded
     left_out = dict(getattr(estimates, "meta", {}).get("left_out", {}))
     side = getattr(estimates, "engine_side", {})
     frac = {k: float(np.mean(v)) if v.size else 0.0 for k, v in side.items() if k in rms}
     causality = {k: v for k, v in getattr(estimates, "causality", {}).items() if k in rms}
-    from clutchcal.evaluation.coverage import band_coverage
-
     cov, by_regime, counts = band_coverage(log, estimates, window, params)
+    counts = counts or {r: int(np.count_nonzero(m)) for r, m in regimes.items()}
     return Metrics(estimates.reference_name, desc, int(window.sum()),
                    seconds, rms, imp, log.source, left_out, frac, causality, cov,
-                   by_regime, counts)
+                   by_regime, counts, by_regime_rms)
+
+
+def _rms(estimate: np.ndarray, reference: np.ndarray, mask: np.ndarray) -> float:
+    """RMS of ``estimate − reference`` on ``mask`` (NaN on an empty mask)."""
+    err = estimate[mask] - reference[mask]
+    return float(np.sqrt(np.mean(err * err))) if err.size else float("nan")
 
 
 def no_reference_dict(log: Log, estimates, params=None) -> dict[str, Any]:

@@ -26,7 +26,7 @@ def test_metrics_keys_window_and_ordering(paper):
     d = json.loads(m.to_json())
     assert set(d) == {"reference", "window", "rms_nm", "improvement_pct", "left_out",
                       "engine_side_fraction", "causality", "coverage_pct",
-                      "coverage_by_regime_pct", "regime_samples"}
+                      "coverage_by_regime_pct", "regime_samples", "rms_by_regime_nm"}
     assert set(d["coverage_pct"]) == {"kalman", "smoother"}
     assert d["left_out"] == {}              # every estimator ran on this log
     assert d["engine_side_fraction"]["forward"] == 1.0
@@ -46,6 +46,20 @@ def test_metrics_keys_window_and_ordering(paper):
     assert d["window"]["samples"] == int(mask.sum())
     text = m.table()
     assert "RMS error (N.m)" in text and "Combined" in text
+    # the engagement is its own row, per estimator, on the window's engagement samples
+    from clutchcal.evaluation.coverage import regime_masks
+
+    regimes = regime_masks(paper)
+    ref = est.reference
+    for regime in ("engagement", "cruise"):
+        w = mask & regimes[regime] & np.isfinite(ref)
+        assert d["regime_samples"][regime] == int(w.sum()) > 0
+        for k in ("forward", "kalman"):
+            direct = np.sqrt(np.mean((est.columns[k][w] - ref[w]) ** 2))
+            assert d["rms_by_regime_nm"][k][regime] == pytest.approx(direct, rel=1e-12)
+    # the engagement is where every estimator does worst (issue 19 item 7)
+    for k in ("forward", "kalman", "smoother"):
+        assert d["rms_by_regime_nm"][k]["engagement"] > d["rms_by_regime_nm"][k]["cruise"]
 
 
 def test_every_row_on_the_same_window(paper):
