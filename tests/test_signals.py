@@ -115,3 +115,4 @@ def test_bus_update_instants_give_the_fresh_mask_and_period():
 def test_update_instants_must_be_sorted():
     with pytest.raises(LogFormatError):
         Log(np.arange(3.0), {"x": np.zeros(3)}, updates={"x": np.array([1.0, 0.5])})
+

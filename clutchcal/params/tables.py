@@ -157,6 +157,9 @@ class Observer:
         0: estimated from the log's own steps
         (:func:`clutchcal.estimators.paper.reverse.wheel_speed_quantum`). It sizes the reverse
         path's filter per gear (see ``reverse_torque_noise``)
+    wheel_speed_noise : σ [rad/s] of the noise the logged wheel speed carries beyond its
+        quantum (sensor noise, the tone ring's per-revolution error); -1: estimated from
+        the log (:func:`clutchcal.estimators.speed_noise.noise_equivalent_quantum`)
     reverse_torque_noise : target [N m] for the clutch-torque noise that the wheel
         speed's quantization leaves after the reverse path's filter; per gear the filter
         lag is the shortest (at least ``reverse_filter_time_constant``) that keeps
@@ -226,6 +229,10 @@ class Observer:
         'chosen on the built-in paper scenario (simulated, seeds 1-3, 100 Hz), checked on the proving ground')
     wheel_speed_resolution: float = key(0.0, 'rad/s',
         "quantum of the logged wheel speed (0: from the log's own steps)",
+        'class default (estimated from the log)')
+    wheel_speed_noise: float = key(-1.0, 'rad/s',
+        "sigma of the wheel speed's noise beyond its quantum: sensor noise and the tone "
+        "ring's per-revolution error (-1: from the log)",
         'class default (estimated from the log)')
     reverse_torque_noise: float = key(6.0, 'N m',
         "target clutch-torque noise the wheel speed's quantization leaves after the reverse filter",

@@ -132,22 +132,20 @@ def test_the_weight_follows_the_innovation_against_the_wheel_sides_noise():
         fwd - truth)
 
 
-#: On the realistic fleet (issue 19 item 1) the combination is far worse than forward on
-#: five of these six (combined / forward RMS, N m, measured when the fleet landed:
-#: 74.57 / 18.03, 46.16 / 29.22, 59.57 / 22.55, 25.98 / 24.70, 29.69 / 23.70 for 0, 1, 2,
-#: 4, 5); strict, so the test is unmarked the day the wheel side survives it.
-_COMBINED_MISS = pytest.mark.xfail(
-    strict=True, reason="issue 19: the wheel side does not yet survive the realistic fleet")
-
-
-@pytest.mark.parametrize("index", [pytest.param(i, marks=_COMBINED_MISS) if i != 3 else i
-                                   for i in range(6)])
+@pytest.mark.parametrize("index", range(6))
 def test_no_worse_than_forward_on_vehicles_it_was_not_built_with(index):
     """Vehicles of the development fleet seed 9 (not an evaluation seed; not the
     built-in plant: other masses, shafts, ratios, sensors, rasters), one 90 s drive
     each, the catalogue parameter file, C_i from the log's idle charging. Measured:
     combined / forward 0.98-1.022 on these six (eq. 28 with the shift mask, before:
-    1.00-1.113). Stated margin: 3 %."""
+    1.00-1.113). On the realistic fleet (issue 19 item 1: tone-ring error, noise on the
+    wheel speed) the combination was 1.05-4.1 x forward on five of them (74.57 / 18.03,
+    46.16 / 29.22, 59.57 / 22.55, 25.98 / 24.70, 29.69 / 23.70 N m for 0, 1, 2, 4, 5);
+    with the wheel side's noise counting what the wheel speed carries beyond its grid
+    (:func:`clutchcal.estimators.speed_noise.noise_equivalent_quantum`: white noise and
+    the tone ring's per-revolution error) all six hold: the combination equals forward
+    on 0, 2, 5 (the wheel side weighed out; white noise alone still passed the ring at
+    28.17 / 18.03, 43.69 / 22.55, 27.60 / 23.70 N m). Stated margin: 3 %."""
     from clutchcal.sim import simulate
     from clutchcal.sim.fleet import vehicle_drives
     from clutchcal.sim.population import draw_vehicle

@@ -62,11 +62,14 @@ def test_idle_charging_slice_fast_equals_reference(paper):
 
 
 def test_restart_after_gap(paper):
+    # the wheel speed's quantum and noise given: figures estimated from the whole log
+    # would differ between the log and its second segment alone
+    params = PARAMS.with_observer(wheel_speed_resolution=0.0263, wheel_speed_noise=0.0)
     log = paper.slice(400, 1000)
     gapped = type(log)(log.time, dict(log.signals), dict(log.units), log.source,
                        ((0, 300), (300, 600)), log.meta)
-    est = run_estimators(gapped, PARAMS, only=["forward", "reverse", "combined"])
-    second = run_estimators(log.slice(300, 600), PARAMS, only=["forward", "reverse",
+    est = run_estimators(gapped, params, only=["forward", "reverse", "combined"])
+    second = run_estimators(log.slice(300, 600), params, only=["forward", "reverse",
                                                               "combined"])
     for k in ("forward", "reverse", "combined"):
         close(est.columns[k][300:], second.columns[k])

@@ -100,41 +100,58 @@ from clutchcal.estimators.derivative import (
 )
 from clutchcal.estimators.modes import NEUTRAL, SHAFT1, SHAFT2
 from clutchcal.estimators.road_load import coefficients, road_load
+from clutchcal.estimators.speed_noise import noise_equivalent_quantum
 from clutchcal.params import Params
 from clutchcal.signals import quantization_step
 
-__all__ = ["alignment", "balance_terms",
-           "reverse_torque", "reverse_torque_reference", "wheel_speed_quantum",
-           "filter_law", "filter_time_constants"]
+__all__ = [
+    "alignment",
+    "balance_terms",
+    "filter_law",
+    "filter_time_constants",
+    "reverse_torque",
+    "reverse_torque_reference",
+    "wheel_speed_quantum",
+]
 
 
 def wheel_speed_quantum(wheel_speed: np.ndarray, dt: float, params: Params) -> float:
-    """The wheel speed's resolution q [rad/s]: ``[observer] wheel_speed_resolution``, or
-    (0) estimated from the log's own steps.
+    """The wheel speed's noise-equivalent resolution q [rad/s]: its quantization step
+    with the noise it carries beyond it
+    (:func:`clutchcal.estimators.speed_noise.noise_equivalent_quantum`).
 
-    The estimate looks at the changes over one bus period (``wheel_speed_period``, at
-    least one sample, taken every period so that a held sample is not counted twice):
-    on a quantized signal q is :func:`clutchcal.signals.quantization_step` of them (the
-    one definition); otherwise (a signal with noise and no visible grid) the
-    noise-equivalent quantum ``sqrt(12) σ`` of the changes' robust spread. Returns 0
+    The grid ``q₀`` is ``[observer] wheel_speed_resolution``, or (0) estimated from the
+    log's own steps: the changes over one bus period (``wheel_speed_period``, at least
+    one sample, taken every period so that a held sample is not counted twice) give
+    :func:`clutchcal.signals.quantization_step` (the one definition) on a quantized
+    signal; otherwise (noise and no visible grid) ``q₀ = 0`` and only the noise counts.
+    The noise on top of the grid (sensor noise, the tone ring's per-revolution error)
+    is, through ``J_v d/dt``, the larger part of the wheel side's error on a production
+    wheel speed: on development fleet seed 1100, 0.12–0.13 rad/s noise-equivalent
+    against a 0.009–0.058 rad/s grid, where sizing by the grid alone let the tone
+    ring's error through the combination as torque (combined 2.5 × forward on one
+    vehicle). The built-in scenarios' noise-free wheel speed gives ``q₀`` unchanged.
+    ``[observer] wheel_speed_noise`` ≥ 0 gives that noise instead of the log's.
+    It sizes the reverse filter (:func:`filter_law`) and the combination's wheel-side
+    noise (:func:`clutchcal.estimators.paper.combined.quantization_noise`). Returns 0
     when there are too few changes to tell.
     """
     obs = params.observer
-    if obs.wheel_speed_resolution > 0:
-        return float(obs.wheel_speed_resolution)
     ww = np.asarray(wheel_speed, dtype=np.float64)
     m = max(1, int(round(obs.wheel_speed_period / dt))) if dt > 0 else 1
     x = ww[::m]
-    d = np.diff(x)
-    d = d[np.isfinite(d)]
-    nz = np.abs(d[d != 0.0])
-    if nz.size < 20:
-        return 0.0
-    q = quantization_step(nz)
-    if q > 0:
-        return q
-    sigma = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / np.sqrt(2.0)
-    return float(np.sqrt(12.0) * sigma)
+    x = x[np.isfinite(x)]
+    if obs.wheel_speed_resolution > 0:
+        q = float(obs.wheel_speed_resolution)
+    else:
+        d = np.diff(x)
+        nz = np.abs(d[d != 0.0])
+        if nz.size < 20:
+            return 0.0
+        q = quantization_step(nz)
+    if obs.wheel_speed_noise >= 0:
+        return float(np.sqrt(q * q + 12.0 * obs.wheel_speed_noise ** 2))
+    return noise_equivalent_quantum(x, m * dt if dt > 0 else obs.wheel_speed_period, q)
 
 
 def filter_law(params: Params, quantum: float) -> tuple[float, float]:
