@@ -53,6 +53,7 @@ from scipy.optimize import least_squares
 from clutchcal.calibration.file import Calibration
 from clutchcal.calibration.result import GainFit, LogRms  # noqa: F401 (public here)
 from clutchcal.errors import CalibrationError
+from clutchcal.estimators.engagement import log_slip_bounds, project
 from clutchcal.params import Params
 from clutchcal.signals import Log, log_dt, segment_dt
 
@@ -243,6 +244,7 @@ class _Problem:
         self.segments = [(s, e, segment_dt(log.time[s:e])) for s, e in log.segments
                          if e - s >= 2]
         self.sides = list(wheel.sides)
+        self.bounds = log_slip_bounds(log, params, inputs.clutch_state)
 
     def _forward(self, obs) -> np.ndarray:
         from clutchcal.estimators.paper.forward import forward_observer
@@ -279,7 +281,7 @@ class _Problem:
         for (s, e, dt), side in zip(self.segments, self.sides):
             chain.combine(fwd[s:e], self.rev[s:e], self.degraded[s:e], side, params, dt,
                           out=out[s:e])
-        return out
+        return project(out, self.bounds)
 
     def combined(self, obs) -> np.ndarray:
         """The combined estimate with observer gains ``obs``."""

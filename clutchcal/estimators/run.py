@@ -334,7 +334,9 @@ def _kalman_rows(log: Log, params: Params, wanted: list[str], explicit: bool,
     ask = [k for k in ("kalman", "smoother") if k in wanted or not explicit]
     if not ask:
         return KalmanRows()
-    from clutchcal.estimators.kalman import filtering as kalman   # (not imported when not asked for)
+    from clutchcal.estimators.kalman import (
+        filtering as kalman,  # (not imported when not asked for)
+    )
 
     c0_source = inputs.torque_constant_source
     try:
@@ -385,6 +387,7 @@ def _result(log: Log, params: Params, calibration, wanted: list[str], offline: b
         rows["reverse"] = wheel.reverse
     cols = {k: rows[k] for k in ESTIMATORS if rows.get(k) is not None}
     cols.update(kalman.columns)
+    held = _engagement_bounds(log, params, inputs, cols)
     if inputs.trajectory is not None:
         cols["torque_constant"] = inputs.trajectory
     if ref_name is not None:
@@ -392,6 +395,10 @@ def _result(log: Log, params: Params, calibration, wanted: list[str], offline: b
     for c in cols.values():
         c.setflags(write=False)
     notes = [*inputs.notes, *engine.notes, *combined.notes, *kalman.notes]
+    if held:
+        notes.append(f"{', '.join(held)}: held to the slipping clutch's sign and logged "
+                     f"capacity on {100 * held[next(iter(held))]:.1f} % of the log "
+                     "(clutchcal.estimators.engagement)")
     engine_side = _engine_side(cols, wheel, combined, inputs, n)
     notes += [f"{k}: {100 * float(np.mean(v)) if n else 0.0:.1f} % of the log on the "
               f"engine side alone{_WHY.get(k, '')}"
@@ -421,6 +428,28 @@ def _result(log: Log, params: Params, calibration, wanted: list[str], offline: b
               **_fusion_meta(combined, wheel), **kalman.meta},
         causality=MappingProxyType(causality),
         engine_side=MappingProxyType(engine_side), bands=MappingProxyType(dict(kalman.bands)))
+
+
+#: clutchcal's own rows, held to a slipping clutch's physics (:mod:`.engagement`); the
+#: paper's rows stay as §3 defines them.
+ENGAGEMENT_PROJECTED = ("combined", "kalman", "smoother")
+
+
+def _engagement_bounds(log: Log, params: Params, inputs: chain.LogInputs,
+                       cols: dict[str, np.ndarray]) -> dict[str, float]:
+    """Projects :data:`ENGAGEMENT_PROJECTED` rows of ``cols`` (in place of the dict's
+    entries) onto :func:`.engagement.slip_bounds`; returns row -> share of the log
+    where the bounds apply (empty when they never do)."""
+    from clutchcal.estimators import engagement
+
+    names = [k for k in ENGAGEMENT_PROJECTED if k in cols]
+    bounds = engagement.log_slip_bounds(log, params, inputs.clutch_state) if names else None
+    if bounds is None:
+        return {}
+    share = float(np.mean(bounds.active))
+    for k in names:
+        cols[k] = engagement.project(cols[k], bounds)
+    return {k: share for k in names}
 
 
 _WHY = {"combined": " (brake, ABS, TCS, shifts, unknown gear, wheel slip, reverse out of "

@@ -288,6 +288,10 @@ class Modes:
         slip (the Kalman mode, the calibration's in-gear windows and the events' shifts)
     event_torque_threshold : [N m] engine or motor torque above which that machine
         drives, for the torque-flow modes of :func:`clutchcal.evaluation.events.hybrid_modes`
+    slip_sign_speed : |ω_e - ω_m| [rad/s] beyond which a slipping clutch's torque takes
+        the slip's sign and stays within its logged capacity
+        (:func:`clutchcal.estimators.engagement.slip_bounds`); below it the two speeds'
+        different bus latencies may give the logged slip the wrong sign (0: off)
     """
 
     lock_speed_tolerance: float = key(40.0 * RPM, 'rad/s',
@@ -338,6 +342,9 @@ class Modes:
     event_torque_threshold: float = key(10.0, 'N m',
         "engine or motor torque above which that machine drives (events' torque-flow modes)",
         'class default')
+    slip_sign_speed: float = key(10.0, 'rad/s',
+        "|w_e - w_m| beyond which a slipping clutch's torque has the slip's sign and is within its logged capacity (0: off)",
+        'chosen on development data (built-in paper and proving-ground drives, development fleet seed 1100, two vehicles): 0/10/20/40/80 rad/s, 10 best on each')
 
 
 @dataclass(frozen=True)
