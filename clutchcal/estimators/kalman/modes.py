@@ -13,6 +13,18 @@ degraded where a :data:`~clutchcal.estimators.modes.DEGRADING_FLAGS` flag is set
 A degraded sample in gear is of kind *shift*: the transmission's torque on the motor
 is then a free state and the wheel side (braked, spinning) does not drive the
 engine-side estimate, which falls back on the engine and motor speeds alone.
+
+*Neutral* is a claim the motor-side balance leans on: with no transmission torque on
+the motor (T_c = 0), ``J_M ω̇_m = T_ec + T_m`` fixes the clutch torque, and the engine
+torque error ΔT_e takes whatever the engine side disagrees by. A wrong neutral (a log
+without the DCT clutch flags, a single-clutch vehicle whose map leaves them 0: a
+conventional truck driving in gear) then makes the clutch torque ``J_M ω̇_m − T_m``,
+the motor's inertia torque, a tenth of the engine side's (issue 20). So neutral is
+only what the log says *and* the speeds allow (:func:`speeds_coupled`): in gear with
+the motor turning at the gear's ratio to the wheel, the transmission carries an
+unknown torque (kind *shift*, T_c free), whatever the flags; and a log without DCT
+clutch flags has, in gear, the gear's own clutch engaged (coupled or, slipping, shift,
+by the speeds).
 :func:`estimate_torque_constant` is C_i of eq. (26) from the log's idle charging
 (eq. 25) when no calibrated value is given (clutchcal's one batch fit). Split from
 :mod:`.kalman_model`, which builds the per-mode systems.
@@ -68,13 +80,40 @@ def mode_signals(log: Log, params: Params) -> tuple[np.ndarray, np.ndarray]:
     return ec, deg
 
 
+def has_dct_flags(log: Log) -> bool:
+    """Whether the log reports the transmission clutches (``clutch1_engaged`` or
+    ``clutch2_engaged``); without them, in gear means the gear's own clutch engaged."""
+    return "clutch1_engaged" in log or "clutch2_engaged" in log
+
+
+def speeds_coupled(log: Log, params: Params, gear: np.ndarray, sl: slice = slice(None)
+                   ) -> np.ndarray:
+    """(m,) bool over ``sl``: the motor turns at gear ``gear``'s total ratio to the wheel,
+    ``|ω_m − i_t i_f ω_w| < [modes] dct_slip_threshold``, and faster than ``[modes]
+    lock_speed_tolerance`` (not at rest, where any ratio fits): the transmission is not
+    in neutral there, whatever its flags say (module docstring). False out of gear."""
+    gear = np.asarray(gear)
+    dl, th = params.driveline, params.modes
+    ratios = np.array((np.nan,) + tuple(dl.total_ratio(g)
+                                        for g in range(1, len(dl.gear_ratios) + 1)))
+    r = ratios[np.clip(gear, 0, ratios.size - 1)]
+    wm = log["motor_speed"][sl]
+    with np.errstate(invalid="ignore"):
+        return (gear > 0) & (np.abs(wm - r * log["wheel_speed"][sl]) < th.dct_slip_threshold) \
+            & (np.abs(wm) > th.lock_speed_tolerance)
+
+
 def _discrete_at(log: Log, signals: tuple[np.ndarray, np.ndarray], idx):
     """The discrete inputs of a mode key at ``idx`` (a slice or sample indices): gear,
     clutch 1 and 2 engaged, engine clutch state and degraded (``signals``:
     :func:`mode_signals`)."""
     gear = np.rint(log.get("gear", 0.0)[idx]).astype(np.int64)
-    c1 = log.get("clutch1_engaged", 0.0)[idx] > 0.5
-    c2 = log.get("clutch2_engaged", 0.0)[idx] > 0.5
+    if has_dct_flags(log):
+        c1 = log.get("clutch1_engaged", 0.0)[idx] > 0.5
+        c2 = log.get("clutch2_engaged", 0.0)[idx] > 0.5
+    else:                  # no flags: in gear, the gear's own clutch engaged
+        c1 = (gear > 0) & (gear % 2 == 1)
+        c2 = (gear > 0) & (gear % 2 == 0)
     return gear, c1, c2, signals[0][idx], signals[1][idx]
 
 
@@ -124,6 +163,8 @@ def sample_modes(log: Log, params: Params, sl: slice = slice(None), *,
             alt = np.where(better, cand, alt)
         gear = np.where(other_only, np.clip(alt, 1, ng), gear)
     kind = np.where(deg & (kind == COUPLED), SHIFT, kind)
+    # a neutral the speeds contradict: the transmission carries an unknown torque
+    kind = np.where((kind == NEUTRAL) & speeds_coupled(log, params, gear, sl), SHIFT, kind)
     gear = np.where(kind == NEUTRAL, 0, gear)
     return np.stack([ec, gear, kind, deg.astype(np.int64)], axis=1)
 
@@ -226,10 +267,16 @@ def mode_runs(log: Log, params: Params, sl: slice = slice(None), *,
     for j in range(at.size):
         a, b = int(e[j]), int(e[j + 1])
         ecj, dj = int(ec[j]), int(deg[j])
-        if neutral[j]:
-            put(a, (ecj, 0, NEUTRAL, dj))
-            continue
         g = int(gear[j])
+        if neutral[j]:
+            if g > 0:       # in gear with both clutches open: unless the speeds say not
+                ok = speeds_coupled(log, params, np.full(b - a, g), slice(s0 + a, s0 + b))
+                cut = np.flatnonzero(ok[1:] != ok[:-1]) + 1
+                for i in np.r_[0, cut].tolist():
+                    put(a + i, (ecj, g, SHIFT, dj) if ok[i] else (ecj, 0, NEUTRAL, dj))
+            else:
+                put(a, (ecj, 0, NEUTRAL, dj))
+            continue
         if dj and own[j]:      # degraded in gear: the wheel side is cut (kind shift)
             put(a, (ecj, g, SHIFT, dj))
         elif own[j]:
