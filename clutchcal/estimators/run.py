@@ -270,7 +270,7 @@ def run_estimators(log: Log, params: Params, *, calibration=None,
                                  reference=reference)
     combined = chain.combination(log, params, want, inputs, engine, wheel,
                                  reference=reference)
-    kalman = _kalman_rows(log, params, wanted, only is not None, inputs, engine)
+    kalman = _kalman_rows(log, params, wanted, only is not None, inputs, engine, calibration)
     ref_name, ref = reference_torque(log, calibration, warn=False)
     return _result(log, params, calibration, wanted, offline, inputs, engine, wheel,
                    combined, kalman, ref_name, ref)
@@ -320,7 +320,8 @@ class KalmanRows:
 
 
 def _kalman_rows(log: Log, params: Params, wanted: list[str], explicit: bool,
-                 inputs: chain.LogInputs, engine: chain.EngineEstimates) -> KalmanRows:
+                 inputs: chain.LogInputs, engine: chain.EngineEstimates,
+                 calibration=None) -> KalmanRows:
     """Rows ``kalman`` and ``smoother`` from :mod:`clutchcal.estimators.kalman.filtering`.
 
     They get the same calibrated C_i as ``nominal_scaled`` and the forward observers
@@ -342,7 +343,9 @@ def _kalman_rows(log: Log, params: Params, wanted: list[str], explicit: bool,
             log, params,
             torque_constant=None if c0_source.startswith("none") else inputs.torque_constant,
             smooth="smoother" in ask, fallback=engine.forward,
-            torque_constant_stderr=inputs.torque_constant_stderr)
+            torque_constant_stderr=inputs.torque_constant_stderr,
+            inertia_stderr={k: v for k, v in (getattr(calibration, "vehicle_stderr", None)
+                                              or {}).items() if k == "equivalent_inertia"})
         notes = tuple(nt for nt in res.notes if nt.split(":")[0] in ask
                       or nt.startswith("kalman, smoother"))
         got = {"kalman": res.clutch_torque, "smoother": res.clutch_torque_smoothed}

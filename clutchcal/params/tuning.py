@@ -93,6 +93,15 @@ class Kalman:
         disables)
     capacity_margin : [N m], see ``capacity_factor`` (the map's error at a small
         capacity: its kiss point)
+    engine_torque_error_fraction : [-] σ of the engine torque report relative to itself
+        beyond C_i (its operating-point and transient error, which the ΔT_e state's
+        ``engine_error_std`` does not reach), carried by the ±2σ bands where the engine
+        clutch is closed: an ECU torque-accuracy spec of ±10 % taken as 2σ
+    engine_torque_lag_std : [s] σ of the time shift between the engine torque report
+        and the real torque (the ECU's torque model against the manifold and fuel-film
+        dynamics), carried by the bands where the clutch is closed as the report's
+        change over ±that time: in a torque ramp (after a shift, a tip-in) the report
+        leads or trails by tens of ms
     initial_clutch_torque_std : [N m] initial σ of the clutch torque state
     pinned_twist_std : [rad] per-step σ of the shaft twist where the wheel side is not
         coupled (the twist is pinned, 1 mrad)
@@ -171,6 +180,12 @@ class Kalman:
     capacity_margin: float = key(20.0, 'N m',
         "added to that bound (the map's error at its kiss point)",
         'class default (generic for a front-driven P2 hybrid of 1.2-2.5 t, see the class docstring)')
+    engine_torque_error_fraction: float = key(0.05, '-',
+        "sigma of the engine torque report relative to itself beyond C_i, carried by the bands where the clutch is closed",
+        'an ECU torque-accuracy spec of +-10 % (issue 19: the realistic ECU is inside a +-10 % spec) taken as 2 sigma; not fitted to any truth')
+    engine_torque_lag_std: float = key(0.05, 's',
+        "sigma of the time shift between the engine torque report and the real torque, carried by the bands where the clutch is closed",
+        'Guzzella & Onder, Introduction to Modeling and Control of IC Engine Systems (2010): manifold filling 0.05-0.15 s and an ECU torque model lagging it by 20-50 ms; the upper end of the latter as 1 sigma; not fitted to any truth')
     initial_clutch_torque_std: float = key(50.0, 'N m',
         'initial sigma of the clutch torque state',
         'class default (generic for a front-driven P2 hybrid of 1.2-2.5 t, see the class docstring)')
