@@ -102,6 +102,12 @@ class Kalman:
         dynamics), carried by the bands where the clutch is closed as the report's
         change over ±that time: in a torque ramp (after a shift, a tip-in) the report
         leads or trails by tens of ms
+    wheel_delay_clone : 1: the wheel-speed sensor's delay (``[observer]
+        wheel_speed_latency`` + ½ ``wheel_speed_period``) is a pure delay, the sensor
+        state a clone of the wheel speed taken at each measurement's capture instant
+        (stochastic cloning; one clone, so with a delay beyond the update period only
+        every m-th measurement is used); 0 (default): a first-order lag of that time
+        constant
     initial_clutch_torque_std : [N m] initial σ of the clutch torque state
     pinned_twist_std : [rad] per-step σ of the shaft twist where the wheel side is not
         coupled (the twist is pinned, 1 mrad)
@@ -186,6 +192,9 @@ class Kalman:
     engine_torque_lag_std: float = key(0.05, 's',
         "sigma of the time shift between the engine torque report and the real torque, carried by the bands where the clutch is closed",
         'Guzzella & Onder, Introduction to Modeling and Control of IC Engine Systems (2010): manifold filling 0.05-0.15 s and an ECU torque model lagging it by 20-50 ms; the upper end of the latter as 1 sigma; not fitted to any truth')
+    wheel_delay_clone: float = key(0.0, '-',
+        "1: the wheel speed's delay as a pure delay (a cloned state captured at each measurement's instant); 0: a first-order lag",
+        'stochastic cloning (Roumeliotis & Burdick, ICRA 2002; issue 19 item 3); off by default: no gain measured where one clone carries every measurement (paper drive, 40 ms late every 50 ms: kalman RMS 8.62 -> 8.60 N m), its gains elsewhere come from the measurements one clone cannot carry')
     initial_clutch_torque_std: float = key(50.0, 'N m',
         'initial sigma of the clutch torque state',
         'class default (generic for a front-driven P2 hybrid of 1.2-2.5 t, see the class docstring)')

@@ -323,7 +323,12 @@ def test_nis_gate_rejects_wheel_spin(params):
     w = slice(a - 10, a + 100)
     d_g = np.abs(gated.clutch_torque[w] - clean.clutch_torque[w]).max()
     d_u = np.abs(ungated.clutch_torque[w] - clean.clutch_torque[w]).max()
-    assert gated.wheel_rejected >= 25 > ungated.wheel_rejected
+    # the spiked span's wheel-speed measurements (with the delay a pure delay,
+    # [kalman] wheel_delay_clone = 1, one clone carries one at a time: every other one
+    # of this 20 ms bus 30 ms late), nearly all rejected
+    spiked = int(np.count_nonzero((prepare(bad, params).mask[a:a + 60] >> 2) & 1))
+    assert spiked >= 12
+    assert gated.wheel_rejected >= 0.8 * spiked > ungated.wheel_rejected
     assert d_g < 0.25 * d_u, (d_g, d_u)
     assert gated.engine_only[a + 10:a + 60].all()
 

@@ -22,7 +22,12 @@ States (``STATES``; SI units)
                    the motor T_s / R, so that a shift starts from it; 0 in neutral)
  8    ω_w,s        the wheel-speed sensor's view of ω_w [rad/s]: a first-order lag of
                    ``[observer] wheel_speed_latency`` + ½ ``wheel_speed_period`` (a
-                   pulse count over its period, reported late)
+                   pulse count over its period, reported late); with ``[kalman]
+                   wheel_delay_clone`` a pure delay of that time instead: a clone of
+                   ω_w taken at each measurement's capture instant and held until it
+                   arrives (stochastic cloning, :func:`delay_captures`; the capture
+                   is a mode of its own, one step long, so the compiled kernels and
+                   their state count are unchanged)
 ====  ===========  =========================================================================
 
 Inputs ``u = [C_i T'_e,n, T_m, T_v]`` [N m] (T_v: eq. 13 evaluated at the measured wheel
@@ -142,9 +147,15 @@ def road_load_model(log: Log, params: Params, sl: slice = slice(None), *,
 
 
 def build_mode(key: tuple[int, int, int, int], params: Params, tuning: Kalman,
-               dt: float, sigma: np.ndarray) -> Mode:
-    """The discrete system of one mode (see the module docstring)."""
-    ec, gear, kind, deg = key
+               dt: float, sigma: np.ndarray, capture: int | None = None) -> Mode:
+    """The discrete system of one mode (see the module docstring).
+
+    ``capture`` None: the wheel-speed sensor state is a first-order lag of ω_w; 0 or
+    1: it is a clone (a pure delay, :func:`delay_captures`): held (0), or taking the
+    value of ω_w at the end of the step (1: the step into a measurement's capture
+    instant). The key then carries it as a fifth entry.
+    """
+    ec, gear, kind, deg = key[:4]
     dl, tu = params.driveline, tuning
     jd, jv = dl.engine_inertia, params.vehicle.equivalent_inertia
     n, m = N_STATE, N_INPUT
@@ -197,7 +208,8 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: Kalman,
         A[ITH, IWM], A[ITH, IWW] = 1.0 / ratio, -1.0
     A[IDE, IDE] = -1.0 / tu.engine_error_time
     A[ITL, ITL] = -1.0 / tu.road_load_time
-    A[IWS, IWW], A[IWS, IWS] = 1.0 / wheel_lag, -1.0 / wheel_lag
+    if capture is None:
+        A[IWS, IWW], A[IWS, IWS] = 1.0 / wheel_lag, -1.0 / wheel_lag
     # zero-order hold
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = A * dt, B * dt
@@ -238,7 +250,7 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: Kalman,
         qc[ITL] *= tu.degraded_load_factor
     if kind == SHIFT:
         qc[ITC] = tu.shift_torque_rate ** 2
-    qc[IWS] = 1e-6
+    qc[IWS] = 1e-6 if capture is None else 0.0
     Qc = np.diag(qc)
     if ec == CLUTCH_LOCKED:  # ω_e and ω_m are one body: one noise
         Qc[IWE, IWM] = Qc[IWM, IWE] = qc[IWM]
@@ -265,6 +277,13 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: Kalman,
         Q[IWE, :] = Q[IWM, :]
         Q[:, IWE] = Q[:, IWM]
         Q[IWE, IWE] = Q[IWM, IWM] + tu.damper_speed_noise ** 2
+    if capture:      # the clone takes ω_w at the end of the step, with its noise
+        F[IWS], Gm[IWS] = F[IWW], Gm[IWW]
+        Q[IWS, :] = Q[IWW, :]
+        Q[:, IWS] = Q[:, IWW]
+        Q[IWS, IWS] = Q[IWW, IWW] + 1e-6     # (1e-3 rad/s)²: keeps P regular
+    elif capture is not None:
+        Q[IWS, IWS] = 1e-12                  # held: a constant (kept positive)
     if kind == COUPLED:
         # consistent state at a switch into a shift: while coupled, T_c is the
         # algebraic T_s / R of the predicted state (F and G rows above, and its noise
@@ -280,7 +299,32 @@ def build_mode(key: tuple[int, int, int, int], params: Params, tuning: Kalman,
     r = np.asarray(sigma, dtype=np.float64) ** 2
     if deg:
         r = r * np.array([1.0, 1.0, tu.degraded_deweight])
-    return Mode(tuple(int(v) for v in key), F, Gm, H, Q, np.diag(r), h, d)
+    full = tuple(int(v) for v in key[:4]) + (() if capture is None else (int(capture),))
+    return Mode(full, F, Gm, H, Q, np.diag(r), h, d)
+
+
+def delay_captures(wheel_new: np.ndarray, delay: int) -> tuple[np.ndarray, np.ndarray]:
+    """The wheel-speed measurements one cloned state can carry, and their captures.
+
+    A measurement arriving at sample k was taken ``delay`` samples before (its
+    latency plus half its counting period, on the raster): the clone copies ω_w in
+    the step into sample ``k − delay`` and holds it until k. One clone carries one
+    measurement at a time: a measurement whose capture comes before the previous used
+    one has arrived is not used (with a delay beyond the update period, every m-th
+    measurement). Returns ``(used, step)``: (n,) bool, the measurements kept, and
+    (n,) bool, the steps (from sample i to i+1) that capture.
+    """
+    n = wheel_new.size
+    used = np.zeros(n, dtype=bool)
+    step = np.zeros(n, dtype=bool)
+    last = 0
+    for k in np.flatnonzero(wheel_new).tolist():
+        c = k - delay
+        if c >= 1 and c > last:
+            used[k] = True
+            step[c - 1] = True
+            last = k
+    return used, step
 
 
 def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
@@ -326,8 +370,21 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
         raise ClutchcalError(f"the log is in gear {top}, the parameter file "
                              f"({params.source}) has {gears} gears", path=log.source,
                              hint="give this vehicle's parameter file with --params")
-    modes = [build_mode(tuple(rkeys[f]), params, tu, dt, sigma) for f in first]
     m = b - a
+    clone = tu.wheel_delay_clone > 0
+    y_new = masks["wheel_speed"][sl]
+    if clone:
+        dly = int(round(tu.wheel_lag(params.observer) / dt)) if dt > 0 else 0
+        used, cap = delay_captures(y_new, dly)
+        used[0] = y_new[0]
+        y_new = used
+        code = idx * 2 + cap
+        ucode2, idx = np.unique(code, return_inverse=True)
+        idx = idx.astype(np.int64)
+        modes = [build_mode(tuple(rkeys[first[c // 2]]), params, tu, dt, sigma,
+                            capture=int(c % 2)) for c in ucode2.tolist()]
+    else:
+        modes = [build_mode(tuple(rkeys[f]), params, tu, dt, sigma) for f in first]
     u = np.empty((m, 3))
     np.multiply(log["engine_torque_nominal"][sl], ci, out=u[:, 0])
     u[:, 1] = log["motor_torque"][sl]
@@ -336,7 +393,7 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     mask = np.zeros(m, dtype=np.uint8)
     for i, k in enumerate(MEASUREMENTS):
         y[:, i] = log[k][sl]
-        mask |= masks[k][sl].astype(np.uint8) << i
+        mask |= (y_new if k == "wheel_speed" else masks[k][sl]).astype(np.uint8) << i
     mask[0] |= np.uint8(sum(1 << i for i in range(3) if np.isfinite(y[0, i])))
     y0 = np.where(np.isfinite(y[0]), y[0], 0.0)
     x0 = np.zeros(N_STATE)
