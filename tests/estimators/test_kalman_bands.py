@@ -121,3 +121,22 @@ def test_band_covers_the_truth_on_the_paper_drive(params):
         eng = regime_masks(log, params)["engagement"] & w
         assert np.mean(err[eng[w]] <= 2 * est.bands[name][w][eng[w]]) >= 0.90, name
     assert "kalman_std" not in est.estimators
+
+
+def test_calibration_inertia_stderr_reaches_the_bands(params):
+    """The one call path: ``run_estimators(calibration=...)`` passes the calibration
+    file's ``[vehicle] equivalent_inertia_stderr`` to the Kalman bands."""
+    from clutchcal.calibration import Calibration
+
+    log = simulate("paper", seed=1)
+    jv = params.vehicle.equivalent_inertia
+    a = run_estimators(log, params, calibration=Calibration(
+        torque_constant=1.25, torque_constant_stderr=0.0, vehicle={"equivalent_inertia": jv}),
+        only=["forward", "kalman"])
+    b = run_estimators(log, params, calibration=Calibration(
+        torque_constant=1.25, torque_constant_stderr=0.0, vehicle={"equivalent_inertia": jv},
+        vehicle_stderr={"equivalent_inertia": 5.0}), only=["forward", "kalman"])
+    assert np.array_equal(a.columns["kalman"], b.columns["kalman"])
+    grow = b.bands["kalman"] ** 2 - a.bands["kalman"] ** 2
+    assert grow.min() >= -1e-9 and grow.max() > 0.25
+    assert any("calibrated inertias" in n for n in b.notes)
