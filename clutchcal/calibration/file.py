@@ -1,6 +1,9 @@
 """The calibration file (TOML): what ``calibrate`` found, with provenance.
 
-Public keys (docs/reference/calibration.md): ``[sensor] inertia``, ``[engine] torque_constant``, the tuned
+Public keys (docs/reference/calibration.md): ``[sensor] inertia``, ``[engine] torque_constant``
+and ``torque_offset`` (the convention ``T_e = C_i T'_e,n + torque_offset`` while the
+engine fires, :func:`clutchcal.estimators.paper.scaling.corrected_engine_torque`; no
+offset key: 0, the paper's eq. 26), the tuned
 ``[observer]`` keys (names as in the parameter file; the identified
 ``wheel_speed_period`` and ``wheel_speed_latency`` among them), the identified
 ``[driveline] shaft_stiffness, shaft_damping``, ``[vehicle] equivalent_inertia,
@@ -53,6 +56,9 @@ class Calibration:
     sensor_inertia_stderr : its standard error [kg m²]
     torque_constant : C_i of eq. (26) [-]
     torque_constant_stderr : its standard error [-]
+    torque_offset : b of ``T_e = C_i T'_e,n + b`` while the engine fires [N m]; None: 0
+        (not identified, or the paper's convention)
+    torque_offset_stderr : its standard error [N m]
     observer : tuned observer gains, by parameter-file key
     observer_stderr : their standard errors, by key
     provenance : version, inputs and their SHA-256, parameters, command line
@@ -73,6 +79,8 @@ class Calibration:
     vehicle_stderr: dict[str, float] = field(default_factory=dict, metadata=key_metadata("as [vehicle]", "their standard errors", "calibrate"))
     kalman: dict[str, float] = field(default_factory=dict, metadata=key_metadata("rad/s", "sigma of one engine, motor and wheel speed measurement (engine_speed_std, ...)", "calibrate: new samples of the log (calibration.noise)"))
     kalman_stderr: dict[str, float] = field(default_factory=dict, metadata=key_metadata("rad/s", "their standard errors", "calibrate"))
+    torque_offset: float | None = key(None, "N m", "offset b of true engine torque = C_i x nominal + b while the engine fires (absent: 0, the paper's eq. 26)", "calibrate: fitted with C_i where the windows separate scale from offset (calibration.torque_constant), else not written")
+    torque_offset_stderr: float | None = key(None, "N m", "standard error of the offset b", "calibrate: the fit's HAC standard error")
 
     @property
     def notes(self) -> tuple[str, ...]:
@@ -112,8 +120,10 @@ class Calibration:
 
         tables: dict[str, dict[str, Any]] = {
             "sensor": pair(self.sensor_inertia, self.sensor_inertia_stderr, "inertia"),
-            "engine": pair(self.torque_constant, self.torque_constant_stderr,
-                           "torque_constant"),
+            "engine": {**pair(self.torque_constant, self.torque_constant_stderr,
+                              "torque_constant"),
+                       **pair(self.torque_offset, self.torque_offset_stderr,
+                              "torque_offset")},
         }
         if self.observer:
             obs = {}
@@ -226,7 +236,8 @@ def _float(table: dict, key: str, path: Path, section: str = "") -> float | None
 TABLES = ("sensor", "engine", "observer", "driveline", "vehicle", "kalman", "fit",
           "provenance")
 _KEYS = {"sensor": ("inertia", "inertia_stderr"),
-         "engine": ("torque_constant", "torque_constant_stderr")}
+         "engine": ("torque_constant", "torque_constant_stderr", "torque_offset",
+                    "torque_offset_stderr")}
 #: Tables that mark a file as something else, and what to use it as.
 _OTHER_FILES = {"signals": "a channel map: give it with --map",
                 "plant": "a simulator plant file: give it to simulate --plant",
@@ -293,6 +304,10 @@ def load_calibration(path: str | Path | None) -> Calibration | None:
     ci = _float(engine, "torque_constant", p, "engine")
     if ci is not None and ci <= 0:
         raise ParameterError(f"[engine] torque_constant must be > 0, got {ci:g}", path=p)
+    if "torque_offset" in engine and ci is None:
+        raise ParameterError("[engine] torque_offset without torque_constant", path=p,
+                             hint="the offset is fitted with C_i: T_e = C_i T'_e,n + "
+                             "torque_offset")
     for k, v in observer.items():
         check_value(k, v, str(p), "observer")
     identified = {}
@@ -317,4 +332,7 @@ def load_calibration(path: str | Path | None) -> Calibration | None:
              and isinstance(v, dict)}
     return Calibration(ji, _float(sensor, "inertia_stderr", p, "sensor"), ci,
                        _float(engine, "torque_constant_stderr", p, "engine"), observer,
-                       stderr, dict(data.get("provenance", {})), extra, **identified)
+                       stderr, dict(data.get("provenance", {})), extra, **identified,
+                       torque_offset=_float(engine, "torque_offset", p, "engine"),
+                       torque_offset_stderr=_float(engine, "torque_offset_stderr", p,
+                                                   "engine"))

@@ -24,8 +24,9 @@ from clutchcal.calibration.identify import Identification, identify
 from clutchcal.calibration.result import FitResult
 from clutchcal.calibration.sensor import (SensorWindows, fit_sensor_inertia, identify_keywords,
                                           sensor_windows)
-from clutchcal.calibration.torque_constant import (NEEDS, ScalingReplay, fit_torque_constant,
-                                                   idle_spans, log_idle_spans,
+from clutchcal.calibration.torque_constant import (IDLE, NEEDS, ScalingReplay,
+                                                   fit_torque_constant, idle_spans,
+                                                   log_idle_spans, offset_of,
                                                    replay_scaling_law)
 from clutchcal.errors import CalibrationError
 from clutchcal.params import Params
@@ -91,6 +92,7 @@ class CalibrationRun:
             sensor_inertia_stderr=js.stderr if js else None,
             torque_constant=ci.value if ci else None,
             torque_constant_stderr=ci.stderr if ci else None,
+            torque_offset=offset_of(ci)[0], torque_offset_stderr=offset_of(ci)[1],
             observer=observer, observer_stderr=observer_stderr,
             provenance=dict(provenance or {}), extra={"fit": fits} if fits else {},
             **_identified_tables(ident))
@@ -123,6 +125,13 @@ class CalibrationRun:
                          c.status,
                          f"rms {c.residual_rms:.2f} N m, {len(c.windows)} windows, "
                          f"{c.extra.get('seconds', 0):.1f} s"))
+            b, b_se = offset_of(c)
+            rows.append(("engine torque offset b [N m]",
+                         "-" if b is None else f"{b:+.3f}",
+                         "" if b_se is None else f"{b_se:.2g}",
+                         "ok" if b is not None else "not identifiable",
+                         f"corr(C_i, b) {c.extra.get('scale_offset_correlation', float('nan')):+.4f}"
+                         + ("" if b is not None else "; C_i through the origin, b = 0")))
         if self.scaling is not None:
             r = self.scaling
             settle = ("not settled" if r.settle_time_s != r.settle_time_s
@@ -252,10 +261,13 @@ def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
             "per_log": [d.idle for d in data],
             "missing": [n for n in NEEDS if any(n in d.missing for d in data)]}))
         # once, for the fit and the replay
-        ci = fit_torque_constant(logs, params, spans=spans)
-        scaling = replay_scaling_law(logs, params, target=ci.value, spans=spans)
+        ci = fit_torque_constant(logs, params, spans=spans, sensor_inertia=sensor.value
+                                 if sensor is not None and sensor.success else None)
     except CalibrationError as e:
         skipped.append(("torque_constant", e.what))
+    if ci is not None and ci.success and any(s.kind == IDLE for s in spans[0]):
+        scaling = replay_scaling_law(logs, params, target=ci.value, spans=spans,
+                                     offset=offset_of(ci)[0] or 0.0)
     ident = None
     if identify_vehicle and logs:
         ident = identify(logs, params, sensor_inertia=sensor.value
@@ -270,6 +282,7 @@ def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
         partial = Calibration(
             sensor_inertia=sensor.value if sensor is not None and sensor.success else None,
             torque_constant=ci.value if ci is not None and ci.success else None,
+            torque_offset=offset_of(ci)[0],
             observer={k: v for k, (v, _) in found.get("observer", {}).items()},
             **_identified_tables(found))
         try:

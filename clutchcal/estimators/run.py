@@ -342,7 +342,8 @@ def _kalman_rows(log: Log, params: Params, wanted: list[str], explicit: bool,
             log, params,
             torque_constant=None if c0_source.startswith("none") else inputs.torque_constant,
             smooth="smoother" in ask, fallback=engine.forward,
-            torque_constant_stderr=inputs.torque_constant_stderr)
+            torque_constant_stderr=inputs.torque_constant_stderr,
+            torque_offset=inputs.torque_offset)
         notes = tuple(nt for nt in res.notes if nt.split(":")[0] in ask
                       or nt.startswith("kalman, smoother"))
         got = {"kalman": res.clutch_torque, "smoother": res.clutch_torque_smoothed}

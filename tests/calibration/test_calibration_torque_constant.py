@@ -58,7 +58,9 @@ def test_idle_charging_window_is_the_neutral_locked_stop():
 
 def test_no_idle_window_is_a_clear_error_naming_the_kept_value():
     log = simulate("paper", seed=1)
-    no_neutral = log.with_signals(gear=np.ones(len(log)))
+    # neither neutral nor the torque sensor (whose spans would serve)
+    no_neutral = Log(log.time, {k: log[k] for k in log.names if k != "flywheel_torque_raw"},
+                     source="no neutral").with_signals(gear=np.ones(len(log)))
     with pytest.raises(CalibrationError, match="no idle-charging window: C_i not "
                                                "calibrated, kept 1.00"):
         fit_torque_constant([no_neutral], PARAMS)
@@ -95,6 +97,12 @@ def test_replay_is_the_estimate_chains_own_causal_law():
                            calibration=_Cal(torque_constant=0.9))
     assert rep.final == pytest.approx(float(chain.columns["torque_constant"][-1]), rel=1e-12)
     # and the chain's start value (the same fit, white-residual error) is the fit's value
+    # on the idle-charging windows alone (a log without the torque sensor, whose spans
+    # calibrate adds; the chain fits the log's idle charging only)
+    bare = Log(log.time, {k: log[k] for k in log.names if k != "flywheel_torque_raw"},
+               source="no sensor")
+    fit = fit_torque_constant([bare], PARAMS)
+    assert fit.extra["sensor_seconds"] == 0 and not fit.extra["offset_identifiable"]
     assert est.torque_constant == pytest.approx(fit.value, rel=1e-12)
 
 

@@ -352,7 +352,8 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
                     tuning: Kalman | None = None, method: str = "fast",
                     smooth: bool = True, keep_states: bool = False,
                     fallback: np.ndarray | None = None,
-                    torque_constant_stderr: float | None = None) -> KalmanResult:
+                    torque_constant_stderr: float | None = None,
+                    torque_offset: float = 0.0) -> KalmanResult:
     """Run the driveline Kalman filter (and smoother) over every segment of a log.
 
     Parameters
@@ -367,6 +368,8 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
     keep_states : return the filtered states
     fallback : (n,) the estimate that stands in where the filter or smoother
         diverges; None: the forward observer's, computed when needed
+    torque_offset : b of the engine torque input ``C_i T'_e,n + b`` [N m] (a
+        calibration's ``[engine] torque_offset``, with its ``torque_constant``)
     torque_constant_stderr : σ of ``torque_constant`` (a calibration's); None: the
         batch fit's when C_i is fitted here, else ``[health]
         uncalibrated_torque_constant_std``
@@ -399,7 +402,8 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
             continue
         seg_cs = cs[np.searchsorted(cs, a, "right"):np.searchsorted(cs, b, "left")] - a
         md = prepare(log, params, torque_constant=ci, tuning=tu, segment=(a, b),
-                     noise=noise, masks=masks, signals=signals, _starts=seg_cs)
+                     noise=noise, masks=masks, signals=signals, _starts=seg_cs,
+                     torque_offset=torque_offset)
         nmodes = max(nmodes, len(md.modes))
         switches += len(md.meta["runs"]) - 2
         measured += int(np.count_nonzero((md.mask >> GATED) & 1))

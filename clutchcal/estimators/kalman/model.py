@@ -65,6 +65,7 @@ from clutchcal.estimators.kalman.modes import (
     mode_signals)
 from clutchcal.estimators.kalman.sensors import (measurement_noise, measurement_samples,
                                                  update_period)
+from clutchcal.estimators.paper.scaling import corrected_engine_torque
 from clutchcal.estimators.road_load import road_load
 from clutchcal.params import Kalman, Params
 from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
@@ -287,7 +288,7 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
             tuning: Kalman | None = None, segment: tuple[int, int] | None = None,
             noise: dict[str, float] | None = None, masks: dict | None = None,
             signals: tuple[np.ndarray, np.ndarray] | None = None,
-            _starts: np.ndarray | None = None) -> ModelData:
+            _starts: np.ndarray | None = None, torque_offset: float = 0.0) -> ModelData:
     """The model data of one segment of ``log`` (the whole log by default).
 
     ``tuning`` None: ``params.kalman``. ``torque_constant`` None:
@@ -296,6 +297,8 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     whole log (:func:`measurement_masks`; computed when None). ``signals``: the engine
     clutch state and degraded condition of the whole log (:func:`mode_signals`;
     computed when None); ``_starts``, when given, must include their change points.
+    ``torque_offset``: b of the engine torque input ``C_i T'_e,n + b``
+    (:func:`clutchcal.estimators.paper.scaling.corrected_engine_torque`).
     """
     log.require(REQUIRED_SIGNALS, needed_by="the driveline Kalman filter")
     tu = tuning or params.kalman
@@ -329,7 +332,7 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     modes = [build_mode(tuple(rkeys[f]), params, tu, dt, sigma) for f in first]
     m = b - a
     u = np.empty((m, 3))
-    np.multiply(log["engine_torque_nominal"][sl], ci, out=u[:, 0])
+    corrected_engine_torque(log["engine_torque_nominal"][sl], ci, torque_offset, out=u[:, 0])
     u[:, 1] = log["motor_torque"][sl]
     u[:, 2] = road_load_model(log, params, sl)
     y = np.empty((m, 3))

@@ -45,7 +45,6 @@ from clutchcal.estimators.paper.forward import (
     feedforward_signal,
     forward_observer,
 )
-from clutchcal.estimators.paper.nominal import nominal_torque
 from clutchcal.estimators.paper.reverse import (
     alignment,
     filter_law,
@@ -58,6 +57,9 @@ from clutchcal.estimators.paper.scaling import (
     ScalingInputs,
     batch_torque_constant,
     scaling_inputs,
+    calibrated_offset,
+    corrected_engine_torque,
+    offset_inputs,
     torque_constant_trajectory,
 )
 from clutchcal.params import Params
@@ -176,6 +178,9 @@ class LogInputs:
         needs C_i
     scaling : the law's idle-charging window inputs, if learnt
     notes : what was assumed, one line each
+    torque_offset : b of ``T_e = C_i T'_e,n + b`` [N m], the calibration file's
+        ``[engine] torque_offset`` when its C_i is used, else 0
+        (:func:`.scaling.corrected_engine_torque`)
     """
 
     clutch_state: np.ndarray | None
@@ -188,6 +193,7 @@ class LogInputs:
     trajectory: np.ndarray | None
     scaling: ScalingInputs | None
     notes: tuple[str, ...] = ()
+    torque_offset: float = 0.0
 
 
 def prepare_inputs(log: Log, params: Params, wanted: set[str], calibration,
@@ -236,10 +242,13 @@ def prepare_inputs(log: Log, params: Params, wanted: set[str], calibration,
              None if batch is None or c0_source.startswith("none") else float(batch[1]))
     if c0_source.startswith("none"):
         notes.append(f"C_i: {c0_source}")
+    # the offset goes with the calibration's C_i (a C_i fitted here is through the origin)
+    b = calibrated_offset(calibration) if c0_source == "calibration file" else 0.0
     ci = None
     if need_ci:
         if inputs is not None:
-            ci = torque_constant_trajectory(inputs, n, dt_log, obs.scaling_gain, c0,
+            ci = torque_constant_trajectory(offset_inputs(inputs, b), n, dt_log,
+                                            obs.scaling_gain, c0,
                                             reference=reference, out=_buffers.empty(n))
         else:
             ci = _buffers.empty(n)
@@ -258,7 +267,7 @@ def prepare_inputs(log: Log, params: Params, wanted: set[str], calibration,
         if mode is None:
             mode = mode_and_degraded(log, None)[0]
     return LogInputs(state, mode, degraded, degraded_paper, c0, c0_source, c0_se, ci,
-                     inputs, tuple(notes))
+                     inputs, tuple(notes), b)
 
 
 # -- stage 2: the engine side --------------------------------------------------------
@@ -302,8 +311,8 @@ def engine_estimates(log: Log, params: Params, wanted: set[str], inputs: LogInpu
     if "nominal_raw" in wanted:   # C_i = 1: the log's own (read-only) array, not a copy
         raw = ten_raw.view()
     if "nominal_scaled" in wanted:
-        scaled = nominal_torque(
-            ten_raw, inputs.torque_constant,
+        scaled = corrected_engine_torque(
+            ten_raw, inputs.torque_constant, inputs.torque_offset,
             out=_buffers.empty(n) if ten_raw.dtype == np.float64 else None)
     if not _ENGINE_OBSERVERS & wanted:
         return EngineEstimates(raw, scaled)
@@ -322,16 +331,17 @@ def engine_estimates(log: Log, params: Params, wanted: set[str], inputs: LogInpu
         if ffw is not None:
             ffw[sl] = np.nan
     for sl, dt in long:
-        target = fwd[sl]            # eq. (15)-(16)
-        f_seg = forward_observer(ten[sl], we[sl], dt, scale=ci[sl], out=target,
-                                 reference=reference, **obs_kw)
+        target = fwd[sl]            # eq. (15)-(16), on C_i T'_e,n + b
+        te = corrected_engine_torque(ten[sl], ci[sl], inputs.torque_offset)
+        f_seg = forward_observer(te, we[sl], dt, out=target, reference=reference,
+                                 **obs_kw)
         if f_seg is not target:
             target[...] = f_seg
         if ffw is not None:         # eq. (17)-(20)
             ctn = log["clutch_torque_nominal"][sl]
             if reference:
                 ffw[sl] = forward_observer(
-                    ten[sl], we[sl], dt, scale=ci[sl], reference=True,
+                    te, we[sl], dt, reference=True,
                     feedforward=feedforward_signal(ctn, st[sl]), **obs_kw)
             else:
                 feedforward_form(f_seg, ctn, st[sl], dt, out=ffw[sl], **obs_kw)

@@ -14,15 +14,8 @@ speed is the forward observer without its filter, and the table's first row is t
 estimate that uses no engine dynamics at all. It is a gross estimate while the clutch
 is open (the engine then drives only its own inertia); metrics evaluate every row on
 the same window, where the clutch transmits torque.
+
+The scaling itself, with the calibration file's offset, is
+:func:`clutchcal.estimators.paper.scaling.corrected_engine_torque` (one definition for
+every estimator).
 """
-
-from __future__ import annotations
-
-import numpy as np
-
-
-def nominal_torque(engine_torque_raw: np.ndarray, torque_constant: float | np.ndarray = 1.0,
-                   *, out: np.ndarray | None = None) -> np.ndarray:
-    """``C_i T'_e,n`` [N m] (eq. 26; eq. 14 without the inertia term), into ``out`` if
-    given."""
-    return np.multiply(engine_torque_raw, torque_constant, out=out)

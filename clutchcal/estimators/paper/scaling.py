@@ -33,6 +33,22 @@ carried through the whole log, gaps included (it describes the engine, not a seg
 Using the observer output ``T̂_ec,f`` of eq. (15)–(16) itself would make the law
 bilinear (C_i times a filtered input inside a loop through the observer) for no gain in
 information: in the steady state of a charging window the two are equal.
+
+The correction every estimator applies (one definition)
+-------------------------------------------------------
+clutchcal's convention, stated in the calibration file (docs/reference/calibration.md)::
+
+    T_e = C_i T'_e,n + b    while the engine fires (T'_e,n ≠ 0)            (26) + offset
+
+with ``b`` the calibration file's ``[engine] torque_offset`` [N m] (default 0: the
+paper's eq. 26 exactly). :func:`corrected_engine_torque` is the only place it is
+evaluated: ``nominal_scaled``, the forward observer's input (eq. 15–16, with the C_i
+trajectory of the law), its feedforward form and the Kalman filter's engine torque
+input all call it. The offset is applied only while the ECU reports a torque
+(``T'_e,n ≠ 0``): an ECU reports exactly 0 with the engine off or not firing, and an
+offset of its torque model is not a torque then. With an offset, the law above learns
+``C_i`` from ``r − b`` (:func:`offset_inputs`): in a charging window the engine fires
+throughout and ``P[b] = b`` once the filter has settled (the settle time is left out).
 """
 
 from __future__ import annotations
@@ -60,6 +76,36 @@ BOUNDS = (0.5, 2.0)
 #: Raw nominal torque [N m] (filtered, ``p``) below which a sample carries too little
 #: information on C_i to enter the fit.
 FIT_MIN_TORQUE = 1.0
+
+
+def corrected_engine_torque(engine_torque_raw: np.ndarray,
+                            torque_constant: float | np.ndarray = 1.0,
+                            offset: float = 0.0, *, out: np.ndarray | None = None
+                            ) -> np.ndarray:
+    """The engine torque ``C_i T'_e,n + b`` [N m] (module docstring: eq. 26 with the
+    calibration file's offset ``b``, applied where ``T'_e,n ≠ 0``), into ``out`` if
+    given.
+
+    The one definition of the engine-torque correction: every estimator that scales
+    the ECU's torque calls this.
+
+    Parameters
+    ----------
+    engine_torque_raw : (n,) T'_e,n, the ECU's nominal torque [N m]
+    torque_constant : C_i [-], a scalar or (n,) (the law's trajectory)
+    offset : b [N m] (``[engine] torque_offset``; 0: the paper's eq. 26)
+    out : (n,) float64 array to write into, or None for a new one
+    """
+    y = np.multiply(engine_torque_raw, torque_constant, out=out)
+    if offset:
+        y += np.where(np.asarray(engine_torque_raw) != 0.0, float(offset), 0.0)
+    return y
+
+
+def calibrated_offset(calibration) -> float:
+    """``b`` of a calibration (its ``torque_offset``; 0 when it has none or is None)."""
+    b = getattr(calibration, "torque_offset", None) if calibration is not None else None
+    return float(b) if b is not None and np.isfinite(b) else 0.0
 
 
 @dataclass(frozen=True)
@@ -113,6 +159,14 @@ def scaling_inputs(mask: np.ndarray, segments, engine_torque_raw: np.ndarray,
         z = np.empty(0)
         return ScalingInputs(np.empty(0, dtype=np.int64), z, z)
     return ScalingInputs(np.concatenate(idx), np.concatenate(rs), np.concatenate(ps))
+
+
+def offset_inputs(inputs: ScalingInputs, offset: float) -> ScalingInputs:
+    """``inputs`` with ``r − b``: what C_i explains once the offset ``b`` [N m] is
+    known (module docstring; the windows' engine fires throughout)."""
+    if not offset:
+        return inputs
+    return ScalingInputs(inputs.index, inputs.r - float(offset), inputs.p)
 
 
 def idle_charging_inputs(log, params: Params, *, reference: bool = False
