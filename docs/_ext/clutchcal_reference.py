@@ -113,7 +113,8 @@ def calibration_rows() -> list[dict[str, str]]:
     observer = {f.name: 1.0 + i for i, f in enumerate(dataclasses.fields(cls["observer"]))}
     # every quantity set to a distinct value, so that each written key names its field
     values = {"sensor_inertia": 101.0, "sensor_inertia_stderr": 102.0,
-              "torque_constant": 103.0, "torque_constant_stderr": 104.0}
+              "torque_constant": 103.0, "torque_constant_stderr": 104.0,
+              "torque_offset": 105.0, "torque_offset_stderr": 106.0}
     cal = Calibration(**values, observer=observer,
                       observer_stderr=dict(observer),
                       driveline={k: 1.0 for k in IDENTIFIED_KEYS["driveline"]},
