@@ -292,14 +292,22 @@ def fit_torque_constant(logs: Sequence[Log], params: Params, *, min_duration: fl
             rms, r2, n, n_eff = f0.residual_rms, f0.r_squared, f0.n, float(f0.n_effective[0])
         offset, offset_se = 0.0, float("nan")
         why = joint.why if joint is not None else "too few samples"
+        p_mean = float(np.mean(np.concatenate([p for p, _ in blocks]))) if blocks \
+            else math.nan
         msg = (f"C_i = {value:.4f} ± {stderr:.2g} through the origin (eq. 26) from {kinds}; "
-               f"offset not identifiable ({why}), not written (0)")
+               f"offset not identifiable ({why}), not written (0): an offset of b N m "
+               f"the windows cannot see moves this C_i by b / {p_mean:.1f} "
+               f"({100 / (value * p_mean):.2g} % per N m)")
     if not ok:
         msg = (f"C_i = {value:.4g} is outside {BOUNDS}: not physical, kept {DEFAULT:.2f}")
     x_all = np.concatenate([s.x for s in idle]) if idle else np.concatenate([s.x for s in spans])
     nan = float("nan")
-    extra = {"seconds": sum(seconds.values()), "idle_seconds": seconds[IDLE],
-             "open_seconds": seconds[OPEN], "sensor_seconds": seconds[SENSOR],
+    p_all = np.concatenate([p for p, _ in blocks]) if blocks else np.zeros(0)
+    extra = {"seconds": sum(seconds.values()),
+             # the fit through the origin moves by b / mean_fit_torque per N m of offset
+             "mean_fit_torque": float(np.mean(p_all)) if p_all.size else nan,
+             "idle_seconds": seconds[IDLE], "open_seconds": seconds[OPEN],
+             "sensor_seconds": seconds[SENSOR],
              "mean_engine_torque_raw": float(np.mean(x_all)),
              "offset": float(offset), "offset_stderr": float(offset_se),
              "offset_identifiable": 1.0 if joint is not None and joint.identifiable else 0.0,
