@@ -55,19 +55,22 @@ class _Span:
 
 def log_idle_spans(lg: Log, params: Params, *, min_duration: float | None = None
                    ) -> tuple[list[_Span], str] | None:
-    """One log's idle-charging windows with their causal ``r``, ``p``, and where its
-    clutch state came from; None when the log lacks a signal of :data:`NEEDS`. The
+    """One log's idle-charging windows with their causal ``r``, ``p``, followed by its
+    clutch-open (:func:`open_spans`) and torque-sensor (:func:`sensor_spans`) spans,
+    and where its clutch state came from; None when the log lacks a signal of
+    :data:`NEEDS`. The
     per-log part of :func:`idle_spans`, so a fleet can compute it where each log is
     read (the spans carry their samples' indices, not the log)."""
     if not all(n in lg for n in NEEDS):
         return None
     inputs = idle_charging_inputs(lg, params)
-    if inputs is None:
-        return [], ""
-    origin = (clutch_state_origin(lg, thresholds=params.modes)[1]
-              + "; neutral from gear, clutch1_engaged, clutch2_engaged")
     if min_duration is None:
         min_duration = params.identify.torque_constant_min_window
+    if inputs is None:     # no idle charging to find (no gear or clutch flags): the rest
+        return (open_spans(lg, params, min_duration=min_duration)
+                + sensor_spans(lg, params, min_duration=min_duration)), ""
+    origin = (clutch_state_origin(lg, thresholds=params.modes)[1]
+              + "; neutral from gear, clutch1_engaged, clutch2_engaged")
     out = []
     for pos in window_blocks(inputs, min_torque=-math.inf):
         idx = inputs.index[pos]
