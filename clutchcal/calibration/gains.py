@@ -235,6 +235,7 @@ class _Problem:
         want = {"combined"}
         inputs = chain.prepare_inputs(log, params, want, self._cal_without_gains(), False)
         self.inputs, self.c0 = inputs.scaling, inputs.torque_constant
+        self.b = inputs.torque_offset
         self.dt_log = log_dt(log)
         # the reverse estimate, the degraded mask it completes and the wheel side of
         # clutchcal's combination (delay, filter lag, noise): none depends on the gains
@@ -246,7 +247,9 @@ class _Problem:
 
     def _forward(self, obs) -> np.ndarray:
         from clutchcal.estimators.paper.forward import forward_observer
-        from clutchcal.estimators.paper.scaling import torque_constant_trajectory
+        from clutchcal.estimators.paper.scaling import (corrected_engine_torque,
+                                                        offset_inputs,
+                                                        torque_constant_trajectory)
 
         key = (obs.forward_bandwidth, obs.forward_damping, obs.scaling_gain)
         hit = self._forward_cache.get(key)
@@ -254,15 +257,16 @@ class _Problem:
             return hit
         n = len(self.log)
         if self.inputs is not None:
-            ci = torque_constant_trajectory(self.inputs, n, self.dt_log, obs.scaling_gain,
-                                            self.c0)
+            ci = torque_constant_trajectory(offset_inputs(self.inputs, self.b), n,
+                                            self.dt_log, obs.scaling_gain, self.c0)
         else:
             ci = np.full(n, self.c0)
         ten, we = self.log["engine_torque_nominal"], self.log["engine_speed"]
         fwd = np.full(n, np.nan)
         jd = self.params.driveline.engine_inertia
         for s, e, dt in self.segments:
-            forward_observer(ten[s:e], we[s:e], dt, scale=ci[s:e], out=fwd[s:e],
+            forward_observer(corrected_engine_torque(ten[s:e], ci[s:e], self.b), we[s:e],
+                             dt, out=fwd[s:e],
                              engine_inertia=jd, bandwidth=obs.forward_bandwidth,
                              damping=obs.forward_damping)
         if len(self._forward_cache) >= 2:
