@@ -347,7 +347,8 @@ def _kalman_rows(log: Log, params: Params, wanted: list[str], explicit: bool,
             smooth="smoother" in ask, fallback=engine.forward,
             torque_constant_stderr=inputs.torque_constant_stderr,
             inertia_stderr={k: v for k, v in (getattr(calibration, "vehicle_stderr", None)
-                                              or {}).items() if k == "equivalent_inertia"})
+                                              or {}).items() if k == "equivalent_inertia"},
+            torque_offset=inputs.torque_offset)
         notes = tuple(nt for nt in res.notes if nt.split(":")[0] in ask
                       or nt.startswith("kalman, smoother"))
         got = {"kalman": res.clutch_torque, "smoother": res.clutch_torque_smoothed}
