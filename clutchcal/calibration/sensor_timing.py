@@ -55,7 +55,7 @@ from clutchcal.calibration.result import FitResult, Window
 from clutchcal.errors import CalibrationError
 from clutchcal.params import Params
 from clutchcal.calibration.windows import clutch_state_origin
-from clutchcal.signals import CLUTCH_LOCKED, Log, quantization_step
+from clutchcal.signals import CLUTCH_LOCKED, TIME_TOLERANCE, Log, quantization_step
 
 #: Physical bounds of a wheel-speed update period [s] and latency [s].
 PERIOD_BOUNDS = (0.0, 0.2)
@@ -102,12 +102,44 @@ def update_grid(log: Log, name: str, *, share: float = PERIOD_SHARE
     return k_best, phase, frac_best
 
 
-def held_free(t: np.ndarray, x: np.ndarray, i0: int, i1: int, grid: tuple[int, int]
+def delivery_grid(log: Log, name: str) -> tuple:
+    """What :func:`held_free` needs of signal ``name``: its update grid ``(k, phase)``
+    of :func:`update_grid`, and the log's delivery instants of it (None where the log
+    has none)."""
+    k, phase, _ = update_grid(log, name)
+    u = log.updates.get(name)
+    return (k, phase, None if u is None or u.shape[0] < 2 else np.asarray(u, dtype=np.float64))
+
+
+def held_free(t: np.ndarray, x: np.ndarray, i0: int, i1: int, grid: tuple
               ) -> np.ndarray:
     """``x[i0:i1]`` with held samples replaced by linear interpolation between the
-    update instants ``grid = (k, phase)`` of :func:`update_grid` (a held sample repeats
-    an old measurement; it is not one)."""
-    k, phase = grid
+    signal's measurements (a held sample repeats an old measurement; it is not one).
+
+    ``grid`` is ``(k, phase)`` of :func:`update_grid` (the update instants are every
+    k-th sample of the raster), or :func:`delivery_grid`'s ``(k, phase, updates)``:
+    with the log's delivery instants, each measurement is placed at the instant it
+    was delivered (the first sample at or after it shows its value), not at the
+    raster sample that first shows it — up to one sample interval later (5 ms on
+    average at 100 Hz), which a latency fit would otherwise read as latency.
+    """
+    k, phase = grid[0], grid[1]
+    updates = grid[2] if len(grid) > 2 else None
+    tt = t[i0:i1]
+    if updates is not None and tt.size >= 2:
+        dt = float(tt[1] - tt[0])
+        lo = int(np.searchsorted(updates, tt[0] - 2 * dt - max(k, 1) * dt, side="left"))
+        hi = int(np.searchsorted(updates, tt[-1] + TIME_TOLERANCE, side="right"))
+        u = updates[lo:hi]
+        idx = np.searchsorted(t, u - TIME_TOLERANCE, side="left")
+        ok = idx < t.size
+        u, idx = u[ok], idx[ok]
+        if u.size >= 2:
+            # two deliveries before one sample: the sample shows the later one only
+            last = np.r_[idx[1:] != idx[:-1], True]
+            u, idx = u[last], idx[last]
+        if u.size >= 2:
+            return np.interp(tt, u, np.asarray(x, dtype=np.float64)[idx])
     if k <= 1:
         return np.asarray(x[i0:i1], dtype=np.float64).copy()
     idx = np.arange(i0, i1)
@@ -288,8 +320,8 @@ def fit_wheel_speed_latency(logs: Sequence[Log], params: Params, *,
             continue
         fs = 1.0 / lg.dt
         k = int(np.ceil(edge_s * fs))
-        gw = update_grid(lg, "wheel_speed")[:2]
-        gm = update_grid(lg, "motor_speed")[:2]
+        gw = delivery_grid(lg, "wheel_speed")
+        gm = delivery_grid(lg, "motor_speed")
         calm = np.ones(len(lg), dtype=bool)      # wheel spin or lock: the twist is not
         for flag in ("abs_active", "tcs_active"):    # quasi-static there
             if flag in lg:
