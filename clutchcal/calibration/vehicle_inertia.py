@@ -14,8 +14,15 @@ the engine on, not only the motor-only ones. Every term through one zero-phase
 low-pass (``[identify] road_load_cutoff``, which also averages the wheel speed's quantization
 away), each derivative taken before the filter so that the relation holds to the
 span's edges; the transmission side's acceleration from the motor speed and the
-vehicle's from the wheel speed (held-free, shifted back by its latency; not ω̇_t,
-which leads it by the twist's θ̈ in every tip-in):
+vehicle's from the vehicle (body) speed ``vehicle_speed`` over r_w where it is
+logged, else from the wheel speed (held-free between their bus deliveries, shifted
+back by the wheel speed's latency; not ω̇_t, which leads it by the twist's θ̈ in every
+tip-in). The body's speed is the undriven wheels' (the ESC's vehicle speed): a driven
+tyre slips in proportion to its force (κ ≈ F / C_κ, transient over its relaxation
+length), so in a tip-in the driven wheel accelerates ahead of the body and ω̇_w
+over-reads the acceleration that J_v takes. On the development fleet (seed 1100, 8
+vehicles) the J_v of the wheel speed came out 20–36 % low and was refused on every
+one; the body's speed gives J_v within −2.0 … +1.3 % on the 5 it identifies:
 
     R T_in − J_t ω̇_t = J_v ω̇_w + C_dA (½ ρ r_w³ ω_w²) + c(x)               (fit)
 
@@ -37,6 +44,13 @@ not in the balance).
 
 What the logs do not determine (relative standard error above the limits, or outside
 the physical bounds) is reported as not identifiable, with no value.
+
+Without the flywheel torque sensor, every torque in the balance is the inverter's
+reported motor torque: a scale error ``s`` of it (±5 % on the fleet) scales the J_v
+found by the same ``s``, and no speed can tell them apart (the speeds see only torque
+over inertia). The J_v identified is then the one that closes the estimators' balance
+with that motor torque; the fit's ``extra`` says which torque it is in
+(``torque_reference``).
 """
 
 from __future__ import annotations
@@ -50,7 +64,7 @@ from clutchcal.calibration.grade import KNOT_SPACING, hat_basis, inertia_fit
 from clutchcal.calibration.in_gear import decimation, gear_spans
 from clutchcal.least_squares import linear_fit
 from clutchcal.calibration.result import FitResult, Window
-from clutchcal.calibration.sensor_timing import held_free, update_grid
+from clutchcal.calibration.sensor_timing import delivery_grid, held_free
 from clutchcal.calibration.windows import clutch_state_origin
 from clutchcal.errors import CalibrationError
 from clutchcal.params import G, Params
@@ -72,6 +86,9 @@ MAX_DRAG_RSE = 0.3
 MIN_ROLLING_WINDOWS = 3
 
 NEEDS = ("motor_speed", "wheel_speed", "motor_torque", "gear")
+#: The vehicle's (body's) speed [m/s], where logged: the undriven wheels' speed, which
+#: the driven tyres' slip does not reach.
+BODY_SPEED = "vehicle_speed"
 #: The flywheel torque sensor: with it, the engine clutch's torque is measured.
 TORQUE_SENSOR = ("flywheel_torque_raw", "engine_speed")
 _EXCLUDE_FLAGS = ("brake_active", "abs_active", "tcs_active")
@@ -91,12 +108,21 @@ def uses_torque_sensor(lg: Log) -> bool:
     return all(n in lg for n in TORQUE_SENSOR)
 
 
-def drive_torque(lg: Log, i0: int, i1: int, sensor_inertia: float | None) -> np.ndarray:
+def drive_torque(lg: Log, i0: int, i1: int, sensor_inertia: float | None, *,
+                 held: bool = False) -> np.ndarray:
     """Torque into the gearbox's input over ``[i0, i1)`` [N m]: ``T_m``, plus the
     engine clutch's ``T_ec = T_raw − J_s ω̇_e`` (eq. 14's sensor, its inertia J_s
     compensated; ``sensor_inertia`` None counts it 0) where the torque sensor is logged
-    (:func:`uses_torque_sensor`)."""
-    tm = np.asarray(lg["motor_torque"][i0:i1], dtype=np.float64)
+    (:func:`uses_torque_sensor`). With ``held``, the motor torque is taken held-free
+    between its deliveries (:func:`~.sensor_timing.held_free`): a torque held for
+    its 10–20 ms bus period is a staircase that lags its own instants by half a
+    period, which at the shaft mode's 3–8 Hz is a phase the fit would read as
+    stiffness and damping."""
+    if held:
+        tm = held_free(lg.time, lg["motor_torque"], i0, i1,
+                       delivery_grid(lg, "motor_torque"))
+    else:
+        tm = np.asarray(lg["motor_torque"][i0:i1], dtype=np.float64)
     if not uses_torque_sensor(lg):
         return tm
     tec = np.asarray(lg["flywheel_torque_raw"][i0:i1], dtype=np.float64)
@@ -112,7 +138,7 @@ def distance(lg: Log, wheel_radius: float, grid: tuple[int, int] | None = None
     wheel speed (restarting at 0 in each segment of a log with gaps, where the position
     is lost)."""
     if grid is None:
-        grid = update_grid(lg, "wheel_speed")[:2]
+        grid = delivery_grid(lg, "wheel_speed")
     t = lg.time
     out = np.zeros(t.size)
     for a, b in lg.segments or ((0, t.size),):
@@ -142,8 +168,10 @@ def _windows(lg: Log, params: Params, *, cutoff_hz: float, min_span: float,
     for flag in _EXCLUDE_FLAGS:
         if flag in lg:
             ok &= lg[flag] < 0.5
-    gm = update_grid(lg, "motor_speed")[:2]
-    gw = update_grid(lg, "wheel_speed")[:2]
+    gm = delivery_grid(lg, "motor_speed")
+    gw = delivery_grid(lg, "wheel_speed")
+    body = BODY_SPEED in lg
+    gv = delivery_grid(lg, BODY_SPEED) if body else gw
     t = lg.time
     dist = distance(lg, r, gw)
     lg_key = lg.source
@@ -155,6 +183,9 @@ def _windows(lg: Log, params: Params, *, cutoff_hz: float, min_span: float,
         wt = held_free(t, lg["motor_speed"], i0, i1, gm) / sp.ratio
         ww = held_free(t, lg["wheel_speed"], i0, i1, gw)
         ww = np.interp(tt + latency, tt, ww)
+        if body:       # the body's speed: no tyre slip in its acceleration
+            wv = held_free(t, lg[BODY_SPEED], i0, i1, gv) / r
+            ww = np.interp(tt + latency, tt, wv)
 
         def filt(z):
             return lowpass(z, fs, cutoff_hz=cutoff_hz)
@@ -307,7 +338,8 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
     krr_se = float(np.sqrt((1.2533 * mad) ** 2 / nw + np.median(krr_se_w) ** 2 / nw))
     common = dict(nfev=1, residual_rms=fit.residual_rms, r_squared=fit.r_squared,
                   n_samples=fit.n, windows=tuple(windows))
-    src = (*NEEDS, "engine clutch state", "brake/ABS/TCS flags",
+    src = (*NEEDS, *([BODY_SPEED] if any(BODY_SPEED in lg for lg in logs) else []),
+           "engine clutch state", "brake/ABS/TCS flags",
            "params: gear ratios, J_m, J_e, r_w, rho")
 
     def result(name, value, se, unit, bounds, rse_max, label, n_eff, extra=None,
@@ -336,7 +368,11 @@ def fit_road_load(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
                             "informative_windows": len(informative),
                             "stderr_hac": f1.stderr_hac,
                             "stderr_jackknife": f1.stderr_jackknife,
-                            "torque_sensor": int(any(uses_torque_sensor(lg) for lg in logs))})
+                            "torque_sensor": int(any(uses_torque_sensor(lg) for lg in logs)),
+                            "body_speed": int(any(BODY_SPEED in lg for lg in logs)),
+                            "torque_reference": "motor_torque and the flywheel torque "
+                            "sensor" if any(uses_torque_sensor(lg) for lg in logs) else
+                            "motor_torque as reported (its scale error is in J_v)"})
     drag = result("drag_area", cda, cda_se, "m^2", DRAG_BOUNDS, MAX_DRAG_RSE, "C_d·A",
                   fit.n_effective[0], ok_extra=nw >= MIN_ROLLING_WINDOWS,
                   why=f"{nw} window(s), fewer than {MIN_ROLLING_WINDOWS}: within one "
