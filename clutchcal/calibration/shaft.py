@@ -36,6 +36,28 @@ latency behind the motor speed (:mod:`clutchcal.calibration.sensor_timing`), sin
 ``J_t`` is a separate coefficient per gear (it grows with i_t²); it is a nuisance
 here, poorly determined where a gear saw little ringing (reported, not used).
 
+Both speeds and the motor torque are taken between their bus deliveries
+(:func:`~.sensor_timing.held_free` on the log's delivery instants): a torque held for
+its 10–20 ms period lags by half of it, a phase at the mode. A wheel speed from a tone
+ring carries a once-per-revolution error ``ω_w (1 + a sin(Θ + φ))`` (Θ = ∫ω_w dt the
+wheel's angle, ``a`` up to 0.5 %): integrated, it puts ``−a cos(Θ + φ)`` into θ —
+up to 5 mrad whatever the speed, the size of the ringing itself — and
+``a ω_w sin(Θ + φ)`` into θ̇, in the band at every speed from 4 to 90 rad/s. Each span
+therefore has four nuisance columns, ``cos Θ, sin Θ, ω_w cos Θ, ω_w sin Θ``
+(band-passed like the rest), their coefficients its own (the angle's origin is the
+span's; it drifts between spans). On the development fleet (seed 1100, 8 vehicles,
+and seed 7's 15, 18, 25, 35) they lift the ringing spans' own R² from 0.56–0.83 to
+0.85–0.92 and bring k_o from 6 of 12 vehicles identified to 9.
+
+What the fit identifies is the stiffness between the transmission output and the
+wheel hub whose speed the sensor reads: the shaft's ``k_o``. With a compliant tyre the
+driveline mode's frequency is the series stiffness's (shaft and carcass, ``C_κ r² /
+σ_κ`` at low vehicle speed; at speed the carcass relaxes, |v|/σ_κ, and is more a
+damper), which only the vehicle body's speed would show; the ``vehicle_speed`` signal
+(the undriven wheels) is too coarse for that at the mode (its twist fit was not
+identifiable on 8 of 8 fleet vehicles). On the fleet the value found lies between the
+shaft's and the series stiffness (benchmarks/bench_identification.py ``--fleet``).
+
 Only spans that ring after a torque step enter the fit: each span is first fitted on
 its own, and kept when that fit explains the band-passed drive torque
 (:data:`MIN_SPAN_R2`) and determines k_o (:data:`MAX_SPAN_RSE`); in steady driving a
@@ -57,7 +79,7 @@ from clutchcal.calibration.in_gear import decimation, gear_spans
 from clutchcal.least_squares import linear_fit
 from clutchcal.calibration.vehicle_inertia import drive_torque, uses_torque_sensor
 from clutchcal.calibration.result import FitResult, Window
-from clutchcal.calibration.sensor_timing import held_free, update_grid
+from clutchcal.calibration.sensor_timing import delivery_grid, held_free
 from clutchcal.calibration.windows import clutch_state_origin
 from clutchcal.errors import CalibrationError
 from clutchcal.params import Modes, Params
@@ -153,7 +175,7 @@ def shaft_trace(log: Log, params: Params, stiffness: FitResult, damping: FitResu
             best = (energy, sp, f)
     if best is None:
         return None
-    _, sp, (acc, theta, rate, y) = best
+    _, sp, (acc, theta, rate, y, *_) = best
     jt = stiffness.extra.get(f"inertia_gear{sp.gear}", 0.0)
     b = damping.value if damping.success else 0.0
     sl = slice(k, acc.size - k)
@@ -165,13 +187,15 @@ def shaft_trace(log: Log, params: Params, stiffness: FitResult, damping: FitResu
 def span_columns(log: Log, sp, *, latency: float, band_hz: tuple[float, float],
                  grids: tuple | None = None, sensor_inertia: float | None = None
                  ) -> list[np.ndarray]:
-    """Band-passed ``[ω̇_t, θ, θ̇, R T_in]`` over one in-gear span (the columns of the
-    fit, whole span; the caller cuts the filter's edges; ``T_in`` the motor's torque
-    plus the engine clutch's where the torque sensor is logged,
-    :func:`~.road_load.drive_torque`)."""
+    """Band-passed ``[ω̇_t, θ, θ̇, R T_in, cos Θ, sin Θ, ω_w cos Θ, ω_w sin Θ]`` over
+    one in-gear span (the columns of the fit, whole span; the caller cuts the filter's
+    edges; ``T_in`` the motor's torque, held-free between its deliveries, plus the
+    engine clutch's where the torque sensor is logged,
+    :func:`~.vehicle_inertia.drive_torque`; ``Θ`` the wheel's angle, for the tone
+    ring's error, module docstring)."""
     if grids is None:
-        grids = (update_grid(log, "motor_speed")[:2],
-                 update_grid(log, "wheel_speed")[:2])
+        grids = (delivery_grid(log, "motor_speed"),
+                 delivery_grid(log, "wheel_speed"))
     gm, gw = grids
     t, i0, i1 = log.time, sp.i0, sp.i1
     tt = t[i0:i1]
@@ -179,12 +203,37 @@ def span_columns(log: Log, sp, *, latency: float, band_hz: tuple[float, float],
     wt = held_free(t, log["motor_speed"], i0, i1, gm) / sp.ratio
     ww = held_free(t, log["wheel_speed"], i0, i1, gw)
     ww = np.interp(tt + latency, tt, ww)          # back to its instant
-    rate = wt - ww
     dt = log.dt
-    theta = _integral4(rate, dt)
     acc = _derivative4(wt, dt)
-    y = sp.ratio * drive_torque(log, i0, i1, sensor_inertia)
-    return [_bandpass(c, fs, band_hz) for c in (acc, theta, rate, y)]
+    y = sp.ratio * drive_torque(log, i0, i1, sensor_inertia, held=True)
+    rate = wt - ww
+    theta = _integral4(rate, dt)
+    # the tone ring's once-per-revolution error ε(Θ) = a sin(Θ + φ) of the wheel speed
+    # puts −a cos(Θ + φ) into θ and a ω_w sin(Θ + φ) into θ̇ (Θ the wheel's angle):
+    # up to 5 mrad, the size of the ringing itself, at 0.7–15 Hz for 4–90 rad/s
+    phi = _integral4(ww, dt)
+    ring = (np.cos(phi), np.sin(phi), ww * np.cos(phi), ww * np.sin(phi))
+    return [_bandpass(c, fs, band_hz) for c in (acc, theta, rate, y, *ring)]
+
+
+#: Columns per span past ``[ω̇_t, θ, θ̇]``: the tone ring's nuisance (:func:`span_columns`).
+RING_COLUMNS = 4
+
+
+def _design(blocks, members, gears) -> list[np.ndarray]:
+    """Joint design matrices of the spans ``members``: ``[J_t per gear, k_o, b_o,
+    RING_COLUMNS per span]`` (each span's tone-ring phase and size its own)."""
+    ng, nm = len(gears), len(members)
+    out = []
+    for pos, j in enumerate(members):
+        cols, y, g = blocks[j]
+        X = np.zeros((y.size, ng + 2 + RING_COLUMNS * nm))
+        X[:, gears.index(g)] = cols[0]
+        X[:, ng], X[:, ng + 1] = cols[1], cols[2]
+        c0 = ng + 2 + RING_COLUMNS * pos
+        X[:, c0:c0 + RING_COLUMNS] = np.column_stack(cols[3:])
+        out.append(X)
+    return out
 
 
 def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
@@ -248,8 +297,8 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
         fs = 1.0 / lg.dt
         k = int(np.ceil(edge_s * fs))
         calm = _open_calm(lg, params.modes, torque_sensor)
-        gw = update_grid(lg, "wheel_speed")[:2]
-        gm = update_grid(lg, "motor_speed")[:2]
+        gw = delivery_grid(lg, "wheel_speed")
+        gm = delivery_grid(lg, "motor_speed")
         t = lg.time
         for sp in gear_spans(lg, params, mask=calm, min_duration=min_span + 2 * edge_s):
             tt = t[sp.i0:sp.i1]
@@ -260,7 +309,7 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
             n_used = len(range(*sl.indices(tt.size)))
             if n_used < 10:
                 continue
-            blocks.append(([c[sl] for c in f[:3]], f[3][sl], sp.gear))
+            blocks.append(([c[sl] for c in (*f[:3], *f[4:])], f[3][sl], sp.gear))
             twist_energy += float(np.sum(f[1][sl] ** 2))
             nsamp += n_used
             lags.append(max(1, int(round(hac_lag_s * fs / q))))
@@ -283,17 +332,12 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
     lags = [lags[j] for j in keep]
     used_windows = [windows[j] for j in keep]
     gears = sorted({g for _, _, g in blocks})
-    ncol = len(gears) + 2
-    mats = []
-    for (acc, theta, rate), y, g in blocks:
-        X = np.zeros((y.size, ncol))
-        X[:, gears.index(g)] = acc
-        X[:, -2] = theta
-        X[:, -1] = rate
-        mats.append((X, y))
+    ik, ib = len(gears), len(gears) + 1
+    members = list(range(len(blocks)))
+    mats = [(X, y) for X, (_, y, _) in zip(_design(blocks, members, gears), blocks)]
     fit = linear_fit(mats, hac_lags=lags)
-    kv, bv = float(fit.coef[-2]), float(fit.coef[-1])
-    ks, bs = float(fit.stderr[-2]), float(fit.stderr[-1])
+    kv, bv = float(fit.coef[ik]), float(fit.coef[ib])
+    ks, bs = float(fit.stderr[ik]), float(fit.stderr[ib])
     birge = 1.0
     if len(keep) >= 2:
         kj = np.array([solo[j][1] for j in keep])
@@ -333,7 +377,7 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
     stiffness = FitResult(
         name="shaft_stiffness", value=kv if k_ok else float("nan"), stderr=ks,
         unit="N m/rad", bounds=STIFFNESS_BOUNDS, success=k_ok, message=kmsg,
-        n_effective=float(fit.n_effective[-2]), extra=extra, **common)
+        n_effective=float(fit.n_effective[ik]), extra=extra, **common)
     bmsg = (f"b_o = {bv:.4g} ± {bs:.2g} N m s/rad" if b_ok else
             "not identifiable: " + ("; ".join(reasons) if reasons else
                                     f"b_o = {bv:.4g} ± {bs:.2g} N m s/rad is not physical "
@@ -341,7 +385,7 @@ def fit_shaft(logs: Sequence[Log], params: Params, *, latency: float = 0.0,
     damping = FitResult(
         name="shaft_damping", value=bv if b_ok else float("nan"), stderr=bs,
         unit="N m s/rad", bounds=DAMPING_BOUNDS, success=b_ok, message=bmsg,
-        n_effective=float(fit.n_effective[-1]),
+        n_effective=float(fit.n_effective[ib]),
         extra={"band_low_hz": float(band_hz[0]), "band_high_hz": float(band_hz[1])},
         **common)
     return stiffness, damping
