@@ -13,6 +13,24 @@ prints one row per variation and the hit counts against the goals:
 The latency's truth is the wheel speed's delay behind the motor speed (that is what a
 log can show and what the reverse path needs): the wheel-speed latency minus the motor
 speed's. Not a test: ``python benchmarks/bench_identification.py [--n 12] [--seed 7]``.
+
+``--fleet N --seed S`` instead runs the user's workflow on the first N vehicles of the
+realistic fleet ``clutchcal simulate --fleet N --seed S`` (issue 19; development seeds
+only, the evaluation range is refused): ``calibrate`` on each vehicle's first drive
+(180 s, as the fleet writes it) with its owner's catalogue parameter file, scored
+against the manifest's truth (:func:`clutchcal.sim.fleet.truth_summary`), per vehicle
+and counted separately for the vehicles with and without the flywheel torque sensor,
+a refusal ("not identifiable") counted as a miss and listed with its reason:
+
+    J_v within 3 %, shaft stiffness within 10 % of the series stiffness of shaft and
+    tyre, J_s within 3 % (torque-sensor vehicles), wheel-speed latency within 2 ms
+
+The latency's truth is the wheel speed's delay behind the motor speed's: each one's
+bus latency plus its mean jitter, the wheel speed's plus half its counting gate (a
+mean over the gate is that much late; the manifest's ``wheel_speed_delay``). Beside
+the goals, for reading them: J_v against ``s J_v`` (``s`` the motor torque's scale
+error, which no speed separates from J_v without a torque sensor), the stiffness
+against the shaft's own, the latency against the bus latencies alone.
 """
 
 from __future__ import annotations
@@ -83,11 +101,121 @@ def run_one(v: dict) -> dict:
     }
 
 
+FLEET_GOALS = {"J_v": 0.03, "k_series": 0.10, "J_s": 0.03, "latency_ms": 2.0}
+
+
+def run_fleet_vehicle(seed: int, index: int) -> dict:
+    """``calibrate`` on drive 1 of fleet vehicle ``index`` of ``seed``, scored."""
+    from clutchcal.sim.fleet import truth_summary, vehicle_drives
+    from clutchcal.sim.population import draw_vehicle
+
+    v = draw_vehicle(seed, index)
+    sc = vehicle_drives(v, seed=seed, index=index, drives=1, duration=180.0)[0]
+    log = simulate(sc, seed=seed * 100_000 + index * 100 + 1, rate=v.rate, truth=v.truth,
+                   errors=v.errors, sensors=v.sensors, cache=False)
+    tr = truth_summary(v)
+    t0 = time.perf_counter()
+    run = calibrate([log], v.params)
+    seconds = time.perf_counter() - t0
+    fits = run.identification.fits if run.identification else {}
+    why = {}
+
+    def val(name, fit=None):
+        f = fit if fit is not None else fits.get(name)
+        if f is not None and f.success:
+            return f.value
+        why[name] = f.message if f is not None else dict(
+            run.identification.skipped if run.identification else ()).get(
+                name, dict(run.skipped).get(name, "not run"))
+        return float("nan")
+
+    mb = tr["bus"]["motor_speed"]
+    wb = tr["bus"]["wheel_speed"]
+    delay = tr["wheel_speed_delay"] - mb["latency"] - mb["jitter"] / 2
+    lat = val("wheel_speed_latency")
+    jv = val("equivalent_inertia")
+    k = val("shaft_stiffness")
+    out = {
+        "index": index, "name": v.name, "sensor": bool(tr["torque_sensor"]),
+        "rate": v.rate, "period_ms": wb["period"] * 1e3, "seconds": seconds,
+        "motor_scale": tr["motor_torque_scale"],
+        "J_v": jv / tr["equivalent_inertia"] - 1,
+        "J_v_sJ": jv / (tr["motor_torque_scale"] * tr["equivalent_inertia"]) - 1,
+        "k_series": k / tr["series_stiffness"] - 1,
+        "k_shaft": k / tr["shaft_stiffness"] - 1,
+        "latency_ms": (lat - delay) * 1e3,
+        "latency_bus_ms": (lat - tr["wheel_speed_latency_behind_motor"]) * 1e3,
+        "J_s": float("nan"),
+    }
+    if tr["torque_sensor"]:
+        js = val("sensor_inertia", run.sensor) if run.sensor is not None else float("nan")
+        if run.sensor is None:
+            why["sensor_inertia"] = dict(run.skipped).get("sensor_inertia", "not run")
+        out["J_s"] = js / tr["sensor_inertia"] - 1
+    out["why"] = why
+    return out
+
+
+def fleet(n: int, seed: int) -> None:
+    """The ``--fleet`` mode (module docstring)."""
+    from clutchcal.sim.fleet import EVALUATION_SEEDS
+
+    if seed in EVALUATION_SEEDS:
+        raise SystemExit(f"seed {seed} is an evaluation seed (2000-2999): not for "
+                         "development measurements")
+    pct = lambda x: f"{100 * x:+6.1f}" if np.isfinite(x) else "     -"  # noqa: E731
+    ms = lambda x: f"{x:+6.2f}" if np.isfinite(x) else "     -"  # noqa: E731
+    hdr = (f"{'#':>2} {'S':>1} {'Hz':>5} {'P ms':>4} {'s_m':>6} | {'J_v %':>6} "
+           f"{'(sJ) %':>6} {'k/ser %':>7} {'(shaft)':>7} {'J_s %':>6} {'L ms':>6} "
+           f"{'(bus)':>6} {'s':>5}")
+    print(f"fleet seed {seed}, vehicles 0-{n - 1}, calibrate on drive 1 (180 s)")
+    print(hdr)
+    print("-" * len(hdr))
+    rows = []
+    for i in range(n):
+        r = run_fleet_vehicle(seed, i)
+        rows.append(r)
+        print(f"{i:2d} {'S' if r['sensor'] else '-':>1} {r['rate']:5.0f} {r['period_ms']:4.0f} "
+              f"{r['motor_scale']:6.3f} | {pct(r['J_v'])} {pct(r['J_v_sJ'])} "
+              f"{pct(r['k_series']):>7} {pct(r['k_shaft']):>7} {pct(r['J_s'])} "
+              f"{ms(r['latency_ms'])} {ms(r['latency_bus_ms'])} {r['seconds']:5.1f}",
+              flush=True)
+    print()
+    for label, group in (("with torque sensor", [r for r in rows if r["sensor"]]),
+                         ("without torque sensor", [r for r in rows if not r["sensor"]])):
+        print(f"{label}: {len(group)} vehicle(s)")
+        for key, tol in FLEET_GOALS.items():
+            if key == "J_s" and label.startswith("without"):
+                continue
+            errs = np.array([r[key] for r in group], dtype=float)
+            if errs.size == 0:
+                continue
+            hit = np.isfinite(errs) & (np.abs(errs) <= tol)
+            unit = "ms" if key.endswith("_ms") else "%"
+            scale = 1.0 if unit == "ms" else 100.0
+            misses = [f"#{r['index']} {errs[j] * scale:+.1f}" for j, r in enumerate(group)
+                      if np.isfinite(errs[j]) and not hit[j]]
+            name = {"J_v": "equivalent_inertia", "k_series": "shaft_stiffness",
+                    "J_s": "sensor_inertia", "latency_ms": "wheel_speed_latency"}[key]
+            refused = [f"#{r['index']} ({r['why'].get(name, '?')})" for j, r in
+                       enumerate(group) if not np.isfinite(errs[j])]
+            print(f"  {key:>10}: {hit.sum()}/{errs.size} within {tol * scale:g} {unit}"
+                  f" (goal >= 90 %); misses: {', '.join(misses) or 'none'}; "
+                  f"refused: {len(refused)}")
+            for line in refused:
+                print(f"              {line}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=12)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--fleet", type=int, default=0, metavar="N",
+                    help="score the first N vehicles of the realistic fleet of --seed")
     args = ap.parse_args()
+    if args.fleet:
+        fleet(args.fleet, args.seed)
+        return
     rows = []
     hdr = (f"{'#':>2} {'mass':>6} {'k_o':>6} {'P ms':>4} {'L ms':>5} {'Hz':>5} | "
            f"{'k_o %':>6} {'b_o %':>6} {'J_v %':>6} {'K_rr %':>7} {'C_dA %':>7} "

@@ -1,8 +1,12 @@
 """Identification on drawn fleet vehicles (development seed 7, never an evaluation
 seed): an ordinary 180 s random drive of a vehicle that is not the built-in one, its
-owner's catalogue parameter file, the J_s of the same log — as ``calibrate`` runs it —
-recovers the simulator's drive-shaft stiffness within 10 % and J_v within 3 %; and the
-grade fit of :mod:`clutchcal.calibration.grade` on its own.
+owner's catalogue parameter file, the J_s of the same log where it has the flywheel
+torque sensor — as ``calibrate`` runs it — against the simulator's truth: J_v within
+3 %, the drive-shaft stiffness within 10 % of the series stiffness of shaft and tyre
+(the driveline mode's: what the speeds ring at), the wheel-speed latency within 2 ms
+of its delay behind the motor speed; on vehicles with the sensor (15, 35) and without
+(18, 25: speeds and motor torque alone, issue 19 item 6); and the grade fit of
+:mod:`clutchcal.calibration.grade` on its own.
 """
 
 from __future__ import annotations
@@ -19,19 +23,30 @@ from clutchcal.sim.population import draw_vehicle
 
 SEED = 7
 assert SEED not in EVALUATION_SEEDS
+#: Vehicles with the flywheel torque sensor (index % 4 == 3) and without.
+WITH_SENSOR, WITHOUT_SENSOR = (15, 35), (18, 25)
 
-#: The realistic fleet (issue 19 item 1: ECU offset and operating-point error, inverter
-#: error, compliant tyre, every bus signal late and jittered, tone ring, dropout) breaks
-#: these fits even on the vehicles with a torque sensor (indices 15 and 35; 14 and 36 of
-#: the old tests have none now). Measured when the fleet landed: J_v "not identifiable"
-#: (114.6 +- 8.3, 94.6 +- 14), shaft stiffness -15 % against the shaft's truth / not
-#: identifiable, wheel-speed latency 47 / 61 ms against 20 / 10.5 ms. Strict: the day
-#: identification survives the fleet (issue 19 items 3-6), these pass and must be unmarked.
-REALISTIC_FLEET_MISS = pytest.mark.xfail(
-    strict=True, reason="issue 19: identification does not yet survive the realistic fleet")
+#: The realistic fleet's measured misses, per (test, vehicle); strict: each one that
+#: comes to pass must be unmarked. Measured on this branch (identify on drive 1):
+MISSES = {
+    ("inertia", 15): "J_v -4.2 % of the truth (139.6 +- 0.8 against 145.7), identified",
+    ("inertia", 35): "J_v not identifiable: 140.7 +- 6.5 (+5.5 %) not determined to 2 %",
+    ("inertia", 18): "J_v +4.8 % (264.3 +- 1.7 against 252.1); the motor torque reads "
+                     "3.6 % high and no speed can separate that scale from J_v",
+    ("stiffness", 35): "k_o not identifiable (705.6 +- 260 N m/rad)",
+    ("stiffness", 18): "k_o not identifiable (13990 +- 6500 N m/rad: 1 span rings)",
+    ("figure", 35): "no J_v, so no road-load trace",
+}
 
 
-@pytest.fixture(scope="module", params=[15, 35])   # torque sensor fitted (index % 4 == 3)
+def _expect(request, test: str, index: int) -> None:
+    """Mark this case strict-xfail where :data:`MISSES` lists it."""
+    why = MISSES.get((test, index))
+    if why:
+        request.applymarker(pytest.mark.xfail(strict=True, reason="issue 19: " + why))
+
+
+@pytest.fixture(scope="module", params=[*WITH_SENSOR, *WITHOUT_SENSOR])
 def fleet_case(request):
     vehicle = draw_vehicle(SEED, request.param)
     scenario = vehicle_drives(vehicle, seed=SEED, index=request.param, drives=1,
@@ -39,42 +54,63 @@ def fleet_case(request):
     log = simulate(scenario, seed=SEED * 100_000 + request.param * 100 + 1,
                    rate=vehicle.rate, truth=vehicle.truth, errors=vehicle.errors,
                    sensors=vehicle.sensors, cache=False)
-    js = fit_sensor_inertia([log])
-    ident = identify([log], vehicle.params, sensor_inertia=js.value if js.success else None)
-    return ident, truth_summary(vehicle), log, vehicle.params
+    truth = truth_summary(vehicle)
+    assert truth["torque_sensor"] == (request.param in WITH_SENSOR)
+    js = fit_sensor_inertia([log]) if truth["torque_sensor"] else None
+    ident = identify([log], vehicle.params, sensor_inertia=js.value if js and js.success
+                     else None)
+    return ident, truth, log, vehicle.params, request.param
 
 
-@REALISTIC_FLEET_MISS
-def test_fleet_vehicle_inertia_within_3_percent(fleet_case):
-    ident, truth, *_ = fleet_case
+def test_fleet_vehicle_inertia_within_3_percent(fleet_case, request):
+    ident, truth, log, _, index = fleet_case
+    _expect(request, "inertia", index)
     jv = ident.fits["equivalent_inertia"]
     assert jv.success, jv.message
     assert abs(jv.value / truth["equivalent_inertia"] - 1) < 0.03
     assert 0 < jv.stderr <= 0.02 * jv.value
-    assert jv.extra["torque_sensor"] == 1 and jv.extra["informative_windows"] >= 2
+    assert jv.extra["torque_sensor"] == int(truth["torque_sensor"])
+    assert jv.extra["body_speed"] == 1 and jv.extra["informative_windows"] >= 2
 
 
-@REALISTIC_FLEET_MISS
-def test_fleet_vehicle_stiffness_within_10_percent(fleet_case):
-    ident, truth, *_ = fleet_case
+def test_fleet_vehicle_stiffness_within_10_percent_of_the_series(fleet_case, request):
+    # the series stiffness of shaft and tyre carcass: the driveline mode's (the shaft's
+    # own truth is what a hub-speed twist would give in a rigid-tyre world)
+    ident, truth, _, _, index = fleet_case
+    _expect(request, "stiffness", index)
     k = ident.fits["shaft_stiffness"]
     assert k.success, k.message
-    assert abs(k.value / truth["shaft_stiffness"] - 1) < 0.10
+    assert abs(k.value / truth["series_stiffness"] - 1) < 0.10
 
 
-@REALISTIC_FLEET_MISS
-def test_fleet_vehicle_latency_within_2_ms(fleet_case):
-    ident, truth, *_ = fleet_case
+def test_fleet_vehicle_latency_within_2_ms(fleet_case, request):
+    # the wheel speed's delay behind the motor speed's: bus latency and mean jitter of
+    # each, and half the wheel speed's counting gate (a mean over the gate is late by
+    # half of it; the manifest's wheel_speed_delay)
+    ident, truth, _, _, index = fleet_case
+    _expect(request, "latency", index)
     lat = ident.fits["wheel_speed_latency"]
+    m = truth["bus"]["motor_speed"]
+    delay = truth["wheel_speed_delay"] - m["latency"] - m["jitter"] / 2
     assert lat.success, lat.message
-    assert abs(lat.value - truth["wheel_speed_latency_behind_motor"]) < 0.002
+    assert abs(lat.value - delay) < 0.002
 
 
-@REALISTIC_FLEET_MISS
-def test_the_report_figure_of_the_inertia_fit_closes_the_balance(fleet_case):
+def test_a_fit_not_made_says_why(fleet_case):
+    ident, *_ = fleet_case
+    for name, fit in ident.fits.items():
+        if not fit.success:
+            assert fit.message.startswith(("not identifiable", "wheel-speed latency at")), \
+                (name, fit.message)
+    for what, why in ident.skipped:
+        assert "not identifiable" in why, (what, why)
+
+
+def test_the_report_figure_of_the_inertia_fit_closes_the_balance(fleet_case, request):
     from clutchcal.calibration.vehicle_inertia import road_load_trace
 
-    ident, _, log, params = fleet_case
+    ident, _, log, params, index = fleet_case
+    _expect(request, "figure", index)
     f = ident.fits
     lat = f["wheel_speed_latency"].value
     tr = road_load_trace(log, params, f["equivalent_inertia"], f["drag_area"], latency=lat)

@@ -48,22 +48,24 @@ def _second_drive(index: int):
 
 
 #: On the realistic fleet neither vehicle has a flywheel torque sensor (one in four
-#: has), and ``calibrate`` on such a drive identifies C_i and the speed noise but no
-#: [driveline] or [vehicle] value: calibration without a torque sensor is issue 19
-#: item 6. Strict: unmark when it lands. With that partial calibration, measured on the
-#: merge of the fleet: filter / smoother over forward 0.890 / 0.862 (vehicle 18) and
-#: 0.533 / 0.533 (25); C_i 0.868 against a true scale of 0.848, 1.226 against 1.247.
-_NO_SENSOR = pytest.mark.xfail(strict=True, reason="issue 19 item 6: calibrate identifies "
-                               "no J_v or shaft on a vehicle without a torque sensor")
+#: has). Calibration from speeds and motor torque alone (issue 19 item 6) gives
+#: vehicle 25 its J_v (+0.2 %), shaft stiffness (-4.1 % of the series) and latency;
+#: on vehicle 18's first drive the shaft is not identifiable (one span rings:
+#: k_o 13990 +- 6500 N m/rad), so no [driveline] value. Strict: unmark when it is.
+#: With J_v (+4.8 %: the motor torque reads 3.6 % high) and the wheel-speed timing,
+#: measured on this branch: filter / smoother over forward 1.004 / 0.923 on vehicle 18
+#: (0.890 / 0.862 with C_i and the noise alone, before).
+_NO_SHAFT = pytest.mark.xfail(strict=True, reason="issue 19 item 6: the drive shaft is "
+                              "not identifiable on vehicle 18's first drive")
 
 
-@pytest.mark.parametrize("index", [pytest.param(18, marks=_NO_SENSOR),
-                                   pytest.param(25, marks=_NO_SENSOR)])
+@pytest.mark.parametrize("index", [pytest.param(18, marks=_NO_SHAFT), 25])
 def test_kalman_beats_forward_on_another_vehicle(index):
     """Vehicle 18: an AMT car of 2.45 t, wheel speed every 50 ms; 25: a DCT car of 1.56 t,
     20 ms (both 100 Hz, with grade and wind). The calibration is what ``calibrate``
     finds on the vehicle's first drive, not the simulator's truth. Measured (filter /
-    smoother over forward, branch honest): 0.574 / 0.653 and 0.514 / 0.441."""
+    smoother over forward, branch honest): 0.574 / 0.653 and 0.514 / 0.441; on the
+    realistic fleet, vehicle 25 calibrated without a torque sensor: 0.559 / 0.529."""
     from clutchcal.calibration.run import calibrate
 
     v, first = _drive(index, 1)
