@@ -14,7 +14,21 @@
 Where the logs have the flywheel torque sensor, 3. and 4. add the engine clutch's
 torque it measures (less ``sensor_inertia`` J_s times ω̇_e; ``calibrate`` passes the
 J_s it fitted on the same logs) to the motor's and use the spans with the engine clutch
-closed as well (:func:`~.road_load.drive_torque`).
+closed as well (:func:`~.vehicle_inertia.drive_torque`).
+
+Without the sensor (three vehicles in four on the fleet), everything comes from the
+speeds and the motor torque alone, over the spans with the engine clutch open and a
+gear locked (motor-only driving, regenerative braking without the friction brake,
+coasting): the latency from the speeds (1.), J_v and road load from the motor torque
+against the body's acceleration (``vehicle_speed``, the undriven wheels, where it is
+logged; the grade a function of position), the shaft from the ringing of the motor
+speed against the wheel speed with the motor torque as input (the tone ring's error a
+nuisance per span). Every signal is read between its bus deliveries (the log's
+delivery instants, :func:`~.sensor_timing.held_free`). J_v, k_o and b_o are then in
+the units of the reported motor torque: its scale error is in them, and no speed can
+separate it. What a drive does not excite is "not identifiable", with the reason
+(no clutch-open window; too few ringing spans; a standard error above the limit).
+Measured: ``python benchmarks/bench_identification.py --fleet 8 --seed 1100``.
 
 A fit that cannot be made is recorded with its reason and the others go on; a fit made
 but not determined by the logs is a result with ``success`` False and no value ("not

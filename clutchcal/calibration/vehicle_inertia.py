@@ -22,7 +22,11 @@ tyre slips in proportion to its force (κ ≈ F / C_κ, transient over its relax
 length), so in a tip-in the driven wheel accelerates ahead of the body and ω̇_w
 over-reads the acceleration that J_v takes. On the development fleet (seed 1100, 8
 vehicles) the J_v of the wheel speed came out 20–36 % low and was refused on every
-one; the body's speed gives J_v within −2.0 … +1.3 % on the 5 it identifies:
+one; the body's speed gives J_v within −2.0 … +1.3 % on the 5 it identifies. The
+body's speed is taken with the wheel speed's latency (an ESC sends both; on the
+simulator they share one message): its own latency, fitted as the wheel speed's is,
+reads the tyre's slip transient as delay (+15 … +50 ms on 5 fleet vehicles whose
+wheel-speed latency is within 0.5 ms):
 
     R T_in − J_t ω̇_t = J_v ω̇_w + C_dA (½ ρ r_w³ ω_w²) + c(x)               (fit)
 

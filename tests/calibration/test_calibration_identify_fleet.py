@@ -30,10 +30,10 @@ WITH_SENSOR, WITHOUT_SENSOR = (15, 35), (18, 25)
 #: comes to pass must be unmarked. Measured on this branch (identify on drive 1):
 MISSES = {
     ("inertia", 15): "J_v -4.2 % of the truth (139.6 +- 0.8 against 145.7), identified",
-    ("inertia", 35): "J_v not identifiable: 140.7 +- 6.5 (+5.5 %) not determined to 2 %",
+    ("inertia", 35): "J_v not identifiable: 144.9 +- 7.0 (+8.6 %) not determined to 2 %",
     ("inertia", 18): "J_v +4.8 % (264.3 +- 1.7 against 252.1); the motor torque reads "
                      "3.6 % high and no speed can separate that scale from J_v",
-    ("stiffness", 35): "k_o not identifiable (705.6 +- 260 N m/rad)",
+    ("stiffness", 35): "k_o not identifiable (7770 +- 2900 N m/rad, -25 % of the series)",
     ("stiffness", 18): "k_o not identifiable (13990 +- 6500 N m/rad: 1 span rings)",
     ("figure", 35): "no J_v, so no road-load trace",
 }
@@ -63,7 +63,7 @@ def fleet_case(request):
 
 
 def test_fleet_vehicle_inertia_within_3_percent(fleet_case, request):
-    ident, truth, log, _, index = fleet_case
+    ident, truth, _, _, index = fleet_case
     _expect(request, "inertia", index)
     jv = ident.fits["equivalent_inertia"]
     assert jv.success, jv.message
