@@ -64,3 +64,33 @@ def _starts(log):
     s = np.zeros(len(log), dtype=bool)
     s[[a for a, _ in log.segments]] = True
     return s
+
+
+def test_held_free_puts_each_value_at_its_delivery_instant():
+    """A ramp sampled by a sender every 20 ms, delivered with jitter between the samples
+    of a 100 Hz raster: between the delivery instants ``held_free`` gives the ramp as
+    delivered, exactly (it is linear); the raster grid puts each value at the first
+    sample that shows it, up to 10 ms late (5 ms on average), which a latency fit
+    reads as latency."""
+    from clutchcal.calibration.sensor_timing import delivery_grid, held_free
+    from clutchcal.signals import Log
+
+    rng = np.random.default_rng(5)
+    t = np.arange(0.0, 4.0, 0.01)
+    sent = np.arange(0.0, 4.0, 0.02)
+    arrive = sent + 0.0031 + rng.uniform(0.0, 0.004, sent.size)   # 3.1-7.1 ms late
+    slope = 2.0
+    j = np.searchsorted(arrive, t + 1e-12, side="right") - 1
+    x = np.where(j >= 0, slope * sent[np.clip(j, 0, None)], 0.0)
+    log = Log(t, {"wheel_speed": x}, {"wheel_speed": "rad/s"}, updates={"wheel_speed":
+                                                                        arrive})
+    grid = delivery_grid(log, "wheel_speed")
+    assert grid[2] is not None
+    inner = slice(10, t.size - 10)
+    exact = slope * np.interp(t, arrive, sent)          # the ramp as delivered
+    got = held_free(t, x, 0, t.size, grid)
+    np.testing.assert_allclose(got[inner], exact[inner], atol=1e-9)
+    # the raster grid alone: late by the raster's rounding, on average half a sample
+    raster = held_free(t, x, 0, t.size, grid[:2])
+    lag = np.mean(exact[inner] - raster[inner]) / slope
+    assert 0.002 < lag < 0.01, lag
