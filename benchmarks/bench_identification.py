@@ -161,8 +161,9 @@ def fleet(n: int, seed: int) -> None:
     from clutchcal.sim.fleet import EVALUATION_SEEDS
 
     if seed in EVALUATION_SEEDS:
-        raise SystemExit(f"seed {seed} is an evaluation seed (2000-2999): not for "
-                         "development measurements")
+        raise SystemExit(f"--seed {seed} is in the evaluation range "
+                         "(clutchcal.sim.fleet.EVALUATION_SEEDS): not for development "
+                         "measurements")
     pct = lambda x: f"{100 * x:+6.1f}" if np.isfinite(x) else "     -"  # noqa: E731
     ms = lambda x: f"{x:+6.2f}" if np.isfinite(x) else "     -"  # noqa: E731
     hdr = (f"{'#':>2} {'S':>1} {'Hz':>5} {'P ms':>4} {'s_m':>6} | {'J_v %':>6} "
