@@ -28,6 +28,17 @@ WHITE_NOISE_WINDOW = 7
 WHITE_NOISE_FLOOR = 0.25
 
 
+def _quadratic_smoothing(n: int) -> np.ndarray:
+    """The centre-point weights of a least-squares quadratic over ``n = 2m + 1`` equally
+    spaced samples (Savitzky-Golay, order 2, no derivative):
+    ``(3 (3m² + 3m − 1) − 15 i²) / ((2m + 1)(4m² + 4m − 3))``, i = −m … m (closed
+    form; ``scipy.signal.savgol_coeffs(n, 2)`` without importing scipy.signal, which
+    ``estimate`` does not load)."""
+    m = (n - 1) // 2
+    i = np.arange(-m, m + 1, dtype=np.float64)
+    return (3.0 * (3 * m * m + 3 * m - 1) - 15.0 * i * i) / ((2 * m + 1) * (4 * m * m + 4 * m - 3))
+
+
 def white_noise_std(values: np.ndarray, step: float = 0.0) -> float:
     """σ of the noise a sampled signal carries beyond its quantization [its unit].
 
@@ -44,14 +55,12 @@ def white_noise_std(values: np.ndarray, step: float = 0.0) -> float:
     shift's shaft oscillation) count for nothing. 0 with fewer than ``3 N`` finite
     values, and 0 below :data:`WHITE_NOISE_FLOOR` ``step``.
     """
-    from scipy.signal import savgol_coeffs
-
     x = np.asarray(values, dtype=np.float64)
     x = x[np.isfinite(x)]
     n = WHITE_NOISE_WINDOW
     if x.size < 3 * n:
         return 0.0
-    c = savgol_coeffs(n, 2)
+    c = _quadratic_smoothing(n)
     resid = x[n // 2:-(n // 2)] - np.convolve(x, c, mode="valid")
     mad = float(np.median(np.abs(resid - np.median(resid))))
     v = (1.4826 * mad) ** 2 / (1.0 - c[n // 2]) - step * step / 12.0

@@ -208,9 +208,13 @@ def test_chain_equals_the_continuous_time_reference(paper, start, stop):
     close(est.columns["reverse"], rev, 1e-7)
     # clutchcal's combination with the mask it reports; the paper's with the flags alone
     unused = np.asarray(est.meta["combined_unused"])
+    # then held to the slipping clutch's sign and capacity (estimators.engagement)
+    from clutchcal.estimators.engagement import log_slip_bounds, project
+
     close(est.columns["combined"],
-          fusion_reference(fwd, rev, unused, dt, PARAMS, est.meta["wheel_speed_resolution"],
-                           log), 1e-6)
+          project(fusion_reference(fwd, rev, unused, dt, PARAMS,
+                                   est.meta["wheel_speed_resolution"], log),
+                  log_slip_bounds(log, PARAMS)), 1e-6)
     assert np.all(est.engine_side["combined"][unused])
     flags = np.zeros(len(log), dtype=bool)
     for f in DEGRADING_FLAGS:

@@ -61,3 +61,12 @@ def test_per_revolution_error_is_measured_at_the_rotation_harmonics(period):
     assert q >= np.sqrt(0.01 ** 2 + 12 * (0.85 * expected) ** 2)
     if period == 0.01:
         assert white_noise_std(x, 0.01) < 0.5 * expected
+
+
+def test_quadratic_weights_are_savitzky_golays():
+    from scipy.signal import savgol_coeffs
+
+    from clutchcal.estimators.speed_noise import _quadratic_smoothing
+
+    for n in (5, 7, 11):
+        np.testing.assert_allclose(_quadratic_smoothing(n), savgol_coeffs(n, 2), atol=1e-12)
