@@ -294,10 +294,18 @@ def fit_torque_constant(logs: Sequence[Log], params: Params, *, min_duration: fl
         why = joint.why if joint is not None else "too few samples"
         p_mean = float(np.mean(np.concatenate([p for p, _ in blocks]))) if blocks \
             else math.nan
+        # an offset the windows cannot see moves this C_i by b / p_mean: its prior
+        # σ enters C_i's standard error, so what propagates it stays honest
+        fit_se = stderr
+        prior = params.identify.torque_offset_prior_std
+        if np.isfinite(p_mean) and p_mean > 0 and prior > 0:
+            stderr = float(math.hypot(stderr, prior / p_mean))
         msg = (f"C_i = {value:.4f} ± {stderr:.2g} through the origin (eq. 26) from {kinds}; "
                f"offset not identifiable ({why}), not written (0): an offset of b N m "
                f"the windows cannot see moves this C_i by b / {p_mean:.1f} "
-               f"({100 / (value * p_mean):.2g} % per N m)")
+               f"({100 / (value * p_mean):.2g} % per N m); the ± includes "
+               f"[identify] torque_offset_prior_std = {prior:g} N m (the fit's own "
+               f"{fit_se:.2g})")
     if not ok:
         msg = (f"C_i = {value:.4g} is outside {BOUNDS}: not physical, kept {DEFAULT:.2f}")
     x_all = np.concatenate([s.x for s in idle]) if idle else np.concatenate([s.x for s in spans])

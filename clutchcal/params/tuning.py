@@ -303,6 +303,11 @@ class Identify:
         (:mod:`clutchcal.calibration.sensor_timing`), below the drive-shaft modes
     road_load_cutoff : [Hz] low-pass of the J_v and road-load balance
         (:mod:`clutchcal.calibration.vehicle_inertia`), below the drive-shaft modes
+    torque_offset_prior_std : [N m] σ of the engine ECU's torque offset where the logs
+        cannot identify it: a C_i fitted through the origin then carries
+        ``torque_offset_prior_std / mean fit torque`` in its standard error
+        (:func:`clutchcal.calibration.torque_constant.fit_torque_constant`), so the
+        bands that propagate σ(C_i) are not narrower than what is not known
     """
 
     sensor_cutoff: float = key(10.0, 'Hz',
@@ -329,3 +334,7 @@ class Identify:
     road_load_cutoff: float = key(1.0, 'Hz',
         'low-pass of the J_v and road-load balance',
         'class default: below drive-shaft modes')
+    torque_offset_prior_std: float = key(5.0, 'N m',
+        "sigma of the ECU torque offset where the logs cannot identify it (widens C_i's stderr)",
+        'judgement: a production ECU torque report within about +-10 % or +-5 N m at low load; '
+        'the friction model alone is ~14 N m at idle speed with a +-35 % error')
