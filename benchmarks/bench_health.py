@@ -67,6 +67,30 @@ def _late(log: Log, name: str, seconds: float) -> Log:
     return _with(log, **{name: np.r_[np.full(k, x[0]), x[:-k]]})
 
 
+#: The truck-like stand-in's signals: what a conventional truck's J1939 log maps to
+#: (engine speed and torque, the input-shaft speed as ``motor_speed``, a wheel-based
+#: speed, the gear; no clutch states, no brake flags), plus the motor torque mapped
+#: to 0 and the truth kept for scoring only.
+TRUCK_SIGNALS = ("engine_speed", "motor_speed", "wheel_speed", "engine_torque_nominal",
+                 "motor_torque", "gear", "vehicle_speed", "clutch_torque_true")
+
+
+def truck_stand_in(log: Log, wheel_period: float = 0.1) -> Log:
+    """The truck-like stand-in of issue 20 from a simulated drive: a log as a user's
+    map makes of a conventional truck — motor speed = input-shaft speed (on a P2 the
+    motor sits on it), motor torque 0 (the map's constant), the wheel speed updated
+    every ``wheel_period`` (the J1939 wheel speed at 10 Hz on a faster raster), no
+    clutch states; not the built-in simulation any more (its metadata dropped), so it
+    is judged as a user's log with its own parameter file."""
+    t = log.time
+    held = np.searchsorted(t, np.floor(t / wheel_period + 1e-9) * wheel_period - 1e-9)
+    sig = {k: log[k] for k in TRUCK_SIGNALS if k in log}
+    sig["wheel_speed"] = log["wheel_speed"][held]
+    sig["motor_torque"] = np.zeros(len(log))
+    return Log(t, sig, {k: log.units[k] for k in sig if k in log.units},
+               f"truck stand-in of {log.source}", log.segments, {})
+
+
 def other_vehicle():
     from clutchcal.sim.population import draw_vehicle
 

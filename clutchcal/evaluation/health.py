@@ -271,6 +271,26 @@ def assess(log: Log, estimates, params, *, calibration=None,
             elif np.isfinite(r) and r > h.disagreement_doubtful:
                 acc[k].add(DOUBTFUL, f"on the engine side alone it differs from the "
                            f"forward observer by {100 * r:.0f} % RMS")
+    # -- a Kalman row with nothing of its own: engine side alone (almost) everywhere,
+    # and what it had of the wheel side refuted its model, or it is off the forward
+    # observer with no wheel speed to say which of the two is right
+    for k in _KALMAN:
+        f = acc[k].figures if k in acc else {}
+        if f.get("engine_side_pct", 0.0) <= 100 * h.engine_side_unusable:
+            continue
+        why = []
+        if f.get("gated_pct", 0.0) > 100 * h.gated_doubtful:
+            why.append(f"{f['gated_pct']:.0f} % of its wheel-speed measurements failed "
+                       "the NIS gate")
+        dis = f.get("engine_side_disagreement_pct")
+        if dis is not None and dis > 100 * h.disagreement_doubtful:
+            why.append(f"it differs from the forward observer by {dis:.0f} % RMS")
+        if why:
+            acc[k].add(NOT_USABLE, f"on the engine side alone on "
+                       f"{f['engine_side_pct']:.0f} % of the log and " + " and ".join(why)
+                       + ": no wheel speed backs its model, use the forward estimate; "
+                       "map the wheel speed, gear and clutch states (`clutchcal "
+                       "channels LOG`), give the vehicle's --params")
     rev = cols.get("reverse")
     if fwd is not None and rev is not None:
         both = window.copy()

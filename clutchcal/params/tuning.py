@@ -225,6 +225,17 @@ class Health:
         "above which the Kalman filter and smoother are doubtful: they are then the "
         "forward observer with extra steps", "judgement: a drive has braking and "
         "shifts, but not 90 % of them (the paper drive: 39 %)")
+    engine_side_unusable: float = key(
+        0.99, "-", "share of the log on the engine side alone above which the Kalman "
+        "filter and smoother are not usable when the wheel speed they were given "
+        "contradicts their model (more than gated_doubtful of it failed the NIS gate) "
+        "or they differ from the forward observer by more than disagreement_doubtful: "
+        "the filter then has no information of its own to set against the forward "
+        "observer, and the one independent sensor it had refutes its driveline model",
+        "judgement: below 1 % of the log with a wheel speed used is no fusion (a sound "
+        "drive: 35-60 %, the paper drive 39 %); a truck-like log mapped with motor "
+        "speed = input-shaft speed and motor torque 0 runs on the engine side on "
+        "100 % of it with 32-99.9 % of its wheel speeds gated")
     fallback_doubtful: float = key(
         0.01, "-", "share of the log on the forward fallback (diverged or beyond the "
         "clutch capacity) above which the estimator is doubtful", "judgement")
