@@ -122,6 +122,92 @@ def _rel_rms(a: np.ndarray, b: np.ndarray, where: np.ndarray, dt: float = 0.0,
     return (d / ref if ref > 1.0 else float("nan")), n
 
 
+@dataclass(frozen=True)
+class Rule:
+    """One threshold ladder of the verdict: a figure, its ``[health]`` thresholds and
+    what to fix.
+
+    Attributes
+    ----------
+    figure : key of :attr:`Verdict.figures` the rule reads (a dict: one check per
+        entry, e.g. per sensor); an estimator without it is not judged by the rule
+    doubtful, unusable : ``[health]`` keys of the thresholds (None: no such level);
+        the figure is doubtful above ``scale ×`` the first, not usable above the second
+    says : what the figure means, formatted with ``v`` (the figure), ``name`` (the
+        dict entry) and the estimator's other figures
+    fix : what to do about it
+    scale, unit : the figure is ``scale ×`` the key's unit, shown in ``unit``
+    unusable_for : the estimators the figure can make not usable (None: all); for
+        the others a figure above ``unusable`` is doubtful
+    only : the estimators judged by the rule (None: every one with the figure)
+    """
+
+    figure: str
+    doubtful: str | None
+    unusable: str | None
+    says: str
+    fix: str
+    scale: float = 100.0
+    unit: str = " %"
+    unusable_for: tuple[str, ...] | None = None
+    only: tuple[str, ...] | None = None
+
+    def level(self, v: float, h, estimator: str) -> tuple[str, float] | None:
+        """(verdict, threshold crossed in the figure's unit), or None within bounds."""
+        if self.unusable is not None and v > self.scale * getattr(h, self.unusable):
+            top = NOT_USABLE if (self.unusable_for is None
+                                 or estimator in self.unusable_for) else DOUBTFUL
+            return top, self.scale * getattr(h, self.unusable)
+        if self.doubtful is not None and v > self.scale * getattr(h, self.doubtful):
+            return DOUBTFUL, self.scale * getattr(h, self.doubtful)
+        return None
+
+
+_WHEEL_FIX = ("check the wheel speed's unit and mapping (`clutchcal channels LOG`), the "
+              "gear signal, gear ratios, r_w and J_v (--params)")
+_WHEEL_SIDE = ("reverse", "combined", "combined_paper")
+
+#: Every threshold ladder of the verdict, in the order its reasons are given
+#: (docs/health.md lists the same). The figures are computed in :func:`assess`.
+RULES: tuple[Rule, ...] = (
+    Rule("torque_constant_vs_log_pct", "torque_constant_mismatch", None,
+         "the calibration's C_i {calibration_torque_constant:.3f} is {v:.0f} % off this "
+         "log's idle charging ({log_torque_constant:.3f})",
+         "run `clutchcal calibrate` on logs of this vehicle and ECU state"),
+    Rule("nis", "nis_doubtful", "nis_unusable",
+         "{name}: mean NIS {v:.3g}, the model does not describe this sensor",
+         "check {name}'s mapping, unit and scale (`clutchcal channels LOG`), its latency "
+         "and period ([observer] wheel_speed_latency, wheel_speed_period), or run "
+         "`clutchcal calibrate`", scale=1.0, unit=""),
+    Rule("gated_pct", "gated_doubtful", "gated_unusable",
+         "{v:.1f} % of the wheel-speed measurements failed the NIS gate",
+         "map the wheel speed right (unit, which axle, latency), give the vehicle's "
+         "--params (gear ratios, r_w, J_v)"),
+    Rule("fallback_pct", "fallback_doubtful", "fallback_unusable",
+         "on the forward fallback on {v:.1f} % of the log (diverged or beyond the "
+         "clutch capacity)", "check --params and the signal mapping"),
+    Rule("engine_side_pct", "engine_side_doubtful", None,
+         "on the engine side alone on {v:.0f} % of the log: it is the forward observer "
+         "there", "map the wheel speed and gear, check them with `clutchcal channels`",
+         only=_KALMAN),
+    Rule("wheel_side_out_of_bound_pct", "out_of_bound_doubtful", "out_of_bound_unusable",
+         "the wheel-side estimate is beyond {torque_bound_nm:.0f} N m (no engine and "
+         "motor drive that) on {v:.1f} % of the log, where the combination runs on the "
+         "forward estimate", _WHEEL_FIX, unusable_for=("reverse",)),
+    Rule("engine_side_disagreement_pct", "disagreement_doubtful", "disagreement_unusable",
+         "on the engine side alone it differs from the forward observer by {v:.0f} % "
+         "RMS ({engine_side_samples} samples): both are the engine side's estimate there",
+         "the filter's engine model is off: check C_i, J_d, the engine torque's sign "
+         "or scale"),
+    Rule("wheel_engine_disagreement_pct", "disagreement_doubtful", "disagreement_unusable",
+         "the wheel side and the engine side disagree by {v:.0f} % RMS "
+         "({wheel_engine_samples} samples)",
+         "check C_i (`clutchcal calibrate`), the wheel speed's unit, latency and "
+         "mapping, the motor torque's sign, gear ratios and J_v (--params)",
+         unusable_for=_WHEEL_SIDE),
+)
+
+
 class _Acc:
     def __init__(self):
         self.level, self.reasons, self.figures = OK, [], {}
@@ -131,6 +217,21 @@ class _Acc:
             self.level = level
         self.reasons.append(f"{level}: {reason}")
 
+    def judge(self, name: str, h) -> None:
+        """Every :data:`RULES` ladder over this estimator's figures."""
+        for rule in RULES:
+            if rule.only is not None and name not in rule.only:
+                continue
+            v = self.figures.get(rule.figure)
+            for entry, x in (v.items() if isinstance(v, dict) else ((None, v),)):
+                if x is None or not np.isfinite(x):
+                    continue
+                hit = rule.level(x, h, name)
+                if hit is not None:
+                    fmt = {**self.figures, "v": x, "name": entry}
+                    self.add(hit[0], f"{rule.says.format(**fmt)} (> {hit[1]:g}{rule.unit})"
+                             f": {rule.fix.format(**fmt)}")
+
     def verdict(self) -> Verdict:
         return Verdict(self.level, tuple(self.reasons), dict(self.figures))
 
@@ -139,7 +240,9 @@ def assess(log: Log, estimates, params, *, calibration=None,
            window: np.ndarray | None = None) -> dict[str, Verdict]:
     """The verdict of every estimator in ``estimates`` on ``log`` (module docstring).
 
-    ``window`` is where estimates are compared (default: the metrics' window,
+    The figures are computed here, each estimator's that apply to it; the thresholds
+    are read from :data:`RULES` and ``params.health``. ``window`` is where estimates
+    are compared (default: the metrics' window,
     :func:`clutchcal.evaluation.metrics.default_window`, which needs no reference).
     """
     from clutchcal.estimators.update_rates import STATIC, rate_problems
@@ -170,23 +273,20 @@ def assess(log: Log, estimates, params, *, calibration=None,
                     acc[k].add(DOUBTFUL, f"the log is in gear {top}, the parameter file "
                                f"has {gears} gears: another vehicle's parameters? give "
                                "this vehicle's file with --params")
+    # -- rates
+    for k, why in rate_problems(log, params, names).items():
+        acc[k].add(NOT_USABLE, why)
     # -- the calibration's C_i against this log's own idle charging (eq. 25)
     c_cal = getattr(calibration, "torque_constant", None)
     if c_cal:
         fit = _log_torque_constant(log, params)
         if fit is not None:
-            rel = abs(c_cal / fit - 1.0)
             for k in names:
                 if k not in STATIC or k == "nominal_scaled":
-                    acc[k].figures["torque_constant_vs_log_pct"] = 100 * rel
-                    if rel > h.torque_constant_mismatch:
-                        acc[k].add(DOUBTFUL, f"the calibration's C_i {c_cal:.3f} is "
-                                   f"{100 * rel:.0f} % off this log's idle charging "
-                                   f"({fit:.3f}): run `clutchcal calibrate` on logs of "
-                                   "this vehicle and ECU state")
-    # -- rates
-    for k, why in rate_problems(log, params, names).items():
-        acc[k].add(NOT_USABLE, why)
+                    acc[k].figures.update({
+                        "torque_constant_vs_log_pct": 100 * abs(c_cal / fit - 1.0),
+                        "calibration_torque_constant": float(c_cal),
+                        "log_torque_constant": fit})
     # -- the Kalman filter's own consistency
     km = dict(estimates.meta.get("kalman", {}) or {})
     if km:
@@ -196,43 +296,15 @@ def assess(log: Log, estimates, params, *, calibration=None,
         eng = km.get("engine_only")
         eng_share = float(np.mean(eng)) if eng is not None and np.size(eng) else 1.0
         for k in _KALMAN:
-            if k not in acc:
-                continue
-            a = acc[k]
-            fb = km.get("fallback", {}).get(k)
-            fb_share = float(np.mean(fb)) if fb is not None and np.size(fb) else 0.0
-            a.figures.update({"nis": nis, "gated_pct": 100 * gated,
-                              "engine_side_pct": 100 * eng_share,
-                              "fallback_pct": 100 * fb_share})
-            for s, v in nis.items():
-                fix = (f"check {s}'s mapping, unit and scale (`clutchcal channels LOG`), "
-                       "its latency and period ([observer] wheel_speed_latency, "
-                       "wheel_speed_period), or run `clutchcal calibrate`")
-                if v > h.nis_unusable:
-                    a.add(NOT_USABLE, f"{s}: mean NIS {v:.3g} (> {h.nis_unusable:g}): the "
-                          f"model does not describe this sensor; {fix}")
-                elif v > h.nis_doubtful:
-                    a.add(DOUBTFUL, f"{s}: mean NIS {v:.3g} (> {h.nis_doubtful:g}); {fix}")
-            if gated > h.gated_unusable:
-                a.add(NOT_USABLE, f"{100 * gated:.0f} % of the wheel-speed measurements "
-                      "failed the NIS gate: map the wheel speed right (unit, which axle), "
-                      "give the vehicle's --params (gear ratios, r_w, J_v)")
-            elif gated > h.gated_doubtful:
-                a.add(DOUBTFUL, f"{100 * gated:.1f} % of the wheel-speed measurements "
-                      "failed the NIS gate: check the wheel speed's mapping and latency")
-            if fb_share > h.fallback_unusable:
-                a.add(NOT_USABLE, f"on the forward fallback on {100 * fb_share:.0f} % of "
-                      "the log (diverged): check --params and the signal mapping")
-            elif fb_share > h.fallback_doubtful:
-                a.add(DOUBTFUL, f"on the forward fallback on {100 * fb_share:.1f} % of "
-                      "the log (diverged or beyond the clutch capacity)")
-            if eng_share > h.engine_side_doubtful:
-                a.add(DOUBTFUL, f"on the engine side alone on {100 * eng_share:.0f} % "
-                      "of the log: it is the forward observer there; map the wheel "
-                      "speed and gear, check them with `clutchcal channels`")
+            if k in acc:
+                fb = km.get("fallback", {}).get(k)
+                fb_share = float(np.mean(fb)) if fb is not None and np.size(fb) else 0.0
+                acc[k].figures.update({"nis": nis, "gated_pct": 100 * gated,
+                                       "engine_side_pct": 100 * eng_share,
+                                       "fallback_pct": 100 * fb_share})
     if "combined" in acc and "combined" in estimates.engine_side:
-        # (a figure only: clutchcal's combination gives the wheel side no weight
-        # where its innovation is within its own noise, 90 % of the paper drive)
+        # (a figure only, no rule for it: clutchcal's combination gives the wheel side no
+        # weight where its innovation is within its own noise, 90 % of the paper drive)
         share = float(np.mean(estimates.engine_side["combined"]))
         acc["combined"].figures["engine_side_pct"] = 100 * share
     # -- the wheel side beyond any physical torque (|T_ec,r| > the bound)
@@ -240,87 +312,70 @@ def assess(log: Log, estimates, params, *, calibration=None,
     if rev_col is not None and bound:
         with np.errstate(invalid="ignore"):
             out_share = float(np.mean(np.abs(rev_col) > bound))
-        fix = ("check the wheel speed's unit and mapping (`clutchcal channels LOG`), the "
-               "gear signal, gear ratios, r_w and J_v (--params)")
-        for k in ("reverse", "combined", "combined_paper"):
-            if k not in acc:
-                continue
-            acc[k].figures["wheel_side_out_of_bound_pct"] = 100 * out_share
-            if out_share > h.fallback_unusable:
-                acc[k].add(NOT_USABLE if k == "reverse" else DOUBTFUL,
-                           f"the wheel-side estimate is beyond {bound:.0f} N m (no engine "
-                           f"and motor drive that) on {100 * out_share:.0f} % of the log "
-                           f"(the combination then runs on the forward estimate): {fix}")
-            elif out_share > h.fallback_doubtful * 5:
-                acc[k].add(DOUBTFUL, f"the wheel-side estimate is beyond {bound:.0f} N m "
-                           f"on {100 * out_share:.1f} % of the log: {fix}")
+        for k in _WHEEL_SIDE:
+            if k in acc:
+                acc[k].figures.update({"wheel_side_out_of_bound_pct": 100 * out_share,
+                                       "torque_bound_nm": float(bound)})
     # -- agreement of independent estimators
+    dt = log_dt(log)
     fwd = cols.get("forward")
     if fwd is not None and km and km.get("engine_only") is not None:
         for k in _KALMAN:
-            if k not in cols:
-                continue
-            r, n = _rel_rms(cols[k], fwd, window & km["engine_only"], log_dt(log))
-            acc[k].figures["engine_side_disagreement_pct"] = 100 * r if np.isfinite(r) \
-                else None
-            if np.isfinite(r) and r > h.disagreement_unusable:
-                acc[k].add(NOT_USABLE, f"on the engine side alone it differs from the "
-                           f"forward observer by {100 * r:.0f} % RMS ({n} samples): both "
-                           "are the engine side's estimate there, the filter's engine "
-                           "model is off (C_i, J_d, the engine torque's sign or scale)")
-            elif np.isfinite(r) and r > h.disagreement_doubtful:
-                acc[k].add(DOUBTFUL, f"on the engine side alone it differs from the "
-                           f"forward observer by {100 * r:.0f} % RMS")
-    # -- a Kalman row with nothing of its own: engine side alone (almost) everywhere,
-    # and what it had of the wheel side refuted its model, or it is off the forward
-    # observer with no wheel speed to say which of the two is right
-    for k in _KALMAN:
-        f = acc[k].figures if k in acc else {}
-        if f.get("engine_side_pct", 0.0) <= 100 * h.engine_side_unusable:
-            continue
-        why = []
-        if f.get("gated_pct", 0.0) > 100 * h.gated_doubtful:
-            why.append(f"{f['gated_pct']:.0f} % of its wheel-speed measurements failed "
-                       "the NIS gate")
-        dis = f.get("engine_side_disagreement_pct")
-        if dis is not None and dis > 100 * h.disagreement_doubtful:
-            why.append(f"it differs from the forward observer by {dis:.0f} % RMS")
-        if why:
-            acc[k].add(NOT_USABLE, f"on the engine side alone on "
-                       f"{f['engine_side_pct']:.0f} % of the log and " + " and ".join(why)
-                       + ": no wheel speed backs its model, use the forward estimate; "
-                       "map the wheel speed, gear and clutch states (`clutchcal "
-                       "channels LOG`), give the vehicle's --params")
+            if k in cols and k in acc:
+                r, n = _rel_rms(cols[k], fwd, window & km["engine_only"], dt)
+                acc[k].figures.update({
+                    "engine_side_disagreement_pct": 100 * r if np.isfinite(r) else None,
+                    "engine_side_samples": n})
     rev = cols.get("reverse")
     if fwd is not None and rev is not None:
         both = window.copy()
         if "combined" in estimates.engine_side:
             both &= ~estimates.engine_side["combined"]
-        r, n = _rel_rms(rev, fwd, both, log_dt(log), h.agreement_time)
+        r, n = _rel_rms(rev, fwd, both, dt, h.agreement_time)
         if np.isfinite(r):
-            fix = ("check C_i (`clutchcal calibrate`), the wheel speed's unit, latency and "
-                   "mapping, the motor torque's sign, gear ratios and J_v (--params)")
             for k in names:
-                if k in STATIC and k != "nominal_scaled":
-                    continue
-                acc[k].figures["wheel_engine_disagreement_pct"] = 100 * r
-                if r > h.disagreement_unusable:
-                    acc[k].add(NOT_USABLE if k in ("reverse", "combined", "combined_paper")
-                               else DOUBTFUL,
-                               f"the wheel side and the engine side disagree by "
-                               f"{100 * r:.0f} % RMS ({n} samples): {fix}")
-                elif r > h.disagreement_doubtful:
-                    acc[k].add(DOUBTFUL, f"the wheel side and the engine side disagree by "
-                               f"{100 * r:.0f} % RMS ({n} samples): {fix}")
+                if k not in STATIC or k == "nominal_scaled":
+                    acc[k].figures.update({"wheel_engine_disagreement_pct": 100 * r,
+                                           "wheel_engine_samples": n})
+    for k, a in acc.items():
+        a.judge(k, h)
+        if k in _KALMAN:
+            _no_wheel_side(a, h)
     out = {k: a.verdict() for k, a in acc.items()}
     for k, v in out.items():
         v.figures["parameters"] = origin
     return out
 
 
+def _no_wheel_side(a: _Acc, h) -> None:
+    """A Kalman row with nothing of its own: on the engine side alone on more than
+    ``[health] engine_side_unusable`` of the log, and what it had of the wheel side
+    refuted its model (more than ``gated_doubtful`` gated), or it is more than
+    ``disagreement_doubtful`` off the forward observer with no wheel speed to say
+    which of the two is right: not usable, whatever its engine-side model does."""
+    f = a.figures
+    if f.get("engine_side_pct", 0.0) <= 100 * h.engine_side_unusable:
+        return
+    why = []
+    if f.get("gated_pct", 0.0) > 100 * h.gated_doubtful:
+        why.append(f"{f['gated_pct']:.0f} % of its wheel-speed measurements failed "
+                   "the NIS gate")
+    dis = f.get("engine_side_disagreement_pct")
+    if dis is not None and dis > 100 * h.disagreement_doubtful:
+        why.append(f"it differs from the forward observer by {dis:.0f} % RMS")
+    if why:
+        a.add(NOT_USABLE, f"on the engine side alone on {f['engine_side_pct']:.0f} % of "
+              "the log and " + " and ".join(why) + ": no wheel speed backs its model, use "
+              "the forward estimate; map the wheel speed, gear and clutch states "
+              "(`clutchcal channels LOG`), give the vehicle's --params")
+
+
 def _log_torque_constant(log: Log, params) -> float | None:
     """C_i from the log's own idle-charging windows (eq. 25), or None without them."""
-    from clutchcal.estimators.paper.scaling import batch_torque_constant, idle_charging_inputs
+    from clutchcal.estimators.paper.scaling import (
+        batch_torque_constant,
+        idle_charging_inputs,
+    )
 
     try:
         inputs = idle_charging_inputs(log, params)

@@ -31,7 +31,8 @@ _POSITIVE = {
     "road_load_cutoff",
     # [health]
     "nis_doubtful", "nis_unusable", "gated_doubtful", "gated_unusable",
-    "engine_side_doubtful", "engine_side_unusable", "fallback_doubtful", "fallback_unusable",
+    "engine_side_doubtful", "engine_side_unusable", "out_of_bound_doubtful",
+    "out_of_bound_unusable", "fallback_doubtful", "fallback_unusable",
     "disagreement_doubtful", "disagreement_unusable", "min_rate", "min_wheel_rate",
     "torque_constant_mismatch", "agreement_time",
 }

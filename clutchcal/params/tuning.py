@@ -241,6 +241,17 @@ class Health:
         "clutch capacity) above which the estimator is doubtful", "judgement")
     fallback_unusable: float = key(
         0.2, "-", "share on the fallback above which it is not usable", "judgement")
+    out_of_bound_doubtful: float = key(
+        0.05, "-", "share of the log on which the wheel-side estimate is beyond the "
+        "physical torque bound (no engine and motor drive that) above which the "
+        "wheel-side estimators are doubtful",
+        "judgement: a sound reverse path crosses the bound in shifts and engagements "
+        "only (0.4-0.85 % of the paper and proving-ground drives and development "
+        "fleet 1200 vehicles 0-1; a wheel speed in rpm 70-85 %)")
+    out_of_bound_unusable: float = key(
+        0.2, "-", "share beyond the torque bound above which the reverse estimate is not "
+        "usable (the combinations, which then run on the forward estimate, doubtful)",
+        "judgement: a fifth of the log is no transient")
     disagreement_doubtful: float = key(
         0.35, "-", "RMS difference of two independent estimates over the window, "
         "relative to the RMS of the engine-side one, above which both are doubtful",

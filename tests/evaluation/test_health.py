@@ -72,3 +72,77 @@ def test_a_calibration_off_the_logs_idle_charging_is_doubtful(paper):
     v = _verdicts(paper, cal=Calibration(torque_constant=1.3 * ci))
     assert v["forward"].verdict != OK and "C_i" in v["forward"].reasons[0]
     assert v["nominal_raw"].verdict == OK
+
+
+def test_every_rule_reads_documented_health_keys():
+    from dataclasses import fields
+
+    from clutchcal.evaluation.health import RULES
+    from clutchcal.params import Health
+
+    documented = {f.name: f.metadata for f in fields(Health)}
+    for rule in RULES:
+        for k in (rule.doubtful, rule.unusable):
+            if k is not None:
+                assert documented[k].get("doc") and documented[k].get("source"), k
+        assert rule.doubtful or rule.unusable
+
+
+@pytest.mark.parametrize("rule", range(8))
+def test_each_ladder_at_its_thresholds(rule):
+    """Below the doubtful threshold nothing, above it doubtful, above the not-usable
+    one not usable — or doubtful for an estimator the rule cannot rule out."""
+    from clutchcal.evaluation.health import DOUBTFUL, RULES
+
+    r, h = RULES[rule], default_params().health
+    lo = r.scale * getattr(h, r.doubtful) if r.doubtful else None
+    hi = r.scale * getattr(h, r.unusable) if r.unusable else None
+    name = (r.only or r.unusable_for or ("kalman",))[0]
+    if lo is not None:
+        assert r.level(0.999 * lo, h, name) is None
+        assert r.level(1.001 * lo, h, name) == (DOUBTFUL, lo)
+    if hi is not None:
+        assert r.level(1.001 * hi, h, name) == (NOT_USABLE, hi)
+        if r.unusable_for is not None:
+            assert r.level(1.001 * hi, h, "forward") == (DOUBTFUL, hi)
+
+
+# The verdicts of the paper drive's deliberately wrong runs, as the threshold ladders
+# gave them before they became one table (commit d17f36e; 29 runs of
+# benchmarks/bench_health.py's faults on paper, proving ground, fleet 1200 v000-v001
+# and the truck stand-in compared identical, verdict and number of reasons)
+_PINNED = {
+    "ci_x1.3": {"combined": "doubtful", "combined_paper": "doubtful", "forward": "doubtful",
+                    "forward_feedforward": "doubtful", "kalman": "doubtful", "nominal_raw": "ok",
+                    "nominal_scaled": "doubtful", "reverse": "doubtful", "smoother": "doubtful"},
+    "motor_sign": {"combined": "not usable", "combined_paper": "not usable",
+                       "forward": "doubtful", "forward_feedforward": "doubtful",
+                       "kalman": "not usable", "nominal_raw": "ok", "nominal_scaled": "doubtful",
+                       "reverse": "not usable", "smoother": "not usable"},
+    "wheel_unit": {"combined": "doubtful", "combined_paper": "doubtful", "forward": "ok",
+                       "forward_feedforward": "ok", "kalman": "doubtful", "nominal_raw": "ok",
+                       "nominal_scaled": "ok", "reverse": "not usable", "smoother": "doubtful"},
+    "vehicle": {"combined": "doubtful", "combined_paper": "doubtful", "forward": "doubtful",
+                    "forward_feedforward": "doubtful", "kalman": "not usable", "nominal_raw": "ok",
+                    "nominal_scaled": "doubtful", "reverse": "doubtful", "smoother": "not usable"},
+}
+
+
+@pytest.mark.parametrize("fault", sorted(_PINNED))
+def test_verdicts_of_the_wrong_runs_are_those_of_the_ladders(paper, fault):
+    from clutchcal.calibration.file import Calibration
+    from clutchcal.estimators.kalman.modes import estimate_torque_constant
+    from clutchcal.sim.population import draw_vehicle
+
+    params, cal, log = default_params(), None, paper
+    if fault == "ci_x1.3":
+        cal = Calibration(torque_constant=1.3 * estimate_torque_constant(paper, params),
+                          torque_constant_stderr=0.005)
+    elif fault == "motor_sign":
+        log = _with(paper, motor_torque=-paper["motor_torque"])
+    elif fault == "wheel_unit":
+        log = _with(paper, wheel_speed=paper["wheel_speed"] * 60 / (2 * math.pi))
+    else:
+        params = draw_vehicle(1300, 0).params
+    v = _verdicts(log, params, cal)
+    assert {k: x.verdict for k, x in v.items()} == _PINNED[fault]
