@@ -34,7 +34,7 @@ _POSITIVE = {
     "engine_side_doubtful", "engine_side_unusable", "out_of_bound_doubtful",
     "out_of_bound_unusable", "fallback_doubtful", "fallback_unusable",
     "disagreement_doubtful", "disagreement_unusable", "min_rate", "min_wheel_rate",
-    "torque_constant_mismatch", "agreement_time",
+    "torque_constant_mismatch", "agreement_time", "latency_tolerance",
 }
 _NONNEGATIVE = {"rolling_resistance", "drag_area", "feedback_gain",
                 "feedback_gain_degraded", "scaling_gain", "wheel_speed_period",

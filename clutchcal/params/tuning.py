@@ -264,6 +264,15 @@ class Health:
         "side (forward) are averaged before they are compared: the reverse estimate's "
         "quantization noise averages out, a scale or sign error stays",
         "longer than the shaft modes (3-8 Hz), shorter than a gear")
+    latency_tolerance: float = key(
+        0.05, "s", "difference between the wheel speed's delay behind the motor speed "
+        "in locked gear (the log's own, clutchcal.calibration.sensor_timing) and the "
+        "[observer] wheel_speed_latency the estimators are told, above which the "
+        "estimators that use the wheel speed are doubtful",
+        "judgement: 2.5 periods of a 20 ms wheel speed, above the spread of sound "
+        "sensors (issue 19's latencies 0-40 ms): the development fleet 1200's "
+        "vehicles 0-3 lag 1-38 ms behind the motor speed where their files say 20 ms, "
+        "the built-in drives 18 ms; a wheel speed 100 ms late lags 99-139 ms")
     torque_constant_mismatch: float = key(
         0.1, "-", "relative difference between the calibration's C_i and the one this "
         "log's own idle charging gives (eq. 25) above which every estimator that uses "

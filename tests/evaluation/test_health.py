@@ -146,3 +146,35 @@ def test_verdicts_of_the_wrong_runs_are_those_of_the_ladders(paper, fault):
         params = draw_vehicle(1300, 0).params
     v = _verdicts(log, params, cal)
     assert {k: x.verdict for k, x in v.items()} == _PINNED[fault]
+
+
+def _late(log, seconds):
+    k = int(round(seconds / float(np.median(np.diff(log.time)))))
+    x = log["wheel_speed"]
+    return _with(log, wheel_speed=np.r_[np.full(k, x[0]), x[:-k]])
+
+
+def test_the_wheel_speeds_lag_is_the_one_calibrate_fits(paper):
+    """The health's lag (no truth, no calibration module) and calibrate's latency fit
+    agree on the log as it is and 100 ms late: the lag moves by the delay."""
+    from clutchcal.calibration.sensor_timing import fit_wheel_speed_latency
+    from clutchcal.evaluation.health import wheel_lag
+
+    p = default_params()
+    for log in (paper, _late(paper, 0.1)):
+        fit = fit_wheel_speed_latency([log], p).value
+        assert wheel_lag(log, p)["wheel_lag_ms"] == pytest.approx(1e3 * fit, abs=3.0)
+    assert wheel_lag(_late(paper, 0.1), p)["wheel_lag_ms"] - wheel_lag(
+        paper, p)["wheel_lag_ms"] == pytest.approx(100.0, abs=3.0)
+
+
+@pytest.mark.parametrize("scenario", ["paper", "proving-ground"])
+def test_a_wheel_speed_100_ms_late_makes_the_wheel_side_doubtful(scenario):
+    log = simulate(scenario, seed=1)
+    late = _verdicts(_late(log, 0.1))
+    for k in ("reverse", "combined", "kalman", "smoother"):
+        assert late[k].verdict != OK
+        assert any("lags the motor speed by" in r for r in late[k].reasons), late[k].reasons
+    assert late["forward"].verdict == OK       # the engine side does not use it
+    sound = _verdicts(log)["kalman"].figures
+    assert sound["wheel_lag_off_ms"] < 10
