@@ -390,8 +390,12 @@ def fleet_row(item: str | Path, *, params: Params | None = None, calibration=Non
             truth = dict(entry["truth"])
             describe = {"transmission": entry["transmission"], "gears": entry["gears"],
                         "rate": entry["rate"], "mass": entry["truth"]["mass"]}
+    from clutchcal.evaluation.health import ci_learnt
+
     fitted = fitted_values(cal)
-    fitted.setdefault("torque_constant", res.torque_constant)
+    if ci_learnt(res.torque_constant_source):      # not the placeholder C_i = 1
+        fitted.setdefault("torque_constant", res.torque_constant)
+    describe["torque_constant_source"] = res.torque_constant_source
     m = res.metrics
     health = {k: v["verdict"] for k, v in res.health.items()}
     if m is None:

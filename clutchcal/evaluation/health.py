@@ -75,6 +75,19 @@ def nis_by_sensor(innovations) -> dict[str, float]:
     return out
 
 
+#: What is said of C_i where no calibration and no idle-charging window gave one (the
+#: estimators then use the placeholder 1: not a fitted value, not to be scored).
+CI_NOT_LEARNT = "C_i not learnt (no idle-charging window)"
+
+
+def ci_learnt(source: str) -> bool:
+    """Whether a C_i source (``Estimates.torque_constant_source``) is a value learnt
+    or given, not the placeholder of
+    :func:`clutchcal.estimators.paper.chain.initial_torque_constant` ("none
+    available ...")."""
+    return not str(source).startswith("none available")
+
+
 def params_origin(params, log: Log, calibration=None) -> str:
     """Where the parameters came from: ``"file <path>"``, with ``" + calibration"``,
     or ``"built-in simulated vehicle"``."""

@@ -60,7 +60,7 @@ def select_events(data: ReportData, per_kind: int = MAX_EVENT_FIGURES) -> list[t
     estimator, and as many again over the logs without one, by the combined
     estimator's deviation from the stand-in reference (:attr:`LogResult.proxy`);
     in kind order, then log and time."""
-    out = []
+    out: list[tuple[Any, Any]] = []
     for kind in EVENT_KINDS:
         chosen = []
         for proxy in (False, True):
@@ -68,10 +68,32 @@ def select_events(data: ReportData, per_kind: int = MAX_EVENT_FIGURES) -> list[t
                      for s in (r.proxy_stats if proxy else r.event_stats)
                      if s.event.kind == kind and s.evaluated]
             cands.sort(key=lambda rs: -_rank_key(rs[1]))
+            # a window already drawn under an earlier kind is not drawn again
+            cands = [(r, st) for r, st in cands if not any(
+                r2 is r and same_window(st.event, s2.event) for r2, s2 in out)]
             chosen += cands[:per_kind]
         chosen.sort(key=lambda rs: (data.logs.index(rs[0]), rs[1].event.t_start))
         out += chosen
     return out
+
+
+#: Two events whose time windows overlap by this share of their union are one window.
+SAME_WINDOW = 0.7
+
+
+def same_window(a, b) -> bool:
+    """Whether events ``a`` and ``b`` cover the same time window (intersection over
+    union at least :data:`SAME_WINDOW`): one window, detected under two names."""
+    inter = min(a.t_end, b.t_end) - max(a.t_start, b.t_start)
+    union = max(a.t_end, b.t_end) - min(a.t_start, b.t_start)
+    return union > 0 and inter / union >= SAME_WINDOW
+
+
+def also_detected(r, st) -> list[str]:
+    """The other event names under which ``st``'s window was detected in log ``r``."""
+    return list(dict.fromkeys(
+        s.event.label for s in r.event_stats
+        if s.event.kind != st.event.kind and same_window(s.event, st.event)))
 
 
 def _input_records(logs: Sequence[Log]) -> list[dict[str, Any]]:
@@ -99,6 +121,21 @@ def _sensor_fit(data: ReportData, notes: list[str]):
     if not fit.success:
         notes.append(f"sensor-inertia fit did not succeed: {fit.message}")
     return fit, float(fit.value), "fitted on these logs"
+
+
+def calibration_run(data: ReportData, notes: list[str]):
+    """:func:`clutchcal.calibration.run.calibrate` over the report's logs, as
+    ``clutchcal calibrate`` runs it (no gain tuning), or None (with a note) when
+    nothing could be calibrated."""
+    from clutchcal.calibration.run import calibrate
+
+    try:
+        return calibrate([r.log for r in data.logs], data.params)
+    except ClutchcalError as e:
+        notes.append("calibration table left out: nothing `clutchcal calibrate` fits "
+                     "could be fitted on these logs (" + e.what.split(";")[0].split(
+                         ": ", 1)[-1] + "; `clutchcal calibrate` names every reason)")
+        return None
 
 
 def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
@@ -172,6 +209,9 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
                    f"{label(st.reference)} estimate, the best reconstruction available: "
                    "estimates (top), their deviation from it (bottom); legend gives the "
                    "RMS deviation and lag over the event. Deviations are not errors.")
+        also = also_detected(r, st)
+        if also:
+            cap += f" The same window was also detected as: {', '.join(also)}."
         figs.append((f"ev:{kind}", stem, cap, lambda r=r, st=st: plots.event_figure(r, st)))
     figs.append(("errors", "error-histograms",
                  "Distribution of the estimation error over the evaluation window, one panel "
@@ -187,12 +227,22 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
                      "open the calibrated sensor must read zero, so the raw sensor torque "
                      "must equal the inertial torque J_s·dω_e/dt.",
                      lambda: plots.sensor_fit_figure(r0, fit, inertia, origin)))
-    figs.append(("calibration", "torque-constant",
-                 "Engine torque constant C_i learnt by eq. (27) during idle charging.",
-                 lambda: plots.torque_constant_figure(data)))
+    from clutchcal.evaluation.health import CI_NOT_LEARNT, ci_learnt
+
+    if any(ci_learnt(r.estimates.torque_constant_source) for r in data.logs):
+        figs.append(("calibration", "torque-constant",
+                     "Engine torque constant C_i learnt by eq. (27) during idle charging.",
+                     lambda: plots.torque_constant_figure(data)))
+    else:
+        notes.append(f"{CI_NOT_LEARNT}: no torque-constant figure")
+    # what `clutchcal calibrate` finds on these logs, run as it runs (the table, and
+    # the identification figures drawn from the same fits: the same numbers)
+    run = calibration_run(data, notes)
     from clutchcal.report.plots import identification as plots_ident    # drive shaft, J_v, wheel-speed timing
-    figs += [("calibration", stem, cap, fn) for stem, cap, fn in
-             plots_ident.identification_figures([r.log for r in data.logs], data.params)]
+    if run is not None and run.identification is not None:
+        figs += [("calibration", stem, cap, fn) for stem, cap, fn in
+                 plots_ident.identification_figures([r.log for r in data.logs], data.params,
+                                                    ident=run.identification)]
 
     rendered: list[tuple[str, str, str, bytes]] = []
     t1 = time.perf_counter()
@@ -206,7 +256,8 @@ def build_report(logs: Sequence[Log], params: Params, calibration=None, *,
     timings["figures"] = time.perf_counter() - t1
 
     files["index.html"] = page(data, rendered, records, inputs or {}, command, notes,
-                                formats).encode()
+                                formats, calibration_summary=None if run is None
+                                else run.summary()).encode()
     timings["total"] = time.perf_counter() - t0
     return Report(files, data, timings, tuple(notes))
 

@@ -19,6 +19,7 @@ from typing import Any
 from clutchcal.evaluation.fleet import COMPARE_WITH, FleetRow, estimators_of
 from clutchcal.report.html import _n, esc, page
 from clutchcal.report.style import short
+from clutchcal.evaluation.health import CI_NOT_LEARNT, ci_learnt
 
 #: Vehicle columns of the per-log table: (describe key, heading, format).
 _DESCRIBE = (("transmission", "gearbox", ""), ("gears", "gears", ".0f"), ("rate", "Hz", ".0f"),
@@ -86,31 +87,50 @@ def health_html(rows: Sequence[FleetRow]) -> str:
 
 
 def rows_html(rows: Sequence[FleetRow], links: Mapping[str, str]) -> str:
-    """One row per log: vehicle, RMS per estimator (ratio to forward), fits vs truth."""
+    """Per log, two tables narrow enough for the page: the RMS per estimator (its ratio
+    to forward beneath), then the vehicle and the fitted values against the truth."""
     names = estimators_of(rows)
-    fits = [f for f in _FITS if any(f[0] in r.fitted for r in rows)]
-    head = "".join(f"<th>{esc(h)}</th>" for _, h, _ in _DESCRIBE)
-    head += "".join(f'<th class="n">{esc(short(n))}</th>' for n in names)
-    head += "".join(f'<th class="n">{esc(h)} fit / true</th>' for _, h, _ in fits)
-    out = [f"<table><tr><th>vehicle</th><th>log</th>{head}</tr>"]
-    for r in rows:
+    fits = [f for f in _FITS if any(f[0] in r.fitted or f[0] in r.truth for r in rows)]
+
+    def log_cell(r: FleetRow) -> str:
         log = esc(r.log)
         if r.log in links:
             log = f'<a href="{esc(links[r.log])}">{log}</a>'
+        return f'<td>{esc(r.vehicle)}</td><td style="word-break:break-all">{log}</td>'
+
+    head = "".join(f'<th class="n">{esc(short(n))}</th>' for n in names)
+    out = ['<h3>RMS error per log [N·m]</h3><p class="sub">Beneath each figure: its '
+           "ratio to the forward observer's.</p>",
+           f"<table><tr><th>vehicle</th><th>log</th>{head}</tr>"]
+    for r in rows:
+        if r.error is not None:
+            out.append(f"<tr>{log_cell(r)}<td colspan=\"{max(len(names), 1)}\" "
+                       f'style="color:#b00">{esc(r.error)}</td></tr>')
+            continue
+        cells = "".join(f'<td class="n">{_n(r.rms_nm.get(n), ".2f")}'
+                        f"{_ratio_cell(r, n).replace(' (', '<br>(')}</td>" for n in names)
+        out.append(f"<tr>{log_cell(r)}{cells}</tr>")
+    out.append("</table>")
+    head = "".join(f"<th>{esc(h)}</th>" for _, h, _ in _DESCRIBE)
+    head += "".join(f'<th class="n">{esc(h)}<br>fit / true</th>' for _, h, _ in fits)
+    out += ['<h3>Vehicle and fitted values per log</h3><p class="sub">Fitted values come '
+            "from the vehicle's <code>calibration.toml</code> beside its logs (C_i, where "
+            "there is none, from the log's own idle charging); true values from the "
+            "fleet's manifest.</p>",
+            f"<table><tr><th>vehicle</th><th>log</th>{head}</tr>"]
+    for r in rows:
         cells = "".join(f"<td>{_n(r.describe.get(k), fmt) if fmt else esc(r.describe.get(k, ''))}"
                         "</td>" for k, _, fmt in _DESCRIBE)
-        if r.error is not None:
-            span = len(names) + len(fits)
-            out.append(f"<tr><td>{esc(r.vehicle)}</td><td>{log}</td>{cells}"
-                       f'<td colspan="{span}" style="color:#b00">{esc(r.error)}</td></tr>')
-            continue
-        cells += "".join(f'<td class="n">{_n(r.rms_nm.get(n), ".2f")}{_ratio_cell(r, n)}</td>'
-                         for n in names)
         for k, _, fmt in fits:
             v, t = r.fitted.get(k), r.truth.get(k)
-            cells += (f'<td class="n">{_n(v, fmt)}'
-                      + (f' / {_n(t, fmt)}' if t is not None else "") + "</td>")
-        out.append(f"<tr><td>{esc(r.vehicle)}</td><td>{log}</td>{cells}</tr>")
+            if k == "torque_constant" and not ci_learnt(
+                    r.describe.get("torque_constant_source", "")):
+                fit = f'<span style="color:#777">{esc(CI_NOT_LEARNT)}</span>'
+            else:
+                fit = _n(v, fmt) if v is not None else "–"
+            cells += (f'<td class="n">{fit}' + (f' / {_n(t, fmt)}' if t is not None else "")
+                      + "</td>")
+        out.append(f"<tr>{log_cell(r)}{cells}</tr>")
     out.append("</table>")
     return "\n".join(out)
 
@@ -130,8 +150,7 @@ def fleet_html(rows: Sequence[FleetRow], summary: Mapping[str, Any], *,
                      "band, 90–98 % for a calibrated band.</p>"))
     if figures:
         sections.append(("distributions", "Distributions", "\n".join(figures)))
-    sections.append(("logs", "Per log", '<div style="overflow-x:auto">'
-                     + rows_html(rows, links) + "</div>"))
+    sections.append(("logs", "Per log", rows_html(rows, links)))
     failed = summary.get("failed") or []
     if failed:
         items = "".join(f"<li><code>{esc(f['log'])}</code>: {esc(f['error'])}</li>"

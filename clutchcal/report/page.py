@@ -19,16 +19,21 @@ from clutchcal.evaluation.events import EVENT_KINDS
 from clutchcal.report import html as H
 from clutchcal.report.compute import ReportData
 from clutchcal.report.style import label
+from clutchcal.evaluation.health import CI_NOT_LEARNT, ci_learnt
+from clutchcal.report.tables import lag_text
 
 
 def _fmt_dur(s: float) -> str:
     return f"{s:.1f} s" if s < 120 else f"{s / 60:.1f} min"
 
 
-def page(data: ReportData, rendered, records, inputs, command, notes, formats) -> str:
+def page(data: ReportData, rendered, records, inputs, command, notes, formats, *,
+         calibration_summary: str | None = None) -> str:
     """index.html: ``rendered`` is ``(section, stem, caption, png bytes)`` per figure,
     ``records`` the input record of each log, ``inputs`` the files given (see
-    :func:`~clutchcal.report.build.build_report`)."""
+    :func:`~clutchcal.report.build.build_report`), ``calibration_summary`` the table
+    ``clutchcal calibrate`` prints for these logs
+    (:meth:`~clutchcal.calibration.run.CalibrationRun.summary`)."""
     E = H.esc
     ov = data.overall
     multi = len(data.logs) > 1
@@ -87,19 +92,23 @@ def page(data: ReportData, rendered, records, inputs, command, notes, formats) -
     s.append(f"<h3>Parameters</h3><p>From: {E(p.source)}"
              + (f" (<span class=\"hash\">{E(inputs['params_sha256'])}</span>)"
                 if inputs.get("params_sha256") else "") + "</p>")
-    ptab = []
+    ptab, given = [], file_keys(p.source)
     for tab, vals in p.to_dict().items():
         for k, v in vals.items():
-            ptab.append((f"[{tab}] {k}", ", ".join(f"{x:g}" for x in v)
-                         if isinstance(v, list) else f"{v:g}"))
-    s.append(f"<details><summary>all {len(ptab)} parameters</summary>"
+            val = ", ".join(f"{x:g}" for x in v) if isinstance(v, list) else f"{v:g}"
+            ptab.append((f"[{tab}] {k}", val + ("" if k in given.get(tab, ()) else
+                                                 " (built-in default)")))
+    n_file = sum(1 for _, v in ptab if not v.endswith("(built-in default)"))
+    s.append(f"<details><summary>all {len(ptab)} parameters: {n_file} set by the "
+             f"file, {len(ptab) - n_file} built-in defaults</summary>"
              f"{H.kv_table(ptab)}</details>")
     cal = data.calibration
     s.append("<h3>Calibration</h3>")
     if cal is None:
         c0 = {r.estimates.torque_constant_source for r in data.logs}
         s.append("<p>No calibration file given. C_i for the scaled nominal torque: "
-                 + E("; ".join(sorted(c0))) + ".</p>")
+                 + E("; ".join(sorted(x if ci_learnt(x) else CI_NOT_LEARNT
+                                      for x in c0))) + ".</p>")
     else:
         s.append(f"<p>From: {E(inputs.get('calibration') or 'calibration given')}"
                  + (f" (<span class=\"hash\">{E(inputs['calibration_sha256'])}</span>)"
@@ -181,7 +190,7 @@ def page(data: ReportData, rendered, records, inputs, command, notes, formats) -
                     f'<td class="n">{st.samples}</td>'
                     f'<td class="n">{H._n(c, ".2f") if c is not None else "–"}</td>'
                     f'<td class="n">{H._n(st.peak_error_nm.get("combined"), ".1f")}</td>'
-                    f'<td class="n">{H._n(1e3 * st.lag_s.get("combined", math.nan), ".0f")}'
+                    f'<td class="n">{lag_text(st.lag_s.get("combined", math.nan))}'
                     "</td></tr>")
         s.append(f"<details><summary>all {len(ev_rows)} detected events (combined "
                  "estimator; every estimator in events.csv and rms.json)</summary>"
@@ -190,6 +199,9 @@ def page(data: ReportData, rendered, records, inputs, command, notes, formats) -
                  "<th class=\"n\">RMS [N·m]</th><th class=\"n\">peak [N·m]</th>"
                  "<th class=\"n\">lag [ms]</th></tr>" + "".join(ev_rows)
                  + "</table></details>")
+    if not s:
+        s.append("<p>No event (launch, engagement, shift, ...) was detected in "
+                 + ("these logs" if multi else "this log") + ".</p>")
     sections.append(("events", "RMS per event type", "\n".join(s)))
 
     # figures
@@ -229,11 +241,20 @@ def page(data: ReportData, rendered, records, inputs, command, notes, formats) -
         s.append('<div class="note">No torque-sensor inertia figure: no log has a '
                  "flywheel torque sensor with clutch-open windows, or the fit failed "
                  "(see the notes in the summary).</div>")
+    if calibration_summary:
+        s.append("<h3>What <code>clutchcal calibrate</code> fits on these logs</h3>"
+                 '<p class="sub">The same fits as <code>clutchcal calibrate</code> (no gain '
+                 "tuning), with their standard errors; the figures below are drawn from "
+                 "them.</p>" + summary_table(calibration_summary))
     s += [H.figure_html(png, cap, fig_files(stem)) for _, stem, cap, png in cal_figs]
     crow = []
     for r in data.logs:
-        crow.append((f"{r.name}: C_i start value", f"{r.estimates.torque_constant:.4f} "
-                     f"({r.estimates.torque_constant_source})"))
+        if not ci_learnt(r.estimates.torque_constant_source):
+            crow.append((f"{r.name}: C_i", f"{CI_NOT_LEARNT}: the estimators used "
+                         f"{r.estimates.torque_constant:.4f}, a placeholder, not a fit"))
+        else:
+            crow.append((f"{r.name}: C_i start value", f"{r.estimates.torque_constant:.4f} "
+                         f"({r.estimates.torque_constant_source})"))
         if "torque_constant" in r.estimates.columns:
             ci = r.estimates.columns["torque_constant"]
             crow.append((f"{r.name}: C_i at the end", f"{float(ci[-1]):.4f}"))
@@ -270,6 +291,30 @@ def page(data: ReportData, rendered, records, inputs, command, notes, formats) -
            + (f" · reference {REF(ov['reference'])}" if ov["rms_nm"]
               else " · no measured reference"))
     return H.page(title, sections, sub)
+
+
+def summary_table(text: str) -> str:
+    """The fixed-width table ``clutchcal calibrate`` prints (a heading line, a line
+    of dashes giving the column widths, then rows) as an HTML table, cell for cell."""
+    E = H.esc
+    lines = text.splitlines()
+    if len(lines) < 3:
+        return f"<pre>{E(text)}</pre>"
+    spans, pos = [], 0
+    for dash in lines[1].split("  "):
+        spans.append((pos, pos + len(dash)))
+        pos += len(dash) + 2
+    spans[-1] = (spans[-1][0], None)
+
+    def cells(line: str) -> list[str]:
+        return [line[a:b].strip() for a, b in spans]
+
+    head = "".join(f"<th>{E(c)}</th>" for c in cells(lines[0]))
+    num = ' class="n"'
+    body = "".join("<tr>" + "".join(
+        f"<td{num if j in (1, 2) else ''}>{E(c)}</td>"
+        for j, c in enumerate(cells(line))) + "</tr>" for line in lines[2:])
+    return f"<table><tr>{head}</tr>{body}</table>"
 
 
 def health_html(data: ReportData) -> str:
@@ -318,13 +363,32 @@ def observer_gains(data: ReportData) -> list[tuple[str, str, str]]:
     cal = data.calibration
     used = (cal.apply(p) if cal is not None else p).to_dict()["observer"]
     tuned = cal.observer if cal is not None else {}
-    base = ("built-in default" if str(p.source).startswith("built-in")
-            or p.source in ("", "default") else f"parameter file ({p.source})")
+    builtin = str(p.source).startswith("built-in") or p.source in ("", "default")
+    given = file_keys(p.source).get("observer", set()) if not builtin else set()
     out = []
     for k, v in used.items():
         val = ", ".join(f"{x:g}" for x in v) if isinstance(v, list) else f"{v:.5g}"
-        out.append((f"[observer] {k}", val, "calibration file" if k in tuned else base))
+        src = ("calibration file" if k in tuned else f"parameter file ({p.source})"
+               if k in given else "built-in default")
+        out.append((f"[observer] {k}", val, src))
     return out
+
+
+def file_keys(source) -> dict[str, set[str]]:
+    """Table -> the keys a parameter file sets itself (the others are built-in
+    defaults); empty when ``source`` is not a readable file."""
+    from pathlib import Path
+
+    from clutchcal.errors import ClutchcalError
+    from clutchcal.params.load import read_toml
+
+    try:
+        if not Path(str(source)).is_file():
+            return {}
+        data = read_toml(source, what="parameter file")
+    except (ClutchcalError, OSError):
+        return {}
+    return {t: set(v) for t, v in data.items() if isinstance(v, dict)}
 
 
 def observer_gains_html(data: ReportData) -> str:

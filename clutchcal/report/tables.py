@@ -16,7 +16,7 @@ import math
 from typing import Any
 
 from clutchcal.evaluation.events import EVENT_KINDS
-from clutchcal.report.compute import ReportData
+from clutchcal.report.compute import MAX_LAG, ReportData
 from clutchcal.evaluation.metrics import BASELINE, json_safe
 from clutchcal.report.style import label
 
@@ -49,6 +49,17 @@ def rms_dict(data: ReportData, inputs: list[dict[str, Any]] | None = None) -> di
 def rms_json(data: ReportData, inputs=None) -> str:
     """rms.json text (NaN written as null)."""
     return json.dumps(rms_dict(data, inputs), indent=2, ensure_ascii=False) + "\n"
+
+
+def lag_text(lag_s: float | None, fmt: str = ".0f") -> str:
+    """A lag [s] in ms; at the cross-correlation's search limit
+    (:data:`clutchcal.report.compute.MAX_LAG`) ``"≥ 500"`` (``"≤ −500"``): the peak
+    is at the edge, the lag is at least that, not that."""
+    if lag_s is None or not math.isfinite(lag_s):
+        return ""
+    if abs(lag_s) >= MAX_LAG * (1 - 1e-9):
+        return ("≥ " if lag_s > 0 else "≤ −") + format(1e3 * MAX_LAG, fmt)
+    return _num(1e3 * lag_s, fmt)
 
 
 def _num(v: float | None, fmt: str) -> str:
@@ -145,7 +156,8 @@ def kind_matrix(data: ReportData, what: str, fmt: str, scale: float = 1.0,
         cells = []
         for kind in kinds:
             v = by_kind[kind][what].get(k)
-            cells.append(_num(None if v is None else v * scale, fmt))
+            cells.append(lag_text(v, fmt) if what == "lag_s" else
+                         _num(None if v is None else v * scale, fmt))
         rows.append((k, cells))
     return kinds, rows
 

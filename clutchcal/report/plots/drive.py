@@ -41,6 +41,28 @@ def _flag_strip(ax, t: np.ndarray, log, flags) -> None:
     ax.set_title("Brake / ABS / TCS active (degraded gains, $L_{ff}=0$)", fontsize=8)
 
 
+#: Points of an overview band per segment at most: a 1 h log at 1 kHz stays light.
+BAND_POINTS = 2000
+
+
+def band_envelope(t, x, sigma, segments):
+    """``(t, lower, upper)`` per segment of the ±2σ band of ``x``, decimated to at most
+    :data:`BAND_POINTS` bins per segment, each bin's lowest lower and highest upper
+    edge (so no excursion of the band is lost)."""
+    x, sigma = np.asarray(x, dtype=np.float64), np.asarray(sigma, dtype=np.float64)
+    lo, hi = x - 2 * sigma, x + 2 * sigma
+    out = []
+    for a, b in segments or ((0, len(t)),):
+        if b - a < 2:
+            continue
+        step = max(1, -(-(b - a) // BAND_POINTS))
+        starts = np.arange(a, b, step)
+        with np.errstate(invalid="ignore"):
+            out.append((t[starts], np.fmin.reduceat(lo[a:b], starts - a),
+                        np.fmax.reduceat(hi[a:b], starts - a)))
+    return out
+
+
 #: The engine's traces (nominal torque, speed): apart from every estimator's colour.
 ENGINE_COLOR = "#8c6d31"
 
@@ -112,17 +134,15 @@ def overview(r: LogResult) -> Figure:
                           zorder=3, label=f"clutch $T_{{ec}}$, {short(best)} estimate "
                           "(no measured reference)")
                 bands = getattr(r.estimates, "bands", None) or {}
-                show = best if best in bands else next(iter(bands), None)
-                if show is not None and show in est:   # an estimate with its ±2σ band
-                    step = max(1, len(t) // 4000)      # decimated: a 1 h log stays light
-                    tt, x = t[::step], np.asarray(est[show])[::step]
-                    b = np.asarray(bands[show])[::step]
-                    if ref is not None:
-                        line(ax, t, est[show], color=color(show), lw=0.8, zorder=2.5,
-                             label=f"{short(show)} estimate")
-                    ax.fill_between(tt, x - 2 * b, x + 2 * b, color=color(show),
-                                    alpha=0.18, lw=0, zorder=2,
-                                    label=f"{short(show)} ±2σ")
+                for k in (k for k in bands if k in est):   # each with its ±2σ band
+                    if ref is not None or k != best:
+                        line(ax, t, est[k], color=color(k), lw=0.8, zorder=2.5,
+                             label=f"{short(k)} estimate")
+                    for tt, lo, hi in band_envelope(t, est[k], bands[k], segs):
+                        ax.fill_between(tt, lo, hi, color=color(k), alpha=0.15, lw=0,
+                                        zorder=2)
+                    ax.fill_between([], [], [], color=color(k), alpha=0.15, lw=0,
+                                    label=f"{short(k)} ±2σ")
                 ax.set_ylabel("torque [N·m]")
                 ax.set_title("Torques", fontsize=8)
             elif p == "speed":

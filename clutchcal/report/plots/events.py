@@ -16,6 +16,7 @@ from clutchcal.report.compute import EventStats, ReportData, LogResult
 from clutchcal.report.plots.base import (_RC, _bands, _figure, _line, legend_columns,
                                          segments_in)
 from clutchcal.report.style import LINESTYLES, REFERENCE_LABELS, color, short
+from clutchcal.report.tables import lag_text
 
 
 #: Which estimators each kind of event figure shows (beside the reference).
@@ -104,7 +105,7 @@ def event_figure(r: LogResult, st: EventStats) -> Figure:
             lab = short(k)
             if k in st.rms_nm:
                 lag = st.lag_s.get(k, math.nan)
-                lag_txt = f", {1e3 * lag:.0f} ms" if np.isfinite(lag) else ""
+                lag_txt = f", {lag_text(lag)} ms" if np.isfinite(lag) else ""
                 lab += f": {st.rms_nm[k]:.1f} N·m{lag_txt}"
             fin = x[np.isfinite(x)]
             if fin.size and (fin.max() > hi or fin.min() < lo):
