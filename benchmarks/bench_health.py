@@ -24,6 +24,14 @@ no truth; the RMS column is there to show what the fault costs.
     python benchmarks/bench_health.py                    # built-in scenarios, 100 Hz
     python benchmarks/bench_health.py --rate 1000        # at 1 kHz
     python benchmarks/bench_health.py --fleet-seed 1200 --vehicles 4
+    python benchmarks/bench_health.py --verdicts         # the docs' verdict table
+
+``--verdicts`` instead prints each estimator's verdict on every log in
+``sample_logs/`` (with its channel map and the ``params.toml`` beside it), the real
+OBD2 MF4 of ``../shared/reference/mdf`` (its DBC, the map of
+``tests/cli/test_cli_engine_only_real_log.py``, no parameter file) and the truck-like
+stand-in (:func:`truck_stand_in` of the paper drive at 50 Hz, written to CSV, with the
+sample logs' ``params.toml`` as its own file), read from files as a user's logs are.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ import argparse
 import dataclasses
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -166,6 +175,68 @@ def logs(args):
                 yield f"fleet {args.fleet_seed} {v.name}", lg, v.params
 
 
+def verdict_logs(tmp: Path):
+    """(label, path, params, channel map, dbc) of the ``--verdicts`` table."""
+    import re
+
+    import pandas as pd
+
+    from clutchcal.params import load_params
+    from clutchcal.sim import simulate
+
+    root = Path(__file__).resolve().parents[1]
+    sample = root / "sample_logs"
+    own = load_params(sample / "params.toml")
+    maps = {".csv": None, ".log": "paper_can_map.toml", ".blf": "paper_can_map.toml",
+            ".mcap": "paper_mcap_map.toml", ".mf4": "paper_mdf_map.toml"}
+    for f in sorted(sample.glob("*")):
+        if f.suffix in maps:
+            m = maps[f.suffix]
+            yield f"sample_logs/{f.name}", f, own, m and sample / m, ()
+    mdf = root.parent / "shared" / "reference" / "mdf"
+    if not mdf.is_dir():
+        mdf = Path("/work/shared/reference/mdf")
+    src = (root / "tests" / "cli" / "test_cli_engine_only_real_log.py").read_text()
+    (tmp / "obd2.toml").write_text(re.search(r'MAP = """(.*?)"""', src, re.S).group(1))
+    if (mdf / "obd2_canedge_sample.mf4").exists():
+        yield ("real OBD2 MF4 (obd2_canedge_sample.mf4, no --params)",
+               mdf / "obd2_canedge_sample.mf4", None, tmp / "obd2.toml",
+               (mdf / "obd2_mode01.dbc",))
+    lg = truck_stand_in(simulate("paper", seed=1, rate=50))
+    pd.DataFrame({"time": lg.time, **lg.signals}).to_csv(tmp / "truck.csv", index=False)
+    yield "truck stand-in (paper drive, 50 Hz)", tmp / "truck.csv", own, None, ()
+
+
+def verdict_table() -> None:
+    """The ``--verdicts`` table (module docstring)."""
+    import tempfile
+
+    from clutchcal.batch import estimate_log
+
+    rows = ("nominal_raw", "nominal_scaled", "forward", "forward_feedforward", "reverse",
+            "combined", "combined_paper", "kalman", "smoother")
+    short = {"nominal_raw": "raw", "nominal_scaled": "scaled", "forward": "fwd",
+             "forward_feedforward": "fwd+FF", "reverse": "rev", "combined": "comb",
+             "combined_paper": "comb (paper)", "kalman": "Kalman", "smoother": "smoother"}
+    abbrev = {"ok": "ok", "doubtful": "doubtful", "not usable": "**not usable**"}
+    print("| log | " + " | ".join(short[k] for k in rows) + " |")
+    print("|---|" + "---|" * len(rows))
+    why = []
+    with tempfile.TemporaryDirectory() as d:
+        for label, path, params, cmap, dbc in verdict_logs(Path(d)):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = estimate_log(path, params=params or default_params(), channel_map=cmap,
+                                   dbc=dbc)
+            h = res.health
+            print(f"| {label} | " + " | ".join(abbrev[h[k]["verdict"]] if k in h else "–"
+                                               for k in rows) + " |", flush=True)
+            for k in rows:
+                if k in h and h[k]["verdict"] != "ok":
+                    why.append(f"- {label}, {k}: " + "; ".join(h[k]["reasons"]))
+    print("\n" + "\n".join(why))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rate", type=float, default=100.0)
@@ -173,7 +244,11 @@ def main():
     ap.add_argument("--vehicles", type=int, default=4)
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--faults", default=",".join(FAULTS))
+    ap.add_argument("--verdicts", action="store_true")
     args = ap.parse_args()
+    if args.verdicts:
+        verdict_table()
+        return
     faults = args.faults.split(",")
     print("| log | fault | " + " | ".join(f"{k} verdict (RMS N m)" for k in SHOW) + " |")
     print("|---|---|" + "---|" * len(SHOW))
