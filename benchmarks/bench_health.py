@@ -197,7 +197,7 @@ def verdict_logs(tmp: Path):
     if not mdf.is_dir():
         mdf = Path("/work/shared/reference/mdf")
     src = (root / "tests" / "cli" / "test_cli_engine_only_real_log.py").read_text()
-    (tmp / "obd2.toml").write_text(re.search(r'MAP = """(.*?)"""', src, re.S).group(1))
+    (tmp / "obd2.toml").write_text(re.search(r'MAP = """(.*?)"""', src, re.DOTALL).group(1))
     if (mdf / "obd2_canedge_sample.mf4").exists():
         yield ("real OBD2 MF4 (obd2_canedge_sample.mf4, no --params)",
                mdf / "obd2_canedge_sample.mf4", None, tmp / "obd2.toml",

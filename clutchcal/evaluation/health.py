@@ -424,7 +424,7 @@ def wheel_lag(log: Log, params, calibration=None) -> dict:
     for flag in ("abs_active", "tcs_active"):
         if flag in log:
             ok &= log[flag] < 0.5
-    q = max(1, int(round(0.01 / dt)))              # fit on a ~10 ms grid
+    q = max(1, round(0.01 / dt))              # fit on a ~10 ms grid
     edge = int(np.ceil(max(6 * LAG_TAU, LAG_RANGE[1] - LAG_RANGE[0]) / dt))
     spans = []
     for a, b in runs(ok, log.segments):

@@ -17,9 +17,9 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from clutchcal.evaluation.fleet import COMPARE_WITH, FleetRow, estimators_of
+from clutchcal.evaluation.health import CI_NOT_LEARNT, ci_learnt
 from clutchcal.report.html import _n, esc, page
 from clutchcal.report.style import short
-from clutchcal.evaluation.health import CI_NOT_LEARNT, ci_learnt
 
 #: Vehicle columns of the per-log table: (describe key, heading, format).
 _DESCRIBE = (("transmission", "gearbox", ""), ("gears", "gears", ".0f"), ("rate", "Hz", ".0f"),

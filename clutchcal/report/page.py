@@ -16,10 +16,10 @@ import numpy as np
 
 from clutchcal import __version__
 from clutchcal.evaluation.events import EVENT_KINDS
+from clutchcal.evaluation.health import CI_NOT_LEARNT, ci_learnt
 from clutchcal.report import html as H
 from clutchcal.report.compute import ReportData
 from clutchcal.report.style import label
-from clutchcal.evaluation.health import CI_NOT_LEARNT, ci_learnt
 from clutchcal.report.tables import lag_text
 
 

@@ -130,7 +130,7 @@ def read_tree(path: str | Path) -> Any:
 def _log_tree(log) -> dict[str, Any]:
     return {"kind": "log", "time": log.time, "signals": dict(log.signals),
             "units": dict(log.units), "source": log.source, "segments": log.segments,
-            "meta": dict(log.meta)}
+            "meta": dict(log.meta), "updates": dict(log.updates)}
 
 
 def _estimates_tree(est) -> dict[str, Any]:
@@ -145,7 +145,7 @@ def _rebuild(tree: dict[str, Any]) -> Any:
         from clutchcal.signals import Log
 
         return Log(tree["time"], tree["signals"], tree["units"], tree["source"],
-                   tree["segments"], tree["meta"])
+                   tree["segments"], tree["meta"], tree.get("updates") or {})
     from clutchcal.estimators.run import _rebuild_estimates
 
     out = dict(tree)

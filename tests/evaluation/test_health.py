@@ -149,7 +149,7 @@ def test_verdicts_of_the_wrong_runs_are_those_of_the_ladders(paper, fault):
 
 
 def _late(log, seconds):
-    k = int(round(seconds / float(np.median(np.diff(log.time)))))
+    k = round(seconds / float(np.median(np.diff(log.time))))
     x = log["wheel_speed"]
     return _with(log, wheel_speed=np.r_[np.full(k, x[0]), x[:-k]])
 

@@ -14,9 +14,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import SHARED
 
 from clutchcal.cli import main
-from conftest import SHARED
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 
@@ -32,7 +32,7 @@ def empty_headings(html: str) -> list[str]:
     higher level (or the page's end)."""
     s = re.sub(r'src="data:[^"]*"', 'src=""', html)
     heads = [(m.start(), m.end(), int(m.group(1)), m.group(2))
-             for m in re.finditer(r"<h([1-6])[^>]*>(.*?)</h\1>", s, re.S)]
+             for m in re.finditer(r"<h([1-6])[^>]*>(.*?)</h\1>", s, re.DOTALL)]
     out = []
     for i, (_, b, lvl, text) in enumerate(heads):
         nxt = heads[i + 1] if i + 1 < len(heads) else None
@@ -159,7 +159,7 @@ def test_the_real_obd2_report_has_no_empty_heading_and_says_ci_was_not_learnt(tm
     pytest.importorskip("asammdf")
     src = (Path(__file__).resolve().parents[1] / "cli"
            / "test_cli_engine_only_real_log.py").read_text()
-    (tmp_path / "m.toml").write_text(re.search(r'MAP = """(.*?)"""', src, re.S).group(1))
+    (tmp_path / "m.toml").write_text(re.search(r'MAP = """(.*?)"""', src, re.DOTALL).group(1))
     run("report", OBD2 / "obd2_canedge_sample.mf4", "--dbc", OBD2 / "obd2_mode01.dbc",
         "--map", tmp_path / "m.toml", "-o", tmp_path / "rep", "--format", "png")
     html = (tmp_path / "rep" / "index.html").read_text(encoding="utf-8")
@@ -190,7 +190,7 @@ def test_the_fleet_table_fits_the_page_with_the_fits_against_the_truth():
     html = rows_html([_row(0, fitted=fitted), _row(1, ci="none available (no "
                       "calibration, no idle-charging window): C_i = 1")], {})
     assert "overflow-x" not in html
-    tables = re.findall(r"<table>.*?</table>", html, re.S)
+    tables = re.findall(r"<table>.*?</table>", html, re.DOTALL)
     assert len(tables) == 2
     for tab in tables:                 # no more columns than a 1040 px page holds
         assert len(re.findall(r"<th", tab.split("</tr>")[0])) <= 11
