@@ -129,6 +129,13 @@ def test_a_lag_at_the_search_limit_is_at_least_the_limit():
     assert lag == pytest.approx(MAX_LAG)
     assert lag_text(lag) == "≥ 500" and lag_text(-lag) == "≤ −500"
     assert lag_text(0.1234) == "123" and lag_text(float("nan")) == ""
+    # the lag tables of the page and of rms.md read it so
+    from clutchcal.report.tables import kind_matrix
+
+    data = SimpleNamespace(estimators=("forward", "kalman"))
+    by_kind = {"launch": {"lag_s": {"forward": MAX_LAG, "kalman": 0.02}}}
+    assert kind_matrix(data, "lag_s", ".0f", 1e3, by_kind)[1] == [
+        ("forward", ["≥ 500"]), ("kalman", ["20"])]
 
 
 def test_defaulted_parameters_say_built_in_default(tmp_path):
