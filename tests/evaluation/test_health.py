@@ -158,7 +158,7 @@ def test_the_wheel_speeds_lag_is_the_one_calibrate_fits(paper):
     """The health's lag (no truth, no calibration module) and calibrate's latency fit
     agree on the log as it is and 100 ms late: the lag moves by the delay."""
     from clutchcal.calibration.sensor_timing import fit_wheel_speed_latency
-    from clutchcal.evaluation.health import wheel_lag
+    from clutchcal.evaluation.wheel_lag import wheel_lag
 
     p = default_params()
     for log in (paper, _late(paper, 0.1)):
