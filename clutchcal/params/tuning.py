@@ -232,8 +232,9 @@ class Health:
         "or they differ from the forward observer by more than disagreement_doubtful: "
         "the filter then has no information of its own to set against the forward "
         "observer, and the one independent sensor it had refutes its driveline model",
-        "judgement: below 1 % of the log with a wheel speed used is no fusion (a sound "
-        "drive: 35-60 %, the paper drive 39 %); a truck-like log mapped with motor "
+        "judgement: below 1 % of the log with a wheel speed used is no fusion (sound "
+        "drives: the paper 39 %, the proving ground 44 %, development fleet 1200 "
+        "vehicles 0-1 68-71 %); a truck-like log mapped with motor "
         "speed = input-shaft speed and motor torque 0 runs on the engine side on "
         "100 % of it with 32-99.9 % of its wheel speeds gated")
     fallback_doubtful: float = key(
