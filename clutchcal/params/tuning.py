@@ -249,11 +249,34 @@ class Health:
         "above which the Kalman filter and smoother are doubtful: they are then the "
         "forward observer with extra steps", "judgement: a drive has braking and "
         "shifts, but not 90 % of them (the paper drive: 39 %)")
+    engine_side_unusable: float = key(
+        0.99, "-", "share of the log on the engine side alone above which the Kalman "
+        "filter and smoother are not usable when the wheel speed they were given "
+        "contradicts their model (more than gated_doubtful of it failed the NIS gate) "
+        "or they differ from the forward observer by more than disagreement_doubtful: "
+        "the filter then has no information of its own to set against the forward "
+        "observer, and the one independent sensor it had refutes its driveline model",
+        "judgement: below 1 % of the log with a wheel speed used is no fusion (sound "
+        "drives: the paper 39 %, the proving ground 44 %, development fleet 1200 "
+        "vehicles 0-1 68-71 %); a truck-like log mapped with motor "
+        "speed = input-shaft speed and motor torque 0 runs on the engine side on "
+        "100 % of it with 32-99.9 % of its wheel speeds gated")
     fallback_doubtful: float = key(
         0.01, "-", "share of the log on the forward fallback (diverged or beyond the "
         "clutch capacity) above which the estimator is doubtful", "judgement")
     fallback_unusable: float = key(
         0.2, "-", "share on the fallback above which it is not usable", "judgement")
+    out_of_bound_doubtful: float = key(
+        0.05, "-", "share of the log on which the wheel-side estimate is beyond the "
+        "physical torque bound (no engine and motor drive that) above which the "
+        "wheel-side estimators are doubtful",
+        "judgement: a sound reverse path crosses the bound in shifts and engagements "
+        "only (0.4-0.85 % of the paper and proving-ground drives and development "
+        "fleet 1200 vehicles 0-1; a wheel speed in rpm 70-85 %)")
+    out_of_bound_unusable: float = key(
+        0.2, "-", "share beyond the torque bound above which the reverse estimate is not "
+        "usable (the combinations, which then run on the forward estimate, doubtful)",
+        "judgement: a fifth of the log is no transient")
     disagreement_doubtful: float = key(
         0.35, "-", "RMS difference of two independent estimates over the window, "
         "relative to the RMS of the engine-side one, above which both are doubtful",
@@ -266,6 +289,15 @@ class Health:
         "side (forward) are averaged before they are compared: the reverse estimate's "
         "quantization noise averages out, a scale or sign error stays",
         "longer than the shaft modes (3-8 Hz), shorter than a gear")
+    latency_tolerance: float = key(
+        0.05, "s", "difference between the wheel speed's delay behind the motor speed "
+        "in locked gear (the log's own, clutchcal.calibration.sensor_timing) and the "
+        "[observer] wheel_speed_latency the estimators are told, above which the "
+        "estimators that use the wheel speed are doubtful",
+        "judgement: 2.5 periods of a 20 ms wheel speed, above the spread of sound "
+        "sensors (issue 19's latencies 0-40 ms): the development fleet 1200's "
+        "vehicles 0-3 lag 1-38 ms behind the motor speed where their files say 20 ms, "
+        "the built-in drives 18 ms; a wheel speed 100 ms late lags 99-139 ms")
     torque_constant_mismatch: float = key(
         0.1, "-", "relative difference between the calibration's C_i and the one this "
         "log's own idle charging gives (eq. 25) above which every estimator that uses "
