@@ -108,6 +108,33 @@ def is_builtin_simulation(log: Log) -> bool:
 MIN_AGREEMENT_TIME = 3.0
 
 
+#: Inputs whose being constant over a whole drive says the map gives a stand-in, and
+#: the estimators that read them (a P2 hybrid's inverter torque is never one value for
+#: a whole drive; a conventional driveline mapped as a P2 has no motor torque at all).
+CONSTANT_INPUTS = {"motor_torque": ("reverse", "combined", "combined_paper", "kalman",
+                                    "smoother")}
+
+
+def _constant_inputs(log: Log, names) -> dict[str, str]:
+    """Estimator -> why it is doubtful, for each of :data:`CONSTANT_INPUTS` that holds
+    one value over the whole log while the motor speed moves."""
+    out: dict[str, str] = {}
+    moving = "motor_speed" in log and np.nanstd(log["motor_speed"]) > 1.0
+    for sig, users in CONSTANT_INPUTS.items():
+        if sig not in log or not moving:
+            continue
+        x = log[sig][np.isfinite(log[sig])]
+        if x.size and float(np.ptp(x)) == 0.0:
+            for k in users:
+                if k in names:
+                    out.setdefault(k, f"{sig} is {float(x[0]):g} over the whole log while "
+                                      "the motor turns: a stand-in of the map, not a "
+                                      f"measurement? map the real {sig} (`clutchcal "
+                                      "channels LOG`); a driveline without that machine "
+                                      "is not the model these estimators assume")
+    return out
+
+
 def _rel_rms(a: np.ndarray, b: np.ndarray, where: np.ndarray, dt: float = 0.0,
              tau: float = 0.0) -> tuple[float, int]:
     """RMS of ``a − b`` over ``where``, relative to the RMS of ``b``; with ``tau`` > 0
@@ -282,6 +309,9 @@ def assess(log: Log, estimates, params, *, calibration=None,
                     acc[k].add(DOUBTFUL, f"the log is in gear {top}, the parameter file "
                                f"has {gears} gears: another vehicle's parameters? give "
                                "this vehicle's file with --params")
+    # -- an input that never changes while the vehicle drives: a map's constant
+    for k, why in _constant_inputs(log, names).items():
+        acc[k].add(DOUBTFUL, why)
     # -- rates
     for k, why in rate_problems(log, params, names).items():
         acc[k].add(NOT_USABLE, why)
@@ -345,8 +375,13 @@ def assess(log: Log, estimates, params, *, calibration=None,
                     "engine_side_samples": n})
     rev = cols.get("reverse")
     if fwd is not None and rev is not None:
+        # where the wheel side is valid (not degraded, not fallen back): the
+        # combination's own noise weight does not choose the samples compared
         both = window.copy()
-        if "combined" in estimates.engine_side:
+        unused = getattr(estimates, "meta", {}).get("combined_unused")
+        if unused is not None:
+            both &= ~np.asarray(unused)
+        elif "combined" in estimates.engine_side:
             both &= ~estimates.engine_side["combined"]
         r, n = _rel_rms(rev, fwd, both, dt, h.agreement_time)
         if np.isfinite(r):

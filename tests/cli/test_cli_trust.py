@@ -4,6 +4,8 @@ no parameter file, a raster too slow for the observers."""
 from __future__ import annotations
 
 import json
+
+import numpy as np
 import re
 
 import pandas as pd
@@ -102,7 +104,13 @@ def truck(tmp_path_factory):
     return d / "truck.csv", d / "truck.toml"
 
 
-def test_the_truck_stand_in_kalman_rows_are_not_usable(truck, tmp_path):
+def test_the_truck_stand_in_kalman_rows_are_marked(truck, tmp_path):
+    """The truck-like stand-in (motor torque 0 from the map, motor speed = input-shaft
+    speed, a 10 Hz wheel speed): the engine-side-only defect fixed
+    (kalman.modes.speeds_coupled), the Kalman rows use the wheel speed and follow the
+    forward observer on the engine side (before: 100 % engine side alone, 20.6 against
+    ~200 N m, 32 % of the wheel speeds gated); they are doubtful, with the reason that
+    the motor torque is the map's constant; the engine side is sound."""
     log, params = truck
     met = tmp_path / "m.json"
     r = run("estimate", str(log), "--params", str(params), "-o", str(tmp_path / "e.csv"),
@@ -110,21 +118,18 @@ def test_the_truck_stand_in_kalman_rows_are_not_usable(truck, tmp_path):
     assert r.exit_code == 0, r.output
     h = json.loads(met.read_text())["health"]
     for k in ("kalman", "smoother"):
-        assert h[k]["verdict"] == "not usable", h[k]["reasons"]
-        assert h[k]["engine_side_pct"] > 99
-        assert any(x.startswith("not usable: on the engine side alone on 100 % of the "
-                                "log and") for x in h[k]["reasons"]), h[k]["reasons"]
-    for k in ("kalman", "smoother"):
-        assert f"{k} is not usable:" in r.stderr, r.stderr
-    assert re.search(r"on the engine side alone on 100 % of the log and \d+ % of its "
-                     "wheel-speed measurements failed the NIS gate", r.stderr), r.stderr
+        assert h[k]["verdict"] == "doubtful", h[k]["reasons"]
+        assert h[k]["engine_side_pct"] < 99 and h[k]["gated_pct"] < 5
+        assert h[k]["engine_side_disagreement_pct"] < 35
+        assert any("motor_torque is 0 over the whole log" in x for x in h[k]["reasons"])
+    assert "kalman, smoother are doubtful: motor_torque is 0" in r.stderr, r.stderr
     assert h["forward"]["verdict"] == "ok"       # the engine side is sound
 
 
-def test_the_truck_stand_in_is_not_usable_on_a_kalman_that_agrees_with_forward(truck):
-    """Once the engine-side-only filter agrees with the forward observer (the defect
-    issue 20 names, fixed apart), the verdict must stay: the wheel speed it had
-    refutes its model (gated far above the doubtful share), it brings nothing."""
+def test_a_tenfold_low_engine_side_filter_on_the_truck_is_not_usable(truck):
+    """The defect as issue 20 saw it: the Kalman rows on the engine side alone on the
+    whole log, a tenth of the forward observer there, their wheel speeds gated: not
+    usable, by the engine-side rule and by the disagreement with forward."""
     import dataclasses
     import warnings
 
@@ -137,17 +142,18 @@ def test_the_truck_stand_in_is_not_usable_on_a_kalman_that_agrees_with_forward(t
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         est, _ = run_available(log, params)
-    fixed = dataclasses.replace(est, columns={**est.columns, "kalman": est.columns["forward"],
-                                              "smoother": est.columns["forward"]})
-    v = assess(log, fixed, params)
+    km = dict(est.meta["kalman"])
+    km["engine_only"] = np.ones(len(log), dtype=bool)
+    low = 0.1 * est.columns["forward"]
+    broken = dataclasses.replace(est, columns={**est.columns, "kalman": low,
+                                               "smoother": low},
+                                 meta={**est.meta, "kalman": km})
+    v = assess(log, broken, params)
     for k in ("kalman", "smoother"):
-        f = v[k].figures
-        assert f["engine_side_disagreement_pct"] < 1 and f["gated_pct"] > 5
         assert v[k].verdict == NOT_USABLE, v[k].reasons
-        assert any(x.startswith("not usable: on the engine side alone") and
-                   "failed the NIS gate" in x for x in v[k].reasons), v[k].reasons
-    # and a filter that used the wheel speed is not judged by this rule: the paper
-    # drive itself (engine side alone on ~40 %) stays ok
+        assert v[k].figures["engine_side_disagreement_pct"] > 80
+    # and a filter that used the wheel speed is not judged by the engine-side rule:
+    # the paper drive itself (engine side alone on ~40 %) stays ok
     assert all(x.verdict == "ok" for x in assess(
         *_paper_run(), calibration=None).values())
 

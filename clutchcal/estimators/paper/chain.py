@@ -470,7 +470,11 @@ def wheel_estimate(log: Log, params: Params, wanted: set[str], inputs: LogInputs
     if not _WHEEL_ROWS & wanted:
         return WheelEstimate()
     n, get = len(log), log.get
-    quantum = wheel_speed_quantum(log["wheel_speed"], log_dt(log), params)
+    from clutchcal.estimators.kalman.sensors import measurement_samples, update_period
+
+    quantum = wheel_speed_quantum(
+        log["wheel_speed"], log_dt(log), params,
+        update_samples=update_period(measurement_samples(log, "wheel_speed")))
     bound = torque_bound(log, params)
     fallback = np.zeros(n, dtype=bool)
     unused = None if inputs.degraded is None else inputs.degraded.copy()

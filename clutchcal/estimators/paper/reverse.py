@@ -115,7 +115,8 @@ __all__ = [
 ]
 
 
-def wheel_speed_quantum(wheel_speed: np.ndarray, dt: float, params: Params) -> float:
+def wheel_speed_quantum(wheel_speed: np.ndarray, dt: float, params: Params, *,
+                        update_samples: int | None = None) -> float:
     """The wheel speed's noise-equivalent resolution q [rad/s]: its quantization step
     with the noise it carries beyond it
     (:func:`clutchcal.estimators.speed_noise.noise_equivalent_quantum`).
@@ -132,13 +133,21 @@ def wheel_speed_quantum(wheel_speed: np.ndarray, dt: float, params: Params) -> f
     ring's error through the combination as torque (combined 2.5 × forward on one
     vehicle). The built-in scenarios' noise-free wheel speed gives ``q₀`` unchanged.
     ``[observer] wheel_speed_noise`` ≥ 0 gives that noise instead of the log's.
+    ``update_samples``: the log's own update period of the wheel speed [samples]
+    (:func:`clutchcal.estimators.kalman.sensors.update_period` of its measurements,
+    from the bus instants where the log has them); None: ``wheel_speed_period``. A
+    period that is not the log's (a catalogue value) would take held samples for new
+    ones and their staircase for noise.
     It sizes the reverse filter (:func:`filter_law`) and the combination's wheel-side
     noise (:func:`clutchcal.estimators.paper.combined.quantization_noise`). Returns 0
     when there are too few changes to tell.
     """
     obs = params.observer
     ww = np.asarray(wheel_speed, dtype=np.float64)
-    m = max(1, int(round(obs.wheel_speed_period / dt))) if dt > 0 else 1
+    if update_samples is not None:
+        m = max(1, int(update_samples))
+    else:
+        m = max(1, int(round(obs.wheel_speed_period / dt))) if dt > 0 else 1
     x = ww[::m]
     x = x[np.isfinite(x)]
     if obs.wheel_speed_resolution > 0:
