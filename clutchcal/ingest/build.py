@@ -230,8 +230,10 @@ def unit_problem(spec: SignalSpec, series: Mapping[str, Series], path: object = 
 
 
 def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
-           dt: float, params: Any, path: str) -> tuple[np.ndarray, list[str]]:
-    """The canonical signal on ``grid`` [SI], with warnings about units."""
+           dt: float, params: Any, path: str, slow: frozenset = frozenset()
+           ) -> tuple[np.ndarray, list[str]]:
+    """The canonical signal on ``grid`` [SI], with warnings about units (``slow``:
+    sources delivered more slowly than the raster, held between deliveries)."""
     sig = SIGNALS[spec.name]
     held = is_held(spec.name)
     env = {}
@@ -239,7 +241,7 @@ def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
         se = series[s]
         if se.time is grid:  # the raster is the source's own time: its values, exact
             env[s] = se.values
-        elif held or se.flag:
+        elif held or se.flag or s in slow:
             env[s] = rs.hold_previous(se.time, se.values, grid, tol=1e-3 * dt)
         else:
             env[s] = rs.interp_linear(se.time, se.values, grid)
@@ -372,14 +374,25 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     if grid.shape[0] < 2:
         raise LogFormatError("fewer than two samples on the common time base", path=path)
 
+    timed = _timed_sources(sources, series, used)
+    # a source delivered more slowly than the fastest (whatever --rate asks for) is
+    # held between its deliveries:
+    # a sample holds the value the bus last gave, as a logger shows it and as the
+    # "new measurement" mask (Log.fresh) reads it; linear interpolation would invent
+    # values between deliveries, taken from the next one before it arrived
+    fastest = min(finite_steps)
+    slow = frozenset(s for s in used if s in timed
+                     and by_time[id(clean[s].time)] > SLOW_FACTOR * fastest)
     out, notes = {}, []
     # numpy's overflow / invalid warnings (an expr that overflows, 0/0) would name no
     # signal: the values are checked below instead, and said per signal
     with np.errstate(all="ignore"):
         for canon, spec in specs.items():
-            v, n = _value(spec, clean, grid, dt, params, path)
+            v, n = _value(spec, clean, grid, dt, params, path, slow)
             out[canon] = v
             notes += n
+    updates = {canon: u for canon, spec in specs.items()
+               if (u := delivery_instants(spec, clean, timed, grid)) is not None}
     grid, out, segs = _drop_not_finite(grid, out, segs, specs, dt, path)
     for n in notes:
         _warn(f"{path}: {n}", stacklevel=3)
@@ -395,7 +408,50 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
                              for k, v in specs.items()}})
     if channel_map is not None and channel_map.path:
         meta["channel_map"] = channel_map.path
-    return Log(grid, out, {k: SIGNALS[k].unit for k in out}, path, segs, meta)
+    return Log(grid, out, {k: SIGNALS[k].unit for k in out}, path, segs, meta, updates)
+
+
+#: A source with delivery instants whose median step is more than this many times the
+#: fastest used source's is held between its deliveries, not interpolated.
+SLOW_FACTOR = 1.5
+
+#: A table column that is not finite on at least this share of the rows between its
+#: first and last value is sparse (NaN between deliveries): the table then gives
+#: delivery instants, each column its finite rows.
+SPARSE_SHARE = 0.1
+
+
+def _timed_sources(sources: Sources, series: Mapping[str, Series], used: set[str]
+                   ) -> frozenset[str]:
+    """The used sources whose sample times are delivery instants: every source with
+    its own timestamps (CAN frames, MCAP messages, MDF channel groups), and the columns
+    of a sparse table (some column NaN between deliveries, :data:`SPARSE_SHARE`); none
+    of a dense table (resampled by its exporter: its rows say nothing of the bus)."""
+    if not sources.tabular:
+        return frozenset(used)
+    for s in used:
+        ok = np.isfinite(np.asarray(series[s].values, dtype=np.float64))
+        idx = np.flatnonzero(ok)
+        if idx.shape[0] > 1 and idx[-1] + 1 - idx[0] - idx.shape[0] \
+                >= SPARSE_SHARE * (idx[-1] + 1 - idx[0]):
+            return frozenset(used)
+    return frozenset()
+
+
+def delivery_instants(spec: SignalSpec, clean: Mapping[str, Series],
+                      timed: frozenset[str], grid: np.ndarray) -> np.ndarray | None:
+    """The instants [s] at which a canonical signal's sources delivered a new value,
+    on the log's clock: the sample times of its source (the union of its sources'
+    for an ``expr``), from the one held at the raster's first sample to its last; None
+    when a source has no delivery instants (a dense table's column)."""
+    srcs = spec.sources
+    if not srcs or any(s not in timed for s in srcs):
+        return None
+    ts = [clean[s].time for s in srcs]
+    u = ts[0] if len({id(t) for t in ts}) == 1 else np.unique(np.concatenate(ts))
+    i0 = max(int(np.searchsorted(u, grid[0], side="right")) - 1, 0)
+    i1 = int(np.searchsorted(u, grid[-1], side="right"))
+    return u[i0:i1]
 
 
 def _drop_not_finite(grid, out: dict, segs, specs: Mapping[str, SignalSpec], dt: float,

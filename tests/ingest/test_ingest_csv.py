@@ -143,10 +143,14 @@ def test_gap_on_multi_rate_sources():
     assert log.dt == pytest.approx(0.01)
     assert len(log.segments) == 2
     assert not np.any((log.time > 0.99) & (log.time < 1.5))
-    np.testing.assert_allclose(log["motor_speed"], 2 * log.time, atol=1e-9)
+    # the 20 ms source is held between its deliveries (the value the bus last gave)
+    held = 2 * np.floor(log.time / 0.02 + 1e-6) * 0.02
+    np.testing.assert_allclose(log["motor_speed"], held, atol=1e-9)
+    np.testing.assert_allclose(log.updates["motor_speed"], t2[t2 <= log.time[-1]])
+    assert log.update_period("motor_speed") == pytest.approx(0.02)
 
 
-def test_resampling_interpolates_continuous_and_holds_flags():
+def test_resampling_holds_slow_sources_and_flags():
     t_fast = np.arange(0, 1.0001, 0.01)
     t_slow = np.arange(0, 1.0001, 0.1)
     flag = (np.arange(t_slow.size) % 2).astype(float)
@@ -156,8 +160,10 @@ def test_resampling_interpolates_continuous_and_holds_flags():
                    "brake_active": Series(flag * 7, t_slow)}, "r")
     log = build_log(src)
     assert len(log) == 101
-    np.testing.assert_allclose(log["motor_speed"], 10 * log.time, atol=1e-9)
     k = np.floor(log.time / 0.1 + 1e-9).astype(int)
+    # a continuous source ten times slower than the fastest: held between deliveries
+    np.testing.assert_allclose(log["motor_speed"], 10 * t_slow[k], atol=1e-9)
+    np.testing.assert_allclose(log["engine_speed"], 10 * log.time, atol=1e-9)
     np.testing.assert_array_equal(log["gear"], k.astype(float))
     np.testing.assert_array_equal(log["brake_active"], flag[k])  # nonzero -> 1
 
@@ -167,6 +173,23 @@ def test_rate_option():
     log = build_log(Sources({"engine_speed": Series(t.copy(), t)}, "r"), rate=20.0)
     assert log.dt == pytest.approx(0.05)
     np.testing.assert_allclose(log["engine_speed"], log.time)
+
+
+def test_upsampling_interpolates_the_fastest_and_holds_the_slower():
+    """``--rate`` above every source's rate: the fastest source is interpolated as
+    before, a source slower than it held between its deliveries; both keep their
+    instants."""
+    t1, t2 = np.arange(0, 1.0001, 0.01), np.arange(0, 1.0001, 0.02)
+    src = Sources({"engine_speed": Series(t1.copy(), t1),
+                   "wheel_speed": Series(t2.copy(), t2)}, "r")
+    with pytest.warns(UserWarning, match="upsampling"):
+        log = build_log(src, rate=1000.0)
+    np.testing.assert_allclose(log["engine_speed"], log.time, atol=1e-9)
+    np.testing.assert_allclose(log["wheel_speed"],
+                               np.floor(log.time / 0.02 + 1e-6) * 0.02, atol=1e-9)
+    assert log.update_period("engine_speed") == pytest.approx(0.01)
+    assert log.update_period("wheel_speed") == pytest.approx(0.02)
+    assert log.fresh("wheel_speed").sum() == 51
 
 
 def test_duplicate_and_backward_timestamps_warn_with_counts():
