@@ -1,6 +1,8 @@
 """Writing CAN dumps: a :class:`~clutchcal.signals.Log`'s canonical signals encoded into
-the messages of the project DBC (``clutchcal/data/clutchcal.dbc``, or others) at each
-message's cycle time, as candump ``-L``, Vector ASC or BLF, or PEAK TRC.
+the messages of the project DBC (``clutchcal/data/clutchcal.dbc``, or others), each
+message at its signals' own delivery instants (:attr:`~clutchcal.signals.Log.updates`,
+:mod:`clutchcal.ingest.deliveries`) or, when none of them has any, at its cycle time
+(at most the log's rate), as candump ``-L``, Vector ASC or BLF, or PEAK TRC.
 """
 
 from __future__ import annotations
@@ -25,14 +27,19 @@ def _unit_factor(unit: str | None, si_unit: str, name: str, radius: float) -> fl
 
 
 def frames_from_log(log, db: dbcmod.Dbc, *, wheel_radius: float) -> Frames:
-    """Encode a log's canonical signals into the DBC's messages at their cycle times.
+    """Encode a log's canonical signals into the DBC's messages.
 
-    Signals are sampled at each message's times (held for flags and enums, linear
-    otherwise) within the log's segments, converted to the DBC's units (a linear wheel
-    speed with ``wheel_radius`` [m]) and quantized by the encoder.
+    A message carrying a signal with delivery instants goes at the union of its
+    signals' instants (:func:`~clutchcal.ingest.deliveries.union_rows`), each signal
+    with the value the raster holds for its latest delivery; the other messages go at
+    their cycle times (at every sample of a log slower than that), their signals
+    sampled there (held for flags and enums, linear otherwise), within the log's
+    segments. Values are converted to the DBC's units (a
+    linear wheel speed with ``wheel_radius`` [m]) and quantized by the encoder.
     """
+    from clutchcal.ingest.deliveries import delivery_rows, union_rows
     from clutchcal.ingest.resample import hold_previous, interp_linear
-    from clutchcal.signals import SIGNALS, is_held
+    from clutchcal.signals import SIGNALS, is_held, log_dt
 
     t_all, id_all, ext_all, data_all, order_all = [], [], [], [], []
     for k, msg in enumerate(db.messages.values()):
@@ -40,10 +47,16 @@ def frames_from_log(log, db: dbcmod.Dbc, *, wheel_radius: float) -> Frames:
         present = [s for s in msg.signals if s.name in log.signals]
         if not present:
             continue
-        times = np.concatenate([
-            log.time[a] + period * np.arange(int(np.floor((log.time[b - 1] - log.time[a])
-                                                          / period + 1e-9)) + 1)
-            for a, b in log.segments if b > a])
+        timed = union_rows(log, [s.name for s in present])
+        if timed is not None:
+            times, rows = timed
+        elif period < log_dt(log) * (1 - 1e-6):  # never faster than the log knows
+            times, _ = delivery_rows(log, present[0].name)
+        else:
+            times = np.concatenate([
+                log.time[a] + period * np.arange(int(np.floor(
+                    (log.time[b - 1] - log.time[a]) / period + 1e-9)) + 1)
+                for a, b in log.segments if b > a])
         values = {}
         muxes = [s for s in msg.signals if any(c.mux_signal == s.name for c in msg.signals)]
         for s in muxes:  # cycle through the multiplexer values whose signals we have
@@ -57,8 +70,11 @@ def frames_from_log(log, db: dbcmod.Dbc, *, wheel_radius: float) -> Frames:
                 values[s.name] = (np.arange(times.shape[0]) % (1 << s.length)) * s.scale
         for s in present:
             v = log.signals[s.name]
-            f = hold_previous if is_held(s.name) else interp_linear
-            si = f(log.time, v, times)
+            if timed is not None:
+                si = v[rows[s.name]]
+            else:
+                f = hold_previous if is_held(s.name) else interp_linear
+                si = f(log.time, v, times)
             if s.name in SIGNALS and not is_held(s.name):
                 si = si / _unit_factor(s.unit, SIGNALS[s.name].unit, s.name, wheel_radius)
             values[s.name] = si

@@ -32,11 +32,22 @@ def read_canonical(path: str | Path) -> Log:
     return read_log(path)
 
 
-def write_canonical(log: Log, path: str | Path, *, force: bool = False) -> Path:
-    """Write ``log`` as canonical CSV or Parquet, chosen by the extension."""
+def write_canonical(log: Log, path: str | Path, *, force: bool = False,
+                    sparse: bool = False) -> Path:
+    """Write ``log`` as canonical CSV or Parquet, chosen by the extension.
+
+    ``sparse``: a signal with delivery instants (:attr:`Log.updates`) is written only
+    at the samples where it is fresh (:meth:`Log.fresh`), empty (NaN) between, so that
+    reading gives its delivery instants back (on the raster); dense (the default), a
+    table says nothing of them."""
     p = Path(path)
     suffix = p.suffix.lower()
     df = log.to_dataframe()
+    if sparse:
+        import numpy as np
+
+        for name in log.updates:
+            df[name] = np.where(log.fresh(name), df[name].to_numpy(), np.nan)
     if suffix == ".csv":
         def write(tmp: Path) -> None:
             df.to_csv(tmp, index=False, float_format="%.9g", lineterminator="\n")

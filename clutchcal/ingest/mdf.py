@@ -306,19 +306,26 @@ def _stamp(asammdf, mdf, origin: float) -> None:
 
 
 def write_mdf(log, path: str | Path, *, force: bool = False) -> Path:
-    """Write ``log`` as MDF 4.10: one channel group, SI units stated per channel."""
+    """Write ``log`` as MDF 4.10, SI units stated per channel: one channel group per
+    set of signals delivered at the same instants (:attr:`~clutchcal.signals.Log.updates`,
+    :mod:`clutchcal.ingest.deliveries`), each with its own time channel; the signals
+    without delivery instants in one group at every sample."""
     asammdf = _asammdf(Path(path))
+    from clutchcal.ingest.deliveries import instant_groups
     from clutchcal.outputs import write_atomic
+
+    groups = instant_groups(log, list(log.signals))
 
     def write(tmp: Path) -> None:
         mdf = asammdf.MDF(version="4.10")
         _stamp(asammdf, mdf, float(log.meta.get("time_origin_s", 0.0) or 0.0))
-        sigs = [asammdf.Signal(np.asarray(v, dtype=np.float64), log.time, name=k,
-                               unit=log.units.get(k, ""))
-                for k, v in log.signals.items()]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            mdf.append(sigs, comment=f"clutchcal: {log.source}", common_timebase=True)
+            for names, inst, rows in groups:
+                sigs = [asammdf.Signal(np.asarray(log.signals[k], dtype=np.float64)[rows],
+                                       inst, name=k, unit=log.units.get(k, ""))
+                        for k in names]
+                mdf.append(sigs, comment=f"clutchcal: {log.source}", common_timebase=True)
             # asammdf replaces a suffix other than .mf4: save beside, then move
             out = Path(mdf.save(str(tmp.with_suffix(".mf4")), overwrite=True,
                                 compression=2, **_NO_CLOCK_HISTORY))
