@@ -430,6 +430,9 @@ def _timed_sources(sources: Sources, series: Mapping[str, Series], used: set[str
     if not sources.tabular:
         return frozenset(used)
     for s in used:
+        with np.errstate(over="ignore", invalid="ignore"):
+            if np.isfinite(np.sum(series[s].values)):   # every row finite: dense
+                continue
         ok = np.isfinite(np.asarray(series[s].values, dtype=np.float64))
         idx = np.flatnonzero(ok)
         if idx.shape[0] > 1 and idx[-1] + 1 - idx[0] - idx.shape[0] \

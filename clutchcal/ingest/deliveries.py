@@ -81,14 +81,17 @@ def union_rows(log: Log, names: list[str]
 def instant_groups(log: Log, names: list[str]
                    ) -> list[tuple[list[str], np.ndarray, np.ndarray]]:
     """``names`` partitioned by their delivery rows: ``[(names, instants, sample
-    indices)]``, in the order of first appearance (the signals without delivery
-    instants, written at every sample, make one group)."""
-    groups: dict[bytes, tuple[list[str], np.ndarray, np.ndarray]] = {}
+    indices)]``, in the order of first appearance; instants equal within
+    :data:`TIME_TOLERANCE` are the same (a 10 ms signal of a 100 Hz log goes with the
+    signals without delivery instants, written at every sample)."""
+    groups: list[tuple[list[str], np.ndarray, np.ndarray]] = []
     for n in names:
         t, i = delivery_rows(log, n)
-        key = t.tobytes() + i.tobytes()
-        if key in groups:
-            groups[key][0].append(n)
+        for members, gt, gi in groups:   # the same instants, rounded differently
+            if gt.shape == t.shape and np.array_equal(gi, i) \
+                    and np.allclose(gt, t, rtol=0, atol=TIME_TOLERANCE):
+                members.append(n)
+                break
         else:
-            groups[key] = ([n], t, i)
-    return list(groups.values())
+            groups.append(([n], t, i))
+    return groups

@@ -153,7 +153,15 @@ def hold_previous(t: np.ndarray, v: np.ndarray, grid: np.ndarray, *,
     A sample up to ``tol`` [s] after a grid time counts as at it (timestamps written
     as decimals are a rounding error off the raster).
     """
-    i = np.searchsorted(t, grid + tol, side="right") - 1
+    g = grid + tol if tol else grid
+    if g.shape[0] > 4 * t.shape[0] and np.all(g[1:] >= g[:-1]):
+        # a slow source on a fast raster: place the source's samples on the raster
+        # (few binary searches) and count them up, the same as searching each raster
+        # time among the samples (t[j] <= g[i] either way), ~5x faster
+        pos = np.searchsorted(g, t, side="left")
+        i = np.cumsum(np.bincount(pos, minlength=g.shape[0] + 1)[:g.shape[0]]) - 1
+    else:
+        i = np.searchsorted(t, g, side="right") - 1
     return v[np.clip(i, 0, v.shape[0] - 1)]
 
 
