@@ -3,8 +3,11 @@
 Steps: find the time of row-aligned (table) sources; choose for every canonical signal
 the map's rule or a same-named source; repair timestamps (sort, drop repeats, warn with
 counts); lay one uniform raster over the span that every used source covers, leaving
-out gaps; interpolate continuous signals and hold flags and enums; evaluate
-expressions; scale, offset and convert to SI; make flags 0/1.
+out gaps (on the raster of a source logged on one, if any); hold the sources with
+delivery instants between them (a sample holds the value the bus last gave) and flags
+and enums, interpolate the continuous columns of a dense table; evaluate expressions;
+scale, offset and convert to SI; make flags 0/1; keep every signal's delivery
+instants (:attr:`clutchcal.signals.Log.updates`, :func:`delivery_instants`).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from clutchcal.ingest import units as un
 from clutchcal.ingest.channel_map import ChannelMap, SignalSpec
 from clutchcal.ingest.liblog import warn as _warn
 from clutchcal.ingest.sources import Series, Sources, leaf_name
-from clutchcal.signals import ENUM, FLAG, SIGNALS, Log, is_held
+from clutchcal.signals import ENUM, FLAG, SIGNALS, TIME_TOLERANCE, Log, is_held
 
 
 @dataclass(frozen=True)
@@ -230,10 +233,10 @@ def unit_problem(spec: SignalSpec, series: Mapping[str, Series], path: object = 
 
 
 def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
-           dt: float, params: Any, path: str, slow: frozenset = frozenset()
+           dt: float, params: Any, path: str, timed: frozenset = frozenset()
            ) -> tuple[np.ndarray, list[str]]:
-    """The canonical signal on ``grid`` [SI], with warnings about units (``slow``:
-    sources delivered more slowly than the raster, held between deliveries)."""
+    """The canonical signal on ``grid`` [SI], with warnings about units (``timed``:
+    sources with delivery instants, held between deliveries)."""
     sig = SIGNALS[spec.name]
     held = is_held(spec.name)
     env = {}
@@ -241,7 +244,7 @@ def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
         se = series[s]
         if se.time is grid:  # the raster is the source's own time: its values, exact
             env[s] = se.values
-        elif held or se.flag or s in slow:
+        elif held or se.flag or s in timed:
             env[s] = rs.hold_previous(se.time, se.values, grid, tol=1e-3 * dt)
         else:
             env[s] = rs.interp_linear(se.time, se.values, grid)
@@ -344,6 +347,14 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     stop = min(clean[s].time[-1] for s in used)
     if stop < start:
         raise LogFormatError("the signals do not overlap in time", path=path)
+    if not rate:
+        base = _raster_source(clean, used, diffs, by_time, dt, gap_factor)
+        if base is not None:   # the raster of a source logged on one: its step, phase
+            tb = clean[base].time
+            d = diffs[id(tb)]
+            dt = float(np.mean(d[d <= 1.5 * by_time[id(tb)]]))  # its steps, not gaps
+            start = float(tb[min(int(np.searchsorted(tb, start - 1e-6 * dt)),
+                                 tb.shape[0] - 1)])
 
     times = {id(clean[s].time): clean[s].time for s in used}
     shared = next(iter(times.values())) if len(times) == 1 else None
@@ -375,20 +386,16 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
         raise LogFormatError("fewer than two samples on the common time base", path=path)
 
     timed = _timed_sources(sources, series, used)
-    # a source delivered more slowly than the fastest (whatever --rate asks for) is
-    # held between its deliveries:
-    # a sample holds the value the bus last gave, as a logger shows it and as the
-    # "new measurement" mask (Log.fresh) reads it; linear interpolation would invent
-    # values between deliveries, taken from the next one before it arrived
-    fastest = min(finite_steps)
-    slow = frozenset(s for s in used if s in timed
-                     and by_time[id(clean[s].time)] > SLOW_FACTOR * fastest)
+    # a source with delivery instants is held between them: a sample holds the value
+    # the bus last gave, as a logger shows it and as the "new measurement" mask
+    # (Log.fresh) reads it; linear interpolation would invent values between
+    # deliveries, taken from the next one before it arrived
     out, notes = {}, []
     # numpy's overflow / invalid warnings (an expr that overflows, 0/0) would name no
     # signal: the values are checked below instead, and said per signal
     with np.errstate(all="ignore"):
         for canon, spec in specs.items():
-            v, n = _value(spec, clean, grid, dt, params, path, slow)
+            v, n = _value(spec, clean, grid, dt, params, path, timed)
             out[canon] = v
             notes += n
     updates = {canon: u for canon, spec in specs.items()
@@ -411,9 +418,31 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     return Log(grid, out, {k: SIGNALS[k].unit for k in out}, path, segs, meta, updates)
 
 
-#: A source with delivery instants whose median step is more than this many times the
-#: fastest used source's is held between its deliveries, not interpolated.
-SLOW_FACTOR = 1.5
+#: A source whose steps are all equal within this share (a logger's or exporter's own
+#: raster, not a bus's jittered frames) and within :data:`RASTER_MATCH` of the fastest
+#: median step gives the time base its step and phase.
+RASTER_UNIFORM = 1e-6
+RASTER_MATCH = 0.02
+
+
+def _raster_source(clean: Mapping[str, Series], used: set[str], diffs, by_time,
+                   dt: float, gap_factor: float) -> str | None:
+    """The used source (the fastest, the first name of equals) sampled on a uniform
+    raster of about ``dt`` (:data:`RASTER_UNIFORM`, :data:`RASTER_MATCH`), whose times
+    the time base then keeps: a file that carries some signals on the recorder's
+    raster and others at their jittered bus instants is read back on that raster, not
+    on one drifting by the jittered median; None when there is none."""
+    best = None
+    for s in sorted(used):
+        t = clean[s].time
+        step = by_time[id(t)]
+        if not (np.isfinite(step) and step > 0 and abs(step - dt) <= RASTER_MATCH * dt
+                and t.shape[0] > 2):
+            continue
+        if rs.is_uniform(t, step, gap=gap_factor * step, tol=RASTER_UNIFORM,
+                         d=diffs[id(t)]) and (best is None or step < best[1]):
+            best = (s, step)
+    return best[0] if best else None
 
 #: A table column that is not finite on at least this share of the rows between its
 #: first and last value is sparse (NaN between deliveries): the table then gives
@@ -452,8 +481,8 @@ def delivery_instants(spec: SignalSpec, clean: Mapping[str, Series],
         return None
     ts = [clean[s].time for s in srcs]
     u = ts[0] if len({id(t) for t in ts}) == 1 else np.unique(np.concatenate(ts))
-    i0 = max(int(np.searchsorted(u, grid[0], side="right")) - 1, 0)
-    i1 = int(np.searchsorted(u, grid[-1], side="right"))
+    i0 = max(int(np.searchsorted(u, grid[0] + TIME_TOLERANCE, side="right")) - 1, 0)
+    i1 = int(np.searchsorted(u, grid[-1] + TIME_TOLERANCE, side="right"))
     return u[i0:i1]
 
 

@@ -29,15 +29,15 @@ def _unit_factor(unit: str | None, si_unit: str, name: str, radius: float) -> fl
 def frames_from_log(log, db: dbcmod.Dbc, *, wheel_radius: float) -> Frames:
     """Encode a log's canonical signals into the DBC's messages.
 
-    A message carrying a signal with delivery instants goes at the union of its
-    signals' instants (:func:`~clutchcal.ingest.deliveries.union_rows`), each signal
-    with the value the raster holds for its latest delivery; the other messages go at
+    A message carrying a signal with delivery instants goes at the instants of the
+    first such (:func:`~clutchcal.ingest.deliveries.message_rows`), each
+    signal with the value the raster holds for its latest delivery; the other messages go at
     their cycle times (at every sample of a log slower than that), their signals
     sampled there (held for flags and enums, linear otherwise), within the log's
     segments. Values are converted to the DBC's units (a
     linear wheel speed with ``wheel_radius`` [m]) and quantized by the encoder.
     """
-    from clutchcal.ingest.deliveries import delivery_rows, union_rows
+    from clutchcal.ingest.deliveries import delivery_rows, message_rows
     from clutchcal.ingest.resample import hold_previous, interp_linear
     from clutchcal.signals import SIGNALS, is_held, log_dt
 
@@ -47,7 +47,7 @@ def frames_from_log(log, db: dbcmod.Dbc, *, wheel_radius: float) -> Frames:
         present = [s for s in msg.signals if s.name in log.signals]
         if not present:
             continue
-        timed = union_rows(log, [s.name for s in present])
+        timed = message_rows(log, [s.name for s in present])
         if timed is not None:
             times, rows = timed
         elif period < log_dt(log) * (1 - 1e-6):  # never faster than the log knows

@@ -51,25 +51,31 @@ def delivery_rows(log: Log, name: str) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(times), np.concatenate(rows).astype(np.intp)
 
 
-def union_rows(log: Log, names: list[str]
-               ) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
-    """The instants of a message carrying ``names`` (the union of the delivery rows of
-    those with delivery instants, equal instants within :data:`TIME_TOLERANCE` once),
-    and per name the sample index whose value each instant carries (its latest
-    delivery; a signal without instants rides along with the sample the instant is
-    fresh at); None when no name has delivery instants."""
+def message_rows(log: Log, names: list[str]
+                 ) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
+    """The instants of a message carrying ``names``, and per name the sample index
+    whose value each instant carries; None when no name has delivery instants.
+
+    A message has one cadence: it goes at the delivery rows of its first signal (in
+    the DBC's order) with delivery instants, and every other signal rides along with
+    the value of its latest delivery at or before each instant (a signal without instants:
+    the sample the instant is fresh at). Signals of one message with the same instants
+    (a simulated ECU's message) are each written at their own instants; with
+    instants of their own (independent jitter), the file says when the message went.
+    """
     timed = [n for n in names if n in log.updates]
     if not timed:
         return None
     rows = {n: delivery_rows(log, n) for n in timed}
-    allt = np.sort(np.concatenate([r[0] for r in rows.values()]))
-    keep = np.r_[True, np.diff(allt) > TIME_TOLERANCE] if allt.shape[0] else allt.astype(bool)
-    tu = allt[keep]
+    lead = timed[0]
+    tu = rows[lead][0]
     own = np.clip(np.searchsorted(log.time, tu - TIME_TOLERANCE, side="left"), 0,
                   log.time.shape[0] - 1)
     out = {}
     for n in names:
-        if n in rows:
+        if n == lead:
+            out[n] = rows[n][1]
+        elif n in rows:
             ti, ii = rows[n]
             j = np.searchsorted(ti, tu + TIME_TOLERANCE, side="right") - 1
             out[n] = np.where(j >= 0, ii[np.clip(j, 0, None)], own)

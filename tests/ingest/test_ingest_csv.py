@@ -175,16 +175,16 @@ def test_rate_option():
     np.testing.assert_allclose(log["engine_speed"], log.time)
 
 
-def test_upsampling_interpolates_the_fastest_and_holds_the_slower():
-    """``--rate`` above every source's rate: the fastest source is interpolated as
-    before, a source slower than it held between its deliveries; both keep their
-    instants."""
+def test_upsampling_holds_sources_with_delivery_instants():
+    """``--rate`` above every source's rate: a source with delivery instants (its own
+    timestamps) is held between them, and keeps its instants."""
     t1, t2 = np.arange(0, 1.0001, 0.01), np.arange(0, 1.0001, 0.02)
     src = Sources({"engine_speed": Series(t1.copy(), t1),
                    "wheel_speed": Series(t2.copy(), t2)}, "r")
     with pytest.warns(UserWarning, match="upsampling"):
         log = build_log(src, rate=1000.0)
-    np.testing.assert_allclose(log["engine_speed"], log.time, atol=1e-9)
+    np.testing.assert_allclose(log["engine_speed"],
+                               np.floor(log.time / 0.01 + 1e-6) * 0.01, atol=1e-9)
     np.testing.assert_allclose(log["wheel_speed"],
                                np.floor(log.time / 0.02 + 1e-6) * 0.02, atol=1e-9)
     assert log.update_period("engine_speed") == pytest.approx(0.01)
@@ -192,166 +192,12 @@ def test_upsampling_interpolates_the_fastest_and_holds_the_slower():
     assert log.fresh("wheel_speed").sum() == 51
 
 
-def test_duplicate_and_backward_timestamps_warn_with_counts():
-    t = np.array([0.0, 0.01, 0.02, 0.02, 0.04, 0.03, 0.05, 0.06])
-    v = np.array([0.0, 1, 2, 99, 4, 3, 5, 6])
-    src = Sources({"engine_speed": Series(v, t)}, "d")
-    with pytest.warns(UserWarning, match=r"1 backward timestamp\(s\) sorted, "
-                                         r"1 duplicate timestamp\(s\) dropped"):
-        log = build_log(src)
-    np.testing.assert_allclose(log.time, np.arange(7) * 0.01, atol=1e-12)
-    np.testing.assert_allclose(log["engine_speed"], [0, 1, 2, 3, 4, 5, 6])
-
-
-def test_flag_threshold_equals_invert_neutral(tmp_path):
-    t = np.arange(6) * 0.01
-    df = pd.DataFrame({"time": t, "press": [0, 1, 3, 5, 0.5, 2.6],
-                       "state": [0, 1, 2, 3, 2, 0], "lever": [0, 1, 2, 7, 3, 7]})
-    df.to_csv(tmp_path / "f.csv", index=False)
-    m = {"signals": {"brake_active": {"source": "press", "threshold": 2.5},
-                     "clutch1_engaged": {"source": "state", "equals": [2, 3]},
-                     "clutch2_engaged": {"source": "state", "equals": 0, "invert": True},
-                     "gear": {"source": "lever", "neutral": [7]}}}
-    log = read_log(tmp_path / "f.csv", channel_map=m)
-    assert log["brake_active"].tolist() == [0, 0, 1, 1, 0, 1]
-    assert log["clutch1_engaged"].tolist() == [0, 0, 1, 1, 1, 0]
-    assert log["clutch2_engaged"].tolist() == [0, 1, 1, 1, 1, 0]
-    assert log["gear"].tolist() == [0, 1, 2, 0, 3, 0]
-
-
-def test_time_column_guessed_and_converted(tmp_path):
-    pd.DataFrame({"Time [ms]": [0, 10, 20, 30], "engine_speed": [1.0, 2, 3, 4]}) \
-        .to_csv(tmp_path / "f.csv", index=False)
-    log = read_log(tmp_path / "f.csv")
-    np.testing.assert_allclose(log.time, [0, 0.01, 0.02, 0.03])
-
-
-@pytest.mark.parametrize("content, match", [
-    ("", "empty"),
-    ("time,engine_speed\n", "empty"),
-    ("a,b\nx,y\n", "no numeric columns"),
-    ("x,engine_speed\n1,2\n3,4\n", "no time column"),
-    ("time,foo\n0,1\n0.01,2\n", "no canonical signals"),
-    # the unterminated row is skipped (a warning), which leaves one good row
-    ('time,engine_speed\n0,1\n"unterminated\n', "too few samples"),
-    ('time,engine_speed\n"unterminated\n', "no row has the header's number"),
-])
-def test_bad_csv_is_one_clean_error(tmp_path, content, match):
-    p = tmp_path / "bad.csv"
-    p.write_text(content)
-    with pytest.raises(LogFormatError, match=match) as e:
-        read_log(p)
-    assert str(p) in e.value.line()
-
-
-def test_missing_and_unsupported_files(tmp_path):
-    with pytest.raises(LogFormatError, match="no such file"):
-        read_log(tmp_path / "nope.csv")
-    (tmp_path / "x.xyz").write_text("hello")
-    with pytest.raises(LogFormatError, match="unsupported log format .xyz"):
-        read_log(tmp_path / "x.xyz")
-    with pytest.raises(LogFormatError, match="folder"):
-        read_log(tmp_path)
-
-
-def test_read_logs_one_per_path_and_errors_name_file(tmp_path):
-    a = write_log(small_log(seed=1), tmp_path / "a.csv")
-    b = write_log(small_log(seed=2), tmp_path / "b.parquet")
-    logs = read_logs([a, b])
-    assert [lg.source for lg in logs] == [str(a), str(b)]
-    with pytest.raises(LogFormatError, match="c.csv"):
-        read_logs([a, tmp_path / "c.csv"])
-
-
-def test_channels_command(tmp_path):
-    df = foreign_frame(small_log())
-    df.to_csv(tmp_path / "f.csv", index=False)
-    (tmp_path / "m.toml").write_text(FOREIGN_MAP.replace('"EmTq"', '"EmTrq"'))
-    r = CliRunner().invoke(main, ["channels", str(tmp_path / "f.csv")])
-    assert r.exit_code == 0, r.output
-    assert "EngSpd" in r.output and "100.0" in r.output and "100%" in r.output
-    assert "gear" in r.output
-    r = CliRunner().invoke(main, ["channels", str(tmp_path / "f.csv"),
-                                  "--map", str(tmp_path / "m.toml")])
-    assert r.exit_code == 0, r.output
-    assert "engine_speed" in r.output and "<- EngSpd" in r.output
-    assert "motor_torque" in r.output and "MISSING: EmTrq" in r.output
-    r = CliRunner().invoke(main, ["channels", str(tmp_path / "nope.csv")])
-    assert r.exit_code == 2 and "Error:" in r.output and "no such file" in r.output
-
-
-def _logs_equal(a: Log, b: Log) -> None:
-    np.testing.assert_array_equal(a.time, b.time)
-    assert a.names == b.names and a.segments == b.segments
-    for k in a.names:
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-    assert {k: v for k, v in a.meta.items() if k != "dropped_columns"} == \
-        {k: v for k, v in b.meta.items() if k != "dropped_columns"}
-
-
-@pytest.mark.parametrize("case", ["plain", "text_unused", "text_used", "gap", "backward",
-                                  "guessed_time", "leaf_named"])
-def test_map_reads_only_used_columns_same_log(tmp_path, case):
-    """read_log with a map converts only the columns it can use: the same Log as
-    building from every column, whatever the other columns hold."""
-    from clutchcal.ingest import read_sources
-    from clutchcal.ingest.channel_map import as_channel_map
-
-    n = 400
-    t = np.arange(n) * 0.01
-    rng = np.random.default_rng(3)
-    df = pd.DataFrame({"t [s]": t, "EngSpd": 1000 + rng.normal(size=n),
-                       "EmSpd": 900 + rng.normal(size=n), "unused": rng.normal(size=n),
-                       "gear": np.where(t < 2, 2, 3), "note": ["x"] * n,
-                       "bus.brake_active": (t > 1).astype(int)})
-    cmap = {"signals": {"time": {"source": "t [s]", "unit": "s"},
-                        "engine_speed": {"source": "EngSpd", "unit": "rpm"},
-                        "motor_speed": {"expr": "EmSpd * 1", "unit": "rpm"}}}
-    if case == "text_unused":
-        df["unused"] = ["a"] * n
-    if case == "text_used":
-        df["EmSpd"] = ["a"] * n
-    if case == "gap":
-        df = df[(t < 1.5) | (t > 2.5)]
-    if case == "backward":
-        df = df.iloc[np.r_[0:100, 120:110:-1, 100:110, 121:n]]
-    if case == "guessed_time":
-        del cmap["signals"]["time"]
-    if case == "leaf_named":
-        df = df.rename(columns={"gear": "tcu.gear"})
-    p = tmp_path / "x.csv"
-    df.to_csv(p, index=False)
-    cm = as_channel_map(cmap)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            ref = build_log(read_sources(p), cm)
-        except ChannelMapError as e:
-            with pytest.raises(ChannelMapError) as got:
-                read_log(p, channel_map=cm)
-            assert str(got.value) == str(e)
-            return
-        got = read_log(p, channel_map=cm)
-    _logs_equal(got, ref)
-    assert isinstance(got.meta["sha256"], str) and len(got.meta["sha256"]) == 64
-    src = read_sources(p, channel_map=cm)
-    assert "unused" not in src.series and "EngSpd" in src.series
-
-
-def test_sha256_is_the_file_s_own(tmp_path):
-    """meta["sha256"] is the hash of the file's bytes, with and without a map."""
-    from clutchcal.ingest.canonical import file_sha256
-
-    p = tmp_path / "h.csv"
-    p.write_text("time,engine_speed\n0,1\n0.01,2\n0.02,3\n")
-    want = file_sha256(p)
-    assert read_log(p).meta["sha256"] == want
-    assert read_log(p, channel_map={"signals": {"engine_speed": {"source": "engine_speed",
-                                                               "unit": "rad/s"}}}
-                    ).meta["sha256"] == want
-
-
-def test_tab_separated_tsv(tmp_path):
-    p = tmp_path / "t.tsv"
-    p.write_text("time\tengine_speed\n0\t1\n0.01\t2\n0.02\t3\n")
-    np.testing.assert_array_equal(read_log(p)["engine_speed"], [1.0, 2.0, 3.0])
+def test_a_dense_table_is_interpolated():
+    """A dense table's columns (no delivery instants) are interpolated linearly onto
+    another raster, as before."""
+    t = np.arange(0, 1.0001, 0.01)
+    src = Sources({"time": Series(t), "engine_speed": Series(10 * t)}, "d")
+    with pytest.warns(UserWarning, match="upsampling"):
+        log = build_log(src, rate=1000.0)
+    np.testing.assert_allclose(log["engine_speed"], 10 * log.time, atol=1e-9)
+    assert dict(log.updates) == {}

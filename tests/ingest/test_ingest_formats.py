@@ -80,7 +80,11 @@ def test_mcap_map_with_braces_nested_fields_and_bool_flags(tmp_path):
     np.testing.assert_allclose(log["engine_speed"], 3000 * np.pi / 30)
     np.testing.assert_allclose(log["engine_torque_nominal"], 100.0)
     t = log.time
-    np.testing.assert_array_equal(log["abs_active"], (t >= 1.0 + 2e-6).astype(float))
+    # the time base is the wheels' own 10 ms raster (their phase, not the flag's 2 µs
+    # later one); the flag, delivered 2 µs after a raster time, counts as at it (a
+    # sample up to 1e-3 of a step after a raster time is at it)
+    assert t[0] == pytest.approx(0.01, abs=1e-12)
+    np.testing.assert_array_equal(log["abs_active"], (t + 1e-5 >= 1.0 + 2e-6).astype(float))
     assert set(log["gear"]) == {0.0, 3.0}
 
 

@@ -6,6 +6,7 @@ engine speed and torque, through ``read_log`` and ``clutchcal channels``. Skippe
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +16,9 @@ from conftest import SHARED
 from clutchcal.cli import main
 from clutchcal.ingest import read_log, read_sources
 
-MDF_DIR = SHARED / "reference" / "mdf"
+#: ../shared beside the checkout (conftest.SHARED), or beside the worktrees' folder
+MDF_DIR = next((p for p in (SHARED, Path(__file__).resolve().parents[4] / "shared")
+                if p.exists()), SHARED) / "reference" / "mdf"
 LOG = MDF_DIR / "obd2_canedge_sample.mf4"
 DBC = MDF_DIR / "obd2_mode01.dbc"
 
@@ -60,12 +63,18 @@ def test_obd2_mdf_read_log_gives_engine_speed_and_torque():
     assert log.meta["raster_s"] == pytest.approx(0.5, abs=0.01)
     src = read_sources(LOG, dbc=[DBC])
     rpm = src.series["can1.OBD2_ECM.EngineRPM"]
-    want = np.interp(log.time, rpm.time, rpm.values) * np.pi / 30
-    np.testing.assert_allclose(log["engine_speed"], want, rtol=1e-12)
+
+    def last(s):  # each PID's latest response at or before each sample (held)
+        return s.values[np.clip(np.searchsorted(s.time, log.time + 1e-3 * log.dt,
+                                                side="right") - 1, 0, None)]
+
+    np.testing.assert_allclose(log["engine_speed"], last(rpm) * np.pi / 30, rtol=1e-12)
     pct = src.series["can1.OBD2_ECM.ActualEngPercentTorque"]
     np.testing.assert_allclose(log["engine_torque_nominal"],
-                               np.interp(log.time, pct.time, pct.values)
-                               * REFERENCE_TORQUE_NM / 100, rtol=1e-12)
+                               last(pct) * REFERENCE_TORQUE_NM / 100, rtol=1e-12)
+    # and each PID keeps its own response times
+    np.testing.assert_allclose(log.updates["engine_speed"],
+                               rpm.time[rpm.time <= log.time[-1] + 1e-9])
 
 
 def test_obd2_mdf_channels_cli(tmp_path):
