@@ -347,7 +347,7 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     stop = min(clean[s].time[-1] for s in used)
     if stop < start:
         raise LogFormatError("the signals do not overlap in time", path=path)
-    if not rate:
+    if not rate and len({id(clean[s].time) for s in used}) > 1:
         base = _raster_source(clean, used, diffs, by_time, dt, gap_factor)
         if base is not None:   # the raster of a source logged on one: its step, phase
             tb = clean[base].time
