@@ -7,7 +7,8 @@ out gaps (on the raster of a source logged on one, if any); hold the sources wit
 delivery instants between them (a sample holds the value the bus last gave) and flags
 and enums, interpolate the continuous columns of a dense table; evaluate expressions;
 scale, offset and convert to SI; make flags 0/1; keep every signal's delivery
-instants (:attr:`clutchcal.signals.Log.updates`, :func:`delivery_instants`).
+instants (:attr:`clutchcal.signals.Log.updates`,
+:func:`clutchcal.ingest.deliveries.delivery_instants`).
 """
 
 from __future__ import annotations
@@ -25,9 +26,14 @@ from clutchcal.errors import ChannelMapError, LogFormatError
 from clutchcal.ingest import resample as rs
 from clutchcal.ingest import units as un
 from clutchcal.ingest.channel_map import ChannelMap, SignalSpec
+from clutchcal.ingest.deliveries import (
+    delivery_instants,
+    raster_source,
+    timed_sources,
+)
 from clutchcal.ingest.liblog import warn as _warn
 from clutchcal.ingest.sources import Series, Sources, leaf_name
-from clutchcal.signals import ENUM, FLAG, SIGNALS, TIME_TOLERANCE, Log, is_held
+from clutchcal.signals import ENUM, FLAG, SIGNALS, Log, is_held
 
 
 @dataclass(frozen=True)
@@ -348,7 +354,7 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     if stop < start:
         raise LogFormatError("the signals do not overlap in time", path=path)
     if not rate and len({id(clean[s].time) for s in used}) > 1:
-        base = _raster_source(clean, used, diffs, by_time, dt, gap_factor)
+        base = raster_source(clean, used, diffs, by_time, dt, gap_factor)
         if base is not None:   # the raster of a source logged on one: its step, phase
             tb = clean[base].time
             d = diffs[id(tb)]
@@ -385,7 +391,7 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     if grid.shape[0] < 2:
         raise LogFormatError("fewer than two samples on the common time base", path=path)
 
-    timed = _timed_sources(sources, series, used)
+    timed = timed_sources(sources, series, used)
     # a source with delivery instants is held between them: a sample holds the value
     # the bus last gave, as a logger shows it and as the "new measurement" mask
     # (Log.fresh) reads it; linear interpolation would invent values between
@@ -416,74 +422,6 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     if channel_map is not None and channel_map.path:
         meta["channel_map"] = channel_map.path
     return Log(grid, out, {k: SIGNALS[k].unit for k in out}, path, segs, meta, updates)
-
-
-#: A source whose steps are all equal within this share (a logger's or exporter's own
-#: raster, not a bus's jittered frames) and within :data:`RASTER_MATCH` of the fastest
-#: median step gives the time base its step and phase.
-RASTER_UNIFORM = 1e-6
-RASTER_MATCH = 0.02
-
-
-def _raster_source(clean: Mapping[str, Series], used: set[str], diffs, by_time,
-                   dt: float, gap_factor: float) -> str | None:
-    """The used source (the fastest, the first name of equals) sampled on a uniform
-    raster of about ``dt`` (:data:`RASTER_UNIFORM`, :data:`RASTER_MATCH`), whose times
-    the time base then keeps: a file that carries some signals on the recorder's
-    raster and others at their jittered bus instants is read back on that raster, not
-    on one drifting by the jittered median; None when there is none."""
-    best = None
-    for s in sorted(used):
-        t = clean[s].time
-        step = by_time[id(t)]
-        if not (np.isfinite(step) and step > 0 and abs(step - dt) <= RASTER_MATCH * dt
-                and t.shape[0] > 2):
-            continue
-        if rs.is_uniform(t, step, gap=gap_factor * step, tol=RASTER_UNIFORM,
-                         d=diffs[id(t)]) and (best is None or step < best[1]):
-            best = (s, step)
-    return best[0] if best else None
-
-#: A table column that is not finite on at least this share of the rows between its
-#: first and last value is sparse (NaN between deliveries): the table then gives
-#: delivery instants, each column its finite rows.
-SPARSE_SHARE = 0.1
-
-
-def _timed_sources(sources: Sources, series: Mapping[str, Series], used: set[str]
-                   ) -> frozenset[str]:
-    """The used sources whose sample times are delivery instants: every source with
-    its own timestamps (CAN frames, MCAP messages, MDF channel groups), and the columns
-    of a sparse table (some column NaN between deliveries, :data:`SPARSE_SHARE`); none
-    of a dense table (resampled by its exporter: its rows say nothing of the bus)."""
-    if not sources.tabular:
-        return frozenset(used)
-    for s in used:
-        with np.errstate(over="ignore", invalid="ignore"):
-            if np.isfinite(np.sum(series[s].values)):   # every row finite: dense
-                continue
-        ok = np.isfinite(np.asarray(series[s].values, dtype=np.float64))
-        idx = np.flatnonzero(ok)
-        if idx.shape[0] > 1 and idx[-1] + 1 - idx[0] - idx.shape[0] \
-                >= SPARSE_SHARE * (idx[-1] + 1 - idx[0]):
-            return frozenset(used)
-    return frozenset()
-
-
-def delivery_instants(spec: SignalSpec, clean: Mapping[str, Series],
-                      timed: frozenset[str], grid: np.ndarray) -> np.ndarray | None:
-    """The instants [s] at which a canonical signal's sources delivered a new value,
-    on the log's clock: the sample times of its source (the union of its sources'
-    for an ``expr``), from the one held at the raster's first sample to its last; None
-    when a source has no delivery instants (a dense table's column)."""
-    srcs = spec.sources
-    if not srcs or any(s not in timed for s in srcs):
-        return None
-    ts = [clean[s].time for s in srcs]
-    u = ts[0] if len({id(t) for t in ts}) == 1 else np.unique(np.concatenate(ts))
-    i0 = max(int(np.searchsorted(u, grid[0] + TIME_TOLERANCE, side="right")) - 1, 0)
-    i1 = int(np.searchsorted(u, grid[-1] + TIME_TOLERANCE, side="right"))
-    return u[i0:i1]
 
 
 def _drop_not_finite(grid, out: dict, segs, specs: Mapping[str, SignalSpec], dt: float,
