@@ -3,8 +3,12 @@
 Steps: find the time of row-aligned (table) sources; choose for every canonical signal
 the map's rule or a same-named source; repair timestamps (sort, drop repeats, warn with
 counts); lay one uniform raster over the span that every used source covers, leaving
-out gaps; interpolate continuous signals and hold flags and enums; evaluate
-expressions; scale, offset and convert to SI; make flags 0/1.
+out gaps (on the raster of a source logged on one, if any); hold the sources with
+delivery instants between them (a sample holds the value the bus last gave) and flags
+and enums, interpolate the continuous columns of a dense table; evaluate expressions;
+scale, offset and convert to SI; make flags 0/1; keep every signal's delivery
+instants (:attr:`clutchcal.signals.Log.updates`,
+:func:`clutchcal.ingest.deliveries.delivery_instants`).
 """
 
 from __future__ import annotations
@@ -22,6 +26,11 @@ from clutchcal.errors import ChannelMapError, LogFormatError
 from clutchcal.ingest import resample as rs
 from clutchcal.ingest import units as un
 from clutchcal.ingest.channel_map import ChannelMap, SignalSpec
+from clutchcal.ingest.deliveries import (
+    delivery_instants,
+    raster_source,
+    timed_sources,
+)
 from clutchcal.ingest.liblog import warn as _warn
 from clutchcal.ingest.sources import Series, Sources, leaf_name
 from clutchcal.signals import ENUM, FLAG, SIGNALS, Log, is_held
@@ -230,8 +239,10 @@ def unit_problem(spec: SignalSpec, series: Mapping[str, Series], path: object = 
 
 
 def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
-           dt: float, params: Any, path: str) -> tuple[np.ndarray, list[str]]:
-    """The canonical signal on ``grid`` [SI], with warnings about units."""
+           dt: float, params: Any, path: str, timed: frozenset = frozenset()
+           ) -> tuple[np.ndarray, list[str]]:
+    """The canonical signal on ``grid`` [SI], with warnings about units (``timed``:
+    sources with delivery instants, held between deliveries)."""
     sig = SIGNALS[spec.name]
     held = is_held(spec.name)
     env = {}
@@ -239,7 +250,7 @@ def _value(spec: SignalSpec, series: Mapping[str, Series], grid: np.ndarray,
         se = series[s]
         if se.time is grid:  # the raster is the source's own time: its values, exact
             env[s] = se.values
-        elif held or se.flag:
+        elif held or se.flag or s in timed:
             env[s] = rs.hold_previous(se.time, se.values, grid, tol=1e-3 * dt)
         else:
             env[s] = rs.interp_linear(se.time, se.values, grid)
@@ -342,6 +353,14 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     stop = min(clean[s].time[-1] for s in used)
     if stop < start:
         raise LogFormatError("the signals do not overlap in time", path=path)
+    if not rate and len({id(clean[s].time) for s in used}) > 1:
+        base = raster_source(clean, used, diffs, by_time, dt, gap_factor)
+        if base is not None:   # the raster of a source logged on one: its step, phase
+            tb = clean[base].time
+            d = diffs[id(tb)]
+            dt = float(np.mean(d[d <= 1.5 * by_time[id(tb)]]))  # its steps, not gaps
+            start = float(tb[min(int(np.searchsorted(tb, start - 1e-6 * dt)),
+                                 tb.shape[0] - 1)])
 
     times = {id(clean[s].time): clean[s].time for s in used}
     shared = next(iter(times.values())) if len(times) == 1 else None
@@ -372,14 +391,21 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
     if grid.shape[0] < 2:
         raise LogFormatError("fewer than two samples on the common time base", path=path)
 
+    timed = timed_sources(sources, series, used)
+    # a source with delivery instants is held between them: a sample holds the value
+    # the bus last gave, as a logger shows it and as the "new measurement" mask
+    # (Log.fresh) reads it; linear interpolation would invent values between
+    # deliveries, taken from the next one before it arrived
     out, notes = {}, []
     # numpy's overflow / invalid warnings (an expr that overflows, 0/0) would name no
     # signal: the values are checked below instead, and said per signal
     with np.errstate(all="ignore"):
         for canon, spec in specs.items():
-            v, n = _value(spec, clean, grid, dt, params, path)
+            v, n = _value(spec, clean, grid, dt, params, path, timed)
             out[canon] = v
             notes += n
+    updates = {canon: u for canon, spec in specs.items()
+               if (u := delivery_instants(spec, clean, timed, grid)) is not None}
     grid, out, segs = _drop_not_finite(grid, out, segs, specs, dt, path)
     for n in notes:
         _warn(f"{path}: {n}", stacklevel=3)
@@ -395,7 +421,7 @@ def build_log(sources: Sources, channel_map: ChannelMap | None = None, *,
                              for k, v in specs.items()}})
     if channel_map is not None and channel_map.path:
         meta["channel_map"] = channel_map.path
-    return Log(grid, out, {k: SIGNALS[k].unit for k in out}, path, segs, meta)
+    return Log(grid, out, {k: SIGNALS[k].unit for k in out}, path, segs, meta, updates)
 
 
 def _drop_not_finite(grid, out: dict, segs, specs: Mapping[str, SignalSpec], dt: float,
