@@ -33,10 +33,13 @@ from clutchcal.params.checks import check_value
 
 _OBSERVER_KEYS = tuple(Observer.__dataclass_fields__)
 #: The [driveline], [vehicle] and [kalman] keys a calibration file may set (identified
-#: from logs; [kalman] the σ of one speed measurement, calibration.noise).
+#: from logs; [kalman] the σ of one speed measurement and the process noise,
+#: calibration.noise: ALS).
 IDENTIFIED_KEYS = {"driveline": ("shaft_stiffness", "shaft_damping"),
                    "vehicle": ("equivalent_inertia", "rolling_resistance", "drag_area"),
-                   "kalman": ("engine_speed_std", "motor_speed_std", "wheel_speed_std")}
+                   "kalman": ("engine_speed_std", "motor_speed_std", "wheel_speed_std",
+                              "engine_torque_noise", "motor_torque_noise",
+                              "wheel_torque_noise", "engine_error_std", "road_load_std")}
 #: Keys only a parameter file has in those tables (a parameter file given as a
 #: calibration is named as such).
 _PARAMETER_FILE_KEYS = frozenset(Driveline.__dataclass_fields__) | frozenset(
@@ -71,8 +74,8 @@ class Calibration:
     driveline_stderr: dict[str, float] = field(default_factory=dict, metadata=key_metadata("as [driveline]", "their standard errors", "calibrate"))
     vehicle: dict[str, float] = field(default_factory=dict, metadata=key_metadata("as [vehicle]", "identified equivalent_inertia, rolling_resistance, drag_area", "calibrate: road-load balance (calibration.vehicle_inertia)"))
     vehicle_stderr: dict[str, float] = field(default_factory=dict, metadata=key_metadata("as [vehicle]", "their standard errors", "calibrate"))
-    kalman: dict[str, float] = field(default_factory=dict, metadata=key_metadata("rad/s", "sigma of one engine, motor and wheel speed measurement (engine_speed_std, ...)", "calibrate: new samples of the log (calibration.noise)"))
-    kalman_stderr: dict[str, float] = field(default_factory=dict, metadata=key_metadata("rad/s", "their standard errors", "calibrate"))
+    kalman: dict[str, float] = field(default_factory=dict, metadata=key_metadata("as [kalman]", "sigma of one engine, motor and wheel speed measurement (engine_speed_std, ...) and the identified process noise (engine_torque_noise, motor_torque_noise, wheel_torque_noise, engine_error_std, road_load_std)", "calibrate: autocovariance least squares on the Kalman filter's innovations, else the new samples of the log (calibration.noise)"))
+    kalman_stderr: dict[str, float] = field(default_factory=dict, metadata=key_metadata("as [kalman]", "their standard errors", "calibrate"))
 
     @property
     def notes(self) -> tuple[str, ...]:

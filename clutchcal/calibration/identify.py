@@ -9,7 +9,12 @@
    (:func:`~.road_load.fit_road_load`, the wheel speed shifted by the latency of 2.),
 4. the drive-shaft stiffness and damping of eq. (12) (:func:`~.shaft.fit_shaft`, with
    the wheel speed shifted by the latency of 2.),
-5. the noise of the speed signals (:func:`~.noise.speed_noise`).
+5. the noise of the speed signals (:func:`~.noise.speed_noise`),
+6. the Kalman filter's process and measurement noise by autocovariance least squares
+   on its innovations (:func:`~.noise.kalman_noise`), with the vehicle as identified in
+   1.–4.: ``[kalman]`` keys with standard errors; where ALS identifies the engine or
+   motor speed's σ it replaces 5.'s (the wheel speed's is reported, not applied:
+   :data:`~.noise.NOT_APPLIED`).
 
 Where the logs have the flywheel torque sensor, 3. and 4. add the engine clutch's
 torque it measures (less ``sensor_inertia`` J_s times ω̇_e; ``calibrate`` passes the
@@ -31,7 +36,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from clutchcal.calibration.noise import KALMAN_KEYS, speed_noise
+from clutchcal.calibration.noise import KALMAN_KEYS, NOT_APPLIED, kalman_noise, speed_noise
 from clutchcal.calibration.result import FitResult, identifiable
 from clutchcal.calibration.vehicle_inertia import fit_road_load
 from clutchcal.calibration.sensor_timing import fit_wheel_speed_latency, update_period
@@ -61,11 +66,13 @@ class Identification:
     fits : fit name (a key of :data:`KEYS`) -> FitResult, for the fits that ran
     noise : speed signal -> FitResult of its noise σ per update
     skipped : (what, why) for the fits that could not run
+    kalman_noise : ``[kalman]`` key -> FitResult of ALS (:func:`~.noise.kalman_noise`)
     """
 
     fits: dict[str, FitResult] = field(default_factory=dict)
     noise: dict[str, FitResult] = field(default_factory=dict)
     skipped: tuple[tuple[str, str], ...] = ()
+    kalman_noise: dict[str, FitResult] = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -90,6 +97,9 @@ class Identification:
             if name in KALMAN_KEYS and fit.success and fit.value > 0:
                 out.setdefault("kalman", {})[KALMAN_KEYS[name]] = (float(fit.value),
                                                                    float(fit.stderr))
+        for key, fit in self.kalman_noise.items():     # ALS: identified terms only
+            if fit.identifiable and key not in NOT_APPLIED:
+                out.setdefault("kalman", {})[key] = (float(fit.value), float(fit.stderr))
         return out
 
     def reports(self) -> dict[str, Any]:
@@ -113,6 +123,8 @@ class Identification:
                                          if k in ("period", "resolution", "intensity",
                                                   "quantization_limited", "samples")}}
                                   for n, f in self.noise.items()}
+        if self.kalman_noise:
+            out["kalman_noise"] = kalman_noise_report(self.kalman_noise)
         for what, why in self.skipped:
             out.setdefault(what, {"success": False, "identified": False, "message": why})
         return out
@@ -141,17 +153,28 @@ class Identification:
         for n, f in self.noise.items():
             rows.append((f"{n} noise σ [rad/s]", f"{f.value:.3g}", f"{f.stderr:.1g}",
                          "info", f.message))
+        for k, f in self.kalman_noise.items():
+            status = "not identifiable" if not f.identifiable else (
+                "not applied" if k in NOT_APPLIED else "ok")
+            rows.append((f"[kalman] {k} [{f.unit}]", f"{f.value:.4g}" if f.success
+                         else "-", f"{f.stderr:.2g}" if f.success else "", status,
+                         f.message + ("" if f.identifiable or not f.success else
+                                      "; prior kept")
+                         + ("; " + NOT_APPLIED[k] if status == "not applied" else "")))
         for what, why in self.skipped:
             rows.append((labels.get(what, what), "-", "", "skipped", why))
         return rows
 
 
 def identify(logs: Sequence[Log], params: Params, *,
-             sensor_inertia: float | None = None) -> Identification:
+             sensor_inertia: float | None = None,
+             torque_constant: float | None = None) -> Identification:
     """Identify drive shaft, vehicle inertia, road load, wheel-speed timing and speed
     noise from ``logs`` (module docstring; ``sensor_inertia`` the flywheel torque
     sensor's J_s [kg m²], None to take the sensor's torque as the clutch's). Never
-    raises for a fit that cannot be made; see :attr:`Identification.skipped`."""
+    raises for a fit that cannot be made; see :attr:`Identification.skipped`.
+    ``torque_constant``: C_i for the Kalman noise identification (None: its own
+    estimate from the logs)."""
     fits: dict[str, FitResult] = {}
     skipped: list[tuple[str, str]] = []
     try:
@@ -184,4 +207,57 @@ def identify(logs: Sequence[Log], params: Params, *,
         noise = speed_noise(logs)
     except CalibrationError as e:
         skipped.append(("speed_noise", e.what))
-    return Identification(fits, noise, tuple(skipped))
+    als: dict[str, FitResult] = {}
+    try:
+        als = kalman_noise(logs, identified_params(params, Identification(fits)),
+                           torque_constant=torque_constant)
+    except CalibrationError as e:
+        skipped.append(("kalman_noise", e.what))
+    return Identification(fits, noise, tuple(skipped), als)
+
+
+def identified_params(params: Params, ident: Identification) -> Params:
+    """``params`` with ``ident``'s identified driveline, vehicle and observer keys (as
+    the calibration file applies them)."""
+    from clutchcal.calibration.file import Calibration
+
+    v = ident.values()
+    return Calibration(observer={k: x for k, (x, _) in v.get("observer", {}).items()},
+                       driveline={k: x for k, (x, _) in v.get("driveline", {}).items()},
+                       vehicle={k: x for k, (x, _) in v.get("vehicle", {}).items()}
+                       ).apply(params)
+
+
+def kalman_noise_report(fits: dict[str, FitResult]) -> dict[str, Any]:
+    """The ``[fit.kalman_noise]`` table: the method, then per key its value (where
+    identified), standard error, prior and status."""
+    from clutchcal.calibration.noise import NOT_IDENTIFIED
+
+    any_fit = next(iter(fits.values()))
+    out: dict[str, Any] = {
+        "method": "autocovariance least squares (Odelson, Rajamani & Rawlings 2006; "
+                  "Rajamani & Rawlings 2009) on a stationary filter's innovations, "
+                  "spans of one gear coupled, engine clutch locked or open",
+        "lags": int(any_fit.extra["lags"]), "step": float(any_fit.extra["step"]),
+        "blocks": int(any_fit.extra["blocks"]),
+        "innovations": int(any_fit.n_samples),
+        "residual": float(any_fit.extra["residual"]),
+        "condition": float(any_fit.extra["condition"]),
+        "whiteness": {c: float(any_fit.extra[f"whiteness_{c}"]) for c in (
+            "engine_speed", "motor_speed", "wheel_speed")
+            if f"whiteness_{c}" in any_fit.extra}}
+    for k, f in fits.items():
+        row: dict[str, Any] = {"prior": float(f.extra["prior"]), "unit": f.unit}
+        if f.success:
+            row.update(value=float(f.value), stderr=float(f.stderr))
+        row["identified"] = bool(f.identifiable)
+        if f.identifiable and k in NOT_APPLIED:
+            row["applied"] = False
+            row["not_applied"] = NOT_APPLIED[k]
+        if not f.identifiable:
+            row["not_identifiable"] = (identifiable(k, f.value, f.stderr)[1]
+                                       if f.success else f.message)
+        out[k] = row
+    for k, why in NOT_IDENTIFIED.items():
+        out[k] = {"identified": False, "not_identifiable": why}
+    return out

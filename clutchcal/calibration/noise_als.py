@@ -48,6 +48,8 @@ class AlsSystem:
     L : (n, p) the filter gain used (update form: ``x̂ = x̂⁻ + L e``)
     Q0, R0 : (n, n), (p, p) the fixed part of the noise (not identified)
     Qs, Rs : (k, n, n), (k, p, p) the noise of each identified term at θ_i = 1
+    channels : which of the problem's measured channels the p rows are (default
+        ``0 … p−1``), for :attr:`AlsResult.whiteness`
     """
 
     A: np.ndarray
@@ -57,6 +59,7 @@ class AlsSystem:
     R0: np.ndarray
     Qs: np.ndarray
     Rs: np.ndarray
+    channels: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,10 @@ class AlsResult:
     residual : relative RMS of the whitened autocovariance fit [-]
     n_innovations : innovations used; blocks : blocks used; lags : N
     condition : condition number of the (weighted) design matrix
+    whiteness : channel -> RMS over lags 1 … N−1 of the autocorrelation the fitted
+        model leaves unexplained in that channel's innovations [-] (sampling alone:
+        about 1/√n); large where the channel's error is not white noise of the model
+        (a periodic or slowly varying sensor error)
     """
 
     theta: np.ndarray
@@ -87,6 +94,7 @@ class AlsResult:
     blocks: int
     lags: int
     condition: float
+    whiteness: dict = None
 
 
 def steady_gain(A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -139,10 +147,12 @@ def _design(sys: AlsSystem, lags: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def als_solve(systems: Sequence[AlsSystem], blocks: Sequence[InnovationBlock],
-              lags: int) -> AlsResult:
+              lags: int, *, lag0_weight: float = 1.0) -> AlsResult:
     """θ ≥ 0 minimising the weighted misfit of every system's innovation
     autocovariance over lags ``0 … lags−1`` (module docstring), with jackknife
-    standard errors over ``blocks``.
+    standard errors over ``blocks``. ``lag0_weight`` multiplies the squared misfit
+    of lag 0 (1: the method's identity weighting; ``lags``: lag 0, the innovation
+    covariance a filter's NIS tests, weighs as much as all other lags together).
 
     Raises
     ------
@@ -163,7 +173,9 @@ def als_solve(systems: Sequence[AlsSystem], blocks: Sequence[InnovationBlock],
         c0 = sum(P[0] for t, P, _ in parts if t == s) / sum(
             c[0] for t, _, c in parts if t == s)
         d = 1.0 / np.sqrt(np.maximum(np.diag(c0), 1e-30))
-        w = np.broadcast_to((d[:, None] * d[None, :])[None], (lags, p, p)).ravel()
+        w = np.broadcast_to((d[:, None] * d[None, :])[None], (lags, p, p)).copy()
+        w[0] *= np.sqrt(lag0_weight)
+        w = w.ravel()
         designs[s] = (D * w[:, None], base * w, w)
 
     def solve(skip: int | None):
@@ -198,4 +210,19 @@ def als_solve(systems: Sequence[AlsSystem], blocks: Sequence[InnovationBlock],
     sv = np.linalg.svd(Mn, compute_uv=False)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
     n = int(sum(c[0] for _, _, c in parts))
-    return AlsResult(theta, se, float(resid), n, nb, lags, cond)
+    num: dict[int, float] = {}
+    den: dict[int, float] = {}
+    for s in used:
+        sy = systems[s]
+        S = sum(P for t, P, _ in parts if t == s)
+        c = sum(c for t, _, c in parts if t == s)
+        Ch = S / np.maximum(c, 1)[:, None, None]
+        Cm = autocovariance_model(sy.A, sy.C, sy.L, sy.Q0 + np.tensordot(theta, sy.Qs, 1),
+                                  sy.R0 + np.tensordot(theta, sy.Rs, 1), lags)
+        chans = sy.channels if sy.channels is not None else range(sy.C.shape[0])
+        for i, ch in enumerate(chans):
+            r = (Ch[1:, i, i] - Cm[1:, i, i]) / max(Ch[0, i, i], 1e-300)
+            num[ch] = num.get(ch, 0.0) + c[0] * float(np.sum(r ** 2))
+            den[ch] = den.get(ch, 0.0) + c[0] * (lags - 1)
+    white = {ch: float(np.sqrt(num[ch] / den[ch])) for ch in num if den[ch] > 0}
+    return AlsResult(theta, se, float(resid), n, nb, lags, cond, white)

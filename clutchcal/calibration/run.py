@@ -259,7 +259,9 @@ def calibrate(logs: Sequence[Log], params: Params, *, tune_gains: bool = False,
     ident = None
     if identify_vehicle and logs:
         ident = identify(logs, params, sensor_inertia=sensor.value
-                         if sensor is not None and sensor.success else None)
+                         if sensor is not None and sensor.success else None,
+                         torque_constant=ci.value if ci is not None and ci.success
+                         else None)
     elif identify_vehicle:
         skipped.append(("vehicle identification", "needs the whole logs, not their "
                         "calibration windows"))
