@@ -132,6 +132,10 @@ NOT_APPLIED = {
                        "error is not white (see the fit's whiteness), and its white σ "
                        "makes the Kalman estimate worse (docs: noise identification)",
 }
+#: A term ALS finds at its positivity bound (θ = 0) is set to its upper bound
+#: ``√(θ + 2σ_θ)``, but not below this fraction of the prior: a noise term of exactly
+#: zero would let the filter lock a state the data never move.
+ZERO_FLOOR = 1e-3
 #: Below this engine speed [rad/s] anywhere in a span with the engine clutch open, the
 #: engine is off or stopping: its speed is left out of that span's innovations.
 ENGINE_RUNNING = 50.0
@@ -358,17 +362,30 @@ def kalman_noise(logs: Sequence[Log], params, *, torque_constant: float | None =
     for i, (grp, wgt) in enumerate(terms):
         th, se_th = float(res.theta[i]), float(res.stderr[i])
         for k in grp:
-            v = float(np.sqrt(th * wgt[k]))
-            se = 0.5 * se_th * np.sqrt(wgt[k]) / max(np.sqrt(th), 1e-300) if th > 0 \
-                else float("inf")
-            ok = th > 0 and np.isfinite(v) and np.isfinite(se)
+            prior = meta["prior"][k]
             shared = f" (with {', '.join(g for g in grp if g != k)}: their squares' " \
                      "sum, split in the prior's ratio)" if len(grp) > 1 else ""
-            msg = (f"ALS: {v:.4g} ± {se:.2g}{shared}; prior {meta['prior'][k]:.4g}"
-                   if ok else "ALS: at its positivity bound (the logs show none of "
-                   "it beyond the other terms): prior kept" if th <= 0 else
-                   f"ALS: {v:.4g} from {res.blocks} innovation block(s), too few for "
-                   "a standard error (3 needed): prior kept")
+            bound = th <= 0 and np.isfinite(se_th)
+            if bound and k in MEASUREMENT_TERMS:
+                v, se, ok = float("nan"), float("nan"), False
+                msg = ("ALS: at its positivity bound (the innovations need no white "
+                       "noise of this speed beyond the process noise): the log's own σ "
+                       f"(quantization and white noise of its new samples) kept, "
+                       f"{prior:.4g}")
+            elif bound:    # ≈ 0: its 2σ upper bound, unless the prior is below it
+                ub = float(np.sqrt(2.0 * se_th * wgt[k]))
+                v, se = min(prior, max(ub, ZERO_FLOOR * prior)), float("nan")
+                ok = True
+                msg = (f"ALS: at its positivity bound, ≤ {ub:.3g} (θ + 2σ){shared}: "
+                       + (f"set to {v:.3g}" if v < prior else "the prior "
+                          f"{prior:.4g} is below that bound: kept") + f"; prior {prior:.4g}")
+            else:
+                v = float(np.sqrt(th * wgt[k]))
+                se = 0.5 * se_th * np.sqrt(wgt[k]) / max(np.sqrt(th), 1e-300)
+                ok = bool(np.isfinite(v) and np.isfinite(se))
+                msg = (f"ALS: {v:.4g} ± {se:.2g}{shared}; prior {prior:.4g}" if ok else
+                       f"ALS: {v:.4g} from {res.blocks} innovation block(s), too few "
+                       "for a standard error (3 needed): prior kept")
             out[k] = FitResult(
                 name=k, value=v if ok else float("nan"), stderr=se, unit=units.get(
                     k, "rad/s"), bounds=(0.0, float("inf")), success=ok, message=msg,
@@ -376,7 +393,8 @@ def kalman_noise(logs: Sequence[Log], params, *, torque_constant: float | None =
                 n_effective=float(n), windows=tuple(windows),
                 computed_from=("engine_speed", "motor_speed", "wheel_speed",
                                "engine_torque_nominal", "motor_torque", "[kalman]"),
-                extra={"theta": th, "theta_stderr": se_th, "prior": meta["prior"][k],
+                extra={"theta": th, "theta_stderr": se_th, "prior": prior,
+                       "upper_bound": int(bound and ok),
                        "lags": lags, "step": meta["step"], "blocks": res.blocks,
                        "condition": res.condition, "residual": res.residual,
                        **{f"whiteness_{MEASURED[c]}": w
