@@ -155,7 +155,8 @@ class Identification:
                          "info", f.message))
         for k, f in self.kalman_noise.items():
             status = "not identifiable" if not f.identifiable else (
-                "not applied" if k in NOT_APPLIED else "ok")
+                "not applied" if k in NOT_APPLIED else
+                "upper bound" if f.extra.get("upper_bound") else "ok")
             rows.append((f"[kalman] {k} [{f.unit}]", f"{f.value:.4g}" if f.success
                          else "-", f"{f.stderr:.2g}" if f.success else "", status,
                          f.message + ("" if f.identifiable or not f.success else
@@ -249,7 +250,12 @@ def kalman_noise_report(fits: dict[str, FitResult]) -> dict[str, Any]:
     for k, f in fits.items():
         row: dict[str, Any] = {"prior": float(f.extra["prior"]), "unit": f.unit}
         if f.success:
-            row.update(value=float(f.value), stderr=float(f.stderr))
+            row["value"] = float(f.value)
+            if math.isfinite(f.stderr):
+                row["stderr"] = float(f.stderr)
+            if f.extra.get("upper_bound"):
+                row["upper_bound"] = True
+                row["message"] = f.message
         row["identified"] = bool(f.identifiable)
         if f.identifiable and k in NOT_APPLIED:
             row["applied"] = False

@@ -309,12 +309,18 @@ def kalman_noise(logs: Sequence[Log], params, *, torque_constant: float | None =
     -------
     dict ``[kalman]`` key -> FitResult
         ``value`` the key [its unit], ``stderr`` the jackknife's (delta method from
-        the squared term); ``success`` False where the term is at its positivity
-        bound (the logs show none of it beyond the others): the prior is kept. A
-        term whose relative standard error exceeds
+        the squared term θ). A term whose relative standard error exceeds
         :data:`~clutchcal.calibration.result.MAX_RELATIVE_STDERR` is not
-        identifiable (:attr:`FitResult.identifiable`). ``extra``: ``theta`` (the
-        squared term), ``prior``, ``lags``, ``step`` [s], ``blocks``,
+        identifiable (:attr:`FitResult.identifiable`): its prior stays (moving it to
+        the nearer end of θ ± 2σ_θ instead was measured: v005 of fleet seed 1100,
+        its engine and motor torque noise 4 -> 0.135, the Kalman RMS on drive 2
+        18.3 -> 31.3 N m). A process term at its positivity bound (θ = 0: the logs
+        show none of it beyond the others) is its 2σ upper bound ``√(2 σ_θ)``
+        (``extra`` ``upper_bound`` 1, ``stderr`` nan; floored at ``ZERO_FLOOR`` times
+        the prior, never above the prior); a speed's σ at its bound is not
+        identified (the log's own σ stays). ``success`` False with fewer than 3
+        blocks (no standard error: prior kept). ``extra``: ``theta`` (the
+        squared term), ``theta_stderr``, ``prior``, ``upper_bound``, ``lags``, ``step`` [s], ``blocks``,
         ``condition``, ``residual``, ``whiteness_<speed>``
         (:attr:`~clutchcal.calibration.noise_als.AlsResult.whiteness`).
 
