@@ -36,11 +36,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from clutchcal.calibration.noise import KALMAN_KEYS, NOT_APPLIED, kalman_noise, speed_noise
+from clutchcal.calibration.noise import (
+    KALMAN_KEYS,
+    NOT_APPLIED,
+    kalman_noise,
+    speed_noise,
+)
 from clutchcal.calibration.result import FitResult, identifiable
-from clutchcal.calibration.vehicle_inertia import fit_road_load
 from clutchcal.calibration.sensor_timing import fit_wheel_speed_latency, update_period
 from clutchcal.calibration.shaft import fit_shaft
+from clutchcal.calibration.vehicle_inertia import fit_road_load
 from clutchcal.errors import CalibrationError
 from clutchcal.params import Params
 from clutchcal.signals import Log

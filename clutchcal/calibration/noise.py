@@ -14,15 +14,16 @@ the update period (an upsampled log repeats values; it does not add measurements
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
 
 from clutchcal.calibration.result import FitResult, Window
 from clutchcal.calibration.sensor_timing import update_grid
+from clutchcal.errors import CalibrationError
 from clutchcal.estimators.kalman.model import MEASUREMENTS
 from clutchcal.estimators.kalman.sensors import measurement_noise, measurement_samples
-from clutchcal.errors import CalibrationError
 from clutchcal.signals import Log, quantization_step
 
 #: The speed signals whose noise is estimated.
@@ -122,11 +123,13 @@ LAG_TIME = 0.4
 #: Measurement σ that ALS identifies and reports but ``calibrate`` does not write,
 #: and why (the speed-noise σ of :func:`speed_noise` times ``[kalman]
 #: wheel_noise_factor`` stays). Measured on development fleet seed 1100 (6 vehicles,
-#: calibrate drive 1, estimate drive 2): with the white σ ALS finds (0.04–0.07 rad/s
-#: against 0.13–0.31 with the factor), the wheel NIS comes to 0.6–0.95 but the Kalman
-#: RMS on one vehicle in six grows by a third (v004: 9.07 -> 12.13 N m), because the
-#: wheel-speed error is not white (tone ring, pulse count: ``whiteness`` 0.3–0.45)
-#: and a white σ that small trusts it as if it were.
+#: calibrate drive 1, estimate drive 2), with the process noise ALS identifies: the
+#: wheel σ was identified on 4 vehicles (0.043–0.072 rad/s against 0.13–0.28 with
+#: the factor); applied, the wheel NIS comes to 1.02 / 0.73 / 0.97 / 0.37 (from 0.29 /
+#: 0.22 / 0.18 / 0.16) but the Kalman RMS grows on three of them (v003 24.37 -> 24.70,
+#: v004 8.47 -> 8.90, v005 18.32 -> 19.74 N m; the smoother's on v005 14.20 -> 15.61),
+#: because the wheel-speed error is not white (tone ring, pulse count: ``whiteness``
+#: 0.3–0.45) and a white σ that small trusts it as if it were.
 NOT_APPLIED = {
     "wheel_speed_std": "identified as white noise, not applied: the wheel speed's "
                        "error is not white (see the fit's whiteness), and its white σ "
@@ -214,9 +217,13 @@ def kalman_innovation_spans(log: Log, params, *, torque_constant: float | None =
     """
     from clutchcal.calibration.noise_als import InnovationBlock
     from clutchcal.estimators.kalman.filtering import kalman_estimate
-    from clutchcal.estimators.kalman.model import (COUPLED, MEASUREMENTS,
-                                                   measurement_masks, noise_levels,
-                                                   prepare)
+    from clutchcal.estimators.kalman.model import (
+        COUPLED,
+        MEASUREMENTS,
+        measurement_masks,
+        noise_levels,
+        prepare,
+    )
     from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_SLIPPING
 
     tu = tuning or params.kalman
@@ -247,7 +254,7 @@ def kalman_innovation_spans(log: Log, params, *, torque_constant: float | None =
         need = burn + int(np.ceil(MIN_SPAN / (P * dt)))
         grid_new = (md.mask >> ch) & 1
         edges = md.meta["runs"]
-        for r0, r1 in zip(edges[:-1], edges[1:]):
+        for r0, r1 in itertools.pairwise(edges):
             mi = int(md.mode[r0])
             key = md.modes[mi].key
             ec, _, kind, deg = key

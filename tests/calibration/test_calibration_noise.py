@@ -16,8 +16,13 @@ import numpy as np
 import pytest
 
 from clutchcal.calibration.file import load_calibration, write_calibration
-from clutchcal.calibration.noise import (MEASUREMENT_TERMS, NOT_APPLIED, NOT_IDENTIFIED,
-                                         PROCESS_TERMS, kalman_innovation_spans)
+from clutchcal.calibration.noise import (
+    MEASUREMENT_TERMS,
+    NOT_APPLIED,
+    NOT_IDENTIFIED,
+    PROCESS_TERMS,
+    kalman_innovation_spans,
+)
 from clutchcal.calibration.noise_als import autocovariance_model
 from clutchcal.calibration.run import calibrate
 from clutchcal.estimators.kalman.filtering import kalman_estimate

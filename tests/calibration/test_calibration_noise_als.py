@@ -4,8 +4,13 @@ linear-Gaussian system with known Q and R: recovered within its standard errors.
 import numpy as np
 import pytest
 
-from clutchcal.calibration.noise_als import (AlsSystem, InnovationBlock,
-                                             autocovariance_model, als_solve, steady_gain)
+from clutchcal.calibration.noise_als import (
+    AlsSystem,
+    InnovationBlock,
+    als_solve,
+    autocovariance_model,
+    steady_gain,
+)
 
 # a two-state system (a speed driven by a Gauss-Markov torque, as the driveline's
 # engine-torque error state) and two measurements (the speed, and the sum)
@@ -40,7 +45,6 @@ def _simulate(n, seed, L):
 
 def test_autocovariance_model_matches_simulation():
     """The model's C_0, C_1 are those of a long simulated innovation sequence."""
-    Qs, Rs = _bases()
     L = steady_gain(A, C, np.diag([1e-3, 1e-2]), np.diag([1e-2, 1e-2]))   # a wrong prior
     Cm = autocovariance_model(A, C, L, np.diag(Q_TRUE), np.diag(R_TRUE), 3)
     e = _simulate(200_000, 7, L)[1000:]
