@@ -139,6 +139,14 @@ NOT_APPLIED = {
 #: ``√(θ + 2σ_θ)``, but not below this fraction of the prior: a noise term of exactly
 #: zero would let the filter lock a state the data never move.
 ZERO_FLOOR = 1e-3
+#: Shortest grid step [s]: where the slowest measured speed is new at every sample
+#: (a 1 kHz log), the stationary filter takes every k-th sample (the model lifted to
+#: k samples), so that the lags span ``LAG_TIME`` and the loop stays short.
+MIN_STEP = 0.01
+#: Innovations taken from one log at most (spans in log order; ~100 s at a 20 ms
+#: grid): the jackknife's standard errors are a few % by then, and a long 1 kHz log
+#: would otherwise cost minutes of stationary filtering.
+MAX_INNOVATIONS = 5000 * 3
 #: Below this engine speed [rad/s] anywhere in a span with the engine clutch open, the
 #: engine is off or stopping: its speed is left out of that span's innovations.
 ENGINE_RUNNING = 50.0
@@ -241,6 +249,7 @@ def kalman_innovation_spans(log: Log, params, *, torque_constant: float | None =
                         for k in grp})
     systems, blocks, index, windows = [], [], {}, []
     steps = []
+    used = 0
     for a, b in log.segments:
         if b - a < 10:
             continue
@@ -250,6 +259,9 @@ def kalman_innovation_spans(log: Log, params, *, torque_constant: float | None =
         ch = int(np.argmax([periods[k] for k in MEASUREMENTS]))
         P = int(periods[MEASUREMENTS[ch]])
         dt = md.dt
+        thin = 1
+        if P == 1:     # every sample new (a fast bus, or no bus times): a coarser grid
+            thin = P = max(1, round(MIN_STEP / dt))
         burn = int(np.ceil(BURN_IN / (P * dt)))
         need = burn + int(np.ceil(MIN_SPAN / (P * dt)))
         grid_new = (md.mask >> ch) & 1
@@ -263,20 +275,28 @@ def kalman_innovation_spans(log: Log, params, *, torque_constant: float | None =
                 continue
             chans = (0, 1, 2) if ec == CLUTCH_LOCKED or np.min(
                 md.y[r0:r1, 0]) > ENGINE_RUNNING else (1, 2)
-            idx = r0 + np.flatnonzero(grid_new[r0:r1])
+            idx = r0 + np.flatnonzero(grid_new[r0:r1])[::thin]
             idx = idx[idx + P < r1]
             if idx.size < need:
                 continue
             cut = np.flatnonzero(np.diff(idx) != P) + 1
             for piece in np.split(idx, cut):
-                if piece.size < need:
+                if piece.size < need or used >= MAX_INNOVATIONS:
                     continue
                 sk = (key, P, chans)
                 if sk not in index:
-                    index[sk] = len(systems)
-                    systems.append(_system(key, params, tu, dt, sigma, P, chans, zero,
-                                           weights))
+                    try:
+                        built = _system(key, params, tu, dt, sigma, P, chans, zero,
+                                        weights)
+                    except (np.linalg.LinAlgError, ValueError):
+                        built = None      # no stationary filter of this mode: unused
+                    index[sk] = len(systems) if built is not None else -1
+                    if built is not None:
+                        systems.append(built)
                 s = index[sk]
+                if s < 0:
+                    continue
+                used += piece.size - burn
                 sys_, W, AL, ix = systems[s]
                 y = md.y[piece][:, chans]
                 # inputs over each grid step: Σ_j F^(P−1−j) G u_(s+j)
@@ -363,7 +383,7 @@ def kalman_noise(logs: Sequence[Log], params, *, torque_constant: float | None =
     lags = int(np.clip(round(LAG_TIME / meta["step"]), 6, 40))
     try:
         res = als_solve(systems, blocks, lags)
-    except ValueError as e:
+    except (ValueError, np.linalg.LinAlgError) as e:
         raise CalibrationError(f"Kalman noise not identified: {e}") from None
     units = {"engine_torque_noise": "N m s^0.5", "motor_torque_noise": "N m s^0.5",
              "wheel_torque_noise": "N m s^0.5", "engine_error_std": "N m",
