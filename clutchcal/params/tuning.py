@@ -108,6 +108,22 @@ class Kalman:
         (stochastic cloning; one clone, so with a delay beyond the update period only
         every m-th measurement is used); 0 (default): a first-order lag of that time
         constant
+    lock_check : 1: where the flag says locked, ω_e outside the range of ω_m about
+        its lag (by more than ``[modes] lock_speed_tolerance``) is slip at
+        once (:func:`clutchcal.estimators.kalman.modes.speeds_inconsistent`); 0
+        (default): off
+    lock_check_skew : [s] the least half-width of that range's window about the
+        engine speed's lag behind the motor speed (identified from the log's locked
+        spans); the longer of the two speeds' update periods where the log shows them
+        (:func:`clutchcal.estimators.kalman.modes.lock_check_window`): a bus period,
+        for an export interpolated between bus values
+    engine_delay_align : 1: the engine speed's delay behind the motor speed (the
+        log's own, :func:`clutchcal.estimators.kalman.modes.speed_lag`) and
+        ``engine_torque_delay`` are pure delays, aligned away before the filter
+        (:func:`clutchcal.estimators.kalman.model.signal_shifts`; non-causal by them);
+        0: not modelled
+    engine_torque_delay : [s] the engine torque report's delay behind the motor's
+        signals, with ``engine_delay_align`` (0: none assumed; no log shows it)
     initial_clutch_torque_std : [N m] initial σ of the clutch torque state
     pinned_twist_std : [rad] per-step σ of the shaft twist where the wheel side is not
         coupled (the twist is pinned, 1 mrad)
@@ -195,6 +211,18 @@ class Kalman:
     wheel_delay_clone: float = key(0.0, '-',
         "1: the wheel speed's delay as a pure delay (a cloned state captured at each measurement's instant); 0: a first-order lag",
         'stochastic cloning (Roumeliotis & Burdick, ICRA 2002; issue 19 item 3); off by default: no gain measured where one clone carries every measurement (paper drive, 40 ms late every 50 ms: kalman RMS 8.62 -> 8.60 N m), its gains elsewhere come from the measurements one clone cannot carry')
+    lock_check: float = key(0.0, '-',
+        "1: where the clutch flag says locked, an engine speed that no timing of the two speed reports explains (outside the motor speed's range over +- the reports' skew by more than [modes] lock_speed_tolerance) is slip at once; 0: the flag and [modes] min_lock_time alone",
+        'issue 19 item 7 (DCT shifts slipping at capacity for ~90 ms, shorter than min_lock_time); off by default: on, the built-in drives gain (paper kalman 7.29 -> 7.17, smoother 7.47 -> 7.45 N m) but development fleet seed 1200 (calibrated workflow) loses on 6 of 8 vehicles (kalman +1 to +7 %), v002 unchanged (30.3 -> 30.2): its shift slip is in the direction of the speeds lag, which the hold blurs')
+    lock_check_skew: float = key(0.01, 's',
+        "least half-width of the lock check's window about the engine speed's lag behind the motor speed (identified from the log); the longer update period of the two speeds where the log shows it",
+        'a 10 ms CAN frame, the usual period of engine and motor speed reports (opendbc; the fleet class has 10/20 ms engine, 10 ms motor speed); where a log is an interpolated export, no hold is visible and this stands for it')
+    engine_delay_align: float = key(0.0, '-',
+        "1: the engine speed's delay behind the motor speed (identified from the log's locked spans) and engine_torque_delay are pure delays, aligned away before the filter (non-causal by them); 0: not modelled",
+        'issue 19 item 3; off by default, see the measurement in the commit')
+    engine_torque_delay: float = key(0.0, 's',
+        "delay of the engine torque report behind the motor signals, with engine_delay_align (0: none assumed)",
+        'not identified by calibrate (no log shows it without a torque sensor); 0 assumes none. The fleet class range (engine torque 5-25 ms, motor torque 2-15 ms late) puts it at about +10 ms +- 10 ms')
     initial_clutch_torque_std: float = key(50.0, 'N m',
         'initial sigma of the clutch torque state',
         'class default (generic for a front-driven P2 hybrid of 1.2-2.5 t, see the class docstring)')

@@ -385,13 +385,20 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
                             capture=int(c % 2)) for c in ucode2.tolist()]
     else:
         modes = [build_mode(tuple(rkeys[f]), params, tu, dt, sigma) for f in first]
+    # the engine signals' delay behind the motor's, as a pure delay: the sample logged
+    # at t + delay is the physical value at t (non-causal by the delay)
+    se, st = signal_shifts(log, params, tu, signals, dt, sl)
     u = np.empty((m, 3))
-    np.multiply(log["engine_torque_nominal"][sl], ci, out=u[:, 0])
+    np.multiply(shifted(log["engine_torque_nominal"], sl, st), ci, out=u[:, 0])
     u[:, 1] = log["motor_torque"][sl]
     u[:, 2] = road_load_model(log, params, sl)
     y = np.empty((m, 3))
     mask = np.zeros(m, dtype=np.uint8)
     for i, k in enumerate(MEASUREMENTS):
+        if k == "engine_speed" and se:
+            y[:, i] = shifted(log[k], sl, se)
+            mask |= shifted(masks[k], sl, se).astype(np.uint8) << i
+            continue
         y[:, i] = log[k][sl]
         mask |= (y_new if k == "wheel_speed" else masks[k][sl]).astype(np.uint8) << i
     mask[0] |= np.uint8(sum(1 << i for i in range(3) if np.isfinite(y[0, i])))
@@ -408,6 +415,38 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     periods = {k: update_period(masks[k][sl]) for k in MEASUREMENTS}
     return ModelData(modes, idx, u, y, x0, np.diag(p0), ci,
                      dict(noise), dt, {"runs": edges, "periods": periods}, mask)
+
+
+def shifted(x: np.ndarray, sl: slice, shift: int) -> np.ndarray:
+    """``x[sl]`` read ``shift`` samples later (``x[i + shift]``; the segment's last
+    sample repeated past its end): a signal ``shift`` samples late, aligned."""
+    if not shift:
+        return x[sl]
+    a, b, _ = sl.indices(x.shape[0])
+    idx = np.minimum(np.arange(a, b) + shift, b - 1)
+    return x[idx]
+
+
+def signal_shifts(log: Log, params: Params, tuning: Kalman,
+                  signals: tuple[np.ndarray, np.ndarray], dt: float,
+                  sl: slice = slice(None)) -> tuple[int, int]:
+    """``(engine_speed, engine_torque)`` delays [samples] the model aligns away
+    over the segment ``sl`` (issue 19 item 3; both 0 unless ``[kalman]
+    engine_delay_align`` is 1).
+
+    The engine speed's delay behind the motor speed is the log's own
+    (:func:`~clutchcal.estimators.kalman.modes.speed_lag` over its locked samples;
+    a negative lag, the motor later, is not aligned: the motor speed is the
+    reference every delay is counted from, as the wheel speed's latency is). The
+    engine torque report's is ``[kalman] engine_torque_delay`` (no log shows it: its
+    timing against the engine's acceleration is the ECU's torque model, see the key)."""
+    if tuning.engine_delay_align <= 0 or dt <= 0:
+        return 0, 0
+    from clutchcal.estimators.kalman.modes import speed_lag
+
+    lag = speed_lag(log.time[sl], log["engine_speed"][sl], log["motor_speed"][sl],
+                    signals[0][sl] == CLUTCH_LOCKED)
+    return max(int(round(lag / dt)), 0), max(int(round(tuning.engine_torque_delay / dt)), 0)
 
 
 def measurement_masks(log: Log) -> dict[str, np.ndarray]:

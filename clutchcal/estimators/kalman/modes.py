@@ -8,7 +8,10 @@ against the input-shaft speed beyond ``[modes] dct_slip_threshold``).
 The engine clutch state and the degraded condition are those of
 :mod:`clutchcal.estimators.modes` (:func:`mode_signals`): the reported clutch flag
 confirmed by the speeds (:func:`~clutchcal.estimators.modes.confirm_reported`; without
-a flag, :func:`~clutchcal.estimators.modes.log_clutch_state` from the speeds);
+a flag, :func:`~clutchcal.estimators.modes.log_clutch_state` from the speeds); with
+``[kalman] lock_check``, also slipping where the flag says locked but no timing of the
+two speed reports explains their difference (:func:`speeds_inconsistent`, about the
+engine speed's lag behind the motor speed identified from the log, :func:`speed_lag`);
 degraded where a :data:`~clutchcal.estimators.modes.DEGRADING_FLAGS` flag is set or the driven wheels slip (:func:`~clutchcal.estimators.modes.wheel_slip`).
 A degraded sample in gear is of kind *shift*: the transmission's torque on the motor
 is then a free state and the wheel side (braked, spinning) does not drive the
@@ -37,7 +40,7 @@ import numpy as np
 from clutchcal.estimators import modes as _modes
 from clutchcal.estimators.modes import DEGRADING_FLAGS, dct_slip_speed
 from clutchcal.params import Params
-from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log
+from clutchcal.signals import CLUTCH_LOCKED, CLUTCH_OPEN, CLUTCH_SLIPPING, Log, runs
 
 NEUTRAL, COUPLED, SHIFT = 0, 1, 2
 
@@ -70,6 +73,18 @@ def mode_signals(log: Log, params: Params) -> tuple[np.ndarray, np.ndarray]:
         ec = np.full(n, CLUTCH_SLIPPING, dtype=np.int64)
     else:
         ec = np.clip(st.astype(np.int64), CLUTCH_OPEN, CLUTCH_LOCKED)
+        if params.kalman.lock_check and "engine_speed" in log and "motor_speed" in log:
+            for a, b in log.segments:        # segment by segment, as the filter runs
+                if b - a < 2:
+                    continue
+                part = log if (a, b) == (0, n) else log.slice(a, b)
+                e = ec[a:b]
+                lag, skew = lock_check_window(part, params, e == CLUTCH_LOCKED)
+                apart = speeds_inconsistent(part.time, part["engine_speed"],
+                                            part["motor_speed"], skew,
+                                            th.lock_speed_tolerance, lag)
+                e[(e == CLUTCH_LOCKED) & apart] = CLUTCH_SLIPPING
+                ec[a:b] = fill_short_locks(e, part.time, th.min_lock_time)
     deg = np.zeros(n, dtype=bool)
     for f in DEGRADING_FLAGS:
         if f in log:
@@ -78,6 +93,128 @@ def mode_signals(log: Log, params: Params) -> tuple[np.ndarray, np.ndarray]:
     if slip is not None:
         deg |= slip
     return ec, deg
+
+
+#: [s] the largest engine-speed delay behind the motor speed (either sign) that
+#: :func:`speed_lag` searches: the fleet class's bus latencies (engine 4-15 ms, motor
+#: 1-8 ms late) and their update periods, with room.
+MAX_SPEED_LAG = 0.04
+
+
+def speed_lag(time: np.ndarray, engine_speed: np.ndarray, motor_speed: np.ndarray,
+              locked: np.ndarray) -> float:
+    """[s] the engine speed report's delay behind the motor speed's, from the log.
+
+    With the clutch locked both report one speed, ``ω_e(t) = ω_m(t − τ)`` up to noise
+    and the holds; τ minimizes the mean of ``(ω_e(t) − ω_m(t − τ))²`` over the
+    ``locked`` samples (both finite), searched over whole samples within
+    ± :data:`MAX_SPEED_LAG` and refined by a parabola through the best three. 0 where
+    the log has too few locked samples or the speeds do not change (no information).
+    """
+    we = np.asarray(engine_speed, dtype=np.float64)
+    wm = np.asarray(motor_speed, dtype=np.float64)
+    n = we.shape[0]
+    dt = median_step(time) if n > 1 else 0.0
+    if dt <= 0:
+        return 0.0
+    m = int(np.ceil(MAX_SPEED_LAG / dt))
+    ok = np.asarray(locked, dtype=bool) & np.isfinite(we) & np.isfinite(wm)
+    if n < 4 * m + 8 or np.count_nonzero(ok) < 4 * m + 8:
+        return 0.0
+    step = max(1, n // 200_000)          # a subsample is enough for one number
+    idx = np.flatnonzero(ok[m:n - m:step]) * step + m
+    cost = np.empty(2 * m + 1)
+    for j in range(-m, m + 1):
+        d = we[idx] - wm[idx - j]
+        d = d[np.isfinite(d)]
+        cost[j + m] = np.mean(d * d) if d.size else np.inf
+    if not np.isfinite(cost).all() or np.ptp(cost) <= 0:
+        return 0.0
+    b = int(np.argmin(cost))
+    off = 0.0
+    if 0 < b < 2 * m:
+        c0, c1, c2 = cost[b - 1:b + 2]
+        den = c0 - 2 * c1 + c2
+        if den > 0:
+            off = 0.5 * (c0 - c2) / den
+    return (b - m + off) * dt
+
+
+def lock_check_window(log: Log, params: Params, locked: np.ndarray
+                      ) -> tuple[float, float]:
+    """``(lag, skew)`` [s] of the lock check: the engine speed's delay behind the motor
+    speed (:func:`speed_lag` on the ``locked`` samples) and how far around it a report
+    of one speed can be: the longer of the two update periods (a held report is up to
+    a period old; from the log,
+    :func:`~clutchcal.estimators.kalman.sensors.measurement_samples`), at least
+    ``[kalman] lock_check_skew`` (a bus period: an export interpolated between the bus
+    values shows no holds, every sample looks fresh)."""
+    from clutchcal.estimators.kalman.sensors import measurement_samples, update_period
+
+    dt = median_step(log.time)
+    hold = max(update_period(measurement_samples(log, s))
+               for s in ("engine_speed", "motor_speed"))
+    lag = speed_lag(log.time, log["engine_speed"], log["motor_speed"], locked)
+    return lag, max(hold * dt, params.kalman.lock_check_skew)
+
+
+def fill_short_locks(state: np.ndarray, time: np.ndarray, min_time: float) -> np.ndarray:
+    """``state`` with every locked stretch shorter than ``min_time`` [s] that has
+    slipping on both sides made slipping: a slip the lock check sees in pieces (a
+    clutch locking and breaking away again within a few samples is the reports'
+    timing, not two mode switches; each switch of the model costs the filter its
+    clutch-torque state)."""
+    out = state.copy()
+    n = out.shape[0]
+    for a, b in runs(out == CLUTCH_LOCKED, ((0, n),)):
+        if 0 < a and b < n and out[a - 1] == CLUTCH_SLIPPING and out[b] == CLUTCH_SLIPPING \
+                and time[b] - time[a] < min_time:
+            out[a:b] = CLUTCH_SLIPPING
+    return out
+
+
+def speeds_inconsistent(time: np.ndarray, engine_speed: np.ndarray,
+                        motor_speed: np.ndarray, skew: float, tolerance: float,
+                        lag: float = 0.0) -> np.ndarray:
+    """(n,) bool: the engine speed cannot be the motor speed seen at another time.
+
+    A locked clutch makes ω_e and ω_m one speed; their reports differ by the bus
+    latencies' difference (``lag``: the engine's behind the motor's) and their holds
+    (up to ``skew`` [s] around it). Over a fast speed change (a DCT shift's inertia
+    phase) that difference alone is ``|ω̇| (lag ± skew)``, which a fixed threshold
+    confuses with slip and a minimum duration (``[modes] min_lock_time``) waits out —
+    while the clutch of a DCT shift can slip at its capacity for less than that. Here
+    ω_e(t) is tested against the *range* of ω_m over ``[t − lag − skew, t − lag +
+    skew]``: a locked clutch has ω_e(t) inside it up to the speeds' noise and quantum
+    (``tolerance``, ``[modes] lock_speed_tolerance``); outside it by more than
+    ``tolerance``, no timing of the reports explains the difference and the clutch
+    slips — at once (no minimum duration), and over ± ``skew`` around (the held
+    reports refresh at different instants: between them the test is blind). NaN
+    speeds: False. Non-causal by ``skew`` (the mode pass reads the whole log, as the
+    minimum-duration test does).
+    """
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    we = np.asarray(engine_speed, dtype=np.float64)
+    wm = np.asarray(motor_speed, dtype=np.float64)
+    n = we.shape[0]
+    if n < 2:
+        return np.zeros(n, dtype=bool)
+    dt = median_step(time)
+    k = int(round(skew / dt)) if dt > 0 else 0
+    sh = int(round(lag / dt)) if dt > 0 else 0
+    bad = ~np.isfinite(wm)
+    lo = minimum_filter1d(np.where(bad, np.inf, wm), 2 * k + 1, mode="nearest")
+    hi = maximum_filter1d(np.where(bad, -np.inf, wm), 2 * k + 1, mode="nearest")
+    if sh:                                  # ω_m's range about t − lag
+        idx = np.clip(np.arange(n) - sh, 0, n - 1)
+        lo, hi, bad = lo[idx], hi[idx], bad[idx]
+    with np.errstate(invalid="ignore"):
+        out = (we > hi + tolerance) | (we < lo - tolerance)
+    out &= np.isfinite(we) & ~bad & np.isfinite(lo) & np.isfinite(hi)
+    # a slip seen at t is a slip over the skew around it: the two held reports do not
+    # refresh together, so the test is blind between their updates (no flicker)
+    return maximum_filter1d(out.view(np.uint8), 2 * k + 1, mode="nearest").astype(bool)
 
 
 def has_dct_flags(log: Log) -> bool:
