@@ -117,8 +117,8 @@ class Kalman:
         spans); the longer of the two speeds' update periods where the log shows them
         (:func:`clutchcal.estimators.kalman.modes.lock_check_window`): a bus period,
         for an export interpolated between bus values
-    engine_delay_align : 1: the engine speed's delay behind the motor speed (the
-        log's own, :func:`clutchcal.estimators.kalman.modes.speed_lag`) and
+    engine_delay_align : 1 (default): the engine speed's delay behind the motor
+        speed (the log's own, :func:`clutchcal.estimators.kalman.modes.speed_lag`) and
         ``engine_torque_delay`` are pure delays, aligned away before the filter
         (:func:`clutchcal.estimators.kalman.model.signal_shifts`; non-causal by them);
         0: not modelled
@@ -217,9 +217,9 @@ class Kalman:
     lock_check_skew: float = key(0.01, 's',
         "least half-width of the lock check's window about the engine speed's lag behind the motor speed (identified from the log); the longer update period of the two speeds where the log shows it",
         'a 10 ms CAN frame, the usual period of engine and motor speed reports (opendbc; the fleet class has 10/20 ms engine, 10 ms motor speed); where a log is an interpolated export, no hold is visible and this stands for it')
-    engine_delay_align: float = key(0.0, '-',
-        "1: the engine speed's delay behind the motor speed (identified from the log's locked spans) and engine_torque_delay are pure delays, aligned away before the filter (non-causal by them); 0: not modelled",
-        'issue 19 item 3; off by default, see the measurement in the commit')
+    engine_delay_align: float = key(1.0, '-',
+        "1: the engine speed's delay behind the motor speed (identified from the log's locked spans, whole samples) and engine_torque_delay are pure delays, aligned away before the filter (non-causal by them); 0: not modelled",
+        'issue 19 item 3; measured on development fleet seed 1200 (calibrated workflow): kalman v002 30.3 -> 9.6 N m (its shifts 72.8 -> 20.4), 6 of 8 vehicles better or equal, v000 22.7 -> 23.1; paper 7.29 -> 7.09, proving ground 7.33 -> 7.31')
     engine_torque_delay: float = key(0.0, 's',
         "delay of the engine torque report behind the motor signals, with engine_delay_align (0: none assumed)",
         'not identified by calibrate (no log shows it without a torque sensor); 0 assumes none. The fleet class range (engine torque 5-25 ms, motor torque 2-15 ms late) puts it at about +10 ms +- 10 ms')

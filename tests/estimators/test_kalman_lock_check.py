@@ -63,3 +63,36 @@ def test_short_lock_between_slips_is_slip():
     assert (out[:6] == S).all() and (out[6:] == L).all()     # the trailing lock stays
     long = np.array([S] + [L] * 10 + [S])
     assert (fill_short_locks(long, t, 0.1)[1:11] == L).all()  # 100 ms: a real lock
+
+
+def test_engine_speed_delay_is_aligned_away():
+    """The engine speed made 30 ms later than the simulator's (8 ms behind the motor
+    speed's 2 ms): the filter that aligns the identified lag away is closer to the
+    truth than the one that does not, and it finds the lag."""
+    import dataclasses
+
+    from clutchcal.estimators.kalman.filtering import kalman_filter
+    from clutchcal.estimators.kalman.modes import mode_signals
+    from clutchcal.evaluation.metrics import default_window
+    from clutchcal.params import default_params
+    from clutchcal.signals import CLUTCH_LOCKED, Log
+    from clutchcal.sim import simulate
+
+    log = simulate("paper", seed=3)
+    params = default_params()
+    k = 3                                            # 30 ms at 100 Hz
+    sig = dict(log.signals)
+    we = log["engine_speed"]
+    sig["engine_speed"] = np.r_[np.full(k, we[0]), we[:-k]]
+    late = Log(log.time, sig, dict(log.units), log.source, log.segments, log.meta)
+    locked = mode_signals(late, params)[0] == CLUTCH_LOCKED
+    lag = speed_lag(late.time, late["engine_speed"], late["motor_speed"], locked)
+    assert 0.030 < lag < 0.045                       # 30 + the simulator's 6 ms
+    w, _ = default_window(late)
+    ref = late["clutch_torque_true"]
+    rms = {}
+    for on in (0.0, 1.0):
+        p = dataclasses.replace(params, kalman=params.kalman.replace(engine_delay_align=on))
+        y = kalman_filter(late, p, torque_constant=1.25)
+        rms[on] = float(np.sqrt(np.mean((y[w] - ref[w]) ** 2)))
+    assert rms[1.0] < 0.9 * rms[0.0], rms

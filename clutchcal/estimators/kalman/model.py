@@ -386,7 +386,11 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     else:
         modes = [build_mode(tuple(rkeys[f]), params, tu, dt, sigma) for f in first]
     # the engine signals' delay behind the motor's, as a pure delay: the sample logged
-    # at t + delay is the physical value at t (non-causal by the delay)
+    # at t + delay is the physical value at t (non-causal by the delay). A held report's
+    # measurement instants move with it; an interpolated export's stay where they are:
+    # moved (the exact filter alike), the upsampled paper log (1 kHz, interpolated)
+    # went from 5.45 to 7.76-14.8 N m (test_upsampled_log_not_more_informative), kept
+    # 5.44, for reasons not found (a model defect with interleaved instants?)
     se, st = signal_shifts(log, params, tu, signals, dt, sl)
     u = np.empty((m, 3))
     np.multiply(shifted(log["engine_torque_nominal"], sl, st), ci, out=u[:, 0])
@@ -397,7 +401,8 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     for i, k in enumerate(MEASUREMENTS):
         if k == "engine_speed" and se:
             y[:, i] = shifted(log[k], sl, se)
-            mask |= shifted(masks[k], sl, se).astype(np.uint8) << i
+            held = is_held(log[k][sl], masks[k][sl])
+            mask |= (shifted(masks[k], sl, se) if held else masks[k][sl]).astype(np.uint8) << i
             continue
         y[:, i] = log[k][sl]
         mask |= (y_new if k == "wheel_speed" else masks[k][sl]).astype(np.uint8) << i
@@ -425,6 +430,17 @@ def shifted(x: np.ndarray, sl: slice, shift: int) -> np.ndarray:
     a, b, _ = sl.indices(x.shape[0])
     idx = np.minimum(np.arange(a, b) + shift, b - 1)
     return x[idx]
+
+
+def is_held(x: np.ndarray, new: np.ndarray) -> bool:
+    """Whether a signal is sampled and held between its measurements ``new`` (most of
+    its other finite samples repeat the sample before), not interpolated."""
+    idx = np.flatnonzero(~np.asarray(new, dtype=bool)[1:]) + 1
+    if idx.size == 0:
+        return True
+    a, b = x[idx], x[idx - 1]
+    ok = np.isfinite(a) & np.isfinite(b)
+    return bool(ok.any() and np.mean(a[ok] == b[ok]) > 0.9)
 
 
 def signal_shifts(log: Log, params: Params, tuning: Kalman,
