@@ -388,13 +388,26 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
                             capture=int(c % 2)) for c in ucode2.tolist()]
     else:
         modes = [build_mode(tuple(rkeys[f]), params, tu, dt, sigma) for f in first]
+    # the engine signals' delay behind the motor's, as a pure delay: the sample logged
+    # at t + delay is the physical value at t (non-causal by the delay). A held report's
+    # measurement instants move with it; an interpolated export's stay where they are:
+    # moved (the exact filter alike), the upsampled paper log (1 kHz, interpolated)
+    # went from 5.45 to 7.76-14.8 N m (test_upsampled_log_not_more_informative), kept
+    # 5.44, for reasons not found (a model defect with interleaved instants?)
+    se, st = signal_shifts(log, params, tu, signals, dt, sl)
     u = np.empty((m, 3))
-    corrected_engine_torque(log["engine_torque_nominal"][sl], ci, torque_offset, out=u[:, 0])
+    corrected_engine_torque(shifted(log["engine_torque_nominal"], sl, st), ci, torque_offset,
+                            out=u[:, 0])
     u[:, 1] = log["motor_torque"][sl]
     u[:, 2] = road_load_model(log, params, sl)
     y = np.empty((m, 3))
     mask = np.zeros(m, dtype=np.uint8)
     for i, k in enumerate(MEASUREMENTS):
+        if k == "engine_speed" and se:
+            y[:, i] = shifted(log[k], sl, se)
+            held = is_held(log[k][sl], masks[k][sl])
+            mask |= (shifted(masks[k], sl, se) if held else masks[k][sl]).astype(np.uint8) << i
+            continue
         y[:, i] = log[k][sl]
         mask |= (y_new if k == "wheel_speed" else masks[k][sl]).astype(np.uint8) << i
     mask[0] |= np.uint8(sum(1 << i for i in range(3) if np.isfinite(y[0, i])))
@@ -411,6 +424,49 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     periods = {k: update_period(masks[k][sl]) for k in MEASUREMENTS}
     return ModelData(modes, idx, u, y, x0, np.diag(p0), ci,
                      dict(noise), dt, {"runs": edges, "periods": periods}, mask)
+
+
+def shifted(x: np.ndarray, sl: slice, shift: int) -> np.ndarray:
+    """``x[sl]`` read ``shift`` samples later (``x[i + shift]``; the segment's last
+    sample repeated past its end): a signal ``shift`` samples late, aligned."""
+    if not shift:
+        return x[sl]
+    a, b, _ = sl.indices(x.shape[0])
+    idx = np.minimum(np.arange(a, b) + shift, b - 1)
+    return x[idx]
+
+
+def is_held(x: np.ndarray, new: np.ndarray) -> bool:
+    """Whether a signal is sampled and held between its measurements ``new`` (most of
+    its other finite samples repeat the sample before), not interpolated."""
+    idx = np.flatnonzero(~np.asarray(new, dtype=bool)[1:]) + 1
+    if idx.size == 0:
+        return True
+    a, b = x[idx], x[idx - 1]
+    ok = np.isfinite(a) & np.isfinite(b)
+    return bool(ok.any() and np.mean(a[ok] == b[ok]) > 0.9)
+
+
+def signal_shifts(log: Log, params: Params, tuning: Kalman,
+                  signals: tuple[np.ndarray, np.ndarray], dt: float,
+                  sl: slice = slice(None)) -> tuple[int, int]:
+    """``(engine_speed, engine_torque)`` delays [samples] the model aligns away
+    over the segment ``sl`` (issue 19 item 3; both 0 unless ``[kalman]
+    engine_delay_align`` is 1).
+
+    The engine speed's delay behind the motor speed is the log's own
+    (:func:`~clutchcal.estimators.kalman.modes.speed_lag` over its locked samples;
+    a negative lag, the motor later, is not aligned: the motor speed is the
+    reference every delay is counted from, as the wheel speed's latency is). The
+    engine torque report's is ``[kalman] engine_torque_delay`` (no log shows it: its
+    timing against the engine's acceleration is the ECU's torque model, see the key)."""
+    if tuning.engine_delay_align <= 0 or dt <= 0:
+        return 0, 0
+    from clutchcal.estimators.kalman.modes import speed_lag
+
+    lag = speed_lag(log.time[sl], log["engine_speed"][sl], log["motor_speed"][sl],
+                    signals[0][sl] == CLUTCH_LOCKED)
+    return max(int(round(lag / dt)), 0), max(int(round(tuning.engine_torque_delay / dt)), 0)
 
 
 def measurement_masks(log: Log) -> dict[str, np.ndarray]:
