@@ -129,9 +129,10 @@ def run_fleet_vehicle(seed: int, index: int) -> dict:
                 name, dict(run.skipped).get(name, "not run"))
         return float("nan")
 
-    mb = tr["bus"]["motor_speed"]
+    from clutchcal.evaluation.fleet import wheel_speed_delay_behind_motor
+
     wb = tr["bus"]["wheel_speed"]
-    delay = tr["wheel_speed_delay"] - mb["latency"] - mb["jitter"] / 2
+    delay = wheel_speed_delay_behind_motor(tr)
     lat = val("wheel_speed_latency")
     jv = val("equivalent_inertia")
     k = val("shaft_stiffness")

@@ -130,10 +130,24 @@ LAG_TIME = 0.4
 #: v004 8.47 -> 8.90, v005 18.32 -> 19.74 N m; the smoother's on v005 14.20 -> 15.61),
 #: because the wheel-speed error is not white (tone ring, pulse count: ``whiteness``
 #: 0.3–0.45) and a white σ that small trusts it as if it were.
+#: The process-noise terms are identified and reported too, but not applied: measured
+#: on the same fleet written as MF4 with its bus instants (all 8 vehicles, integration
+#: of 2026-12-25), applying them made the Kalman filter worse where it was already
+#: behind forward (v006 24.4 -> 30.8 N m, its smoother 20.0 -> 25.1; v005's smoother
+#: 10.5 -> 11.5) and changed the others by under 2 %: the innovations the fit explains
+#: are dominated by the mode switches the model does not follow (its whiteness), so
+#: the best white description of them is not the plant's noise.
+_PROCESS_NOT_APPLIED = ("identified, not applied: the innovations are dominated by mode "
+                        "switches the model does not follow (see the fit's whiteness), "
+                        "and applied it made the Kalman estimate worse on the development "
+                        "fleet (docs: noise identification)")
 NOT_APPLIED = {
     "wheel_speed_std": "identified as white noise, not applied: the wheel speed's "
                        "error is not white (see the fit's whiteness), and its white σ "
                        "makes the Kalman estimate worse (docs: noise identification)",
+    **{k: _PROCESS_NOT_APPLIED for k in ("engine_torque_noise", "motor_torque_noise",
+                                          "wheel_torque_noise", "engine_error_std",
+                                          "road_load_std")},
 }
 #: A term ALS finds at its positivity bound (θ = 0) is set to its upper bound
 #: ``√(θ + 2σ_θ)``, but not below this fraction of the prior: a noise term of exactly

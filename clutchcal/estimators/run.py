@@ -364,7 +364,8 @@ def _kalman_rows(log: Log, params: Params, wanted: list[str], explicit: bool,
                 "wheel_measurements": res.wheel_measurements,
                 "engine_only": res.engine_only,
                 "fallback": {k: v for k, v in res.fallback.items() if k in ask},
-                "torque_constant_stderr": res.torque_constant_stderr}
+                "torque_constant_stderr": res.torque_constant_stderr,
+                "look_ahead": res.look_ahead}
         return KalmanRows(cols, bands, notes, {"kalman": meta})
     except (ClutchcalError, np.linalg.LinAlgError) as e:
         # the errors that mean "cannot run on this log" (a signal it lacks, a model the
@@ -416,6 +417,10 @@ def _result(log: Log, params: Params, calibration, wanted: list[str], offline: b
     calibrated_here = c0_source.startswith(chain.CALIBRATED_ON_LOG)
     causality = {k: _causality(k, offline, calibrated_here) for k in cols
                  if k not in ("torque_constant", ref_name)}
+    ahead = kalman.meta.get("kalman", {}).get("look_ahead", 0.0)
+    if "kalman" in causality and ahead > 0:
+        causality["kalman"] = (f"fixed lag of {1000 * ahead:.0f} ms (the engine speed's "
+                               "delay, found on this log)")
     if calibrated_here:
         notes.append("C_i " + chain.CALIBRATED_ON_LOG + " (its idle-charging windows, "
                      "later samples included): " + ", ".join(

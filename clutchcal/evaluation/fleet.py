@@ -25,10 +25,24 @@ SCORED_FITS = (("torque_constant", "torque_constant"), ("torque_offset", "torque
                ("sensor_inertia", "sensor_inertia"),
                ("equivalent_inertia", "equivalent_inertia"),
                ("shaft_stiffness", "series_stiffness"), ("shaft_damping", "shaft_damping"),
-               ("wheel_speed_latency", "wheel_speed_latency_behind_motor"),
+               ("wheel_speed_latency", "wheel_speed_delay_behind_motor"),
                ("wheel_speed_period", "wheel_speed_period"))
 #: Truth keys tried in turn where the first is absent from a manifest (older fleets).
-TRUTH_FALLBACK = {"series_stiffness": "shaft_stiffness"}
+TRUTH_FALLBACK = {"series_stiffness": "shaft_stiffness",
+                  "wheel_speed_delay_behind_motor": "wheel_speed_latency_behind_motor"}
+
+
+def wheel_speed_delay_behind_motor(truth: Mapping[str, Any]) -> float | None:
+    """The truth of ``calibrate``'s wheel-speed latency [s]: the wheel speed's delay
+    behind the motor speed's, each one's bus latency plus its mean jitter and the wheel
+    speed's half counting gate (the manifest's ``wheel_speed_delay``, which has both),
+    less the motor speed's latency and half its jitter. None where the manifest lacks
+    them (then :data:`TRUTH_FALLBACK`)."""
+    bus = (truth.get("bus") or {}).get("motor_speed")
+    d = truth.get("wheel_speed_delay")
+    if not bus or d is None:
+        return None
+    return float(d) - float(bus["latency"]) - 0.5 * float(bus.get("jitter", 0.0))
 #: Fitted quantities scored in absolute units rather than relative: key -> (unit, scale).
 ABSOLUTE_FITS = {"torque_offset": ("N m", 1.0), "wheel_speed_latency": ("ms", 1e3),
                  "wheel_speed_period": ("ms", 1e3)}
@@ -70,7 +84,8 @@ class FleetRow:
     nis: Mapping[str, float] = field(default_factory=dict)
 
     def _truth(self, tkey: str):
-        t = self.truth.get(tkey)
+        t = (wheel_speed_delay_behind_motor(self.truth)
+             if tkey == "wheel_speed_delay_behind_motor" else self.truth.get(tkey))
         return self.truth.get(TRUTH_FALLBACK[tkey]) if t is None and tkey in \
             TRUTH_FALLBACK else t
 

@@ -66,16 +66,28 @@ def _grid_nis(log, params, torque_constant) -> np.ndarray:
     return num / den
 
 
+def _with_als(params, als):
+    """``params`` with every identified ALS term applied by hand (the wheel speed's σ
+    aside), as the calibration file would if NOT_APPLIED did not hold them back."""
+    import dataclasses
+
+    vals = {k: f.value for k, f in als.items() if f.identifiable and k != "wheel_speed_std"}
+    return dataclasses.replace(params, kalman=dataclasses.replace(params.kalman, **vals))
+
+
 def test_calibrate_writes_the_identified_noise_keys(case, tmp_path):
     params, run, _ = case
     als = run.identification.kalman_noise
     assert set(als) == {k for g in PROCESS_TERMS for k in g} | set(MEASUREMENT_TERMS)
     cal = run.calibration()
-    written = {k for k, f in als.items() if f.identifiable and k not in NOT_APPLIED}
+    identified = {k for k, f in als.items() if f.identifiable}
     # measured on this drive: these four identified, engine_error_std and
     # road_load_std not (relative standard errors 56 % and 31 %)
-    assert written >= {"engine_torque_noise", "motor_torque_noise", "wheel_torque_noise",
-                       "engine_speed_std"}, {k: f.message for k, f in als.items()}
+    assert identified >= {"engine_torque_noise", "motor_torque_noise", "wheel_torque_noise",
+                          "engine_speed_std"}, {k: f.message for k, f in als.items()}
+    # the process terms are reported, not written (NOT_APPLIED: measured worse)
+    written = identified - set(NOT_APPLIED)
+    assert not written & {k for g in PROCESS_TERMS for k in g}
     for k in written:
         assert cal.kalman[k] == pytest.approx(als[k].value)
         if math.isfinite(als[k].stderr):
@@ -83,7 +95,10 @@ def test_calibrate_writes_the_identified_noise_keys(case, tmp_path):
     rep = cal.to_tables()["fit"]["kalman_noise"]
     for k in {k for g in PROCESS_TERMS for k in g} - written:
         assert k not in cal.kalman          # the prior stays
-        assert rep[k]["identified"] is False and rep[k]["not_identifiable"]
+        if k in identified:
+            assert rep[k].get("not_applied"), rep[k]
+        else:
+            assert rep[k]["identified"] is False and rep[k]["not_identifiable"]
     path = tmp_path / "cal.toml"
     write_calibration(cal, path)
     back = load_calibration(path)
@@ -107,7 +122,7 @@ def test_identified_noise_is_consistent_on_another_drive(case):
     cal = run.calibration()
     ci = cal.torque_constant
     prior = _grid_nis(logs[1], params, ci)
-    after = _grid_nis(logs[1], cal.apply(params), ci)
+    after = _grid_nis(logs[1], _with_als(params, run.identification.kalman_noise), ci)
     assert 0.7 <= after[0] <= 1.5, (after, prior)
     assert 0.25 <= after[1] <= 2.0, (after, prior)
     for j in (0, 1):
@@ -127,7 +142,8 @@ def test_filter_nis_on_another_drive_is_measured_and_stated(case):
     cal = run.calibration()
     kw = {"torque_constant": cal.torque_constant, "smooth": False}
     before = nis_by_sensor(kalman_estimate(logs[1], params, **kw).innovations)
-    nis = nis_by_sensor(kalman_estimate(logs[1], cal.apply(params), **kw).innovations)
+    nis = nis_by_sensor(kalman_estimate(
+        logs[1], _with_als(params, run.identification.kalman_noise), **kw).innovations)
     assert before["engine_speed"] < 0.3 and 1.0 <= nis["engine_speed"] <= 2.5, (before,
                                                                                 nis)
     assert 1.0 <= nis["motor_speed"] <= 4.0, (before, nis)

@@ -110,6 +110,9 @@ class KalmanResult:
         normalized innovation squared is ``(ν/s)² s``
         (:func:`clutchcal.evaluation.health.nis_by_sensor`); empty for ``"exact"``
     torque_constant_stderr : σ of C_i that the bands carry
+    look_ahead : [s] how far ahead of t the filter's estimate at t reads the log (the
+        engine signals aligned by their delay, ``[kalman] engine_delay_align``; 0:
+        causal)
     """
 
     time: np.ndarray
@@ -129,6 +132,7 @@ class KalmanResult:
     std: dict = field(default_factory=dict)
     innovations: dict = field(default_factory=dict)
     torque_constant_stderr: float = float("nan")
+    look_ahead: float = 0.0
 
 
 def _mask(md: ModelData) -> np.ndarray:
@@ -401,6 +405,7 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
     ci, ci_se = _torque_constant(log, params, torque_constant, torque_constant_stderr)
     masks = measurement_masks(log)
     noise = noise_levels(log, tu, masks)
+    ahead = 0.0
     for a, b in log.segments:
         if b - a < 2:
             continue
@@ -410,6 +415,7 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
                      torque_offset=torque_offset)
         nmodes = max(nmodes, len(md.modes))
         switches += len(md.meta["runs"]) - 2
+        ahead = max(ahead, max(md.meta.get("engine_shift", (0, 0))) * md.dt)
         measured += int(np.count_nonzero((md.mask >> GATED) & 1))
         if method == "exact":
             xf, Pf, Pp, acc = filter_exact(md, gate=tu.nis_gate)
@@ -482,6 +488,11 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
                      f"{rejected} of {measured} wheel-speed measurements failed the NIS "
                      f"gate; forward estimate on {_frac(bad)} (diverged beyond "
                      f"{bound:.0f} N m, or beyond the clutch's capacity on {_frac(over)})")
+    if ahead > 0:
+        notes.append(f"kalman: the engine signals aligned by their delay behind the motor "
+                     f"speed (found on this log, [kalman] engine_delay_align): its estimate "
+                     f"at t uses what was logged up to t + {1000 * ahead:.0f} ms, a fixed "
+                     "lag, not causal by that much")
     notes.append(f"kalman, smoother: ±2σ bands from the model's covariance, widened by "
                  f"the forward estimate's slow error where it stands in, by σ(C_i) = "
                  f"{ci_se:.3g}, by the engine torque report's "
@@ -495,7 +506,7 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
     inn = {k: tuple(np.concatenate(v) if v else np.empty(0) for v in zip(*parts))
            if parts else (np.empty(0), np.empty(0)) for k, parts in innov.items()}
     return KalmanResult(log.time, yf, ys, states, ci, method, nmodes, switches, noise,
-                        eng, fb, rejected, measured, tuple(notes), std, inn, ci_se)
+                        eng, fb, rejected, measured, tuple(notes), std, inn, ci_se, ahead)
 
 
 def _torque_constant(log: Log, params: Params, given: float | None,

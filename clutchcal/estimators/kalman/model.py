@@ -423,7 +423,8 @@ def prepare(log: Log, params: Params, *, torque_constant: float | None = None,
     p0[ITC] = 1.0
     periods = {k: update_period(masks[k][sl]) for k in MEASUREMENTS}
     return ModelData(modes, idx, u, y, x0, np.diag(p0), ci,
-                     dict(noise), dt, {"runs": edges, "periods": periods}, mask)
+                     dict(noise), dt, {"runs": edges, "periods": periods,
+                                       "engine_shift": (se, st)}, mask)
 
 
 def shifted(x: np.ndarray, sl: slice, shift: int) -> np.ndarray:
