@@ -181,13 +181,21 @@ def test_calibrated_speed_noise_is_written_and_applied_to_the_kalman_filter(tmp_
     from clutchcal.params import default_params
     from clutchcal.sim import simulate
 
+    from clutchcal.calibration.noise import NOT_APPLIED
+
     log = simulate("paper", seed=1)
     params = default_params()
-    cal = calibrate([log], params).calibration()
+    run = calibrate([log], params)
+    cal = run.calibration()
+    als = run.identification.kalman_noise
     for name in ("engine_speed", "motor_speed", "wheel_speed"):
-        x = log[name]
-        assert cal.kalman[f"{name}_std"] == pytest.approx(
-            measurement_noise(x[new_samples(x)]), rel=1e-9)
+        x, key = log[name], f"{name}_std"
+        # the innovations' ALS value where it identified one (and it is applied),
+        # else the speed's own new samples
+        f = als.get(key)
+        want = f.value if f is not None and f.identifiable and key not in NOT_APPLIED \
+            else measurement_noise(x[new_samples(x)])
+        assert cal.kalman[key] == pytest.approx(want, rel=1e-9)
     path = write_calibration(cal, tmp_path / "cal.toml")
     back = load_calibration(path)
     assert back.kalman == cal.kalman
@@ -195,10 +203,11 @@ def test_calibrated_speed_noise_is_written_and_applied_to_the_kalman_filter(tmp_
     assert applied.engine_speed_std == cal.kalman["engine_speed_std"]
     assert applied.wheel_speed_std == pytest.approx(
         cal.kalman["wheel_speed_std"] * params.kalman.wheel_noise_factor)
-    # on the drive it was calibrated on, the filter's own estimate is the same σ
+    # on the drive it was calibrated on, the filter's own estimate is the same σ where
+    # the speed's own new samples gave the calibrated one (ALS's: within 0.2 %)
     masks = {k: new_samples(log[k]) for k in ("engine_speed", "motor_speed", "wheel_speed")}
     assert noise_levels(log, applied, masks) == pytest.approx(
-        noise_levels(log, params.kalman, masks), rel=1e-9)
+        noise_levels(log, params.kalman, masks), rel=2e-3)
 
 
 def test_not_identifiable_is_never_ok():
