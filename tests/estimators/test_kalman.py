@@ -177,8 +177,11 @@ def test_public_functions(paper, params):
     # samples: C_i 1.183
     assert abs(kalman_estimate(paper, params, smooth=False).torque_constant - 1.25) < 0.08
     r = kalman_estimate(paper, params)
-    assert len(r.notes) == 3 and "engine side alone" in r.notes[0]
-    assert "±2σ bands" in r.notes[2]
+    # per estimate, the look-ahead of the engine-speed alignment (10 ms on this drive),
+    # the bands
+    assert len(r.notes) == 4 and "engine side alone" in r.notes[0]
+    assert "t + 10 ms, a fixed lag" in r.notes[2] and r.look_ahead == pytest.approx(0.01)
+    assert "±2σ bands" in r.notes[3]
     assert 0.05 < r.engine_only.mean() < 0.95
     # the forward estimate stands in only where the clutch's capacity bound is left:
     # 10 / 8 samples (0.2 %) at the first engine start and a lock-up of the paper drive
