@@ -143,7 +143,7 @@ class Estimates:
         where the wheel side's weight was 0;
         ``combined_paper``: under brake, ABS, TCS)
     bands : estimator -> (n,) σ of its estimate [N m], for the estimators that carry
-        one (``kalman``, ``smoother``: :func:`.kalman.filtering.clutch_torque_variance`);
+        one (``kalman``, ``smoother``: :func:`.kalman.bands.clutch_torque_variance`);
         written as the column ``<estimator>_std`` beside the estimate
     """
 

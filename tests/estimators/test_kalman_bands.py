@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from clutchcal.estimators.kalman.bands import clutch_torque_variance
 from clutchcal.estimators.kalman.filtering import (
-    _output_variance, clutch_torque_variance, filter_exact, filter_fast, kalman_estimate,
-    smoother_exact)
+    _output_variance, filter_exact, filter_fast, kalman_estimate, smoother_exact)
 from clutchcal.estimators.kalman.model import prepare
 from clutchcal.estimators.run import run_estimators
 from clutchcal.evaluation.coverage import regime_masks
@@ -90,7 +90,7 @@ def test_inertia_stderr_widens_the_band_where_the_wheel_side_informs(params):
 
 
 def test_switch_variance_spans_both_modes():
-    from clutchcal.estimators.kalman.filtering import switch_variance
+    from clutchcal.estimators.kalman.bands import switch_variance
     from clutchcal.signals import Log
 
     t = np.arange(20) * 0.01

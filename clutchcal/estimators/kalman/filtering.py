@@ -60,12 +60,31 @@ from dataclasses import dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from clutchcal.estimators.kalman.model import (
-    COUPLED, IWE, IWM, IWS, MEASUREMENTS, N_STATE, STATES, ModelData,
-    measurement_masks, prepare)
-from clutchcal.estimators.kalman.guard import bounded, capacity_bound, engine_side_slow, \
-    locked_coupled
+from clutchcal.estimators.kalman.bands import (
+    clutch_torque_variance,
+    inertia_variance,
+    lag_variance,
+    switch_variance,
+)
+from clutchcal.estimators.kalman.guard import (
+    bounded,
+    capacity_bound,
+    engine_side_slow,
+    locked_coupled,
+)
 from clutchcal.estimators.kalman.guard import torque_bound as _torque_bound
+from clutchcal.estimators.kalman.model import (
+    COUPLED,
+    IWE,
+    IWM,
+    IWS,
+    MEASUREMENTS,
+    N_STATE,
+    STATES,
+    ModelData,
+    measurement_masks,
+    prepare,
+)
 from clutchcal.params import Kalman, Params
 from clutchcal.signals import CLUTCH_OPEN, Log
 
@@ -103,7 +122,7 @@ class KalmanResult:
         ``wheel_measurements`` the new wheel-speed samples
     notes : one line per estimate on the above
     std : estimate (``"kalman"``, ``"smoother"``) -> (n,) σ of its clutch torque
-        [N m], the band of :func:`clutch_torque_variance` (one variance per sample)
+        [N m], the band of :func:`.bands.clutch_torque_variance` (one variance per sample)
     innovations : measured speed (``"engine_speed"``, ``"motor_speed"``,
         ``"wheel_speed"``) -> ``(ν/s, s)``, two arrays over the measurements the filter
         used (ν the innovation [rad/s], s its predicted variance [rad²/s²]): the
@@ -379,9 +398,9 @@ def kalman_estimate(log: Log, params: Params, *, torque_constant: float | None =
         batch fit's when C_i is fitted here, else ``[health]
         uncalibrated_torque_constant_std``
     inertia_stderr : σ of the inertias the model uses, by parameter key (a
-        calibration's: ``equivalent_inertia``; :func:`inertia_variance`); None: none
+        calibration's: ``equivalent_inertia``; :func:`.bands.inertia_variance`); None: none
 
-    The result's ``std`` is each estimate's band (:func:`clutch_torque_variance`).
+    The result's ``std`` is each estimate's band (:func:`.bands.clutch_torque_variance`).
     """
     if method not in ("fast", "exact"):
         raise ValueError(f"method must be 'fast' or 'exact', got {method!r}")
@@ -516,7 +535,10 @@ def _torque_constant(log: Log, params: Params, given: float | None,
     if given is not None:
         se = stderr if stderr is not None and np.isfinite(stderr) else unknown
         return float(given), float(se)
-    from clutchcal.estimators.paper.scaling import batch_torque_constant, idle_charging_inputs
+    from clutchcal.estimators.paper.scaling import (
+        batch_torque_constant,
+        idle_charging_inputs,
+    )
 
     inputs = idle_charging_inputs(log, params)
     fit = batch_torque_constant(inputs) if inputs is not None else None
@@ -542,142 +564,6 @@ def _innovations(trace, innov: dict) -> None:
     for ch, name in enumerate(MEASUREMENTS):
         used = ((g_m[gid] >> ch) & 1).astype(bool)
         innov[name].append((ev_w[:ne, ch][used].copy(), g_s[gid[used], ch].copy()))
-
-
-def clutch_torque_variance(model_var: np.ndarray, engine_torque: np.ndarray,
-                           closed: np.ndarray, blend: np.ndarray, fallback: np.ndarray, *,
-                           engine_error_std: float, torque_constant_stderr: float,
-                           engine_error_fraction: float = 0.0, torque_constant: float = 1.0,
-                           inertia_var: np.ndarray | None = None) -> np.ndarray:
-    """The variance [N² m²] of a Kalman estimate's clutch torque, per sample.
-
-    The model's own ``h P hᵀ`` (``model_var``) covers the model's states; where the
-    published estimate is not the model's, the band covers what stands in:
-
-    - the locked slow part from the forward observer (:func:`.guard.engine_side_slow`,
-      weight ``blend`` ∈ [0, 1], its low pass of the locked-coupled indicator): the
-      forward estimate knows nothing of the engine torque error ΔT_e, so its slow part
-      carries the prior ``engine_error_std²`` (``[kalman]``), added with that weight;
-    - the forward fallback (``fallback``): ``engine_error_std²`` alone (the model's
-      variance says nothing of a diverged estimate);
-    - with the clutch not open (``closed``), C_i's error: ``(σ_Ci T'_e,n)²``, the
-      variance of the engine-torque term (eq. 26) that the model takes as known, and
-      the report's own error beyond C_i, ``(engine_error_fraction C_i T'_e,n)²``
-      (``[kalman] engine_torque_error_fraction``: its operating-point and transient
-      error, which the stationary ΔT_e state does not reach);
-    - ``inertia_var`` (n,), where given: the calibrated inertias' errors
-      (:func:`inertia_variance`), and any other variance the caller knows of (the
-      mode switches', :func:`switch_variance`; the capacity bound's where the forward
-      estimate stands in for one beyond it), added as they are.
-
-    One variance per sample; no covariance between samples is kept.
-    """
-    te = np.nan_to_num(np.asarray(engine_torque, dtype=np.float64))
-    v = np.where(fallback, 0.0, model_var) + (np.clip(blend, 0.0, 1.0) + fallback) \
-        * engine_error_std ** 2
-    rel2 = torque_constant_stderr ** 2 + (engine_error_fraction * torque_constant) ** 2
-    v += np.where(closed, rel2 * te * te, 0.0)
-    if inertia_var is not None:
-        v += inertia_var
-    return v
-
-
-def lag_variance(log: Log, engine_torque: np.ndarray, closed: np.ndarray,
-                 lag_std: float) -> np.ndarray:
-    """(n,) [N² m²] the band's share of a time shift ``lag_std`` [s] (``[kalman]
-    engine_torque_lag_std``) between the engine torque report ``engine_torque`` (C_i
-    T'_e,n) and the real torque, where the clutch is ``closed``: the square of half
-    the report's change over ±``lag_std`` (its central slope times the shift), per
-    log segment; 0 in steady state, large in a ramp.
-    """
-    out = np.zeros(engine_torque.shape[0])
-    if lag_std <= 0:
-        return out
-    te = np.nan_to_num(np.asarray(engine_torque, dtype=np.float64))
-    for a, b in log.segments:
-        if b - a < 2:
-            continue
-        t = log.time[a:b]
-        x = te[a:b]
-        d = 0.5 * (np.interp(t + lag_std, t, x) - np.interp(t - lag_std, t, x))
-        out[a:b] = np.where(closed[a:b], d * d, 0.0)
-    return out
-
-
-def switch_variance(log: Log, est: np.ndarray, clutch_state: np.ndarray,
-                    settle_time: float) -> np.ndarray:
-    """(n,) [N² m²] the band's share of an engine-clutch mode switch (slipping ↔
-    locked) that the model places at the flag's sample: the logged flag is late and a
-    lock found from the speeds is resolved to ``[modes] min_lock_time``
-    (``settle_time``), and the two modes' clutch torques differ (a slipping clutch
-    carries its friction torque, a locked one the engine side's algebraic value; the
-    lock's shock is in neither). For ``settle_time`` after a switch the estimate
-    before it is as likely as the one after: ``((T_before − T_k) / 2)²``, so that the
-    ±2σ band spans both.
-    """
-    out = np.zeros(est.shape[0])
-    if settle_time <= 0:
-        return out
-    closed = clutch_state != CLUTCH_OPEN
-    for a, b in log.segments:
-        if b - a < 2:
-            continue
-        st = clutch_state[a:b]
-        sw = np.flatnonzero((st[1:] != st[:-1]) & closed[a + 1:b] & closed[a:b - 1]) + 1
-        t = log.time[a:b]
-        for i in sw.tolist():
-            j = int(np.searchsorted(t, t[i] + settle_time, "right"))
-            before = est[a + i - 1]
-            seg = est[a + i:a + j]
-            out[a + i:a + j] = np.maximum(out[a + i:a + j], (0.5 * (before - seg)) ** 2)
-    return out
-
-
-def inertia_variance(log: Log, params: Params, inertia_stderr: dict | None,
-                     wheel_side: np.ndarray, closed: np.ndarray, lag: float) -> np.ndarray | None:
-    """(n,) [N² m²] what the calibration's inertia errors add to a clutch torque band,
-    or None without any.
-
-    ``inertia_stderr``: σ by parameter key, of those the model uses, from the
-    calibration file: ``equivalent_inertia`` (J_v [kg m²], ``[vehicle_stderr]``),
-    ``engine_inertia`` (J_d), ``motor_inertia`` (J_M) [kg m²]. A J_v error δJ_v
-    reaches the clutch torque through the wheel side's balance (eq. 6, 24), at the
-    motor ``δJ_v ω̇_w / (i_t i_f)``, where the wheel side informs the estimate
-    (``wheel_side``: in gear, coupled, not engine-only) and the clutch is closed; a J_d
-    error ``δJ_d ω̇_e`` (the engine side, eq. 14) and a J_M error ``δJ_M ω̇_m`` (the
-    motor side) where it is closed. The accelerations are the measured speeds'
-    differences, low-passed over the wheel-speed sensor's lag ``lag`` [s] (first
-    order, zero phase: a band, not an estimate). J_s (the flywheel torque sensor's) is
-    not in the model: it moves the reference, not this estimate.
-    """
-    se = {k: float(v) for k, v in (inertia_stderr or {}).items()
-          if v is not None and np.isfinite(v) and v > 0}
-    if not se:
-        return None
-    from clutchcal.estimators.kalman.guard import _lowpass
-
-    n = len(log)
-    out = np.zeros(n)
-    gear = np.rint(np.nan_to_num(log.get("gear", 0.0))).astype(np.int64)
-    dl = params.driveline
-    ratios = np.array((np.inf,) + tuple(dl.total_ratio(g) for g in range(1, len(dl.gear_ratios) + 1)))
-    r = ratios[np.clip(gear, 0, ratios.size - 1)]
-    for a, b in log.segments:
-        if b - a < 3:
-            continue
-        t = log.time[a:b]
-        al = float(np.exp(-float(np.median(np.diff(t))) / max(lag, 1e-3)))
-
-        def accel(name):
-            d = np.gradient(np.nan_to_num(log[name][a:b]), t)
-            return _lowpass(_lowpass(d, al)[::-1], al)[::-1]
-        if "equivalent_inertia" in se:
-            out[a:b] += np.where(wheel_side[a:b] & closed[a:b],
-                                 (se["equivalent_inertia"] * accel("wheel_speed") / r[a:b]) ** 2, 0.0)
-        for key_, sig in (("engine_inertia", "engine_speed"), ("motor_inertia", "motor_speed")):
-            if key_ in se:
-                out[a:b] += np.where(closed[a:b], (se[key_] * accel(sig)) ** 2, 0.0)
-    return out
 
 
 def _forward(log: Log, params: Params, ci: float) -> np.ndarray:
