@@ -168,11 +168,11 @@ def test_the_real_obd2_report_has_no_empty_heading_and_says_ci_was_not_learnt(tm
            / "test_cli_engine_only_real_log.py").read_text()
     (tmp_path / "m.toml").write_text(re.search(r'MAP = """(.*?)"""', src, re.DOTALL).group(1))
     run("report", OBD2 / "obd2_canedge_sample.mf4", "--dbc", OBD2 / "obd2_mode01.dbc",
-        "--map", tmp_path / "m.toml", "-o", tmp_path / "rep", "--format", "png")
+        "--map", tmp_path / "m.toml", "-o", tmp_path / "rep", "--format", "svg")
     html = (tmp_path / "rep" / "index.html").read_text(encoding="utf-8")
     assert empty_headings(html) == []
     assert "C_i not learnt (no idle-charging window)" in html
-    assert not (tmp_path / "rep" / "figures" / "torque-constant.png").exists()
+    assert not list((tmp_path / "rep" / "figures").glob("torque-constant.*"))
 
 
 def _row(i, **kw):
