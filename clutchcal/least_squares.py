@@ -44,6 +44,18 @@ class LinearFit:
     n_effective: np.ndarray
 
 
+def parabola_vertex(left: float, mid: float, right: float, *, maximum: bool = False
+                    ) -> float:
+    """Where the parabola through three equally spaced values has its extremum, in
+    steps from the middle one: ``0.5 (left − right) / (left − 2 mid + right)``; 0 where
+    the three do not bend towards a minimum (``maximum``: a maximum). The one
+    sub-sample refinement of a grid search (lags, delays)."""
+    den = left - 2 * mid + right
+    if (den < 0) if maximum else (den > 0):
+        return 0.5 * (left - right) / den
+    return 0.0
+
+
 def _xcorr(a: np.ndarray, b: np.ndarray, maxlag: int) -> np.ndarray:
     """c[l] = Σ_t a[t] b[t − l] for l = 0..maxlag."""
     n = a.size

@@ -32,7 +32,8 @@ class Signal:
     ----------
     name : canonical name, also the column name of a canonical CSV
     unit : SI unit of the stored values
-    kind : ``"continuous"`` (interpolated linearly), ``"flag"`` or ``"enum"``
+    kind : ``"continuous"`` (interpolated linearly from a dense table, held between the
+        deliveries of a source with delivery instants), ``"flag"`` or ``"enum"``
         (held at the previous value when resampled)
     symbol : the paper's symbol, where it has one
     description : what the signal means

@@ -26,6 +26,8 @@ logged slip can have the other sign than the true one.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from clutchcal.params import Params
@@ -34,6 +36,7 @@ from clutchcal.signals import CLUTCH_SLIPPING, Log
 __all__ = ["SlipBounds", "slip_bounds", "log_slip_bounds", "project"]
 
 
+@dataclass(frozen=True)
 class SlipBounds:
     """The bounds of the clutch torque where they say something.
 
@@ -44,10 +47,9 @@ class SlipBounds:
         ``slip_sign_speed``)
     """
 
-    __slots__ = ("lower", "upper", "active")
-
-    def __init__(self, lower: np.ndarray, upper: np.ndarray, active: np.ndarray):
-        self.lower, self.upper, self.active = lower, upper, active
+    lower: np.ndarray
+    upper: np.ndarray
+    active: np.ndarray
 
 
 def slip_bounds(log: Log, params: Params, clutch_state: np.ndarray) -> SlipBounds | None:

@@ -392,7 +392,7 @@ def _result(log: Log, params: Params, calibration, wanted: list[str], offline: b
         rows["reverse"] = wheel.reverse
     cols = {k: rows[k] for k in ESTIMATORS if rows.get(k) is not None}
     cols.update(kalman.columns)
-    held = _engagement_bounds(log, params, inputs, cols)
+    held = _hold_to_slip_bounds(log, params, inputs, cols)
     if inputs.trajectory is not None:
         cols["torque_constant"] = inputs.trajectory
     if ref_name is not None:
@@ -444,7 +444,7 @@ def _result(log: Log, params: Params, calibration, wanted: list[str], offline: b
 ENGAGEMENT_PROJECTED = ("combined", "kalman", "smoother")
 
 
-def _engagement_bounds(log: Log, params: Params, inputs: chain.LogInputs,
+def _hold_to_slip_bounds(log: Log, params: Params, inputs: chain.LogInputs,
                        cols: dict[str, np.ndarray]) -> dict[str, float]:
     """Projects :data:`ENGAGEMENT_PROJECTED` rows of ``cols`` (in place of the dict's
     entries) onto :func:`.engagement.slip_bounds`; returns row -> share of the log

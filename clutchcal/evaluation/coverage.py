@@ -51,9 +51,11 @@ def inside(reference: np.ndarray, estimate: np.ndarray, std: np.ndarray) -> np.n
         return np.abs(reference - estimate) <= K_SIGMA * std
 
 
-def band_coverage(log: Log, estimates, window: np.ndarray, params=None
+def band_coverage(log: Log, estimates, window: np.ndarray, params=None, *,
+                  regimes: dict[str, np.ndarray] | None = None
                   ) -> tuple[dict[str, float], dict[str, dict[str, float]], dict[str, int]]:
-    """Coverage [%] of every band on ``window``, overall and per regime.
+    """Coverage [%] of every band on ``window``, overall and per regime
+    (``regimes``: :func:`regime_masks` of the log, when the caller has them).
 
     Returns
     -------
@@ -66,7 +68,8 @@ def band_coverage(log: Log, estimates, window: np.ndarray, params=None
     if ref is None or not bands:
         return {}, {}, {}
     w = window & np.isfinite(ref)
-    regimes = regime_masks(log, params)
+    if regimes is None:
+        regimes = regime_masks(log, params)
     counts = {r: int(np.count_nonzero(w & m)) for r, m in regimes.items()}
     cov, by = {}, {}
     for name, std in bands.items():

@@ -209,7 +209,8 @@ def evaluate(log: Log, estimates, *, window: np.ndarray | None = None,
     window = window & np.isfinite(ref)
     from clutchcal.evaluation.coverage import band_coverage, regime_masks
 
-    regimes = {r: window & m for r, m in regime_masks(log, params).items()}
+    masks = regime_masks(log, params)
+    regimes = {r: window & m for r, m in masks.items()}
     rms, by_regime_rms = {}, {}
     for k in estimates.estimators:
         rms[k] = _rms(estimates.columns[k], ref, window)
@@ -221,7 +222,7 @@ def evaluate(log: Log, estimates, *, window: np.ndarray | None = None,
     side = getattr(estimates, "engine_side", {})
     frac = {k: float(np.mean(v)) if v.size else 0.0 for k, v in side.items() if k in rms}
     causality = {k: v for k, v in getattr(estimates, "causality", {}).items() if k in rms}
-    cov, by_regime, counts = band_coverage(log, estimates, window, params)
+    cov, by_regime, counts = band_coverage(log, estimates, window, params, regimes=masks)
     counts = counts or {r: int(np.count_nonzero(m)) for r, m in regimes.items()}
     return Metrics(estimates.reference_name, desc, int(window.sum()),
                    seconds, rms, imp, log.source, left_out, frac, causality, cov,

@@ -11,18 +11,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from clutchcal.least_squares import parabola_vertex
 from clutchcal.signals import Log, log_dt, runs
 
 
 def slow_part(x: np.ndarray, where: np.ndarray, dt: float, tau: float) -> np.ndarray:
     """``x`` low-passed (first order, ``tau``, forward and backward) over ``where``
     (0 elsewhere), divided by the same filter of the indicator: a local mean."""
-    from clutchcal.estimators.kalman.guard import _lowpass
+    from clutchcal.estimators.kalman.guard import zero_phase_lowpass
 
     al = float(np.exp(-dt / tau))
     ind = where.astype(np.float64)
-    num = _lowpass(_lowpass(np.where(where, x, 0.0), al)[::-1], al)[::-1]
-    den = _lowpass(_lowpass(ind, al)[::-1], al)[::-1]
+    num = zero_phase_lowpass(np.where(where, x, 0.0), al)
+    den = zero_phase_lowpass(ind, al)
     with np.errstate(invalid="ignore", divide="ignore"):
         return num / den
 
@@ -105,9 +106,7 @@ def wheel_lag(log: Log, params, calibration=None) -> dict:
     j = int(np.argmin(cost))
     if j in (0, grid.size - 1):
         return {}
-    c0, c1, c2 = cost[j - 1], cost[j], cost[j + 1]
-    den = c0 - 2 * c1 + c2
-    lag = grid[j] + (0.5 * (c0 - c2) / den * LAG_STEP if den > 0 else 0.0)
+    lag = grid[j] + parabola_vertex(cost[j - 1], cost[j], cost[j + 1]) * LAG_STEP
     told = (getattr(calibration, "observer", None) or {}).get(
         "wheel_speed_latency", params.observer.wheel_speed_latency)
     return {"wheel_lag_ms": 1e3 * float(lag), "wheel_latency_told_ms": 1e3 * told,

@@ -23,6 +23,7 @@ from scipy.signal import correlate
 
 from clutchcal.evaluation.events import EVENT_KINDS, Event, detect_events
 from clutchcal.params import Params, default_params
+from clutchcal.least_squares import parabola_vertex
 from clutchcal.report import _api
 from clutchcal.estimators.run import degraded_mask
 from clutchcal.evaluation.metrics import default_window, evaluate, improvement, pool_rms
@@ -170,10 +171,7 @@ def lag_seconds(estimate: np.ndarray, reference: np.ndarray, dt: float, *,
     k = int(np.argmax(seg))
     lag = float(k - L)
     if 0 < k < seg.size - 1:
-        a, b, d = seg[k - 1], seg[k], seg[k + 1]
-        den = a - 2 * b + d
-        if den < 0:
-            lag += 0.5 * (a - d) / den
+        lag += parabola_vertex(seg[k - 1], seg[k], seg[k + 1], maximum=True)
     return lag * dt
 
 

@@ -128,7 +128,7 @@ def inertia_variance(log: Log, params: Params, inertia_stderr: dict | None,
           if v is not None and np.isfinite(v) and v > 0}
     if not se:
         return None
-    from clutchcal.estimators.kalman.guard import _lowpass
+    from clutchcal.estimators.kalman.guard import zero_phase_lowpass
 
     n = len(log)
     out = np.zeros(n)
@@ -144,7 +144,7 @@ def inertia_variance(log: Log, params: Params, inertia_stderr: dict | None,
 
         def accel(name):
             d = np.gradient(np.nan_to_num(log[name][a:b]), t)
-            return _lowpass(_lowpass(d, al)[::-1], al)[::-1]
+            return zero_phase_lowpass(d, al)
         if "equivalent_inertia" in se:
             out[a:b] += np.where(wheel_side[a:b] & closed[a:b],
                                  (se["equivalent_inertia"] * accel("wheel_speed") / r[a:b]) ** 2, 0.0)

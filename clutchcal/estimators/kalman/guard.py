@@ -63,9 +63,8 @@ def engine_side_slow(log: Log, est: np.ndarray, engine_side: np.ndarray,
                 continue
             dt = float(np.median(np.diff(log.time[a:b])))
             al = float(np.exp(-dt / tau))
-            c = _lowpass(where[a:b].astype(np.float64), al)
-            if zero_phase:
-                c = _lowpass(c[::-1], al)[::-1]
+            c = (zero_phase_lowpass if zero_phase else lowpass_from_rest)(
+                where[a:b].astype(np.float64), al)
             w[a:b] = np.where(closed[a:b], c, 0.0)
         return w
     for a, b in log.segments:
@@ -75,14 +74,12 @@ def engine_side_slow(log: Log, est: np.ndarray, engine_side: np.ndarray,
         al = float(np.exp(-dt / tau))
         f, e = engine_side[a:b], est[a:b]
         d = np.where(where[a:b] & np.isfinite(f) & np.isfinite(e), f - e, 0.0)
-        c = _lowpass(d, al)
-        if zero_phase:
-            c = _lowpass(c[::-1], al)[::-1]
+        c = (zero_phase_lowpass if zero_phase else lowpass_from_rest)(d, al)
         est[a:b] += np.where(closed[a:b], c, 0.0)
     return where
 
 
-def _lowpass(d: np.ndarray, al: float) -> np.ndarray:
+def lowpass_from_rest(d: np.ndarray, al: float) -> np.ndarray:
     """The first-order low pass ``(1-al)/(1 - al z⁻¹)`` from rest (unit gain at DC):
     ``scipy.signal.lfilter``'s result by the compiled :func:`._kernels.lfilter3` (no
     scipy.signal import at ``estimate``)."""
@@ -92,6 +89,12 @@ def _lowpass(d: np.ndarray, al: float) -> np.ndarray:
     den = np.array([1.0, -al, 0.0])
     x = np.ascontiguousarray(d, dtype=np.float64)
     return _kernels.lfilter3(num, den, x, np.empty_like(x))
+
+
+def zero_phase_lowpass(d: np.ndarray, al: float) -> np.ndarray:
+    """:func:`lowpass_from_rest` forward, then backward (zero phase, the pole ``al``
+    twice)."""
+    return lowpass_from_rest(lowpass_from_rest(d, al)[::-1], al)[::-1]
 
 
 def bounded(est: np.ndarray, fallback: np.ndarray, bound: float,

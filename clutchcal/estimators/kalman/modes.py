@@ -130,13 +130,10 @@ def speed_lag(time: np.ndarray, engine_speed: np.ndarray, motor_speed: np.ndarra
         cost[j + m] = np.mean(d * d) if d.size else np.inf
     if not np.isfinite(cost).all() or np.ptp(cost) <= 0:
         return 0.0
+    from clutchcal.least_squares import parabola_vertex
+
     b = int(np.argmin(cost))
-    off = 0.0
-    if 0 < b < 2 * m:
-        c0, c1, c2 = cost[b - 1:b + 2]
-        den = c0 - 2 * c1 + c2
-        if den > 0:
-            off = 0.5 * (c0 - c2) / den
+    off = parabola_vertex(*cost[b - 1:b + 2]) if 0 < b < 2 * m else 0.0
     return (b - m + off) * dt
 
 
